@@ -1,0 +1,90 @@
+"""Named, unit-carrying scalar variables shared by the hydraulics, the vehicle, the plant and the FMUs.
+
+A :class:`Var` describes one scalar of a state, input, parameter or output vector: its name, SI
+unit, a description, a default/start value, the physical range and a nominal magnitude (used to
+scale solver tolerances). The FMU variable table and ``modelDescription.xml`` are generated from
+lists of these, so names, units and ranges are written exactly once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+__all__ = ["Var", "names", "starts", "nominals", "index_of", "check_in_range"]
+
+
+@dataclass(frozen=True)
+class Var:
+    """One scalar variable.
+
+    Attributes
+    ----------
+    name : str
+        Identifier, unique within its vector (``p_reb_fl``, ``cylinder.bore``).
+    unit : str
+        SI unit (``"Pa"``, ``"m3/s"``, ``"rad"``, ``"1"`` for dimensionless).
+    description : str
+        One line for users, shown by FMI tools.
+    start : float
+        Default value (parameters, inputs) or typical initial value (states).
+    min, max : float
+        Physical range; ``-inf``/``inf`` when unbounded. Parameters and inputs outside it are refused.
+    nominal : float
+        Typical magnitude, > 0; scales absolute solver tolerances.
+    """
+
+    name: str
+    unit: str
+    description: str
+    start: float = 0.0
+    min: float = -math.inf
+    max: float = math.inf
+    nominal: float = 1.0
+
+    def __post_init__(self):
+        if not self.name or any(c.isspace() for c in self.name):
+            raise ValueError(f"Var.name = {self.name!r}: expected a non-empty name without spaces")
+        if not (self.nominal > 0 and math.isfinite(self.nominal)):
+            raise ValueError(f"Var {self.name}: nominal = {self.nominal!r}: expected a positive number")
+        if self.min > self.max:
+            raise ValueError(f"Var {self.name}: min = {self.min} > max = {self.max}")
+
+    def with_start(self, start: float) -> Var:
+        return replace(self, start=float(start))
+
+
+def names(vs: Iterable[Var]) -> list[str]:
+    return [v.name for v in vs]
+
+
+def starts(vs: Iterable[Var]) -> np.ndarray:
+    return np.array([v.start for v in vs], dtype=float)
+
+
+def nominals(vs: Iterable[Var]) -> np.ndarray:
+    return np.array([v.nominal for v in vs], dtype=float)
+
+
+def index_of(vs: Sequence[Var], name: str) -> int:
+    for i, v in enumerate(vs):
+        if v.name == name:
+            return i
+    raise KeyError(f"no variable named {name!r}; known: {', '.join(names(vs))}")
+
+
+def check_in_range(vs: Sequence[Var], values, what: str) -> None:
+    """Raise ``ValueError`` naming the first value that is not finite or outside its range."""
+    values = np.asarray(values, dtype=float).ravel()
+    if values.shape != (len(vs),):
+        raise ValueError(f"{what}: expected {len(vs)} values, got {values.size}")
+    for v, x in zip(vs, values):
+        if not math.isfinite(x):
+            raise ValueError(f"{what} {v.name} = {x}: expected a finite number [{v.unit}]")
+        if x < v.min or x > v.max:
+            raise ValueError(
+                f"{what} {v.name} = {x:g} {v.unit}: expected a value in [{v.min:g}, {v.max:g}] {v.unit}"
+            )
