@@ -31,6 +31,7 @@ _UNITS: dict[str, dict[str, float]] = {
     "velocity": {"m/s": 1.0, "km/h": 1.0 / 3.6},
     "acceleration": {"m/s2": 1.0},
     "frequency": {"Hz": 1.0},
+    "angular_frequency": {"rad/s": 1.0, "Hz": 2.0 * math.pi},
     "inertia": {"kg m2": 1.0},
     "conductance": {"m3/(s Pa)": 1.0, "(L/min)/bar": 1e-3 / 60.0 / 1e5},
     "resistance": {"Pa s/m3": 1.0, "bar/(L/min)": 1e5 / (1e-3 / 60.0)},

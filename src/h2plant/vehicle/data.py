@@ -1,0 +1,318 @@
+"""Vehicle model data: loads ``model/vehicle/*.toml`` into immutable, SI-valued records.
+
+Geometry (hardpoints, wheelbase, CoG position) is *build-time* data: it shapes the generated
+kinematics and the Newton starting guesses. Masses, inertias, rates, tyre and road data become
+*parameters* of the generated model (see :mod:`h2plant.vehicle.car`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..modeldata import Section, load_toml, model_dir
+
+CORNERS = ("fl", "fr", "rl", "rr")
+ROD_NAMES = ("upper_front", "upper_back", "lateral", "trailing", "tierod")
+_ROD_POINTS = (
+    ("upper_front_chassis", "upper_carrier"),
+    ("upper_back_chassis", "upper_carrier"),
+    ("lateral_chassis", "lateral_carrier"),
+    ("trailing_chassis", "trailing_carrier"),
+    ("tierod_chassis", "tierod_carrier"),
+)
+TIEROD = 4  # index of the rod whose chassis point rides on the steering rack
+
+
+@dataclass(frozen=True)
+class CornerGeometry:
+    """Five-link corner in the chassis frame (origin at the sprung-mass CoG, ISO 8855).
+
+    Attributes
+    ----------
+    name : ``"fl"``, ``"fr"``, ``"rl"`` or ``"rr"``.
+    axle : ``"front"`` or ``"rear"``.
+    side : +1 left, -1 right.
+    steered : the tie rod's chassis point moves along y with the rack.
+    wheel_centre : (3,) design wheel-centre position [m]; the carrier's reference point.
+    rod_chassis : (5, 3) chassis end of each rod [m], chassis frame, rack centred.
+    rod_carrier : (5, 3) carrier end of each rod [m], carrier frame (origin at the wheel centre,
+        axes parallel to the chassis at design).
+    rod_length : (5,) rod lengths [m].
+    coil_chassis : (3,) upper coilover mount [m], chassis frame.
+    coil_carrier : (3,) lower coilover mount [m], carrier frame.
+    """
+
+    name: str
+    axle: str
+    side: int
+    steered: bool
+    wheel_centre: np.ndarray
+    rod_chassis: np.ndarray
+    rod_carrier: np.ndarray
+    rod_length: np.ndarray
+    coil_chassis: np.ndarray
+    coil_carrier: np.ndarray
+
+    @property
+    def coil_length_design(self) -> float:
+        """Coilover mount-to-mount length at the design pose [m]."""
+        return float(np.linalg.norm(self.wheel_centre + self.coil_carrier - self.coil_chassis))
+
+    def flat(self) -> np.ndarray:
+        """All geometry as one vector (the numeric input of the corner functions), length 45."""
+        return np.concatenate(
+            [
+                self.wheel_centre,
+                self.rod_chassis.ravel(),
+                self.rod_carrier.ravel(),
+                self.rod_length,
+                self.coil_chassis,
+                self.coil_carrier,
+                [1.0 if self.steered else 0.0],
+            ]
+        )
+
+
+GEOM_SIZE = 45
+
+
+@dataclass(frozen=True)
+class AxleData:
+    track: float  # [m]
+    unsprung_mass: float  # [kg] per corner
+    unsprung_inertia: np.ndarray  # (3,) [kg m2] about carrier axes
+    spring_rate: float  # [N/m] at the coilover
+    bump_clearance: float  # [m] coilover travel before the bump stop
+    bump_stiffness: float  # [N/m^2] quadratic law
+    rebound_clearance: float  # [m]
+    rebound_stiffness: float  # [N/m^2]
+    arb_rate: float  # [N/m] per unit of left-right travel difference
+
+
+@dataclass(frozen=True)
+class TyreData:
+    FNOMIN: float  # [N]
+    PCY1: float
+    PDY1: float
+    PDY2: float
+    PEY1: float
+    PEY2: float
+    PKY1: float
+    PKY2: float
+    unloaded_radius: float  # [m]
+    rolling_resistance: float  # [-]
+    vertical_stiffness: float  # [N/m]
+    vertical_damping: float  # [N s/m]
+    relaxation_length: float  # [m]
+    slip_speed_floor: float  # [m/s]
+
+
+@dataclass(frozen=True)
+class RoadData:
+    bump_height: float
+    bump_start: float
+    bump_length: float
+    bump_slope_length: float
+    bump_corner_radius: float
+    table_points: int
+    table_start: float
+    table_spacing: float
+    initial_speed: float
+
+
+@dataclass(frozen=True)
+class CarData:
+    """Everything the car model is built from (SI units)."""
+
+    total_mass: float
+    wheelbase: float
+    front_load_fraction: float
+    cog_height: float
+    chassis_inertia: np.ndarray  # (3,) Ixx Iyy Izz [kg m2]
+    front: AxleData
+    rear: AxleData
+    rack_wn: float  # [rad/s]
+    rack_zeta: float
+    max_rack_travel: float  # [m]
+    drag_area: float  # [m2]
+    air_density: float  # [kg/m3]
+    gravity: float  # [m/s2]
+    tyre: TyreData
+    road: RoadData
+    corners: dict[str, CornerGeometry] = field(default_factory=dict)
+
+    def axle(self, corner: str) -> AxleData:
+        return self.front if corner[0] == "f" else self.rear
+
+    @property
+    def sprung_mass(self) -> float:
+        return self.total_mass - 2 * (self.front.unsprung_mass + self.rear.unsprung_mass)
+
+    @property
+    def cog_to_front_axle(self) -> float:
+        """Horizontal distance from the sprung CoG forward to the front axle [m].
+
+        The total CoG lies ``(1 - f) L`` behind the front axle (f = front load fraction); the rear
+        unsprung masses sit at the rear axle and the front ones at the front axle, so the sprung
+        CoG is where the moment balance about the front axle puts it.
+        """
+        L = self.wheelbase
+        a_total = (1.0 - self.front_load_fraction) * L
+        return (self.total_mass * a_total - 2 * self.rear.unsprung_mass * L) / self.sprung_mass
+
+    def static_wheel_load(self, corner: str) -> float:
+        """Static vertical tyre load of one corner at design [N]."""
+        f = self.front_load_fraction if corner[0] == "f" else 1.0 - self.front_load_fraction
+        return 0.5 * f * self.total_mass * self.gravity
+
+
+def _axle(sec: Section) -> AxleData:
+    q = sec.quantity
+    a = AxleData(
+        track=q("track", "length", positive=True),
+        unsprung_mass=q("unsprung_mass", "mass", positive=True),
+        unsprung_inertia=np.array(
+            [q(f"unsprung_I{ax}", "inertia", positive=True) for ax in ("xx", "yy", "zz")]
+        ),
+        spring_rate=q("spring_rate", "stiffness", positive=True),
+        bump_clearance=q("bump_clearance", "length", positive=True),
+        bump_stiffness=q("bump_stiffness", "stiffness", nonnegative=True),
+        rebound_clearance=q("rebound_clearance", "length", positive=True),
+        rebound_stiffness=q("rebound_stiffness", "stiffness", nonnegative=True),
+        arb_rate=q("arb_rate", "stiffness", nonnegative=True),
+    )
+    sec.finish()
+    return a
+
+
+def _tyre(path: Path) -> TyreData:
+    doc = load_toml(path)
+    mf = doc.section("magic_formula")
+    st = doc.section("structure")
+    coeffs = {k: mf.quantity(k, "dimensionless") for k in
+              ("PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")}
+    t = TyreData(
+        FNOMIN=mf.quantity("FNOMIN", "force", positive=True),
+        **coeffs,
+        unloaded_radius=st.quantity("unloaded_radius", "length", positive=True),
+        rolling_resistance=st.quantity("rolling_resistance", "dimensionless", nonnegative=True),
+        vertical_stiffness=st.quantity("vertical_stiffness", "stiffness", positive=True),
+        vertical_damping=st.quantity("vertical_damping", "damping", nonnegative=True),
+        relaxation_length=st.quantity("relaxation_length", "length", positive=True),
+        slip_speed_floor=st.quantity("slip_speed_floor", "velocity", positive=True),
+    )
+    if not t.PCY1 > 0:
+        raise mf.error("PCY1", t.PCY1, "a positive shape factor")
+    if not t.PEY1 + abs(t.PEY2) < 1:
+        raise mf.error("PEY1", t.PEY1, "a curvature factor E < 1 over the load range")
+    for s in (mf, st, doc):
+        s.finish()
+    return t
+
+
+def _road(path: Path) -> RoadData:
+    doc = load_toml(path)
+    b = doc.section("bump")
+    t = doc.section("table")
+    r = doc.section("rig")
+    road = RoadData(
+        bump_height=b.quantity("height", "length"),
+        bump_start=b.quantity("start", "length"),
+        bump_length=b.quantity("length", "length", positive=True),
+        bump_slope_length=b.quantity("slope_length", "length", positive=True),
+        bump_corner_radius=b.quantity("corner_radius", "length", positive=True),
+        table_points=t.integer("points", minimum=4),
+        table_start=t.quantity("start", "length"),
+        table_spacing=t.quantity("spacing", "length", positive=True),
+        initial_speed=r.quantity("initial_speed", "velocity", positive=True),
+    )
+    if 2 * road.bump_slope_length > road.bump_length:
+        raise b.error("slope_length", road.bump_slope_length, "at most half the bump length")
+    for s in (b, t, r, doc):
+        s.finish()
+    return road
+
+
+def _corners(path: Path, data_no_corners: CarData) -> dict[str, CornerGeometry]:
+    doc = load_toml(path)
+    sc = doc.section("scale")
+    scale = {"front": sc.quantity("front", "dimensionless", positive=True),
+             "rear": sc.quantity("rear", "dimensionless", positive=True)}
+    pts_sec = doc.section("points")
+    names = ["wheel_centre"] + [n for pair in _ROD_POINTS for n in pair]
+    raw = {n: pts_sec.vector(n, "length", 3) for n in dict.fromkeys(names)}
+    co = doc.section("coilover")
+    raw_coil = {n: co.vector(n, "length", 3) for n in ("chassis", "carrier")}
+    for s in (sc, pts_sec, co, doc):
+        s.finish()
+
+    d = data_no_corners
+    a = d.cog_to_front_axle
+    b = d.wheelbase - a
+    out = {}
+    for name in CORNERS:
+        axle = "front" if name[0] == "f" else "rear"
+        side = 1 if name[1] == "l" else -1
+        s = scale[axle]
+        mirror = np.array([1.0, side, 1.0])
+        # wheel-centre height at design: unloaded radius minus the static tyre deflection
+        z_wc = d.tyre.unloaded_radius - d.static_wheel_load(name) / d.tyre.vertical_stiffness
+        origin = np.array([a if axle == "front" else -b, 0.0, z_wc - d.cog_height])
+
+        def chassis(p):
+            return origin + s * p * mirror
+
+        wc = chassis(raw["wheel_centre"])
+        rod_c = np.array([chassis(raw[c]) for c, _ in _ROD_POINTS])
+        rod_w = np.array([chassis(raw[w]) - wc for _, w in _ROD_POINTS])
+        lengths = np.linalg.norm(wc + rod_w - rod_c, axis=1)
+        out[name] = CornerGeometry(
+            name=name, axle=axle, side=side, steered=(axle == "front"),
+            wheel_centre=wc, rod_chassis=rod_c, rod_carrier=rod_w, rod_length=lengths,
+            coil_chassis=chassis(raw_coil["chassis"]),
+            coil_carrier=chassis(raw_coil["carrier"]) - wc,
+        )
+    half_track = abs(out["fl"].wheel_centre[1])
+    if abs(2 * half_track - d.front.track) > 1e-3:
+        raise sc.error("front", scale["front"],
+                       f"a scale giving the front track {d.front.track:.4f} m (gives {2 * half_track:.4f} m)")
+    half_track = abs(out["rl"].wheel_centre[1])
+    if abs(2 * half_track - d.rear.track) > 1e-3:
+        raise sc.error("rear", scale["rear"],
+                       f"a scale giving the rear track {d.rear.track:.4f} m (gives {2 * half_track:.4f} m)")
+    return out
+
+
+def load_car_data(folder: str | Path | None = None) -> CarData:
+    """Load the A6 data set from ``model/vehicle/`` (or ``folder``)."""
+    folder = Path(folder) if folder is not None else model_dir() / "vehicle"
+    doc = load_toml(folder / "audi_a6.toml")
+    v = doc.section("vehicle")
+    ch = doc.section("chassis")
+    st = doc.section("steering")
+    ae = doc.section("aero")
+    env = doc.section("environment")
+    base = CarData(
+        total_mass=v.quantity("total_mass", "mass", positive=True),
+        wheelbase=v.quantity("wheelbase", "length", positive=True),
+        front_load_fraction=v.quantity("front_load_fraction", "dimensionless", minimum=0.3, maximum=0.7),
+        cog_height=v.quantity("cog_height", "length", positive=True),
+        chassis_inertia=np.array([ch.quantity(k, "inertia", positive=True) for k in ("Ixx", "Iyy", "Izz")]),
+        front=_axle(doc.section("front")),
+        rear=_axle(doc.section("rear")),
+        rack_wn=st.quantity("rack_wn", "angular_frequency", positive=True),
+        rack_zeta=st.quantity("rack_zeta", "dimensionless", positive=True),
+        max_rack_travel=st.quantity("max_rack_travel", "length", positive=True),
+        drag_area=ae.quantity("drag_area", "area", nonnegative=True),
+        air_density=ae.quantity("air_density", "density", positive=True),
+        gravity=env.quantity("gravity", "acceleration", positive=True),
+        tyre=_tyre(folder / "tyre_205_60R15.toml"),
+        road=_road(folder / "road.toml"),
+    )
+    for s in (v, ch, st, ae, env, doc):
+        s.finish()
+    corners = _corners(folder / "five_link.toml", base)
+    return CarData(**{**base.__dict__, "corners": corners})
