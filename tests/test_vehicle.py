@@ -72,7 +72,7 @@ def _random_states(m, k, seed):
     for _ in range(k):
         x = xe.copy()
         x[:n] += rng.normal(0, 1, n) * scale_q
-        x[n:2 * n] = rng.normal(0, 1, n) * np.where(scale_q > 0.025, 0.5, 0.3)
+        x[n : 2 * n] = rng.normal(0, 1, n) * np.where(scale_q > 0.025, 0.5, 0.3)
         out.append(x)
     return out
 
@@ -132,9 +132,12 @@ def _lagrangian_accelerations(m):
         V += m_w * P("gravity") * r_w[2]
         cg = b.data.corners[c]
         dL = ca.norm_2(rho + R_rel @ G["coil_w"] - G["coil_c"]) - cg.coil_length_design
-        V += (-P(f"{ax}.spring_preload") * dL + 0.5 * P(f"{ax}.spring_rate") * dL**2
-              + P(f"{ax}.bump_stiffness") * pos(-dL - P(f"{ax}.bump_clearance")) ** 3 / 3
-              + P(f"{ax}.rebound_stiffness") * pos(dL - P(f"{ax}.rebound_clearance")) ** 3 / 3)
+        V += (
+            -P(f"{ax}.spring_preload") * dL
+            + 0.5 * P(f"{ax}.spring_rate") * dL**2
+            + P(f"{ax}.bump_stiffness") * pos(-dL - P(f"{ax}.bump_clearance")) ** 3 / 3
+            + P(f"{ax}.rebound_stiffness") * pos(dL - P(f"{ax}.rebound_clearance")) ** 3 / 3
+        )
         a = R_w[:, 1]
         nz = ca.DM([0, 0, 1])
         radial = nz - ca.dot(nz, a) * a
@@ -166,9 +169,9 @@ def test_projected_equations_equal_lagrange(rig, poster, road):
     p = _conservative_params(m)
     for x in _random_states(m, 6, 11):
         if rig == "road":  # lagged slip angles 0 so the (zeroed) MF gives no force anyway
-            x[2 * n:] = 0.0
+            x[2 * n :] = 0.0
         udd_kane = np.array(m.accelerations(x, m.u0, p)).ravel()
-        udd_lag, M_lag = f_lag(x[:n], x[n:2 * n], p)
+        udd_lag, M_lag = f_lag(x[:n], x[n : 2 * n], p)
         M_kane = np.array(m.mass_matrix(x, m.u0, p))
         scale = np.abs(udd_kane).max()
         assert np.abs(udd_kane - np.array(udd_lag).ravel()).max() <= 1e-10 * scale
@@ -184,15 +187,25 @@ def test_energy_conserved_without_damping(poster):
     p = _conservative_params(m)
     xe = m.equilibrium(p=p)
     x0 = xe.copy()
-    x0[n:2 * n] = [0.4, 0.3, 0.3, 1.0, -0.8, 0.6, -1.2]  # a violent free motion, stops touched
+    x0[n : 2 * n] = [0.4, 0.3, 0.3, 1.0, -0.8, 0.6, -1.2]  # a violent free motion, stops touched
     xs = ca.MX.sym("x", len(x0))
     f = compiled(ca.Function("test_poster_free", [xs], [m.ode(xs, m.u0, p)], {"max_num_dir": 1}))
     grid = np.linspace(0, 10, 201)
-    F = ca.integrator("F", "cvodes", {"x": xs, "ode": f(xs)}, 0, grid[1:],
-                      {"abstol": 1e-12, "reltol": 1e-12, "linear_multistep_method": "adams",
-                       "max_num_steps": 10**7})
+    F = ca.integrator(
+        "F",
+        "cvodes",
+        {"x": xs, "ode": f(xs)},
+        0,
+        grid[1:],
+        {
+            "abstol": 1e-12,
+            "reltol": 1e-12,
+            "linear_multistep_method": "adams",
+            "max_num_steps": 10**7,
+        },
+    )
     X = np.array(F(x0=x0)["xf"])
-    assert np.abs(X[n:n + 4]).max() > 0.5  # it really moved (m/s, rad/s)
+    assert np.abs(X[n : n + 4]).max() > 0.5  # it really moved (m/s, rad/s)
     E = np.array([float(sum(m.energy(X[:, k], m.u0, p))) for k in range(X.shape[1])])
     E0 = float(sum(m.energy(x0, m.u0, p)))
     E_eq = float(sum(m.energy(xe, m.u0, p)))
@@ -229,8 +242,10 @@ def test_static_equilibrium(rig, poster, road):
 def test_road_holding_force_is_rolling_plus_aero_drag(road):
     d = road.data
     v0 = road.p0[road.p_names.index("v0")]
-    expected = (d.tyre.rolling_resistance * d.total_mass * d.gravity
-                + 0.5 * d.air_density * d.drag_area * v0**2)
+    expected = (
+        d.tyre.rolling_resistance * d.total_mass * d.gravity
+        + 0.5 * d.air_density * d.drag_area * v0**2
+    )
     assert road.holding_drive_force() == pytest.approx(expected, rel=2e-3)
 
 
@@ -278,16 +293,33 @@ def _steady_turn(m, steer_deg=5.0, t_end=7.0):
     t = ca.MX.sym("t")
     u = ca.MX(m.u0)
     corner = m.corner_outputs(x, u, p)
-    psi, vx_w, vy_w = x[m.x_names.index("chassis_yaw")], x[m.x_names.index("der_chassis_x")], x[m.x_names.index("der_chassis_y")]
+    psi, vx_w, vy_w = (
+        x[m.x_names.index("chassis_yaw")],
+        x[m.x_names.index("der_chassis_x")],
+        x[m.x_names.index("der_chassis_y")],
+    )
     vx = ca.cos(psi) * vx_w + ca.sin(psi) * vy_w
-    u = ca.vertcat(-3000.0 * corner[:, 1], u[4:8], np.radians(steer_deg) * ca.fmin(t, 1.0),
-                   F_hold + 2000.0 * (10.0 - vx))
+    u = ca.vertcat(
+        -3000.0 * corner[:, 1],
+        u[4:8],
+        np.radians(steer_deg) * ca.fmin(t, 1.0),
+        F_hold + 2000.0 * (10.0 - vx),
+    )
     name = f"test_turn_{'arb' if m.arb else 'noarb'}"
-    f = compiled(ca.Function(name, [t, x], [m.ode(x, u, p), m.y(x, u, p, m.reference(xe))],
-                             {"max_num_dir": 1}))
+    f = compiled(
+        ca.Function(
+            name, [t, x], [m.ode(x, u, p), m.y(x, u, p, m.reference(xe))], {"max_num_dir": 1}
+        )
+    )
     grid = np.linspace(0, t_end, 141)
-    F = ca.integrator("F", "cvodes", {"t": t, "x": x, "ode": f(t, x)[0]}, 0, grid[1:],
-                      {"abstol": 1e-9, "reltol": 1e-8, "max_num_steps": 10**6})
+    F = ca.integrator(
+        "F",
+        "cvodes",
+        {"t": t, "x": x, "ode": f(t, x)[0]},
+        0,
+        grid[1:],
+        {"abstol": 1e-9, "reltol": 1e-8, "max_num_steps": 10**6},
+    )
     X = np.c_[xe, np.array(F(x0=xe)["xf"])]
     Y = np.array([np.array(f(grid[k], X[:, k])[1]).ravel() for k in range(len(grid))])
     return grid, Y
@@ -342,13 +374,19 @@ def test_bad_vehicle_file_is_refused(tmp_path):
     shutil.copytree(model_dir() / "vehicle", folder)
     path = folder / "audi_a6.toml"
     text = path.read_text()
-    path.write_text(text.replace('total_mass = { value = 1600.0, unit = "kg"',
-                                 'total_mass = { value = 1600.0, unit = "m"'))
+    path.write_text(
+        text.replace(
+            'total_mass = { value = 1600.0, unit = "kg"',
+            'total_mass = { value = 1600.0, unit = "m"',
+        )
+    )
     with pytest.raises(ModelDataError) as err:
         load_car_data(folder)
     msg = str(err.value)
     assert "audi_a6.toml" in msg and "vehicle.total_mass" in msg and "'m'" in msg and "mass" in msg
-    path.write_text(text.replace("unsprung_mass = { value = 45.0", "unsprung_mass = { value = -45.0"))
+    path.write_text(
+        text.replace("unsprung_mass = { value = 45.0", "unsprung_mass = { value = -45.0")
+    )
     with pytest.raises(ModelDataError, match="front.unsprung_mass.*positive mass"):
         load_car_data(folder)
     path.write_text(text.replace("cog_height", "cog_heigth"))

@@ -64,8 +64,9 @@ def compiled(f: ca.Function, jacobian: bool = True, flags=DEFAULT_FLAGS) -> ca.F
             src = Path(tmp) / f"{name}.c"
             src.write_text(code)
             out = Path(tmp) / so.name
-            proc = subprocess.run([cc, *flags, str(src), "-o", str(out), "-lm"],
-                                  capture_output=True, text=True)
+            proc = subprocess.run(
+                [cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True
+            )
             if proc.returncode != 0:
                 raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")
             shutil.move(str(out), str(so))  # atomic publish into the cache

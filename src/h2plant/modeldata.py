@@ -249,21 +249,25 @@ class Section:
     def _quantity_value(self, name: str, raw, dimension: str, scalar: bool):
         unit_hint = _units.SI_UNIT[dimension]
         form = (
-            f"an inline table {{ value = ..., unit = \"{unit_hint}\", source = \"...\" }} "
+            f'an inline table {{ value = ..., unit = "{unit_hint}", source = "..." }} '
             f"(a {dimension.replace('_', ' ')})"
         )
         if not isinstance(raw, dict):
             raise self.error(name, raw, form)
         unknown = set(raw) - {"value", "unit", *_SOURCE_KEYS}
         if unknown:
-            raise self.error(name, raw, f"only the keys value, unit, source/assumed (found {sorted(unknown)})")
+            raise self.error(
+                name, raw, f"only the keys value, unit, source/assumed (found {sorted(unknown)})"
+            )
         if "value" not in raw:
             raise self.error(name, raw, "a 'value' key")
         if "unit" not in raw or not isinstance(raw["unit"], str):
             raise self.error(name, raw, f"a 'unit' string such as {unit_hint!r}")
         if _source_text(raw) is None and self.source is None:
             raise self.error(
-                name, raw, "a 'source' (or 'assumed = \"because ...\"') on the quantity or its table"
+                name,
+                raw,
+                "a 'source' (or 'assumed = \"because ...\"') on the quantity or its table",
             )
         number = raw["value"]
         try:
@@ -339,7 +343,9 @@ class Section:
         if extra:
             key = sorted(extra)[0]
             known = sorted(self._read - set(_SOURCE_KEYS))
-            raise self.error(key, self.data[key], "no such field here; known fields: " + ", ".join(known))
+            raise self.error(
+                key, self.data[key], "no such field here; known fields: " + ", ".join(known)
+            )
 
 
 class Document(Section):
@@ -385,7 +391,7 @@ def read_csv_table(path: Path, columns: dict[str, str], source: str) -> Table:
     out: dict[str, np.ndarray] = {}
     for cname, dim in columns.items():
         if cname not in parsed:
-            raise ModelDataError(path, f"<header>", header, f"a column named {cname!r}")
+            raise ModelDataError(path, "<header>", header, f"a column named {cname!r}")
         i, unit = parsed[cname]
         try:
             factor = _units.to_si(1.0, unit, dim)
@@ -397,11 +403,15 @@ def read_csv_table(path: Path, columns: dict[str, str], source: str) -> Table:
                 v = float(r[i])
             except (ValueError, IndexError):
                 raise ModelDataError(
-                    path, f"column {cname}, data row {lineno - 1}", r[i] if i < len(r) else "",
+                    path,
+                    f"column {cname}, data row {lineno - 1}",
+                    r[i] if i < len(r) else "",
                     "a number",
                 ) from None
             if not math.isfinite(v):
-                raise ModelDataError(path, f"column {cname}, data row {lineno - 1}", v, "a finite number")
+                raise ModelDataError(
+                    path, f"column {cname}, data row {lineno - 1}", v, "a finite number"
+                )
             values.append(v * factor)
         out[cname] = np.asarray(values)
     return Table(path, out, source)

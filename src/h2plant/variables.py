@@ -1,4 +1,4 @@
-"""Named, unit-carrying scalar variables shared by the hydraulics, the vehicle, the plant and the FMUs.
+"""Named, unit-carrying scalar variables shared by hydraulics, vehicle, plant and FMUs.
 
 A :class:`Var` describes one scalar of a state, input, parameter or output vector: its name, SI
 unit, a description, a default/start value, the physical range and a nominal magnitude (used to
@@ -32,7 +32,8 @@ class Var:
     start : float
         Default value (parameters, inputs) or typical initial value (states).
     min, max : float
-        Physical range; ``-inf``/``inf`` when unbounded. Parameters and inputs outside it are refused.
+        Physical range (``-inf``/``inf`` when unbounded); parameters and inputs outside it
+        are refused.
     nominal : float
         Typical magnitude, > 0; scales absolute solver tolerances.
     """
@@ -49,7 +50,9 @@ class Var:
         if not self.name or any(c.isspace() for c in self.name):
             raise ValueError(f"Var.name = {self.name!r}: expected a non-empty name without spaces")
         if not (self.nominal > 0 and math.isfinite(self.nominal)):
-            raise ValueError(f"Var {self.name}: nominal = {self.nominal!r}: expected a positive number")
+            raise ValueError(
+                f"Var {self.name}: nominal = {self.nominal!r}: expected a positive number"
+            )
         if self.min > self.max:
             raise ValueError(f"Var {self.name}: min = {self.min} > max = {self.max}")
 
@@ -86,5 +89,6 @@ def check_in_range(vs: Sequence[Var], values, what: str) -> None:
             raise ValueError(f"{what} {v.name} = {x}: expected a finite number [{v.unit}]")
         if x < v.min or x > v.max:
             raise ValueError(
-                f"{what} {v.name} = {x:g} {v.unit}: expected a value in [{v.min:g}, {v.max:g}] {v.unit}"
+                f"{what} {v.name} = {x:g} {v.unit}: "
+                f"expected a value in [{v.min:g}, {v.max:g}] {v.unit}"
             )

@@ -87,6 +87,7 @@ class PlantSpec:
 
     def check(self) -> None:
         """Raise ``ValueError`` if the functions' shapes disagree with the variable lists."""
+
         def shape(f, i, out=False):
             sp = f.sparsity_out(i) if out else f.sparsity_in(i)
             return sp.numel()

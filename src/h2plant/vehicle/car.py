@@ -30,7 +30,6 @@ from ..variables import Var
 from .corner import (
     CORNER_PRM,
     FUNCTION_OPTS,
-    CORNER_Y,
     ROAD_PRM,
     ROAD_TYRE_PRM,
     CornerKinematics,
@@ -45,8 +44,14 @@ _CHASSIS_COORDS = {
     "poster": ("chassis_z", "chassis_pitch", "chassis_roll"),
     "road": ("chassis_x", "chassis_y", "chassis_z", "chassis_yaw", "chassis_pitch", "chassis_roll"),
 }
-_COORD_UNITS = {"chassis_x": "m", "chassis_y": "m", "chassis_z": "m", "chassis_yaw": "rad",
-                "chassis_pitch": "rad", "chassis_roll": "rad"}
+_COORD_UNITS = {
+    "chassis_x": "m",
+    "chassis_y": "m",
+    "chassis_z": "m",
+    "chassis_yaw": "rad",
+    "chassis_pitch": "rad",
+    "chassis_roll": "rad",
+}
 EQ_ABSTOL = 1e-11  # equilibrium Newton tolerance on accelerations [m/s2, rad/s2]
 EQ_MAX_ITER = 30
 
@@ -152,12 +157,19 @@ class CarModel:
         """``ref = (z, pitch, roll)`` of an equilibrium state."""
         x_eq = np.asarray(x_eq, float).ravel()
         names = self.x_names
-        return np.array([x_eq[names.index(k)] for k in
-                         ("chassis_z", "chassis_pitch", "chassis_roll")])
+        return np.array(
+            [x_eq[names.index(k)] for k in ("chassis_z", "chassis_pitch", "chassis_roll")]
+        )
 
 
-def car(rig: str = "poster", arb: bool = True, *, data: CarData | None = None,
-        static_susp_force: dict | None = None, stroke_design: dict | None = None) -> CarModel:
+def car(
+    rig: str = "poster",
+    arb: bool = True,
+    *,
+    data: CarData | None = None,
+    static_susp_force: dict | None = None,
+    stroke_design: dict | None = None,
+) -> CarModel:
     """Build the car on a rig.
 
     Parameters
@@ -191,7 +203,9 @@ class _CarBuilder:
         self.kin = CornerKinematics()
         self.n_table = data.road.table_points if rig == "road" else 0
         r = data.road
-        self.table = RoadTable(r.table_start, r.table_spacing, r.table_points) if rig == "road" else None
+        self.table = (
+            RoadTable(r.table_start, r.table_spacing, r.table_points) if rig == "road" else None
+        )
         self.cf = build_corner_functions(rig, self.kin, self.table)
         self.geoms = {c: data.corners[c].flat() for c in CORNERS}
         self.pre = {c: self.kin.preconditioner(data.corners[c]) for c in CORNERS}
@@ -204,8 +218,16 @@ class _CarBuilder:
         self.inputs = self._inputs()
         self.outputs = self._outputs()
         self._build_eom()
-        model = CarModel(rig=rig, arb=arb, data=data, states=self.states, inputs=self.inputs,
-                         params=self.params, outputs=self.outputs, steer_gain=self.steer_gain)
+        model = CarModel(
+            rig=rig,
+            arb=arb,
+            data=data,
+            states=self.states,
+            inputs=self.inputs,
+            params=self.params,
+            outputs=self.outputs,
+            steer_gain=self.steer_gain,
+        )
         model._graph = self.graph
         model._equilibrium_builder = self.equilibrium_function
         self.model = model
@@ -231,113 +253,510 @@ class _CarBuilder:
         P: list[Var] = [
             Var("gravity", "m/s2", "gravitational acceleration", d.gravity, 0.0, 30.0, 10.0),
             Var("chassis.mass", "kg", "sprung (body) mass", d.sprung_mass, 1.0, 1e5, 1e3),
-            Var("chassis.Ixx", "kg m2", "body roll inertia about its CoG", d.chassis_inertia[0], 1e-3, 1e6, 1e3),
-            Var("chassis.Iyy", "kg m2", "body pitch inertia about its CoG", d.chassis_inertia[1], 1e-3, 1e6, 1e3),
-            Var("chassis.Izz", "kg m2", "body yaw inertia about its CoG", d.chassis_inertia[2], 1e-3, 1e6, 1e3),
+            Var(
+                "chassis.Ixx",
+                "kg m2",
+                "body roll inertia about its CoG",
+                d.chassis_inertia[0],
+                1e-3,
+                1e6,
+                1e3,
+            ),
+            Var(
+                "chassis.Iyy",
+                "kg m2",
+                "body pitch inertia about its CoG",
+                d.chassis_inertia[1],
+                1e-3,
+                1e6,
+                1e3,
+            ),
+            Var(
+                "chassis.Izz",
+                "kg m2",
+                "body yaw inertia about its CoG",
+                d.chassis_inertia[2],
+                1e-3,
+                1e6,
+                1e3,
+            ),
         ]
         for axle in ("front", "rear"):
             a = getattr(d, axle)
             P += [
-                Var(f"{axle}.unsprung_mass", "kg", f"{axle} wheel carrier + wheel mass, per corner", a.unsprung_mass, 1e-3, 1e3, 50.0),
-                Var(f"{axle}.unsprung_Ixx", "kg m2", f"{axle} carrier + wheel inertia about x", a.unsprung_inertia[0], 1e-6, 1e2, 1.0),
-                Var(f"{axle}.unsprung_Iyy", "kg m2", f"{axle} carrier + wheel inertia about the spin axis", a.unsprung_inertia[1], 1e-6, 1e2, 1.0),
-                Var(f"{axle}.unsprung_Izz", "kg m2", f"{axle} carrier + wheel inertia about z", a.unsprung_inertia[2], 1e-6, 1e2, 1.0),
-                Var(f"{axle}.spring_rate", "N/m", f"{axle} coil spring rate (along the coilover)", a.spring_rate, 0.0, 1e7, 3e4),
-                Var(f"{axle}.spring_preload", "N", f"{axle} coil spring force at the design length (default: static equilibrium at design ride height)", 0.0, -1e5, 1e5, 3e3),
-                Var(f"{axle}.bump_clearance", "m", f"{axle} coilover compression before the bump stop", a.bump_clearance, 0.0, 1.0, 0.05),
-                Var(f"{axle}.bump_stiffness", "N/m2", f"{axle} bump stop, force per squared penetration", a.bump_stiffness, 0.0, 1e10, 1e7),
-                Var(f"{axle}.rebound_clearance", "m", f"{axle} coilover extension before the rebound stop", a.rebound_clearance, 0.0, 1.0, 0.05),
-                Var(f"{axle}.rebound_stiffness", "N/m2", f"{axle} rebound stop, force per squared penetration", a.rebound_stiffness, 0.0, 1e10, 1e7),
-                Var(f"{axle}.stroke_design", "m", f"{axle} cylinder/damper extension Z at the design ride height", stroke_design[axle], -1.0, 1.0, 0.1),
-                Var(f"{axle}.arb_rate", "N/m", f"{axle} anti-roll bar rate per metre of left-right travel difference (0 = no bar)",
-                    a.arb_rate if self.arb else 0.0, 0.0, 1e7, 1e4),
+                Var(
+                    f"{axle}.unsprung_mass",
+                    "kg",
+                    f"{axle} wheel carrier + wheel mass, per corner",
+                    a.unsprung_mass,
+                    1e-3,
+                    1e3,
+                    50.0,
+                ),
+                Var(
+                    f"{axle}.unsprung_Ixx",
+                    "kg m2",
+                    f"{axle} carrier + wheel inertia about x",
+                    a.unsprung_inertia[0],
+                    1e-6,
+                    1e2,
+                    1.0,
+                ),
+                Var(
+                    f"{axle}.unsprung_Iyy",
+                    "kg m2",
+                    f"{axle} carrier + wheel inertia about the spin axis",
+                    a.unsprung_inertia[1],
+                    1e-6,
+                    1e2,
+                    1.0,
+                ),
+                Var(
+                    f"{axle}.unsprung_Izz",
+                    "kg m2",
+                    f"{axle} carrier + wheel inertia about z",
+                    a.unsprung_inertia[2],
+                    1e-6,
+                    1e2,
+                    1.0,
+                ),
+                Var(
+                    f"{axle}.spring_rate",
+                    "N/m",
+                    f"{axle} coil spring rate (along the coilover)",
+                    a.spring_rate,
+                    0.0,
+                    1e7,
+                    3e4,
+                ),
+                Var(
+                    f"{axle}.spring_preload",
+                    "N",
+                    f"{axle} coil spring force at the design length "
+                    "(default: static equilibrium at the design ride height)",
+                    0.0,
+                    -1e5,
+                    1e5,
+                    3e3,
+                ),
+                Var(
+                    f"{axle}.bump_clearance",
+                    "m",
+                    f"{axle} coilover compression before the bump stop",
+                    a.bump_clearance,
+                    0.0,
+                    1.0,
+                    0.05,
+                ),
+                Var(
+                    f"{axle}.bump_stiffness",
+                    "N/m2",
+                    f"{axle} bump stop, force per squared penetration",
+                    a.bump_stiffness,
+                    0.0,
+                    1e10,
+                    1e7,
+                ),
+                Var(
+                    f"{axle}.rebound_clearance",
+                    "m",
+                    f"{axle} coilover extension before the rebound stop",
+                    a.rebound_clearance,
+                    0.0,
+                    1.0,
+                    0.05,
+                ),
+                Var(
+                    f"{axle}.rebound_stiffness",
+                    "N/m2",
+                    f"{axle} rebound stop, force per squared penetration",
+                    a.rebound_stiffness,
+                    0.0,
+                    1e10,
+                    1e7,
+                ),
+                Var(
+                    f"{axle}.stroke_design",
+                    "m",
+                    f"{axle} cylinder/damper extension Z at the design ride height",
+                    stroke_design[axle],
+                    -1.0,
+                    1.0,
+                    0.1,
+                ),
+                Var(
+                    f"{axle}.arb_rate",
+                    "N/m",
+                    f"{axle} anti-roll bar rate per metre of left-right travel difference "
+                    "(0 = no bar)",
+                    a.arb_rate if self.arb else 0.0,
+                    0.0,
+                    1e7,
+                    1e4,
+                ),
             ]
         t = d.tyre
         P += [
-            Var("tyre.unloaded_radius", "m", "tyre unloaded radius", t.unloaded_radius, 0.05, 1.0, 0.3),
-            Var("tyre.vertical_stiffness", "N/m", "tyre radial stiffness", t.vertical_stiffness, 1e3, 1e8, 2e5),
-            Var("tyre.vertical_damping", "N s/m", "tyre radial damping", t.vertical_damping, 0.0, 1e5, 100.0),
+            Var(
+                "tyre.unloaded_radius",
+                "m",
+                "tyre unloaded radius",
+                t.unloaded_radius,
+                0.05,
+                1.0,
+                0.3,
+            ),
+            Var(
+                "tyre.vertical_stiffness",
+                "N/m",
+                "tyre radial stiffness",
+                t.vertical_stiffness,
+                1e3,
+                1e8,
+                2e5,
+            ),
+            Var(
+                "tyre.vertical_damping",
+                "N s/m",
+                "tyre radial damping",
+                t.vertical_damping,
+                0.0,
+                1e5,
+                100.0,
+            ),
         ]
         if self.rig == "road":
             P += [
-                Var("tyre.relaxation_length", "m", "lateral relaxation length", t.relaxation_length, 1e-3, 5.0, 0.4),
-                Var("tyre.slip_speed_floor", "m/s", "speed floor in the slip-angle and relaxation formulas", t.slip_speed_floor, 1e-3, 10.0, 0.5),
-                Var("tyre.rolling_resistance", "1", "rolling resistance coefficient (force per load)", t.rolling_resistance, 0.0, 0.2, 0.01),
+                Var(
+                    "tyre.relaxation_length",
+                    "m",
+                    "lateral relaxation length",
+                    t.relaxation_length,
+                    1e-3,
+                    5.0,
+                    0.4,
+                ),
+                Var(
+                    "tyre.slip_speed_floor",
+                    "m/s",
+                    "speed floor in the slip-angle and relaxation formulas",
+                    t.slip_speed_floor,
+                    1e-3,
+                    10.0,
+                    0.5,
+                ),
+                Var(
+                    "tyre.rolling_resistance",
+                    "1",
+                    "rolling resistance coefficient (force per load)",
+                    t.rolling_resistance,
+                    0.0,
+                    0.2,
+                    0.01,
+                ),
                 Var("tyre.FNOMIN", "N", "Magic Formula nominal load", t.FNOMIN, 1.0, 1e5, 4e3),
                 Var("tyre.PCY1", "1", "Magic Formula shape factor Cy", t.PCY1, 0.1, 3.0, 1.0),
-                Var("tyre.PDY1", "1", "Magic Formula peak friction at nominal load (ISO sign)", t.PDY1, -3.0, 3.0, 1.0),
-                Var("tyre.PDY2", "1", "Magic Formula load dependence of the peak friction", t.PDY2, -3.0, 3.0, 0.1),
+                Var(
+                    "tyre.PDY1",
+                    "1",
+                    "Magic Formula peak friction at nominal load (ISO sign)",
+                    t.PDY1,
+                    -3.0,
+                    3.0,
+                    1.0,
+                ),
+                Var(
+                    "tyre.PDY2",
+                    "1",
+                    "Magic Formula load dependence of the peak friction",
+                    t.PDY2,
+                    -3.0,
+                    3.0,
+                    0.1,
+                ),
                 Var("tyre.PEY1", "1", "Magic Formula curvature Ey", t.PEY1, -10.0, 1.0, 1.0),
-                Var("tyre.PEY2", "1", "Magic Formula load dependence of Ey", t.PEY2, -10.0, 10.0, 0.5),
-                Var("tyre.PKY1", "1", "Magic Formula cornering stiffness factor (ISO sign)", t.PKY1, -100.0, 100.0, 10.0),
-                Var("tyre.PKY2", "1", "Magic Formula load at peak cornering stiffness / FNOMIN", t.PKY2, 0.05, 20.0, 2.0),
-                Var("aero.drag_area", "m2", "drag coefficient times frontal area", d.drag_area, 0.0, 10.0, 0.6),
+                Var(
+                    "tyre.PEY2",
+                    "1",
+                    "Magic Formula load dependence of Ey",
+                    t.PEY2,
+                    -10.0,
+                    10.0,
+                    0.5,
+                ),
+                Var(
+                    "tyre.PKY1",
+                    "1",
+                    "Magic Formula cornering stiffness factor (ISO sign)",
+                    t.PKY1,
+                    -100.0,
+                    100.0,
+                    10.0,
+                ),
+                Var(
+                    "tyre.PKY2",
+                    "1",
+                    "Magic Formula load at peak cornering stiffness / FNOMIN",
+                    t.PKY2,
+                    0.05,
+                    20.0,
+                    2.0,
+                ),
+                Var(
+                    "aero.drag_area",
+                    "m2",
+                    "drag coefficient times frontal area",
+                    d.drag_area,
+                    0.0,
+                    10.0,
+                    0.6,
+                ),
                 Var("aero.air_density", "kg/m3", "air density", d.air_density, 0.0, 2.0, 1.2),
-                Var("steering.rack_wn", "rad/s", "steering actuator natural frequency", d.rack_wn, 0.1, 1e3, 40.0),
-                Var("steering.rack_zeta", "1", "steering actuator damping ratio", d.rack_zeta, 0.05, 10.0, 1.0),
-                Var("v0", "m/s", "initial forward speed (steady straight-line start)", d.road.initial_speed, 0.0, 70.0, 10.0),
+                Var(
+                    "steering.rack_wn",
+                    "rad/s",
+                    "steering actuator natural frequency",
+                    d.rack_wn,
+                    0.1,
+                    1e3,
+                    40.0,
+                ),
+                Var(
+                    "steering.rack_zeta",
+                    "1",
+                    "steering actuator damping ratio",
+                    d.rack_zeta,
+                    0.05,
+                    10.0,
+                    1.0,
+                ),
+                Var(
+                    "v0",
+                    "m/s",
+                    "initial forward speed (steady straight-line start)",
+                    d.road.initial_speed,
+                    0.0,
+                    70.0,
+                    10.0,
+                ),
             ]
             r = d.road
             P += [
-                Var("road.bump_height", "m", "trapezoid bump height (0 = flat road)", r.bump_height, -0.5, 0.5, 0.1),
-                Var("road.bump_start", "m", "x where the bump's up-slope starts", r.bump_start, -1e5, 1e5, 10.0),
-                Var("road.bump_length", "m", "bump length, slopes included", r.bump_length, 0.01, 100.0, 3.0),
-                Var("road.bump_slope_length", "m", "length of each bump slope", r.bump_slope_length, 0.005, 50.0, 1.0),
-                Var("road.bump_corner_radius", "m", "rounding of the bump corners (C1 profile)", r.bump_corner_radius, 1e-4, 1.0, 0.05),
+                Var(
+                    "road.bump_height",
+                    "m",
+                    "trapezoid bump height (0 = flat road)",
+                    r.bump_height,
+                    -0.5,
+                    0.5,
+                    0.1,
+                ),
+                Var(
+                    "road.bump_start",
+                    "m",
+                    "x where the bump's up-slope starts",
+                    r.bump_start,
+                    -1e5,
+                    1e5,
+                    10.0,
+                ),
+                Var(
+                    "road.bump_length",
+                    "m",
+                    "bump length, slopes included",
+                    r.bump_length,
+                    0.01,
+                    100.0,
+                    3.0,
+                ),
+                Var(
+                    "road.bump_slope_length",
+                    "m",
+                    "length of each bump slope",
+                    r.bump_slope_length,
+                    0.005,
+                    50.0,
+                    1.0,
+                ),
+                Var(
+                    "road.bump_corner_radius",
+                    "m",
+                    "rounding of the bump corners (C1 profile)",
+                    r.bump_corner_radius,
+                    1e-4,
+                    1.0,
+                    0.05,
+                ),
             ]
-            P += [Var(f"road.table_h[{k}]", "m",
-                      f"road height at x = {r.table_start + k * r.table_spacing:g} m (cubic-spline table)",
-                      0.0, -1.0, 1.0, 0.01)
-                  for k in range(self.n_table)]
+            P += [
+                Var(
+                    f"road.table_h[{k}]",
+                    "m",
+                    f"road height at x = {r.table_start + k * r.table_spacing:g} m "
+                    "(cubic-spline table)",
+                    0.0,
+                    -1.0,
+                    1.0,
+                    0.01,
+                )
+                for k in range(self.n_table)
+            ]
         return P
 
     def _states(self):
         coords = list(_CHASSIS_COORDS[self.rig]) + [f"travel_{c}" for c in CORNERS]
         units = [_COORD_UNITS.get(k, "m") for k in coords]
-        S = [Var(k, u, f"independent coordinate {k}", nominal=(0.1 if u == "m" else 0.02))
-             for k, u in zip(coords, units)]
-        S += [Var(f"der_{k}", f"{u}/s", f"rate of {k}", nominal=(1.0 if u == "m" else 0.2))
-              for k, u in zip(coords, units)]
+        S = [
+            Var(k, u, f"independent coordinate {k}", nominal=(0.1 if u == "m" else 0.02))
+            for k, u in zip(coords, units)
+        ]
+        S += [
+            Var(f"der_{k}", f"{u}/s", f"rate of {k}", nominal=(1.0 if u == "m" else 0.2))
+            for k, u in zip(coords, units)
+        ]
         if self.rig == "road":
             S[0] = Var("chassis_x", "m", "chassis CoG x (world)", nominal=10.0)
             S[1] = Var("chassis_y", "m", "chassis CoG y (world)", nominal=1.0)
             S[self.n] = Var("der_chassis_x", "m/s", "rate of chassis_x", nominal=10.0)
-            S += [Var(f"alpha_lag_{c}", "rad", f"lagged slip angle {c} (relaxation length)", nominal=0.02)
-                  for c in CORNERS]
-            S += [Var("rack_pos", "m", "steering rack travel", nominal=0.01),
-                  Var("rack_vel", "m/s", "steering rack velocity", nominal=0.05)]
+            S += [
+                Var(
+                    f"alpha_lag_{c}",
+                    "rad",
+                    f"lagged slip angle {c} (relaxation length)",
+                    nominal=0.02,
+                )
+                for c in CORNERS
+            ]
+            S += [
+                Var("rack_pos", "m", "steering rack travel", nominal=0.01),
+                Var("rack_vel", "m/s", "steering rack velocity", nominal=0.05),
+            ]
         return S
 
     def _inputs(self):
-        U = [Var(f"F_susp_{c}", "N", f"suspension cylinder/damper axial force {c}, positive pushes the mounts apart",
-                 0.0, -1e6, 1e6, 1e3) for c in CORNERS]
-        U += [Var(f"z_road_{c}", "m", f"{'post' if self.rig == 'poster' else 'road'} height under wheel {c}",
-                  0.0, -1.0, 1.0, 0.01) for c in CORNERS]
+        U = [
+            Var(
+                f"F_susp_{c}",
+                "N",
+                f"suspension cylinder/damper axial force {c}, positive pushes the mounts apart",
+                0.0,
+                -1e6,
+                1e6,
+                1e3,
+            )
+            for c in CORNERS
+        ]
+        U += [
+            Var(
+                f"z_road_{c}",
+                "m",
+                f"{'post' if self.rig == 'poster' else 'road'} height under wheel {c}",
+                0.0,
+                -1.0,
+                1.0,
+                0.01,
+            )
+            for c in CORNERS
+        ]
         if self.rig == "road":
             lim = abs(self.steer_gain) * self.data.max_rack_travel
-            U += [Var("steer", "rad", "commanded mean front road-wheel angle (positive = left)", 0.0, -lim, lim, 0.05),
-                  Var("F_drive", "N", "total drive force, shared by the front wheels", 0.0, -2e4, 2e4, 300.0)]
+            U += [
+                Var(
+                    "steer",
+                    "rad",
+                    "commanded mean front road-wheel angle (positive = left)",
+                    0.0,
+                    -lim,
+                    lim,
+                    0.05,
+                ),
+                Var(
+                    "F_drive",
+                    "N",
+                    "total drive force, shared by the front wheels",
+                    0.0,
+                    -2e4,
+                    2e4,
+                    300.0,
+                ),
+            ]
         return U
 
     def _outputs(self):
-        Y = [Var("z_body", "m", "chassis CoG vertical displacement from static equilibrium", nominal=0.01),
-             Var("roll", "rad", "chassis roll angle from equilibrium (ISO: right side down positive)", nominal=0.01),
-             Var("pitch", "rad", "chassis pitch angle from equilibrium (ISO: nose down positive)", nominal=0.01),
-             Var("az_body", "m/s2", "chassis CoG vertical acceleration (world)", nominal=1.0)]
-        Y += [Var(f"stroke_{c}", "m", f"cylinder/damper extension Z {c}", nominal=0.05) for c in CORNERS]
-        Y += [Var(f"stroke_vel_{c}", "m/s", f"cylinder/damper extension rate {c}", nominal=0.1) for c in CORNERS]
-        Y += [Var(f"F_susp_{c}", "N", f"cylinder/damper axial force {c}", nominal=1e3) for c in CORNERS]
-        Y += [Var(f"Fz_tyre_{c}", "N", f"tyre vertical (normal) force {c}", nominal=4e3) for c in CORNERS]
+        Y = [
+            Var(
+                "z_body",
+                "m",
+                "chassis CoG vertical displacement from static equilibrium",
+                nominal=0.01,
+            ),
+            Var(
+                "roll",
+                "rad",
+                "chassis roll angle from equilibrium (ISO: right side down positive)",
+                nominal=0.01,
+            ),
+            Var(
+                "pitch",
+                "rad",
+                "chassis pitch angle from equilibrium (ISO: nose down positive)",
+                nominal=0.01,
+            ),
+            Var("az_body", "m/s2", "chassis CoG vertical acceleration (world)", nominal=1.0),
+        ]
+        Y += [
+            Var(f"stroke_{c}", "m", f"cylinder/damper extension Z {c}", nominal=0.05)
+            for c in CORNERS
+        ]
+        Y += [
+            Var(f"stroke_vel_{c}", "m/s", f"cylinder/damper extension rate {c}", nominal=0.1)
+            for c in CORNERS
+        ]
+        Y += [
+            Var(f"F_susp_{c}", "N", f"cylinder/damper axial force {c}", nominal=1e3)
+            for c in CORNERS
+        ]
+        Y += [
+            Var(f"Fz_tyre_{c}", "N", f"tyre vertical (normal) force {c}", nominal=4e3)
+            for c in CORNERS
+        ]
         if self.rig == "road":
-            Y += [Var("x_body", "m", "chassis CoG x (world)", nominal=10.0),
-                  Var("y_body", "m", "chassis CoG y (world)", nominal=1.0),
-                  Var("yaw", "rad", "chassis yaw angle", nominal=0.1),
-                  Var("vx", "m/s", "forward speed of the CoG (heading frame)", nominal=10.0),
-                  Var("ay_body", "m/s2", "lateral acceleration of the CoG (heading frame)", nominal=1.0)]
-            Y += [Var(f"alpha_{c}", "rad", f"tyre slip angle {c} (contact-point velocity)", nominal=0.02) for c in CORNERS]
+            Y += [
+                Var("x_body", "m", "chassis CoG x (world)", nominal=10.0),
+                Var("y_body", "m", "chassis CoG y (world)", nominal=1.0),
+                Var("yaw", "rad", "chassis yaw angle", nominal=0.1),
+                Var("vx", "m/s", "forward speed of the CoG (heading frame)", nominal=10.0),
+                Var(
+                    "ay_body",
+                    "m/s2",
+                    "lateral acceleration of the CoG (heading frame)",
+                    nominal=1.0,
+                ),
+            ]
+            Y += [
+                Var(
+                    f"alpha_{c}",
+                    "rad",
+                    f"tyre slip angle {c} (contact-point velocity)",
+                    nominal=0.02,
+                )
+                for c in CORNERS
+            ]
             Y += [Var(f"Fy_tyre_{c}", "N", f"tyre lateral force {c}", nominal=1e3) for c in CORNERS]
-            Y += [Var("delta_fl", "rad", "road-wheel steer angle front left (relative to chassis)", nominal=0.05),
-                  Var("delta_fr", "rad", "road-wheel steer angle front right (relative to chassis)", nominal=0.05)]
+            Y += [
+                Var(
+                    "delta_fl",
+                    "rad",
+                    "road-wheel steer angle front left (relative to chassis)",
+                    nominal=0.05,
+                ),
+                Var(
+                    "delta_fr",
+                    "rad",
+                    "road-wheel steer angle front right (relative to chassis)",
+                    nominal=0.05,
+                ),
+            ]
         return Y
 
     # -- graph ---------------------------------------------------------------------------------
@@ -369,12 +788,12 @@ class _CarBuilder:
         """Model graph on MX (or DM) vectors; see :meth:`CarModel.symbolic`."""
         n, nc = self.n, self.nc
         q = x[:n]
-        qd = x[n:2 * n]
+        qd = x[n : 2 * n]
         qc, qcd = q[:nc], qd[:nc]
         travels, traveld = q[nc:], qd[nc:]
         U = {v.name: u[i] for i, v in enumerate(self.inputs)}
         if self.rig == "road":
-            alpha_r = x[2 * n:2 * n + 4]
+            alpha_r = x[2 * n : 2 * n + 4]
             s, sd = x[2 * n + 4], x[2 * n + 5]
             wn, zeta = self._p(p, "steering.rack_wn"), self._p(p, "steering.rack_zeta")
             s_cmd = U["steer"] / self.steer_gain
@@ -390,9 +809,20 @@ class _CarBuilder:
             geom = ca.DM(self.geoms[c])
             v = self.kin.solve(travels[i], s, geom, ca.DM(self.guess_C[c]))
             inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], F_long if c[0] == "f" else 0)
-            M_b, Q_b, ad, yc = self.cf.dyn(qc, qcd, travels[i], traveld[i], v, ca.vertcat(s, sd, sdd),
-                                           geom, ca.DM(self.pre[c]), self._corner_prm(p, c), inp,
-                                           alpha_r[i], road)
+            M_b, Q_b, ad, yc = self.cf.dyn(
+                qc,
+                qcd,
+                travels[i],
+                traveld[i],
+                v,
+                ca.vertcat(s, sd, sdd),
+                geom,
+                ca.DM(self.pre[c]),
+                self._corner_prm(p, c),
+                inp,
+                alpha_r[i],
+                road,
+            )
             blocks.append((M_b, Q_b))
             cys.append(yc)
             alpha_dots.append(ad)
@@ -413,8 +843,15 @@ class _CarBuilder:
         return out
 
     def _chassis_prm_names(self):
-        names = ["gravity", "chassis.mass", "chassis.Ixx", "chassis.Iyy", "chassis.Izz",
-                 "front.arb_rate", "rear.arb_rate"]
+        names = [
+            "gravity",
+            "chassis.mass",
+            "chassis.Ixx",
+            "chassis.Iyy",
+            "chassis.Izz",
+            "front.arb_rate",
+            "rear.arb_rate",
+        ]
         if self.rig == "road":
             names += ["aero.drag_area", "aero.air_density"]
         return names
@@ -461,7 +898,8 @@ class _CarBuilder:
         udd = cholesky_solve(M, Q)
         ins = [qc, qcd, travels, cp] + blk
         in_names = ["qc", "qcd", "travels", "chassis_prm"] + [
-            f"{k}_{c}" for c in CORNERS for k in ("M", "Q")]
+            f"{k}_{c}" for c in CORNERS for k in ("M", "Q")
+        ]
         self.eom = ca.Function("car_eom", ins, ca.cse([udd]), in_names, ["udd"], FUNCTION_OPTS)
         self.eom_M = ca.Function("car_mass", ins, [M], in_names, ["M"])
         # chassis energy for the energy function
@@ -476,8 +914,12 @@ class _CarBuilder:
     def _outputs_expr(self, q, qd, udd, cy, U, ref):
         names = _CHASSIS_COORDS[self.rig]
         k = {nm: i for i, nm in enumerate(names)}
-        out = [q[k["chassis_z"]] - ref[0], q[k["chassis_roll"]] - ref[2],
-               q[k["chassis_pitch"]] - ref[1], udd[k["chassis_z"]]]
+        out = [
+            q[k["chassis_z"]] - ref[0],
+            q[k["chassis_roll"]] - ref[2],
+            q[k["chassis_pitch"]] - ref[1],
+            udd[k["chassis_z"]],
+        ]
         out += [cy[i, 0] for i in range(4)]
         out += [cy[i, 1] for i in range(4)]
         out += [U[f"F_susp_{c}"] for c in CORNERS]
@@ -485,8 +927,13 @@ class _CarBuilder:
         if self.rig == "road":
             psi = q[k["chassis_yaw"]]
             ax, ay = udd[0], udd[1]
-            out += [q[0], q[1], psi, ca.cos(psi) * qd[0] + ca.sin(psi) * qd[1],
-                    -ca.sin(psi) * ax + ca.cos(psi) * ay]
+            out += [
+                q[0],
+                q[1],
+                psi,
+                ca.cos(psi) * qd[0] + ca.sin(psi) * qd[1],
+                -ca.sin(psi) * ax + ca.cos(psi) * ay,
+            ]
             out += [cy[i, 4] for i in range(4)]
             out += [cy[i, 3] for i in range(4)]
             out += [cy[0, 5], cy[1, 5]]
@@ -504,11 +951,15 @@ class _CarBuilder:
         m.y = ca.Function("car_y", [x, u, p, ref], [g["y"]], ["x", "u", "p", "ref"], ["y"])
         m.mass_matrix = ca.Function("car_M", [x, u, p], [g["M"]], ["x", "u", "p"], ["M"])
         m.accelerations = ca.Function("car_udd", [x, u, p], [g["udd"]], ["x", "u", "p"], ["udd"])
-        m.corner_outputs = ca.Function("car_corner_y", [x, u, p], [g["corner_y"]], ["x", "u", "p"], ["corner_y"])
+        m.corner_outputs = ca.Function(
+            "car_corner_y", [x, u, p], [g["corner_y"]], ["x", "u", "p"], ["corner_y"]
+        )
         # energy
         n, nc = self.n, self.nc
-        q, qd = x[:n], x[n:2 * n]
-        Tc, Vc = self.chassis_energy(q[:nc], qd[:nc], q[nc:], ca.vertcat(*[self._p(p, k) for k in self._chassis_prm_names()]))
+        q, qd = x[:n], x[n : 2 * n]
+        Tc, Vc = self.chassis_energy(
+            q[:nc], qd[:nc], q[nc:], ca.vertcat(*[self._p(p, k) for k in self._chassis_prm_names()])
+        )
         T, V = Tc, Vc
         U = {v.name: u[i] for i, v in enumerate(self.inputs)}
         s = x[2 * n + 4] if self.rig == "road" else 0
@@ -517,9 +968,20 @@ class _CarBuilder:
             geom = ca.DM(self.geoms[c])
             v = self.kin.solve(q[nc + i], s, geom, ca.DM(self.guess_C[c]))
             inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], 0)
-            Ti, Vi = self.cf.energy(q[:nc], qd[:nc], q[nc + i], qd[nc + i], v, ca.vertcat(s, sd, 0),
-                                    geom, ca.DM(self.pre[c]), self._corner_prm(p, c), inp, 0,
-                                    self._road_prm(p))
+            Ti, Vi = self.cf.energy(
+                q[:nc],
+                qd[:nc],
+                q[nc + i],
+                qd[nc + i],
+                v,
+                ca.vertcat(s, sd, 0),
+                geom,
+                ca.DM(self.pre[c]),
+                self._corner_prm(p, c),
+                inp,
+                0,
+                self._road_prm(p),
+            )
             T += Ti
             V += Vi
         m.energy = ca.Function("car_energy", [x, u, p], [T, V], ["x", "u", "p"], ["T", "V"])
@@ -590,12 +1052,17 @@ class _CarBuilder:
             U = {v.name: i for i, v in enumerate(self.inputs)}
             s_cmd = u[U["steer"]] / self.steer_gain
             x = ca.vertcat(q, qd, w[7:11], s_cmd, 0)
-            u_eff = ca.vertcat(u[: U["F_drive"]], w[11], u[U["F_drive"] + 1:])
-            res_idx = [k["chassis_x"], k["chassis_z"], k["chassis_pitch"], k["chassis_roll"]] + list(range(nc, n))
+            u_eff = ca.vertcat(u[: U["F_drive"]], w[11], u[U["F_drive"] + 1 :])
+            res_idx = [
+                k["chassis_x"],
+                k["chassis_z"],
+                k["chassis_pitch"],
+                k["chassis_roll"],
+            ] + list(range(nc, n))
         g = self.graph(x, u_eff, p)
         res = ca.vertcat(*[g["udd"][i] for i in res_idx])
         if self.rig == "road":
-            res = ca.vertcat(res, g["xdot"][2 * n: 2 * n + 4])
+            res = ca.vertcat(res, g["xdot"][2 * n : 2 * n + 4])
         f_res = ca.Function(f"{name}_res", [w, ca.vertcat(u, p)], [res])
         opts = {"abstol": EQ_ABSTOL, "max_iter": EQ_MAX_ITER}
         if plugin == "fast_newton":
@@ -608,8 +1075,13 @@ class _CarBuilder:
         res_sol = f_res(w_sol, ca.vertcat(u, p))
         x_sol = ca.substitute(x, w, w_sol)
         F_eq = w_sol[-1] if self.rig == "road" else ca.MX(0)
-        return ca.Function(name, [u, p], [x_sol, F_eq, ca.norm_inf(res_sol)],
-                           ["u", "p"], ["x_eq", "F_drive_eq", "res"])
+        return ca.Function(
+            name,
+            [u, p],
+            [x_sol, F_eq, ca.norm_inf(res_sol)],
+            ["u", "p"],
+            ["x_eq", "F_drive_eq", "res"],
+        )
 
     def _equilibrium_guess(self, p):
         if self.rig == "poster":

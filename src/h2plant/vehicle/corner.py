@@ -25,21 +25,40 @@ from .data import GEOM_SIZE, TIEROD, CornerGeometry
 
 #: Order of the per-corner physical parameters (an axle's and the tyre's data) in ``prm``.
 CORNER_PRM = (
-    "unsprung_mass", "unsprung_Ixx", "unsprung_Iyy", "unsprung_Izz",
-    "spring_rate", "spring_preload", "bump_clearance", "bump_stiffness",
-    "rebound_clearance", "rebound_stiffness", "stroke_design", "gravity",
-    "unloaded_radius", "vertical_stiffness", "vertical_damping",
+    "unsprung_mass",
+    "unsprung_Ixx",
+    "unsprung_Iyy",
+    "unsprung_Izz",
+    "spring_rate",
+    "spring_preload",
+    "bump_clearance",
+    "bump_stiffness",
+    "rebound_clearance",
+    "rebound_stiffness",
+    "stroke_design",
+    "gravity",
+    "unloaded_radius",
+    "vertical_stiffness",
+    "vertical_damping",
 )
 #: Extra tyre parameters of the road rig (Magic Formula, relaxation, rolling resistance).
 ROAD_TYRE_PRM = (
-    "relaxation_length", "slip_speed_floor", "rolling_resistance",
-    "FNOMIN", "PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2",
+    "relaxation_length",
+    "slip_speed_floor",
+    "rolling_resistance",
+    "FNOMIN",
+    "PCY1",
+    "PDY1",
+    "PDY2",
+    "PEY1",
+    "PEY2",
+    "PKY1",
+    "PKY2",
 )
 #: Corner outputs, in order.
 CORNER_Y = ("stroke", "stroke_vel", "Fz", "Fy", "alpha", "delta", "camber")
 #: Road-profile parameters before the height table.
-ROAD_PRM = ("bump_height", "bump_start", "bump_length", "bump_slope_length",
-            "bump_corner_radius")
+ROAD_PRM = ("bump_height", "bump_start", "bump_length", "bump_slope_length", "bump_corner_radius")
 
 GUESS_DEG_TRAVEL = 3  # polynomial degree of the Newton starting guess in travel
 GUESS_DEG_RACK = 3  # ... and in rack travel (front corners)
@@ -55,8 +74,8 @@ def unpack_geom(g):
     """Split a geometry vector (SX/MX/DM, length 45) into named parts."""
     return {
         "wc": g[0:3],
-        "rod_c": [g[3 + 3 * i: 6 + 3 * i] for i in range(5)],
-        "rod_w": [g[18 + 3 * i: 21 + 3 * i] for i in range(5)],
+        "rod_c": [g[3 + 3 * i : 6 + 3 * i] for i in range(5)],
+        "rod_w": [g[18 + 3 * i : 21 + 3 * i] for i in range(5)],
         "L": g[33:38],
         "coil_c": g[38:41],
         "coil_w": g[41:44],
@@ -105,8 +124,9 @@ class CornerKinematics:
         # starting guess: v = C @ monomials(t, s); the coefficient matrix C is an input
         t = ca.SX.sym("t")
         C = ca.SX.sym("C", 5, GUESS_TERMS)
-        mono = ca.vertcat(*[t**i * s**j for i in range(GUESS_DEG_TRAVEL + 1)
-                            for j in range(GUESS_DEG_RACK + 1)])
+        mono = ca.vertcat(
+            *[t**i * s**j for i in range(GUESS_DEG_TRAVEL + 1) for j in range(GUESS_DEG_RACK + 1)]
+        )
         self.guess = ca.Function("corner_guess", [t, s, C], [C @ mono], ["t", "s", "C"], ["v0"])
         self._mono = ca.Function("mono", [t, s], [mono])
 
@@ -119,7 +139,9 @@ class CornerKinematics:
     def preconditioner(self, corner: CornerGeometry) -> np.ndarray:
         """Inverse of the loop Jacobian ``dh/dv`` at the design pose (5 x 5)."""
         v_design = np.array([corner.wheel_centre[0], corner.wheel_centre[1], 0, 0, 0])
-        Jv = ca.Function("Jv", [self.v, self.z, self.s, self.geom], [ca.jacobian(self.loop.h, self.v)])
+        Jv = ca.Function(
+            "Jv", [self.v, self.z, self.s, self.geom], [ca.jacobian(self.loop.h, self.v)]
+        )
         return np.linalg.inv(np.array(Jv(v_design, corner.wheel_centre[2], 0.0, corner.flat())))
 
     def fit_guess(self, corner: CornerGeometry, max_rack: float) -> np.ndarray:
@@ -133,12 +155,16 @@ class CornerKinematics:
             # continuation outward from the design travel, each solve starting from the last
             for direction in (1.0, -1.0):
                 prev = v_design
-                for t in direction * half[(1 if direction < 0 else 0):]:
+                for t in direction * half[(1 if direction < 0 else 0) :]:
                     v = np.array(self.loop.solve(prev, corner.wheel_centre[2] + t, s, geom)).ravel()
-                    res = np.abs(np.array(self.loop.residual(v, np.r_[corner.wheel_centre[2] + t, s, geom]))).max()
+                    res = np.abs(
+                        np.array(self.loop.residual(v, np.r_[corner.wheel_centre[2] + t, s, geom]))
+                    ).max()
                     if not res < 1e-12:
-                        raise RuntimeError(f"corner {corner.name}: loop closure failed at travel "
-                                           f"{t:+.3f} m, rack {s:+.3f} m (residual {res:.1e} m)")
+                        raise RuntimeError(
+                            f"corner {corner.name}: loop closure failed at travel "
+                            f"{t:+.3f} m, rack {s:+.3f} m (residual {res:.1e} m)"
+                        )
                     prev = v
                     rows.append(np.array(self._mono(t, s)).ravel())
                     targets.append(v)
@@ -212,13 +238,16 @@ class RoadTable:
 class CornerFunctions:
     """The CasADi functions of one corner for one rig."""
 
-    dyn: ca.Function  # (qc, qcd, t, td, v, rack, geom, pre, prm, inp, alpha_r, road) -> (M, Q, alpha_dot, y)
+    dyn: (
+        ca.Function
+    )  # (qc, qcd, t, td, v, rack, geom, pre, prm, inp, alpha_r, road) -> (M, Q, alpha_dot, y)
     energy: ca.Function  # same inputs -> (T, V)
     nc: int
 
 
-def build_corner_functions(rig: str, kin: CornerKinematics,
-                           table: RoadTable | None = None) -> CornerFunctions:
+def build_corner_functions(
+    rig: str, kin: CornerKinematics, table: RoadTable | None = None
+) -> CornerFunctions:
     """Build the corner's dynamics and energy functions for ``rig`` (``"poster"``/``"road"``)."""
     n_table = table.points if (rig == "road" and table is not None) else 0
     nc = 3 if rig == "poster" else 6
@@ -279,7 +308,9 @@ def build_corner_functions(rig: str, kin: CornerKinematics,
     F_spring = P["spring_preload"] - P["spring_rate"] * dL
     pen_bump = -dL - P["bump_clearance"]
     pen_reb = dL - P["rebound_clearance"]
-    F_stops = P["bump_stiffness"] * _pos(pen_bump) ** 2 - P["rebound_stiffness"] * _pos(pen_reb) ** 2
+    F_stops = (
+        P["bump_stiffness"] * _pos(pen_bump) ** 2 - P["rebound_stiffness"] * _pos(pen_reb) ** 2
+    )
     K.add_distance_force(L, F_spring + F_stops + inp[0])
     stroke = P["stroke_design"] + dL
 
@@ -291,7 +322,7 @@ def build_corner_functions(rig: str, kin: CornerKinematics,
         slope_fn = None
     else:
         xs = ca.SX.sym("xs")
-        h_expr = road_height(xs, road[: len(ROAD_PRM)], road[len(ROAD_PRM):], table)
+        h_expr = road_height(xs, road[: len(ROAD_PRM)], road[len(ROAD_PRM) :], table)
         slope_fn = ca.Function("road_h", [xs, road], [h_expr, ca.jacobian(h_expr, xs)])
         _, hx_c = slope_fn(r_w[0], road)
         n = ca.vertcat(-hx_c, 0, 1) / ca.sqrt(1 + hx_c**2)
@@ -306,8 +337,9 @@ def build_corner_functions(rig: str, kin: CornerKinematics,
         hP, hxP = slope_fn(P_c[0], road)
         pen = (hP + inp[1] - P_c[2]) * n[2]
         pen_rate = (hxP * v_P[0] - v_P[2]) * n[2]
-    Fz = ca.if_else(pen > 0, ca.fmax(P["vertical_stiffness"] * pen
-                                      + P["vertical_damping"] * pen_rate, 0), 0)
+    Fz = ca.if_else(
+        pen > 0, ca.fmax(P["vertical_stiffness"] * pen + P["vertical_damping"] * pen_rate, 0), 0
+    )
     force = Fz * n
     if rig == "road":
         e_long = ca.cross(axis, n)
@@ -336,16 +368,23 @@ def build_corner_functions(rig: str, kin: CornerKinematics,
     ins = [qc, qcd, t, td, v, rack, geom, pre, prm, inp, alpha_r, road]
     in_names = ["qc", "qcd", "t", "td", "v", "rack", "geom", "pre", "prm", "inp", "alpha_r", "road"]
     dyn = ca.Function(
-        f"corner_{rig}", ins, ca.cse([K.M, K.Q, alpha_dot, y]), in_names,
-        ["M", "Q", "alpha_dot", "y"], FUNCTION_OPTS,
+        f"corner_{rig}",
+        ins,
+        ca.cse([K.M, K.Q, alpha_dot, y]),
+        in_names,
+        ["M", "Q", "alpha_dot", "y"],
+        FUNCTION_OPTS,
     )
 
     # --- energy (tests): kinetic, and potential of gravity, springs, stops, vertical tyre -----
     T = 0.5 * m_w * ca.dot(v_w, v_w) + 0.5 * ca.dot(omega_w, I_w @ omega_w)
-    V = (m_w * g * r_w[2]
-         - P["spring_preload"] * dL + 0.5 * P["spring_rate"] * dL**2
-         + P["bump_stiffness"] * _pos(pen_bump) ** 3 / 3
-         + P["rebound_stiffness"] * _pos(pen_reb) ** 3 / 3
-         + 0.5 * P["vertical_stiffness"] * _pos(pen) ** 2)
+    V = (
+        m_w * g * r_w[2]
+        - P["spring_preload"] * dL
+        + 0.5 * P["spring_rate"] * dL**2
+        + P["bump_stiffness"] * _pos(pen_bump) ** 3 / 3
+        + P["rebound_stiffness"] * _pos(pen_reb) ** 3 / 3
+        + 0.5 * P["vertical_stiffness"] * _pos(pen) ** 2
+    )
     energy = ca.Function(f"corner_energy_{rig}", ins, ca.cse([T, V]), in_names, ["T", "V"])
     return CornerFunctions(dyn=dyn, energy=energy, nc=nc)

@@ -192,8 +192,10 @@ def _tyre(path: Path) -> TyreData:
     doc = load_toml(path)
     mf = doc.section("magic_formula")
     st = doc.section("structure")
-    coeffs = {k: mf.quantity(k, "dimensionless") for k in
-              ("PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")}
+    coeffs = {
+        k: mf.quantity(k, "dimensionless")
+        for k in ("PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")
+    }
     t = TyreData(
         FNOMIN=mf.quantity("FNOMIN", "force", positive=True),
         **coeffs,
@@ -239,8 +241,10 @@ def _road(path: Path) -> RoadData:
 def _corners(path: Path, data_no_corners: CarData) -> dict[str, CornerGeometry]:
     doc = load_toml(path)
     sc = doc.section("scale")
-    scale = {"front": sc.quantity("front", "dimensionless", positive=True),
-             "rear": sc.quantity("rear", "dimensionless", positive=True)}
+    scale = {
+        "front": sc.quantity("front", "dimensionless", positive=True),
+        "rear": sc.quantity("rear", "dimensionless", positive=True),
+    }
     pts_sec = doc.section("points")
     names = ["wheel_centre"] + [n for pair in _ROD_POINTS for n in pair]
     raw = {n: pts_sec.vector(n, "length", 3) for n in dict.fromkeys(names)}
@@ -262,7 +266,7 @@ def _corners(path: Path, data_no_corners: CarData) -> dict[str, CornerGeometry]:
         z_wc = d.tyre.unloaded_radius - d.static_wheel_load(name) / d.tyre.vertical_stiffness
         origin = np.array([a if axle == "front" else -b, 0.0, z_wc - d.cog_height])
 
-        def chassis(p):
+        def chassis(p, origin=origin, s=s, mirror=mirror):
             return origin + s * p * mirror
 
         wc = chassis(raw["wheel_centre"])
@@ -270,19 +274,31 @@ def _corners(path: Path, data_no_corners: CarData) -> dict[str, CornerGeometry]:
         rod_w = np.array([chassis(raw[w]) - wc for _, w in _ROD_POINTS])
         lengths = np.linalg.norm(wc + rod_w - rod_c, axis=1)
         out[name] = CornerGeometry(
-            name=name, axle=axle, side=side, steered=(axle == "front"),
-            wheel_centre=wc, rod_chassis=rod_c, rod_carrier=rod_w, rod_length=lengths,
+            name=name,
+            axle=axle,
+            side=side,
+            steered=(axle == "front"),
+            wheel_centre=wc,
+            rod_chassis=rod_c,
+            rod_carrier=rod_w,
+            rod_length=lengths,
             coil_chassis=chassis(raw_coil["chassis"]),
             coil_carrier=chassis(raw_coil["carrier"]) - wc,
         )
     half_track = abs(out["fl"].wheel_centre[1])
     if abs(2 * half_track - d.front.track) > 1e-3:
-        raise sc.error("front", scale["front"],
-                       f"a scale giving the front track {d.front.track:.4f} m (gives {2 * half_track:.4f} m)")
+        raise sc.error(
+            "front",
+            scale["front"],
+            f"a scale giving the front track {d.front.track:.4f} m (gives {2 * half_track:.4f} m)",
+        )
     half_track = abs(out["rl"].wheel_centre[1])
     if abs(2 * half_track - d.rear.track) > 1e-3:
-        raise sc.error("rear", scale["rear"],
-                       f"a scale giving the rear track {d.rear.track:.4f} m (gives {2 * half_track:.4f} m)")
+        raise sc.error(
+            "rear",
+            scale["rear"],
+            f"a scale giving the rear track {d.rear.track:.4f} m (gives {2 * half_track:.4f} m)",
+        )
     return out
 
 
@@ -298,9 +314,13 @@ def load_car_data(folder: str | Path | None = None) -> CarData:
     base = CarData(
         total_mass=v.quantity("total_mass", "mass", positive=True),
         wheelbase=v.quantity("wheelbase", "length", positive=True),
-        front_load_fraction=v.quantity("front_load_fraction", "dimensionless", minimum=0.3, maximum=0.7),
+        front_load_fraction=v.quantity(
+            "front_load_fraction", "dimensionless", minimum=0.3, maximum=0.7
+        ),
         cog_height=v.quantity("cog_height", "length", positive=True),
-        chassis_inertia=np.array([ch.quantity(k, "inertia", positive=True) for k in ("Ixx", "Iyy", "Izz")]),
+        chassis_inertia=np.array(
+            [ch.quantity(k, "inertia", positive=True) for k in ("Ixx", "Iyy", "Izz")]
+        ),
         front=_axle(doc.section("front")),
         rear=_axle(doc.section("rear")),
         rack_wn=st.quantity("rack_wn", "angular_frequency", positive=True),
