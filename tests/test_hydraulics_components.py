@@ -197,6 +197,69 @@ def test_more_current_more_drop_at_equal_flow(h2):
     assert np.all(np.diff(ces.area_table.y) < 0)
 
 
+def ces_drop_reference(h2, Q, I):
+    """CES drop written out independently: orifice up to the pilot pressure, then a slope that
+    falls linearly (in flow) from the orifice's slope to ``blowoff_slope`` over ``w Q1``."""
+    ces = h2.netlist.components["ces"]
+    A = pv(h2, "ces.area_scale") * float(ces.area_table(np.array([I]))[0])
+    rho, nu = pv(h2, "oil.density"), pv(h2, "oil.viscosity")
+    Cd, Re_c = pv(h2, "ces.discharge_coefficient"), pv(h2, "ces.critical_reynolds")
+    c = rho / (2 * Cd**2 * A**2)
+    Q_tr = Re_c * nu * A / math.sqrt(4 * A / math.pi)
+    p_bo = pv(h2, "ces.blowoff_scale") * float(ces.blowoff_table(np.array([I]))[0])
+    s2, w = pv(h2, "ces.blowoff_slope"), pv(h2, "ces.blowoff_width")
+
+    def orifice(q):
+        return c * q * math.sqrt(q * q + Q_tr * Q_tr)
+
+    lo, hi = 0.0, 1.0
+    for _ in range(200):  # Q1: orifice drop = p_bo, by bisection
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if orifice(mid) < p_bo else (lo, mid)
+    Q1 = 0.5 * (lo + hi)
+    h = 1e-7 * Q1
+    s1 = (orifice(Q1 + h) - orifice(Q1 - h)) / (2 * h)
+    dQ = w * Q1
+
+    def one(q):
+        a = abs(q)
+        if a <= Q1:
+            return orifice(q)
+        x = a - Q1
+        if x <= dQ:  # integral of the linearly falling slope
+            d = p_bo + s1 * x + (s2 - s1) * x * x / (2 * dQ)
+        else:
+            d = p_bo + 0.5 * (s1 + s2) * dQ + s2 * (x - dQ)
+        return math.copysign(d, q)
+
+    return np.array([one(q) for q in np.atleast_1d(Q)])
+
+
+def test_ces_blowoff_is_digressive_monotone_c1_and_inverts(h2):
+    from h2plant.hydraulics.resistances import blowoff_drop, blowoff_flow
+
+    rho = pv(h2, "oil.density")
+    c, Q_tr = rho / (2 * 0.7**2 * (20e-6) ** 2), 2e-6
+    p_bo, s2, w = 6e5, 2e8, 0.3
+    drop = sx_fn(lambda Q: blowoff_drop(Q, c, Q_tr, p_bo, s2, w))
+    flow = sx_fn(lambda dp: blowoff_flow(dp, c, Q_tr, p_bo, s2, w))
+    q = ca.SX.sym("q")
+    slope = ca.Function("s", [q], [ca.jacobian(blowoff_drop(q, c, Q_tr, p_bo, s2, w), q)])
+    Q = np.linspace(-4e-3, 4e-3, 4001)
+    dp = np.array([float(drop(v)[0]) for v in Q])
+    assert np.all(np.diff(dp) > 0)
+    np.testing.assert_allclose(dp, -dp[::-1], rtol=1e-12, atol=1e-9)  # odd
+    back = np.array([float(flow(v)[0]) for v in dp])
+    np.testing.assert_allclose(back, Q, rtol=1e-10, atol=1e-15)
+    # C1 at the blow-off flow and at the end of the transition; slope s2 beyond
+    Q1 = float(orifice_flow(p_bo, c, Q_tr))
+    for qj in (Q1, Q1 * (1 + w)):
+        left, right = float(slope(qj * (1 - 1e-9))), float(slope(qj * (1 + 1e-9)))
+        assert left == pytest.approx(right, rel=1e-6)
+    assert float(slope(3 * Q1)) == pytest.approx(s2, rel=1e-12)
+    assert float(slope(0.5 * Q1)) > s2  # digressive: steeper before the pilot opens
+
+
 def test_valve_group_is_check_pair_plus_ces_and_c1_through_zero(h2):
     G = pv(h2, "check_in.leakage_conductance") + pv(h2, "check_out.leakage_conductance")
     Q = np.linspace(-2e-3, 2e-3, 801)
@@ -228,7 +291,7 @@ def test_valve_group_is_check_pair_plus_ces_and_c1_through_zero(h2):
             lo, hi = (mid, hi) if pair_flow(mid) < q else (lo, mid)
         return 0.5 * (lo + hi)
 
-    expected = np.array([pair_drop(q) for q in Q]) + c * Q * np.sqrt(Q**2 + Q_tr**2)
+    expected = np.array([pair_drop(q) for q in Q]) + ces_drop_reference(h2, Q, I)
     np.testing.assert_allclose(group, expected, rtol=1e-9, atol=1e-6)
     # C1 through Q = 0: left and right slopes from AD agree
     comp = h2.netlist.components["valve_group"]

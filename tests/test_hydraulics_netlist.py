@@ -123,7 +123,11 @@ def test_increasing_ces_section_table_is_refused(tmp_path):
         '[valve]\nkind = "ces"\narea_table = "valve.csv"\n'
         'discharge_coefficient = { value = 0.7, unit = "1" }\n'
         'critical_reynolds = { value = 12.0, unit = "1" }\n'
-        'area_scale = { value = 1.0, unit = "1" }\n')
+        'area_scale = { value = 1.0, unit = "1" }\n'
+        'blowoff_table = "valve.csv"\n'
+        'blowoff_scale = { value = 1.0, unit = "1" }\n'
+        'blowoff_slope = { value = 2e8, unit = "Pa s/m3" }\n'
+        'blowoff_width = { value = 0.3, unit = "1" }\n')
     err = refused(write_case(tmp_path, comps, DATA / "increasing_ces_area.csv"))
     assert err.file.endswith("valve.csv")
     assert err.field == "column area, data row 2"

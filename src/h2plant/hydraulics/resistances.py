@@ -33,7 +33,9 @@ Laws
   exact parallel combination of the two discs and the bleed, and it inverts in closed form piece
   by piece. Digressive: slope ``1/G`` up to the blow-off pressure, then ``dp ~ sqrt(Q/k)``.
 - CES electro-valve: an orifice whose section ``A(I)`` decreases with the current ``I`` in
-  [0.3, 1.6] A (monotone table, Fritsch-Carlson); more current, more drop at a given flow.
+  [0.3, 1.6] A (monotone table, Fritsch-Carlson); more current, more drop at a given flow; a
+  pilot stage opens at the current-dependent blow-off pressure ``p_bo(I)``, beyond which the
+  drop grows linearly (C1 transition), so the damper force stays digressive at high speed.
 - valve group (8 in the H2 circuit): two check valves head-to-tail, each in series with the CES
   valve, i.e. the check pair (parallel, two-sided law above, with ``G = G_f + G_r`` since the
   closed valve's leakage is in parallel with the open one) in series with the CES orifice:
@@ -72,6 +74,8 @@ __all__ = [
     "orifice_flow",
     "two_sided_drop",
     "two_sided_flow",
+    "blowoff_drop",
+    "blowoff_flow",
 ]
 
 BLASIUS = 0.3164  # Blasius friction factor f = 0.3164 Re^-1/4, smooth pipes, Re < 1e5.
@@ -79,6 +83,7 @@ HAGEN_POISEUILLE = 128.0  # dp = 128 mu l Q / (pi d^4), laminar pipe flow.
 LINE_Q_FLOOR = 1e-12  # [m3/s] |Q| floor in the turbulent law (keeps |Q|^-1/4 finite at Q = 0).
 CES_AREA_FLOOR = 1e-9  # [m2] smooth floor of the CES section (linear extrapolation stays > 0).
 CES_CURRENT_RANGE = (0.3, 1.6)  # [A] CES operating currents; the section table must cover them.
+CES_BLOWOFF_FLOOR = 1e3  # [Pa] smooth floor of the blow-off pressure (linear extrapolation).
 
 
 def _fluid(fluid):
@@ -346,12 +351,59 @@ class Blowoff(ResistiveComponent):
         return [Atom(lambda Q: two_sided_drop(Q, *args), lambda dp: two_sided_flow(dp, *args))]
 
 
+def blowoff_drop(Q, c, Q_tr, p_bo, s2, w):
+    """CES drop [Pa]: orifice up to the blow-off pressure ``p_bo``, then pilot-limited.
+
+    Below ``p_bo`` the drop is the orifice law :func:`orifice_drop` (flow ``Q1`` at ``p_bo``,
+    slope ``s1`` there). Beyond it the main stage opens: the slope falls linearly with flow from
+    ``s1`` to ``s2`` over ``[Q1, Q1 (1 + w)]`` (a quadratic piece) and stays ``s2`` after that.
+    Odd, strictly increasing (``s1, s2 > 0``), C1 everywhere.
+    """
+    Q1 = orifice_flow(p_bo, c, Q_tr)
+    s1 = c * (2 * Q1 * Q1 + Q_tr * Q_tr) / ca.sqrt(Q1 * Q1 + Q_tr * Q_tr)
+    dQ = w * Q1
+    a = (s2 - s1) / (2 * dQ)
+    p2 = p_bo + 0.5 * (s1 + s2) * dQ
+
+    def beyond(q):  # q >= Q1
+        x = q - Q1
+        return ca.if_else(x <= dQ, p_bo + s1 * x + a * x * x, p2 + s2 * (x - dQ))
+
+    return ca.if_else(Q > Q1, beyond(Q), ca.if_else(Q < -Q1, -beyond(-Q), orifice_drop(Q, c, Q_tr)))
+
+
+def blowoff_flow(dp, c, Q_tr, p_bo, s2, w):
+    """Exact inverse of :func:`blowoff_drop` [m3/s]."""
+    Q1 = orifice_flow(p_bo, c, Q_tr)
+    s1 = c * (2 * Q1 * Q1 + Q_tr * Q_tr) / ca.sqrt(Q1 * Q1 + Q_tr * Q_tr)
+    dQ = w * Q1
+    a = (s2 - s1) / (2 * dQ)
+    p2 = p_bo + 0.5 * (s1 + s2) * dQ
+
+    def beyond(d):  # d >= p_bo
+        e = d - p_bo
+        # root of a x^2 + s1 x = e on the transition piece; the discriminant is the squared
+        # slope there (>= min(s1, s2)^2 > 0), floored only for the unused branch
+        x = 2 * e / (s1 + ca.sqrt(ca.fmax(s1 * s1 + 4 * a * e, s2 * s2 * 1e-6)))
+        return ca.if_else(d <= p2, Q1 + x, Q1 + dQ + (d - p2) / s2)
+
+    return ca.if_else(dp > p_bo, beyond(dp), ca.if_else(dp < -p_bo, -beyond(-dp),
+                                                           orifice_flow(dp, c, Q_tr)))
+
+
 @register
 class CES(ResistiveComponent):
-    """CES electro-valve (kind ``ces``): orifice of section A(I) from a monotone table."""
+    """CES electro-valve (kind ``ces``): a pilot-operated, current-controlled damper valve.
+
+    More current closes the orifice section ``A(I)`` (monotone table: more drop at a given
+    flow, as the paper says) and raises the pilot (blow-off) pressure ``p_bo(I)`` (monotone
+    table) at which the main stage opens; beyond it the drop grows with the slope
+    ``blowoff_slope`` (:func:`blowoff_drop`). Without the blow-off a plain orifice makes the
+    damping grow with the square of the speed, far above passenger-car damper forces at 1 m/s.
+    """
 
     kind = "ces"
-    EXTRA_KEYS = ("area_table",)
+    EXTRA_KEYS = ("area_table", "blowoff_table")
     needs_current = True
     PARAMS = (
         ParamSpec("discharge_coefficient", "dimensionless", "discharge coefficient Cd", 0.1, 1.0),
@@ -359,30 +411,46 @@ class CES(ResistiveComponent):
                   "orifice Reynolds number of the laminar-turbulent transition", 1.0, 1e4),
         ParamSpec("area_scale", "dimensionless", "factor on the tabulated section (tuning)",
                   0.05, 20.0),
+        ParamSpec("blowoff_scale", "dimensionless",
+                  "factor on the tabulated blow-off pressure (tuning)", 0.05, 20.0),
+        ParamSpec("blowoff_slope", "resistance",
+                  "drop per flow once the main stage is open", 1e5, 1e12),
+        ParamSpec("blowoff_width", "dimensionless",
+                  "flow range of the opening transition, as a fraction of the blow-off flow",
+                  0.01, 10.0),
     )
 
     @property
     def function_key(self) -> str:
-        return f"ces_{self.name}"  # bakes in its section table
+        return f"ces_{self.name}"  # bakes in its section and blow-off tables
 
-    def read_extra(self, section, library):
-        table = section.csv_table("area_table", {"current": "current", "area": "area"})
-        strictly_monotone(section, "area_table", table, "current", "area", sign=-1)
-        I, A = table["current"], table["area"]
-        if not np.all(A > 0):
-            i = int(np.argmax(~(A > 0)))
-            raise ModelDataError(table.file, f"column area, data row {i + 1}", float(A[i]),
-                                 "a positive section")
+    def _current_table(self, section, key, col, dim, sign):
+        table = section.csv_table(key, {"current": "current", col: dim})
+        strictly_monotone(section, key, table, "current", col, sign=sign)
+        I, y = table["current"], table[col]
+        if not np.all(y > 0):
+            i = int(np.argmax(~(y > 0)))
+            raise ModelDataError(table.file, f"column {col}, data row {i + 1}", float(y[i]),
+                                 f"a positive {col}")
         lo, hi = CES_CURRENT_RANGE
         if I[0] > lo or I[-1] < hi:
             raise ModelDataError(table.file, "column current", [float(I[0]), float(I[-1])],
                                  f"a table covering the CES current range [{lo}, {hi}] A")
-        self.table_file = table.file
-        self.area_table = MonotoneCubic(I, A)
+        return table.file, MonotoneCubic(I, y)
+
+    def read_extra(self, section, library):
+        self.table_file, self.area_table = self._current_table(
+            section, "area_table", "area", "area", -1)
+        self.blowoff_file, self.blowoff_table = self._current_table(
+            section, "blowoff_table", "pressure", "pressure", +1)
 
     def area(self, I, scale):
         """Section A(I) [m2]: the monotone table, linear beyond it, floored at CES_AREA_FLOOR."""
         return scale * smooth_floor(self.area_table.eval(I), CES_AREA_FLOOR)
+
+    def blowoff_pressure(self, I, scale):
+        """Pilot pressure p_bo(I) [Pa]: the monotone table, linear beyond, floored positive."""
+        return scale * smooth_floor(self.blowoff_table.eval(I), CES_BLOWOFF_FLOOR)
 
     def atoms(self, I, theta, fluid):
         t = self.unpack(theta)
@@ -390,7 +458,9 @@ class CES(ResistiveComponent):
         A = self.area(I, t["area_scale"])
         c, Q_tr = orifice_coefficients(A, t["discharge_coefficient"], t["critical_reynolds"],
                                        rho, nu)
-        return [Atom(lambda Q: orifice_drop(Q, c, Q_tr), lambda dp: orifice_flow(dp, c, Q_tr))]
+        args = (c, Q_tr, self.blowoff_pressure(I, t["blowoff_scale"]), t["blowoff_slope"],
+                t["blowoff_width"])
+        return [Atom(lambda Q: blowoff_drop(Q, *args), lambda dp: blowoff_flow(dp, *args))]
 
 
 @register
