@@ -1,5 +1,23 @@
-"""FMI 2.0 export: the variable table, modelDescription.xml, generated glue C and packaging."""
+"""FMI 2.0 export: the variable table, modelDescription.xml, generated glue C and packaging.
+
+``build_fmu`` and ``build_fmus`` are imported lazily so that ``import h2plant.fmu`` (and the
+command line) stays light.
+"""
 
 from .spec import PlantSpec
 
-__all__ = ["PlantSpec"]
+__all__ = ["PlantSpec", "build_fmu", "build_fmus"]
+
+
+def build_fmu(spec, out_dir, **kwargs):
+    """Build ``<out_dir>/<identifier>.fmu``; see :func:`h2plant.fmu.build.build_fmu`."""
+    from .build import build_fmu as _build_fmu
+
+    return _build_fmu(spec, out_dir, **kwargs)
+
+
+def build_fmus(specs, out_dir, **kwargs):
+    """Build several variants in one parallel compile; see :func:`h2plant.fmu.build.build_fmus`."""
+    from .build import build_fmus as _build_fmus
+
+    return _build_fmus(specs, out_dir, **kwargs)

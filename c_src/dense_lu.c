@@ -1,0 +1,66 @@
+/*
+ * dense_lu.c - LU with partial pivoting (Golub & Van Loan, Matrix Computations, 4th ed.,
+ * algorithm 3.4.1), column-major storage, right-looking, no allocation.
+ */
+#include "dense_lu.h"
+
+#include <math.h>
+
+int lu_factor(int n, double *A, int *piv)
+{
+    int j, i, k, p;
+    for (k = 0; k < n; ++k) {
+        double *colk = A + (long)k * n;
+        double amax = fabs(colk[k]), inv;
+        p = k;
+        for (i = k + 1; i < n; ++i) {
+            if (fabs(colk[i]) > amax) {
+                amax = fabs(colk[i]);
+                p = i;
+            }
+        }
+        piv[k] = p;
+        if (!(amax > 0.0) || !isfinite(amax)) return k + 1;
+        if (p != k) {
+            for (j = 0; j < n; ++j) {
+                double *cj = A + (long)j * n, tmp = cj[k];
+                cj[k] = cj[p];
+                cj[p] = tmp;
+            }
+        }
+        inv = 1.0 / colk[k];
+        for (i = k + 1; i < n; ++i) colk[i] *= inv;
+        for (j = k + 1; j < n; ++j) {
+            double *cj = A + (long)j * n, akj = cj[k];
+            if (akj == 0.0) continue;
+            for (i = k + 1; i < n; ++i) cj[i] -= colk[i] * akj;
+        }
+    }
+    return 0;
+}
+
+void lu_solve(int n, const double *LU, const int *piv, double *b)
+{
+    int i, k;
+    /* lu_factor swapped whole rows (including the L columns already computed), so the
+       interchanges are applied to b all first, as LAPACK's getrs does, then L and U */
+    for (k = 0; k < n; ++k) {
+        if (piv[k] != k) {
+            double tmp = b[k];
+            b[k] = b[piv[k]];
+            b[piv[k]] = tmp;
+        }
+    }
+    for (k = 0; k < n; ++k) { /* forward substitution with L (unit diagonal) */
+        const double *colk = LU + (long)k * n;
+        const double bk = b[k];
+        if (bk != 0.0)
+            for (i = k + 1; i < n; ++i) b[i] -= colk[i] * bk;
+    }
+    for (k = n - 1; k >= 0; --k) { /* back substitution with U */
+        const double *colk = LU + (long)k * n;
+        const double bk = (b[k] /= colk[k]);
+        if (bk != 0.0)
+            for (i = 0; i < k; ++i) b[i] -= colk[i] * bk;
+    }
+}

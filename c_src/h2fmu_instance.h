@@ -1,0 +1,130 @@
+/*
+ * h2fmu_instance.h - one FMU instance: mutable simulation values, caches and work memory.
+ *
+ * Internal to the generic layer. The constant model (h2fmu_model.h) is shared by all
+ * instances; everything an instance changes lives here, so several instances run side by side.
+ * The "values" part is exactly what an FMU state snapshot (fmu_state.c) saves and restores.
+ */
+#ifndef H2FMU_INSTANCE_H
+#define H2FMU_INSTANCE_H
+
+#include <stddef.h>
+
+#include "fmi2Functions.h"
+#include "h2fmu_model.h"
+#include "rosenbrock.h"
+
+#define H2_MSG_LEN 512 /* longest logged message, characters */
+
+/* FMI 2.0 state machine, one bit per state so that entry points list the states they allow. */
+typedef enum H2Mode {
+    H2_MODE_INSTANTIATED = 1 << 0,  /* after fmi2Instantiate or fmi2Reset */
+    H2_MODE_INIT = 1 << 1,          /* initialisation mode */
+    H2_MODE_EVENT = 1 << 2,         /* Model Exchange: event mode */
+    H2_MODE_CONTINUOUS = 1 << 3,    /* Model Exchange: continuous-time mode */
+    H2_MODE_STEP_COMPLETE = 1 << 4, /* Co-Simulation: ready for fmi2DoStep */
+    H2_MODE_STEP_FAILED = 1 << 5,   /* Co-Simulation: last fmi2DoStep discarded, state rolled back */
+    H2_MODE_TERMINATED = 1 << 6     /* after fmi2Terminate */
+} H2Mode;
+
+#define H2_MODE_ANY 0x7F /* every state */
+
+/* Mutable simulation values: what fmi2GetFMUstate saves. Arrays are owned by the instance. */
+typedef struct H2Values {
+    int mode;                  /* H2Mode */
+    int last_step_status;      /* fmi2Status of the last fmi2DoStep */
+    double t;                  /* current time (CS: last communication point) [s] */
+    double t_stop;             /* stop time from fmi2SetupExperiment [s] */
+    int t_stop_defined;        /* 1: fmi2DoStep refuses to go past t_stop */
+    double init_res;           /* scaled residual of the last initialisation solve [1] */
+    double *x;                 /* continuous states (nx) */
+    double *u;                 /* inputs (nu), held constant over a doStep */
+    double *p;                 /* plant parameters (np) */
+    double *ref;               /* reference values from initialisation (nref) */
+    double sp[H2_SP_COUNT];    /* solver parameters (H2SolverParam) */
+    RosMemory rmem;            /* step-size and Jacobian memory of the integrator */
+    RosStats stats;            /* work counters since instantiation */
+} H2Values;
+
+/* CasADi calling memory shared by all generated functions (used one call at a time). */
+typedef struct H2CasadiWork {
+    const casadi_real **arg;   /* argument pointers (max sz_arg) */
+    casadi_real **res;         /* result pointers (max sz_res) */
+    casadi_int *iw;            /* integer work (max sz_iw) */
+    casadi_real *w;            /* real work (max sz_w) */
+    int mem_ode;               /* checkout() slots of ode, jac, out, init, dirder */
+    int mem_jac;
+    int mem_out;
+    int mem_init;
+    int mem_dirder;
+    const casadi_int *jac_sp;  /* sparsity of the Jacobian result: [n, n, colind, row] */
+    double *jac_nz;            /* Jacobian nonzeros as returned by CasADi (nnz) */
+    double *seed_x;            /* directional derivative seeds dx (nx) and du (nu) */
+    double *seed_u;
+    double *sens_x;            /* directional derivative results dxdot (nx) and dy (ny) */
+    double *sens_y;
+} H2CasadiWork;
+
+/* One FMU instance. */
+typedef struct H2Instance {
+    /* constant after fmi2Instantiate */
+    const H2Model *model;           /* the variant, read-only and shared */
+    fmi2Type type;                  /* fmi2ModelExchange or fmi2CoSimulation */
+    char *name;                     /* instance name (owned copy) */
+    fmi2CallbackLogger logger;      /* environment's logger, may be NULL */
+    fmi2ComponentEnvironment env;   /* first argument of logger */
+    int log_on[H2_LOG_COUNT];       /* 1: category enabled */
+
+    /* simulation values (saved by FMU state snapshots) */
+    H2Values v;                     /* rw.J, the Jacobian kept by the integrator, is saved too */
+
+    /* caches, recomputed lazily after a setter marked them dirty */
+    double *y;                      /* outputs (ny) */
+    double *xdot;                   /* state derivatives (nx) */
+    int y_valid;                    /* 1: y matches x, u, p, ref */
+    int xdot_valid;                 /* 1: xdot matches x, u, p */
+    int init_valid;                 /* 1: x, ref hold init(u, p) for the current u, p (init mode) */
+
+    /* solver */
+    RosCoeffs coeffs;               /* tableau of sp[H2_SP_METHOD], set at initialisation */
+    int jac_reuse;                  /* steps one Jacobian may serve (W-methods), from sp */
+    RosWork rw;                     /* integrator work memory, including the kept Jacobian J */
+    double *rw_d;                   /* backing store of rw (ros_work_doubles(nx)) */
+    int *rw_i;                      /* backing store of rw (ros_work_ints(nx)) */
+    double *atol;                   /* absolute tolerances atol * x_nominal (nx) */
+    double *x_save;                 /* states at the start of a doStep, for roll-back (nx) */
+
+    H2CasadiWork cw;                /* CasADi call memory */
+    char msg[H2_MSG_LEN];           /* scratch for messages */
+} H2Instance;
+
+/* ---- model_eval.c: the callbacks into the generated code ---------------------------------- */
+int h2_casadi_setup(H2Instance *S);      /* checkout, work sizes, shape checks; 0 = ok */
+void h2_casadi_teardown(H2Instance *S);  /* release and free */
+int h2_eval_ode(H2Instance *S, const double *x, double *xdot);
+int h2_eval_jac(H2Instance *S, const double *x, double *J);  /* dense column-major nx x nx */
+int h2_eval_out(H2Instance *S, double *y);                   /* at S->v.x */
+int h2_eval_init(H2Instance *S, double *x0, double *ref, double *res);
+int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dxdot, double *dy);
+
+/* ---- fmi2_functions.c: logging shared with the other files -------------------------------- */
+void h2_log(H2Instance *S, fmi2Status status, H2LogCategory cat, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 4, 5)))
+#endif
+    ;
+
+/* ---- fmu_state.c ------------------------------------------------------------------------- */
+size_t h2_state_size(const H2Model *m);  /* bytes of one serialised FMU state */
+void h2_state_write(const H2Instance *S, unsigned char *buf);  /* buf: h2_state_size bytes */
+/* Check buf (size bytes) and load it into S; 0 on success, else msg holds the reason. */
+int h2_state_check(const H2Instance *S, const unsigned char *buf, size_t size, char *msg,
+                   size_t msg_len);
+int h2_state_mode(const unsigned char *buf);                  /* H2Mode stored in a checked buf */
+void h2_state_read(H2Instance *S, const unsigned char *buf);  /* buf passed h2_state_check */
+
+/* ---- cosim.c ----------------------------------------------------------------------------- */
+int h2_solver_prepare(H2Instance *S);  /* coefficients and tolerances from sp; 0 = ok */
+fmi2Status h2_do_step(H2Instance *S, double t0, double h);
+
+#endif /* H2FMU_INSTANCE_H */

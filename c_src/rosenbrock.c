@@ -1,0 +1,514 @@
+/*
+ * rosenbrock.c - one engine for linearly implicit Rosenbrock and W-methods, with tableaus.
+ *
+ * Error control and step-size selection follow Hairer & Wanner, Solving ODEs II, 2nd ed.,
+ * Springer 1996, section IV.8, and their code rodas.f (predictive controller of Gustafsson).
+ * The steps end exactly on the requested end point (no overshoot, no interpolation): the last
+ * step is shortened, and the one before it balanced, so that no sliver step is left.
+ */
+#include "rosenbrock.h"
+
+#include "dense_lu.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+/* ---- step-size control ------------------------------------------------------------------- */
+#define ROS_SAFETY 0.9              /* safety factor on the optimal step (rodas.f: SAFE) */
+#define ROS_FAC_MIN 0.2             /* smallest step ratio after one step (rodas.f: 1/FAC1) */
+#define ROS_FAC_MAX 6.0             /* largest step ratio after one step (rodas.f: 1/FAC2) */
+#define ROS_FIRST_REJECT_SHRINK 0.1 /* ratio when the very first step is rejected (rodas.f) */
+#define ROS_FAIL_SHRINK 0.25        /* ratio after a non-finite stage or a singular matrix */
+#define ROS_REPEAT_REJECT_SHRINK 0.2 /* largest ratio after a second rejection in a row: in the
+                                        stiff regime the estimate can be nearly flat in h (order
+                                        reduction) and the h^(q+1) model shrinks far too slowly
+                                        (KPP's RejectMoreH, Sandu et al. 1997) */
+#define ROS_ERRACC_MIN 1e-2         /* floor of the stored error, predictive controller (rodas.f) */
+#define ROS_MAX_REJECT 10           /* consecutive rejections before the call fails */
+#define ROS_STALE_JAC_REJECTS 2     /* W-methods: a reused Jacobian is refreshed at this many
+                                       rejections in a row (one is usually the error estimate,
+                                       not the Jacobian; measured in benchmarks/solver_choice) */
+#define ROS_MAX_STEPS 1000000L      /* accepted steps in one call before it fails (stall guard) */
+#define ROS_H_MIN_REL 1e-13         /* smallest step, relative to max(|t1|, 1 s) */
+#define ROS_LAST_STEP_RTOL 1e-12    /* a step within this fraction of the rest ends on t1 */
+#define ROS_FIXED_COUNT_RTOL 1e-9   /* fixed step: (t1-t0)/h within this of an integer counts as one */
+/* Initial step (Hairer, Norsett & Wanner, Solving ODEs I, 2nd ed., section II.4). */
+#define ROS_H0_SMALL 1e-6           /* initial step when the norms give no scale [s] */
+#define ROS_H0_NORM_TINY 1e-5       /* scaled norms below this give no scale */
+#define ROS_H0_GROWTH 100.0         /* the initial step is at most this times the first guess */
+
+/* ---- tableaus ----------------------------------------------------------------------------- */
+
+#define G34 0.43586652150845900 /* gamma of ROS34PW2 */
+
+/* ROS34PW2: stiffly accurate, L-stable W-method of order 3 with embedded order 2; keeps its
+   order for any Jacobian approximation, so a Jacobian may serve several steps. */
+static const RosTableau ros34pw2 = {
+    "ROS34PW2",
+    "J. Rang, L. Angermann, New Rosenbrock W-methods of order 3 for partial differential "
+    "algebraic equations of index 1, BIT Numer. Math. 45 (2005) 761-787, table 3.2; "
+    "coefficients as in PETSc TSROSWRA34PW2",
+    4, 3, 2, 1, ROS_FORM_ALPHA_GAMMA, G34,
+    {{0, 0, 0, 0, 0, 0},
+     {8.7173304301691801e-01, 0, 0, 0, 0, 0},
+     {8.4457060015369423e-01, -1.1299064236484185e-01, 0, 0, 0, 0},
+     {0, 0, 1.0, 0, 0, 0}},
+    {{G34, 0, 0, 0, 0, 0},
+     {-8.7173304301691801e-01, G34, 0, 0, 0, 0},
+     {-9.0338057013044082e-01, 5.4180672388095326e-02, G34, 0, 0, 0},
+     {2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01, G34, 0, 0}},
+    {2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00, G34, 0, 0},
+    {3.7810903145819369e-01, -9.6042292212423178e-02, 5.0e-01, 2.1793326075422950e-01, 0, 0}};
+
+/* RODAS4: stiffly accurate, L-stable Rosenbrock method of order 4 with embedded order 3
+   (exact Jacobian needed: with an approximate one the order drops to 1). */
+static const RosTableau rodas4 = {
+    "RODAS4",
+    "E. Hairer, G. Wanner, Solving Ordinary Differential Equations II, 2nd ed., Springer 1996, "
+    "section VI.4 (RODAS), coefficients of rodas.f (METH = 1)",
+    6, 4, 3, 0, ROS_FORM_TRANSFORMED, 0.25,
+    {{0, 0, 0, 0, 0, 0},
+     {1.544000000000000e+00, 0, 0, 0, 0, 0},
+     {9.466785280815826e-01, 2.557011698983284e-01, 0, 0, 0, 0},
+     {3.314825187068521e+00, 2.896124015972201e+00, 9.986419139977817e-01, 0, 0, 0},
+     {1.221224509226641e+00, 6.019134481288629e+00, 1.253708332932087e+01,
+      -6.878860361058950e-01, 0, 0},
+     {1.221224509226641e+00, 6.019134481288629e+00, 1.253708332932087e+01,
+      -6.878860361058950e-01, 1.0, 0}},
+    {{0, 0, 0, 0, 0, 0},
+     {-5.668800000000000e+00, 0, 0, 0, 0, 0},
+     {-2.430093356833875e+00, -2.063599157091915e-01, 0, 0, 0, 0},
+     {-1.073529058151375e-01, -9.594562251023355e+00, -2.047028614809616e+01, 0, 0, 0},
+     {7.496443313967647e+00, -1.024680431464352e+01, -3.399990352819905e+01,
+      1.170890893206160e+01, 0, 0},
+     {8.083246795921522e+00, -7.981132988064893e+00, -3.152159432874371e+01,
+      1.631930543123136e+01, -6.058818238834054e+00, 0}},
+    {1.221224509226641e+00, 6.019134481288629e+00, 1.253708332932087e+01,
+     -6.878860361058950e-01, 1.0, 1.0},
+    {1.221224509226641e+00, 6.019134481288629e+00, 1.253708332932087e+01,
+     -6.878860361058950e-01, 1.0, 0}};
+
+/* RODAS3: stiffly accurate, L-stable Rosenbrock method of order 3 with embedded order 2; the
+   second stage argument equals the first, so a step costs 3 evaluations of f. */
+static const RosTableau rodas3 = {
+    "RODAS3",
+    "A. Sandu, J.G. Verwer, J.G. Blom, E.J. Spee, G.R. Carmichael, F.A. Potra, Benchmarking stiff "
+    "ODE solvers for atmospheric chemistry problems II: Rosenbrock solvers, Atmos. Environ. 31 "
+    "(1997) 3459-3472, method RODAS3",
+    4, 3, 2, 0, ROS_FORM_TRANSFORMED, 0.5,
+    {{0, 0, 0, 0, 0, 0},
+     {0, 0, 0, 0, 0, 0},
+     {2.0, 0, 0, 0, 0, 0},
+     {2.0, 0, 1.0, 0, 0, 0}},
+    {{0, 0, 0, 0, 0, 0},
+     {4.0, 0, 0, 0, 0, 0},
+     {1.0, -1.0, 0, 0, 0, 0},
+     {1.0, -1.0, -8.0 / 3.0, 0, 0, 0}},
+    {2.0, 0, 1.0, 1.0, 0, 0},
+    {2.0, 0, 1.0, 0, 0, 0}};
+
+/*
+ * Defaults, chosen by the work-precision measurements of benchmarks/solver_choice.py.
+ * On the stiff test models, whose exact Jacobian costs 2-3 right-hand sides, RODAS4 needs
+ * 10-30 % less time than ROS34PW2 for a given error. On the plant variants the Jacobian (AD
+ * through the loop-closure Newton solves) costs 35-100 right-hand sides, and ROS34PW2 keeping
+ * one Jacobian for up to 30 steps is 1.8-2.1x faster than RODAS4 at a smaller error (H2Poster
+ * and H2Road, bump + sine scenario; 2.4-6.7x at equal tolerance): the W-method's freedom
+ * pays. (On van der Pol, cheap and fast-changing Jacobian, reuse costs 30 %: set
+ * jacobian_reuse = 1 or solver = 2 for such models.) Adaptive steps refresh a reused Jacobian
+ * at the second rejection in a row; fixed steps have no such check, so they take a fresh
+ * Jacobian every step unless the user asks otherwise (reuse 10 measured 37 % faster there).
+ */
+#define ROS_METHOD_DEFAULT_ADAPTIVE ROS_METHOD_ROS34PW2
+#define ROS_METHOD_DEFAULT_FIXED ROS_METHOD_ROS34PW2
+#define ROS_JAC_REUSE_DEFAULT_ADAPTIVE 30 /* steps one Jacobian may serve, adaptive W-method */
+#define ROS_JAC_REUSE_DEFAULT_FIXED 1     /* fixed steps: no error control to catch staleness */
+
+int ros_default_method(int fixed_step)
+{
+    return fixed_step ? ROS_METHOD_DEFAULT_FIXED : ROS_METHOD_DEFAULT_ADAPTIVE;
+}
+
+int ros_default_jac_reuse(int fixed_step)
+{
+    return fixed_step ? ROS_JAC_REUSE_DEFAULT_FIXED : ROS_JAC_REUSE_DEFAULT_ADAPTIVE;
+}
+
+const RosTableau *ros_tableau(int method)
+{
+    switch (method) {
+    case ROS_METHOD_DEFAULT: return ros_tableau(ROS_METHOD_DEFAULT_ADAPTIVE);
+    case ROS_METHOD_ROS34PW2: return &ros34pw2;
+    case ROS_METHOD_RODAS4: return &rodas4;
+    case ROS_METHOD_RODAS3: return &rodas3;
+    default: return NULL;
+    }
+}
+
+int ros_coeffs(const RosTableau *tab, RosCoeffs *co)
+{
+    int s = tab->stages, i, j, k;
+    memset(co, 0, sizeof(*co));
+    co->tab = tab;
+    co->s = s;
+    co->q = tab->order < tab->order_embedded ? tab->order : tab->order_embedded;
+    co->gamma = tab->gamma;
+    if (s < 1 || s > ROS_MAX_STAGES || !(tab->gamma > 0.0)) return -1;
+    if (tab->form == ROS_FORM_TRANSFORMED) {
+        for (i = 0; i < s; ++i) {
+            for (j = 0; j < i; ++j) {
+                co->a[i][j] = tab->A[i][j];
+                co->c[i][j] = tab->G[i][j];
+            }
+            co->m[i] = tab->b[i];
+            co->e[i] = tab->b[i] - tab->bhat[i];
+        }
+    } else {
+        /* eq. (7.26): a = alpha Gamma^-1, c = diag(1/gamma) - Gamma^-1, m = b Gamma^-1 */
+        double Gi[ROS_MAX_STAGES][ROS_MAX_STAGES] = {{0}};
+        for (j = 0; j < s; ++j) { /* inverse of the lower-triangular Gamma, column by column */
+            if (tab->G[j][j] == 0.0) return -1;
+            Gi[j][j] = 1.0 / tab->G[j][j];
+            for (i = j + 1; i < s; ++i) {
+                double acc = 0.0;
+                for (k = j; k < i; ++k) acc += tab->G[i][k] * Gi[k][j];
+                Gi[i][j] = -acc / tab->G[i][i];
+            }
+        }
+        for (i = 0; i < s; ++i) {
+            double mi = 0.0, mhi = 0.0;
+            for (j = 0; j < i; ++j) {
+                double aij = 0.0;
+                for (k = j; k < i; ++k) aij += tab->A[i][k] * Gi[k][j];
+                co->a[i][j] = aij;
+                co->c[i][j] = -Gi[i][j];
+            }
+            for (k = i; k < s; ++k) {
+                mi += tab->b[k] * Gi[k][i];
+                mhi += tab->bhat[k] * Gi[k][i];
+            }
+            co->m[i] = mi;
+            co->e[i] = mi - mhi;
+        }
+    }
+    /* A stage whose argument equals the previous stage's reuses its f evaluation. */
+    co->new_f[0] = 1;
+    for (i = 1; i < s; ++i) {
+        int same = (co->a[i][i - 1] == 0.0);
+        for (j = 0; same && j < i - 1; ++j) same = (co->a[i][j] == co->a[i - 1][j]);
+        co->new_f[i] = !same;
+    }
+    return 0;
+}
+
+size_t ros_work_doubles(int n)
+{
+    return (size_t)n * n * 2 + (size_t)n * ROS_MAX_STAGES + (size_t)n * 5;
+}
+
+size_t ros_work_ints(int n) { return 2 * (size_t)n; }
+
+void ros_work_bind(RosWork *w, int n, double *d, int *iv)
+{
+    w->n = n;
+    w->J = d;
+    d += (size_t)n * n;
+    w->W = d;
+    d += (size_t)n * n;
+    w->U = d;
+    d += (size_t)n * ROS_MAX_STAGES;
+    w->xs = d;
+    d += n;
+    w->fs = d;
+    d += n;
+    w->rhs = d;
+    d += n;
+    w->xnew = d;
+    d += n;
+    w->f0 = d;
+    w->piv = iv;
+    w->limit_count = iv + n;
+    w->lu_h = 0.0;
+    w->f0_valid = 0;
+}
+
+static int all_finite(int n, const double *v)
+{
+    int i;
+    for (i = 0; i < n; ++i)
+        if (!isfinite(v[i])) return 0;
+    return 1;
+}
+
+/* Scaled RMS norm of v with weights atol_i + rtol * max(|x_i|, |y_i|); *worst (if given)
+   receives the component with the largest scaled entry. */
+static double scaled_norm(int n, const double *v, const double *x, const double *y,
+                          const RosOptions *opt, int *worst)
+{
+    double sum = 0.0, big = -1.0;
+    int i;
+    for (i = 0; i < n; ++i) {
+        double ax = fabs(x[i]), ay = y ? fabs(y[i]) : 0.0;
+        double sc = opt->atol[i] + opt->rtol * (ax > ay ? ax : ay);
+        double r = v[i] / sc;
+        sum += r * r;
+        if (worst && r * r > big) {
+            big = r * r;
+            *worst = i;
+        }
+    }
+    return n > 0 ? sqrt(sum / n) : 0.0;
+}
+
+/* Outcomes of one step attempt. */
+enum {
+    STEP_DONE = 0,       /* error estimate computed */
+    STEP_STAGE_FAIL = 1, /* a stage evaluation failed or was not finite: retry smaller */
+    STEP_SINGULAR = 2,   /* I/(h gamma) - J singular: retry smaller */
+    STEP_BASE_FAIL = 3   /* f or J at x_n failed: no smaller step helps */
+};
+
+/* One step attempt of size h from x; xnew and the scaled error err on STEP_DONE. */
+static int ros_step(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *st,
+                    const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx, const double *x,
+                    double h, double *err)
+{
+    const int n = w->n, s = co->s;
+    int i, j, k;
+    const double *fi = w->f0;
+    if (!mem->jac_valid) {
+        st->jac++;
+        if (jac(ctx, x, w->J) != 0 || !all_finite(n * n, w->J)) return STEP_BASE_FAIL;
+        mem->jac_valid = 1;
+        mem->jac_age = 0;
+        w->lu_h = 0.0;
+    }
+    if (!w->f0_valid) {
+        st->rhs++;
+        if (rhs(ctx, x, w->f0) != 0 || !all_finite(n, w->f0)) return STEP_BASE_FAIL;
+        w->f0_valid = 1;
+    }
+    if (w->lu_h != h) {
+        const double diag = 1.0 / (h * co->gamma);
+        for (k = 0; k < n * n; ++k) w->W[k] = -w->J[k];
+        for (k = 0; k < n; ++k) w->W[(long)k * n + k] += diag;
+        st->lu++;
+        if (lu_factor(n, w->W, w->piv) != 0) {
+            w->lu_h = 0.0;
+            return STEP_SINGULAR;
+        }
+        w->lu_h = h;
+    }
+    for (i = 0; i < s; ++i) {
+        double *Ui = w->U + (size_t)i * n;
+        if (i > 0 && co->new_f[i]) {
+            for (k = 0; k < n; ++k) {
+                double v = x[k];
+                for (j = 0; j < i; ++j) v += co->a[i][j] * w->U[(size_t)j * n + k];
+                w->xs[k] = v;
+            }
+            st->rhs++;
+            if (rhs(ctx, w->xs, w->fs) != 0 || !all_finite(n, w->fs)) return STEP_STAGE_FAIL;
+            fi = w->fs;
+        }
+        for (k = 0; k < n; ++k) {
+            double v = fi[k];
+            for (j = 0; j < i; ++j) v += (co->c[i][j] / h) * w->U[(size_t)j * n + k];
+            Ui[k] = v;
+        }
+        lu_solve(n, w->W, w->piv, Ui);
+    }
+    for (k = 0; k < n; ++k) {
+        double v = x[k], e = 0.0;
+        for (i = 0; i < s; ++i) {
+            v += co->m[i] * w->U[(size_t)i * n + k];
+            e += co->e[i] * w->U[(size_t)i * n + k];
+        }
+        w->xnew[k] = v;
+        w->rhs[k] = e;
+    }
+    if (!all_finite(n, w->xnew)) return STEP_STAGE_FAIL;
+    {
+        int worst = 0;
+        *err = scaled_norm(n, w->rhs, x, w->xnew, opt, &worst);
+        if (n > 0) w->limit_count[worst]++;
+    }
+    return isfinite(*err) ? STEP_DONE : STEP_STAGE_FAIL;
+}
+
+/* Bookkeeping of the Jacobian after an accepted step. */
+static void jac_after_accept(const RosCoeffs *co, RosMemory *mem, const RosOptions *opt)
+{
+    mem->jac_age++;
+    if (!co->tab->w_method || mem->jac_age >= (opt->jac_reuse > 1 ? opt->jac_reuse : 1))
+        mem->jac_valid = 0;
+}
+
+/* Initial step from the scaled sizes of x, f(x) and the change of f. */
+static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
+                              const RosOptions *opt, RosRhs rhs, void *ctx, const double *x,
+                              double span, double *h_out)
+{
+    const int n = w->n;
+    double d0, d1, d2, h0, h1;
+    int k;
+    if (!w->f0_valid) {
+        st->rhs++;
+        if (rhs(ctx, x, w->f0) != 0 || !all_finite(n, w->f0)) return ROS_FAIL_RHS;
+        w->f0_valid = 1;
+    }
+    d0 = scaled_norm(n, x, x, NULL, opt, NULL);
+    d1 = scaled_norm(n, w->f0, x, NULL, opt, NULL);
+    h0 = (d0 < ROS_H0_NORM_TINY || d1 < ROS_H0_NORM_TINY) ? ROS_H0_SMALL : 0.01 * d0 / d1;
+    if (h0 > span) h0 = span;
+    if (h0 > opt->h_max) h0 = opt->h_max;
+    for (k = 0; k < n; ++k) w->xs[k] = x[k] + h0 * w->f0[k];
+    st->rhs++;
+    if (rhs(ctx, w->xs, w->fs) != 0 || !all_finite(n, w->fs)) {
+        *h_out = h0 * ROS_FAIL_SHRINK;
+        return ROS_OK;
+    }
+    for (k = 0; k < n; ++k) w->rhs[k] = (w->fs[k] - w->f0[k]) / h0;
+    d2 = scaled_norm(n, w->rhs, x, NULL, opt, NULL);
+    if (d1 > d2) d2 = d1;
+    h1 = (d2 <= 1e-15) ? fmax(ROS_H0_SMALL, h0 * 1e-3) : pow(0.01 / d2, 1.0 / (co->q + 1));
+    *h_out = fmin(ROS_H0_GROWTH * h0, h1);
+    return ROS_OK;
+}
+
+static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem,
+                                 RosStats *st, const RosOptions *opt, RosRhs rhs, RosJac jac,
+                                 void *ctx, double t0, double t1, double *x, char *msg,
+                                 size_t msg_len)
+{
+    const int n = w->n;
+    double span = t1 - t0, h, err = 0.0;
+    long nsub = (long)ceil(span / opt->h_fixed - ROS_FIXED_COUNT_RTOL), k;
+    if (nsub < 1) nsub = 1;
+    h = span / (double)nsub;
+    for (k = 0; k < nsub; ++k) {
+        int code = ros_step(co, w, mem, st, opt, rhs, jac, ctx, x, h, &err);
+        if (code != STEP_DONE) {
+            st->rejected++;
+            snprintf(msg, msg_len,
+                     "fixed step h = %.6g s failed at t = %.16g s: %s", h, t0 + (double)k * h,
+                     code == STEP_SINGULAR ? "iteration matrix singular"
+                                           : "right-hand side or Jacobian not finite");
+            return code == STEP_SINGULAR ? ROS_FAIL_SINGULAR : ROS_FAIL_RHS;
+        }
+        memcpy(x, w->xnew, sizeof(double) * (size_t)n);
+        w->f0_valid = 0;
+        st->steps++;
+        jac_after_accept(co, mem, opt);
+    }
+    return ROS_OK;
+}
+
+RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *stats,
+                        const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx,
+                        double t0, double t1, double *x, char *msg, size_t msg_len)
+{
+    const int n = w->n;
+    const double expo = 1.0 / (co->q + 1);
+    const double h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
+    double t = t0, h, err = 0.0;
+    long nsteps = 0;
+    int nreject = 0, last_rejected = 0, first;
+
+    w->f0_valid = 0; /* inputs may have changed since the last call */
+    if (msg && msg_len) msg[0] = '\0';
+    if (!(t1 > t0)) return ROS_OK;
+    if (opt->h_fixed > 0.0)
+        return integrate_fixed(co, w, mem, stats, opt, rhs, jac, ctx, t0, t1, x, msg, msg_len);
+
+    first = !(mem->h_next > 0.0);
+    if (!first) {
+        h = mem->h_next;
+    } else if (initial_step(co, w, stats, opt, rhs, ctx, x, t1 - t0, &h) != ROS_OK) {
+        snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t0);
+        return ROS_FAIL_RHS;
+    }
+
+    for (;;) {
+        double remaining = t1 - t, fac, h_new;
+        int last = 0, code;
+        if (h > opt->h_max) h = opt->h_max;
+        if (h >= remaining * (1.0 - ROS_LAST_STEP_RTOL)) {
+            h = remaining;
+            last = 1;
+        } else if (h > 0.5 * remaining) {
+            h = 0.5 * remaining; /* balance the last two steps instead of leaving a sliver */
+        }
+        if (h < h_min && !last) {
+            snprintf(msg, msg_len, "step size %.3g s below the minimum %.3g s at t = %.16g s",
+                     h, h_min, t);
+            return ROS_FAIL_HMIN;
+        }
+        code = ros_step(co, w, mem, stats, opt, rhs, jac, ctx, x, h, &err);
+        if (code == STEP_BASE_FAIL) {
+            snprintf(msg, msg_len, "right-hand side or Jacobian not finite at t = %.16g s", t);
+            return ROS_FAIL_RHS;
+        }
+        if (code != STEP_DONE) {
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len,
+                         "%d step failures in a row at t = %.16g s (last h = %.3g s): %s",
+                         nreject, t, h,
+                         code == STEP_SINGULAR ? "iteration matrix singular"
+                                               : "stage evaluation not finite");
+                return code == STEP_SINGULAR ? ROS_FAIL_SINGULAR : ROS_FAIL_RHS;
+            }
+            if (mem->jac_age > 0) mem->jac_valid = 0;
+            h *= ROS_FAIL_SHRINK;
+            last_rejected = 1;
+            continue;
+        }
+        fac = pow(err, expo) / ROS_SAFETY;
+        fac = fmax(1.0 / ROS_FAC_MAX, fmin(1.0 / ROS_FAC_MIN, fac));
+        h_new = h / fac;
+        if (err <= 1.0) {
+            memcpy(x, w->xnew, sizeof(double) * (size_t)n);
+            t = last ? t1 : t + h;
+            w->f0_valid = 0;
+            stats->steps++;
+            jac_after_accept(co, mem, opt);
+            nreject = 0;
+            if (mem->h_acc > 0.0) { /* Gustafsson's predictive controller (rodas.f, PRED) */
+                double facgus = (mem->h_acc / h) * pow(err * err / mem->err_acc, expo) / ROS_SAFETY;
+                facgus = fmax(1.0 / ROS_FAC_MAX, fmin(1.0 / ROS_FAC_MIN, facgus));
+                fac = fmax(fac, facgus);
+                h_new = h / fac;
+            }
+            mem->h_acc = h;
+            mem->err_acc = fmax(ROS_ERRACC_MIN, err);
+            if (last_rejected && h_new > h) h_new = h;
+            last_rejected = 0;
+            mem->h_next = h_new;
+            if (last) return ROS_OK;
+            h = h_new;
+            if (++nsteps > ROS_MAX_STEPS) {
+                snprintf(msg, msg_len, "more than %ld steps in one call, stopped at t = %.16g s",
+                         ROS_MAX_STEPS, t);
+                return ROS_FAIL_MAXSTEPS;
+            }
+        } else {
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len,
+                         "%d rejected steps in a row at t = %.16g s (h = %.3g s, error %.3g)",
+                         nreject, t, h, err);
+                return ROS_FAIL_REJECTS;
+            }
+            if (co->tab->w_method && mem->jac_age > 0 && nreject >= ROS_STALE_JAC_REJECTS)
+                mem->jac_valid = 0;
+            if (first && nsteps == 0)
+                h_new = h * ROS_FIRST_REJECT_SHRINK;
+            else if (nreject >= 2 && h_new > h * ROS_REPEAT_REJECT_SHRINK)
+                h_new = h * ROS_REPEAT_REJECT_SHRINK;
+            h = h_new;
+            last_rejected = 1;
+        }
+    }
+}

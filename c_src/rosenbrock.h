@@ -1,0 +1,149 @@
+/*
+ * rosenbrock.h - adaptive, error-controlled, L-stable Rosenbrock / W-methods for x' = f(x).
+ *
+ * One engine, several tableaus (named constant data in rosenbrock.c, each with its reference).
+ * The system is autonomous: the FMU holds its inputs constant over a communication step.
+ *
+ * Stage equations in the transformed form of Hairer & Wanner, Solving ODEs II, 2nd ed.,
+ * Springer 1996, section IV.7, eq. (7.25):
+ *     (I/(h gamma) - J) U_i = f(x_n + sum_{j<i} a_ij U_j) + sum_{j<i} (c_ij / h) U_j
+ *     x_{n+1} = x_n + sum_i m_i U_i,   error estimate  sum_i e_i U_i.
+ * J is the exact Jacobian (Rosenbrock methods) or a recent one (W-methods).
+ */
+#ifndef H2FMU_ROSENBROCK_H
+#define H2FMU_ROSENBROCK_H
+
+#include <stddef.h>
+
+#define ROS_MAX_STAGES 6 /* largest number of stages of any tableau below */
+
+/* How a tableau's coefficients are written in its reference. */
+typedef enum RosForm {
+    ROS_FORM_ALPHA_GAMMA = 0, /* alpha_ij, gamma_ij (Gamma with its diagonal), b_i, bhat_i */
+    ROS_FORM_TRANSFORMED = 1  /* a_ij, c_ij, m_i, mhat_i of eq. (7.25) */
+} RosForm;
+
+/* A Rosenbrock tableau, exactly as printed in its reference. */
+typedef struct RosTableau {
+    const char *name;        /* method name, e.g. "ROS34PW2" */
+    const char *reference;   /* where the coefficients come from */
+    int stages;              /* s <= ROS_MAX_STAGES */
+    int order;               /* order of the propagated solution */
+    int order_embedded;      /* order of the embedded solution used for the error estimate */
+    int w_method;            /* 1: order kept with any Jacobian approximation (W-method) */
+    RosForm form;            /* how A, G, b, bhat below are to be read */
+    double gamma;            /* diagonal coefficient gamma_ii */
+    double A[ROS_MAX_STAGES][ROS_MAX_STAGES]; /* alpha_ij or a_ij, strictly lower part used */
+    double G[ROS_MAX_STAGES][ROS_MAX_STAGES]; /* gamma_ij (lower incl. diagonal) or c_ij (strictly lower) */
+    double b[ROS_MAX_STAGES];                 /* b_i or m_i */
+    double bhat[ROS_MAX_STAGES];              /* bhat_i or mhat_i (embedded solution) */
+} RosTableau;
+
+/* Values of the FMU parameter "method". */
+typedef enum RosMethod {
+    ROS_METHOD_DEFAULT = 0,  /* chosen by measurement: ros_default_method() */
+    ROS_METHOD_ROS34PW2 = 1, /* Rang & Angermann 2005, W-method, 4 stages, order 3(2) */
+    ROS_METHOD_RODAS4 = 2,   /* Hairer & Wanner 1996, 6 stages, order 4(3) */
+    ROS_METHOD_RODAS3 = 3,   /* Sandu et al. 1997, 4 stages (3 f evaluations), order 3(2) */
+    ROS_METHOD_COUNT = 4
+} RosMethod;
+
+/* The measured default method and Jacobian reuse for adaptive (fixed_step = 0) or fixed-step
+   integration. */
+int ros_default_method(int fixed_step);
+int ros_default_jac_reuse(int fixed_step);
+
+/* Tableau of a method (ROS_METHOD_DEFAULT: the adaptive default); NULL if unknown. */
+const RosTableau *ros_tableau(int method);
+
+/* Coefficients of eq. (7.25), derived once from a tableau. */
+typedef struct RosCoeffs {
+    const RosTableau *tab;                    /* source tableau */
+    int s;                                    /* number of stages */
+    int q;                                    /* error estimator order: min(order, embedded) */
+    double gamma;                             /* diagonal coefficient */
+    double a[ROS_MAX_STAGES][ROS_MAX_STAGES]; /* stage argument weights a_ij (j < i) */
+    double c[ROS_MAX_STAGES][ROS_MAX_STAGES]; /* stage coupling c_ij (j < i) */
+    double m[ROS_MAX_STAGES];                 /* solution weights m_i */
+    double e[ROS_MAX_STAGES];                 /* error weights m_i - mhat_i */
+    int new_f[ROS_MAX_STAGES];                /* 0: stage argument equals the previous one, f reused */
+} RosCoeffs;
+
+/* Fill co from tab; returns 0, or -1 if the tableau is malformed (zero diagonal). */
+int ros_coeffs(const RosTableau *tab, RosCoeffs *co);
+
+/* Right-hand side f(x) -> xdot and its Jacobian (dense, column-major n x n); 0 = success. */
+typedef int (*RosRhs)(void *ctx, const double *x, double *xdot);
+typedef int (*RosJac)(void *ctx, const double *x, double *J);
+
+/* Tolerances and limits of one integration. */
+typedef struct RosOptions {
+    double rtol;          /* relative tolerance [1] */
+    const double *atol;   /* absolute tolerance of each component (n) [state units] */
+    double h_max;         /* largest step [s] */
+    double h_fixed;       /* > 0: fixed-step mode with this step [s]; 0: adaptive */
+    int jac_reuse;        /* W-methods: steps one Jacobian may serve (>= 1) */
+} RosOptions;
+
+/* Integrator memory that survives between calls (part of the FMU state). */
+typedef struct RosMemory {
+    double h_next;   /* proposed next step [s]; 0: choose one at the next call */
+    double h_acc;    /* last accepted step, for the predictive controller [s]; 0: none */
+    double err_acc;  /* scaled error of the last accepted step [1] */
+    int jac_valid;   /* 1: J (in RosWork) holds a Jacobian usable for the next step */
+    int jac_age;     /* accepted steps since J was evaluated */
+} RosMemory;
+
+/* Work counters, cumulative since instantiation (part of the FMU state). */
+typedef struct RosStats {
+    long steps;      /* accepted steps */
+    long rejected;   /* rejected steps (error too large or evaluation failure) */
+    long rhs;        /* evaluations of f */
+    long jac;        /* evaluations of J */
+    long lu;         /* LU factorisations of I/(h gamma) - J */
+} RosStats;
+
+/* Work memory of one integrator (n states); allocated by the caller with ros_work_size(). */
+typedef struct RosWork {
+    int n;           /* number of states */
+    double *J;       /* Jacobian, column-major (n*n) */
+    double *W;       /* LU factors of I/(h gamma) - J, column-major (n*n) */
+    int *piv;        /* pivot rows of the LU (n) */
+    double *U;       /* stage increments U_i (ROS_MAX_STAGES*n) */
+    double *xs;      /* stage argument (n) */
+    double *fs;      /* f at the stage argument (n) */
+    double *rhs;     /* right-hand side / solution of one stage solve (n) */
+    double *xnew;    /* candidate solution (n) */
+    double *f0;      /* f(x_n), reused after a rejected step (n) */
+    int *limit_count; /* steps in which each component had the largest scaled error (n);
+                         a diagnostic of what limits the step size, not part of the state */
+    double lu_h;     /* step h the LU was computed for; 0: LU invalid */
+    int f0_valid;    /* 1: f0 holds f(x_n) for the current x_n */
+} RosWork;
+
+/* Doubles and ints ros_work_bind needs for n states. */
+size_t ros_work_doubles(int n);
+size_t ros_work_ints(int n);
+/* Lay out w over caller-owned buffers d (ros_work_doubles(n)) and iv (ros_work_ints(n)). */
+void ros_work_bind(RosWork *w, int n, double *d, int *iv);
+
+/* Result codes of ros_integrate. */
+typedef enum RosStatus {
+    ROS_OK = 0,
+    ROS_FAIL_RHS = 1,        /* f or J failed or was not finite at the accepted state */
+    ROS_FAIL_REJECTS = 2,    /* too many rejections in a row */
+    ROS_FAIL_HMIN = 3,       /* step fell below the smallest allowed */
+    ROS_FAIL_MAXSTEPS = 4,   /* too many steps in one call */
+    ROS_FAIL_SINGULAR = 5    /* I/(h gamma) - J singular even for tiny h */
+} RosStatus;
+
+/*
+ * Integrate x from t0 to t1 (> t0), ending exactly on t1. x (n) is overwritten with x(t1) on
+ * success and left unspecified on failure (the caller keeps a copy). msg receives a one-line
+ * reason on failure. mem and stats are updated.
+ */
+RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *stats,
+                        const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx,
+                        double t0, double t1, double *x, char *msg, size_t msg_len);
+
+#endif /* H2FMU_ROSENBROCK_H */

@@ -1,0 +1,176 @@
+"""CasADi -> C: the generated functions of one FMU variant.
+
+From a :class:`~h2plant.fmu.spec.PlantSpec` this module builds five CasADi functions with named
+inputs and outputs and writes them, with ``casadi.CodeGenerator``, into one C file (plus its
+header) in a build folder. Generated code is build output: never committed, never edited, and
+called from ``c_src`` only through CasADi's documented entry points (``f``, ``f_work``,
+``f_sparsity_in``/``_out``, ``f_n_in``/``_out``, ``f_checkout``/``_release``,
+``f_incref``/``_decref``).
+
+=============  ===========================================  ==================================
+C name         signature                                    what
+=============  ===========================================  ==================================
+``h2g_ode``    ``(x, u, p) -> xdot``                        right-hand side (paper eq. 32)
+``h2g_jac``    ``(x, u, p) -> jac``                         exact d xdot / d x (AD), nx x nx
+``h2g_out``    ``(x, u, p, ref) -> y``                      outputs
+``h2g_init``   ``(u, p) -> (x0, ref, res)``                 static equilibrium
+``h2g_dirder`` ``(x, u, p, ref, dx, du) -> (dxdot, dy)``    forward-mode directional derivative
+=============  ===========================================  ==================================
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+
+from .fmu.spec import PlantSpec
+
+__all__ = ["PREFIX", "FUNCTION_KEYS", "plant_functions", "GeneratedCode", "generate_c"]
+
+PREFIX = "h2g_"  # prefix of every generated C entry point
+FUNCTION_KEYS = ("ode", "jac", "out", "init", "dirder")
+# AD mode of the state Jacobian: CasADi's ad_weight (0 forward, 1 reverse) for the Jacobian of
+# the MX graph. Measured on the generated C: reverse is 28-34 % faster on the plant variants
+# (H2Road 1557 -> 1114 us, RefRoad 1628 -> 1180, H2Poster 520 -> 344), equal on RefPoster, 7 %
+# slower on the 50-state test model (8.3 vs 7.7 us); same compile time.
+JACOBIAN_AD_WEIGHT = {"forward": 0.0, "reverse": 1.0}
+
+
+def plant_functions(
+    spec: PlantSpec, *, jac_dense: bool = False, jac_mode: str = "reverse", prefix: str = PREFIX
+) -> dict[str, ca.Function]:
+    """The five CasADi functions that the FMU calls, built from a plant spec.
+
+    Parameters
+    ----------
+    spec : PlantSpec
+        The variant.
+    jac_dense : bool
+        Return the state Jacobian as a dense nx x nx matrix (structural zeros written out)
+        instead of its nonzeros in compressed-column order.
+    jac_mode : {"reverse", "forward", "auto"}
+        AD mode of the state Jacobian (``"auto"``: CasADi's own choice).
+    prefix : str
+        Prefix of the generated C names.
+
+    Returns
+    -------
+    dict
+        ``{"ode", "jac", "out", "init", "dirder"} -> casadi.Function``; inputs are dense
+        column vectors ``x (nx), u (nu), p (np), ref (nref), dx (nx), du (nu)``.
+    """
+    spec.check()
+    x = ca.MX.sym("x", spec.nx)
+    u = ca.MX.sym("u", spec.nu)
+    p = ca.MX.sym("p", spec.np)
+    ref = ca.MX.sym("ref", spec.nref)
+    dx = ca.MX.sym("dx", spec.nx)
+    du = ca.MX.sym("du", spec.nu)
+
+    xdot = ca.densify(spec.ode(x, u, p))
+    y = ca.densify(spec.out(x, u, p, ref))
+    if jac_mode == "auto":
+        jac = ca.jacobian(xdot, x)
+    elif jac_mode in JACOBIAN_AD_WEIGHT:
+        w = JACOBIAN_AD_WEIGHT[jac_mode]
+        jac = ca.jacobian(xdot, x, {"helper_options": {"ad_weight": w, "ad_weight_sp": w}})
+    else:
+        raise ValueError(f"jac_mode = {jac_mode!r}: expected 'reverse', 'forward' or 'auto'")
+    if jac_dense:
+        jac = ca.densify(jac)
+    # Forward mode: one directional sweep gives both d xdot and d y for a seed (dx, du).
+    dxdot = ca.jtimes(xdot, x, dx) + (ca.jtimes(xdot, u, du) if spec.nu else 0)
+    dy = ca.jtimes(y, x, dx) + (ca.jtimes(y, u, du) if spec.nu else 0)
+    x0, ref0, res = spec.init(u, p)
+
+    return {
+        "ode": ca.Function(prefix + "ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
+        "jac": ca.Function(prefix + "jac", [x, u, p], [jac], ["x", "u", "p"], ["jac_xdot_x"]),
+        "out": ca.Function(prefix + "out", [x, u, p, ref], [y], ["x", "u", "p", "ref"], ["y"]),
+        "init": ca.Function(
+            prefix + "init", [u, p], [ca.densify(x0), ca.densify(ref0), ca.densify(res)],
+            ["u", "p"], ["x0", "ref", "res"],
+        ),
+        "dirder": ca.Function(
+            prefix + "dirder", [x, u, p, ref, dx, du], [ca.densify(dxdot), ca.densify(dy)],
+            ["x", "u", "p", "ref", "dx", "du"], ["dxdot", "dy"],
+        ),
+    }
+
+
+@dataclass(frozen=True)
+class GeneratedCode:
+    """Result of :func:`generate_c`.
+
+    Attributes
+    ----------
+    c_file, h_file : Path
+        The generated source and its header.
+    names : dict
+        ``FUNCTION_KEYS`` -> C function name.
+    jac_nnz : int
+        Nonzeros stored by the Jacobian function (nx*nx if dense).
+    jac_dense : bool
+        Whether the Jacobian was densified.
+    lines : int
+        Lines of generated C.
+    seconds : float
+        Time spent building the functions and writing the C [s].
+    functions : dict
+        The CasADi functions themselves (for tests and benchmarks).
+    """
+
+    c_file: Path
+    h_file: Path
+    names: dict[str, str]
+    jac_nnz: int
+    jac_dense: bool
+    lines: int
+    seconds: float
+    functions: dict[str, ca.Function] = field(repr=False, default_factory=dict)
+
+
+def generate_c(
+    spec: PlantSpec, out_dir: str | Path, *, jac_dense: bool = False, jac_mode: str = "reverse",
+    prefix: str = PREFIX,
+) -> GeneratedCode:
+    """Write the generated C of one variant into ``out_dir``.
+
+    Parameters
+    ----------
+    spec : PlantSpec
+        The variant.
+    out_dir : str or Path
+        Build folder; created if missing. The files are ``<identifier>_casadi.c`` and ``.h``.
+    jac_dense, jac_mode : bool, str
+        See :func:`plant_functions`.
+    prefix : str
+        Prefix of the generated C names.
+
+    Returns
+    -------
+    GeneratedCode
+    """
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    funcs = plant_functions(spec, jac_dense=jac_dense, jac_mode=jac_mode, prefix=prefix)
+    base = f"{spec.identifier}_casadi"
+    cg = ca.CodeGenerator(base + ".c", {"with_header": True})
+    for key in FUNCTION_KEYS:
+        cg.add(funcs[key])
+    cg.generate(str(out_dir) + "/")
+    c_file = out_dir / (base + ".c")
+    return GeneratedCode(
+        c_file=c_file,
+        h_file=out_dir / (base + ".h"),
+        names={k: funcs[k].name() for k in FUNCTION_KEYS},
+        jac_nnz=int(funcs["jac"].sparsity_out(0).nnz()),
+        jac_dense=jac_dense,
+        lines=c_file.read_text().count("\n"),
+        seconds=time.perf_counter() - t0,
+        functions=funcs,
+    )

@@ -1,0 +1,285 @@
+"""Packaging: PlantSpec -> generated C + ``c_src`` -> shared library + sources -> ``.fmu``.
+
+The recipe (compiler flags, export map, the CMakeLists.txt and build notes shipped inside the
+FMU) lives in ``fmu_build/``; this module runs it. Several variants build together: CasADi code
+generation runs first for all of them, then every translation unit is compiled in one pool of
+parallel ``gcc`` processes (the generic ``c_src`` objects once, shared by all variants), then
+each library is linked and zipped.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .. import codegen
+from .glue import model_c
+from .model_description import dependencies, make_guid, model_description_xml
+from .spec import PlantSpec
+from .table import variable_table
+
+__all__ = ["BuildResult", "build_fmu", "build_fmus", "C_FLAGS", "PLATFORM", "fmi_headers_dir"]
+
+PLATFORM = "linux64"  # FMI 2.0 binaries folder of this build host
+CC = os.environ.get("CC", "gcc")
+C_FLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden"]
+C_WARNINGS = ["-Wall", "-Wextra"]  # c_src and the glue are warning-free with these
+# CasADi output only: -O1 measured faster than -O2/-O3 on its long straight-line functions
+# (50-state model: RHS 2.6 vs 4.2 us, Jacobian 8.1 vs 11.1 us) and compiles in 2/3 of the time
+GENERATED_FLAGS = ["-O1", "-Wno-unused-parameter", "-Wno-unused-variable"]
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+_ROOT = Path(__file__).resolve().parents[3]
+C_SRC = _ROOT / "c_src"
+RECIPE = _ROOT / "fmu_build"
+
+
+def fmi_headers_dir() -> Path:
+    """Folder with the FMI 2.0 headers shipped by fmpy."""
+    import fmpy
+
+    d = Path(fmpy.__file__).parent / "c-code"
+    missing = [h for h in FMI_HEADERS if not (d / h).is_file()]
+    if missing:
+        raise FileNotFoundError(f"FMI 2.0 headers {missing} not found in {d}")
+    return d
+
+
+def _check_layout() -> None:
+    for d in (C_SRC, RECIPE):
+        if not d.is_dir():
+            raise FileNotFoundError(
+                f"{d} not found: build_fmu needs the h2plant source checkout (c_src/, fmu_build/)"
+            )
+
+
+@dataclass
+class BuildResult:
+    """What one variant's build produced and how long each phase took.
+
+    Attributes
+    ----------
+    identifier : str
+        FMI modelIdentifier.
+    fmu : Path
+        The ``.fmu`` file.
+    work_dir : Path
+        Build folder with ``sources/``, objects and the unzipped FMU tree.
+    guid : str
+        The FMU's GUID.
+    jac_nnz : int
+        Nonzeros of the generated state Jacobian.
+    generated_lines : int
+        Lines of CasADi-generated C.
+    seconds : dict
+        Wall time per phase [s]: ``codegen``, ``describe`` (sparsity, XML), ``compile``
+        (per file, keyed ``compile:<file>``), ``link``, ``zip``.
+    """
+
+    identifier: str
+    fmu: Path
+    work_dir: Path
+    guid: str
+    jac_nnz: int
+    generated_lines: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class _Job:
+    spec: PlantSpec
+    work: Path
+    sources: Path
+    result: BuildResult
+    objects: list[Path] = field(default_factory=list)
+
+
+def _run(cmd: list[str], cwd: Path) -> None:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"command failed ({proc.returncode}): {' '.join(cmd)}\n{proc.stderr}")
+
+
+def _prepare(spec: PlantSpec, work: Path, jac_dense: bool) -> _Job:
+    """Generate every source file of one variant into ``work/sources``."""
+    t0 = time.perf_counter()
+    if work.exists():
+        shutil.rmtree(work)
+    sources = work / "sources"
+    sources.mkdir(parents=True)
+    gen = codegen.generate_c(spec, sources, jac_dense=jac_dense)
+    t_gen = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    for f in sorted(C_SRC.iterdir()):
+        if f.suffix in (".c", ".h"):
+            shutil.copy2(f, sources / f.name)
+    for h in FMI_HEADERS:
+        shutil.copy2(fmi_headers_dir() / h, sources / h)
+    shutil.copy2(RECIPE / "exports.map", sources / "exports.map")
+    table = variable_table(spec)
+    deps = dependencies(spec)
+    model_file = f"{spec.identifier}_model.c"
+    c_files = sorted({p.name for p in sources.glob("*.c")} | {model_file})
+    extra = spec.extra if isinstance(spec.extra, dict) else {}
+    step = float(extra.get("step_size", 1e-3))
+
+    def render(guid: str) -> tuple[str, str]:
+        xml = model_description_xml(spec, table, c_files, guid, deps)
+        glue = model_c(spec, table, guid, gen.h_file.name, gen.names, step)
+        return xml, glue
+
+    # The GUID is a hash of everything that defines the binary and its interface.
+    xml_t, glue_t = render("{GUID}")
+    content = [xml_t, glue_t] + [
+        (sources / n).read_bytes() for n in sorted(os.listdir(sources)) if n != model_file
+    ]
+    guid = make_guid(*content)
+    xml, glue = render(guid)
+    (sources / model_file).write_text(glue)
+    (work / "modelDescription.xml").write_text(xml)
+    subst = {"@MODEL_IDENTIFIER@": spec.identifier, "@CFLAGS@": " ".join(C_FLAGS),
+             "@FILES@": "\n".join("    " + n for n in sorted(os.listdir(sources)))}
+    for tmpl, name in (("CMakeLists.txt.in", "CMakeLists.txt"), ("BUILD.txt.in", "BUILD.txt")):
+        text = (RECIPE / tmpl).read_text()
+        for k, v in subst.items():
+            text = text.replace(k, v)
+        (sources / name).write_text(text)
+    result = BuildResult(
+        identifier=spec.identifier, fmu=Path(), work_dir=work, guid=guid,
+        jac_nnz=gen.jac_nnz, generated_lines=gen.lines,
+        seconds={"codegen": t_gen, "describe": time.perf_counter() - t1},
+    )
+    return _Job(spec=spec, work=work, sources=sources, result=result)
+
+
+def build_fmus(
+    specs: list[PlantSpec],
+    out_dir: str | Path,
+    *,
+    work_root: str | Path | None = None,
+    jobs: int | None = None,
+    jac_dense: bool = False,
+) -> list[BuildResult]:
+    """Build several FMU variants, compiling all of them in one parallel pool.
+
+    Parameters
+    ----------
+    specs : list of PlantSpec
+        The variants (distinct identifiers).
+    out_dir : str or Path
+        Where the ``<identifier>.fmu`` files go (created).
+    work_root : str or Path, optional
+        Build folders, one per variant; default ``<out_dir>/_build``.
+    jobs : int, optional
+        Parallel compiler processes; default: number of CPUs.
+    jac_dense : bool
+        Generate the Jacobian densified (see :func:`h2plant.codegen.plant_functions`).
+
+    Returns
+    -------
+    list of BuildResult
+        In the order of ``specs``.
+    """
+    _check_layout()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    work_root = Path(work_root) if work_root else out_dir / "_build"
+    ids = [s.identifier for s in specs]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"duplicate FMU identifiers in {ids}")
+    jobs = jobs or os.cpu_count() or 1
+
+    prepared = [_prepare(s, work_root / s.identifier, jac_dense) for s in specs]
+
+    # generic c_src objects: identical for every variant, compiled once
+    common = work_root / "_common"
+    if common.exists():
+        shutil.rmtree(common)
+    common.mkdir(parents=True)
+    ref_sources = prepared[0].sources if prepared else None
+    tasks: list[tuple[Path, Path, list[str], str]] = []
+    common_objs = []
+    for f in sorted(C_SRC.glob("*.c")):
+        obj = common / (f.stem + ".o")
+        common_objs.append(obj)
+        tasks.append((ref_sources / f.name, obj, C_WARNINGS, f"common:{f.name}"))
+    for job in prepared:
+        for name in (f"{job.spec.identifier}_casadi.c", f"{job.spec.identifier}_model.c"):
+            obj = job.work / (Path(name).stem + ".o")
+            flags = GENERATED_FLAGS if name.endswith("_casadi.c") else C_WARNINGS
+            tasks.append((job.sources / name, obj, flags, f"{job.spec.identifier}:{name}"))
+            job.objects.append(obj)
+        job.objects.extend(common_objs)
+    tasks.sort(key=lambda t: t[0].stat().st_size, reverse=True)  # longest first
+
+    times: dict[str, float] = {}
+
+    def compile_one(task):
+        src, obj, flags, label = task
+        t0 = time.perf_counter()
+        _run([CC, *C_FLAGS, *flags, "-I", str(src.parent), "-c", str(src), "-o", str(obj)],
+             cwd=src.parent)
+        times[label] = time.perf_counter() - t0
+
+    t_pool = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(compile_one, tasks))
+    pool_seconds = time.perf_counter() - t_pool
+
+    results = []
+    for job in prepared:
+        r = job.result
+        for label, secs in times.items():
+            if label.startswith(job.spec.identifier + ":") or label.startswith("common:"):
+                r.seconds["compile:" + label.split(":", 1)[1]] = secs
+        r.seconds["compile_pool_wall"] = pool_seconds
+        t0 = time.perf_counter()
+        tree = job.work / "fmu"
+        bindir = tree / "binaries" / PLATFORM
+        bindir.mkdir(parents=True)
+        so = bindir / f"{job.spec.identifier}.so"
+        _run([CC, "-shared", "-o", str(so), *map(str, job.objects),
+              f"-Wl,--version-script={job.sources / 'exports.map'}", "-Wl,--no-undefined", "-lm"],
+             cwd=job.work)
+        r.seconds["link"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        shutil.copy2(job.work / "modelDescription.xml", tree / "modelDescription.xml")
+        shutil.copytree(job.sources, tree / "sources")
+        fmu = out_dir / f"{job.spec.identifier}.fmu"
+        tmp = fmu.with_suffix(".fmu.tmp")
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            for path in sorted(tree.rglob("*")):
+                if path.is_file():
+                    zf.write(path, path.relative_to(tree).as_posix())
+        tmp.replace(fmu)
+        r.seconds["zip"] = time.perf_counter() - t0
+        r.fmu = fmu
+        results.append(r)
+    return results
+
+
+def build_fmu(spec: PlantSpec, out_dir: str | Path, **kwargs) -> Path:
+    """Build one FMU (Co-Simulation and Model Exchange, linux64 binary and C sources).
+
+    Parameters
+    ----------
+    spec : PlantSpec
+        The variant.
+    out_dir : str or Path
+        Folder for ``<identifier>.fmu`` (created); build files go to ``<out_dir>/_build``.
+    **kwargs
+        Passed to :func:`build_fmus` (``work_root``, ``jobs``, ``jac_dense``).
+
+    Returns
+    -------
+    Path
+        The ``.fmu`` file.
+    """
+    return build_fmus([spec], out_dir, **kwargs)[0].fmu

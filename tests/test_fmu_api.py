@@ -1,0 +1,415 @@
+"""The FMI 2.0 API of the generic layer: refused calls, FMU states, derivatives, memory."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import fmu_models as M
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import fmi2Error
+
+from h2plant.fmu.build import fmi_headers_dir
+from h2plant.fmu.sim import FmuInstance
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def fmus():
+    return M.built_fmus()
+
+
+@pytest.fixture
+def qc(fmus):
+    """An initialised Co-Simulation instance of the quarter car."""
+    inst = FmuInstance(fmus["quarter_car"].fmu)
+    inst.initialize(values={"z_road": 0.0, "I_valve": 1.0})
+    yield inst
+    inst.free()
+
+
+def refused(inst, call, *args, status=fmi2Error) -> str:
+    """Run a call that must be refused; return its logged message."""
+    inst.log.clear()
+    with pytest.raises(FMICallException) as exc:
+        call(*args)
+    assert exc.value.status == status
+    msgs = inst.log.messages(min_status=status)
+    assert msgs, "a refused call must log why"
+    return msgs[-1]
+
+
+def raw_refused(inst, name, argtypes, *args) -> str:
+    """Call an fmi2 function through ctypes (also one that fmpy does not bind for this
+    interface); it must return fmi2Error; return its logged message."""
+    fn = getattr(inst.fmu.dll, name)
+    fn.argtypes = [ctypes.c_void_p, *argtypes]
+    fn.restype = ctypes.c_int
+    inst.log.clear()
+    assert fn(inst.fmu.component, *args) == fmi2Error
+    msgs = inst.log.messages(min_status=fmi2Error)
+    assert msgs, "a refused call must log why"
+    return msgs[-1]
+
+
+def _run(inst, t0, n=10, h=0.01):
+    for k in range(n):
+        inst.fmu.doStep(t0 + k * h, h)
+    return inst.get(inst.outputs)
+
+
+# ---- refused calls --------------------------------------------------------------------------
+
+def test_bad_calls_are_refused_with_a_message_and_change_nothing(fmus, qc):
+    f, vr = qc.fmu, qc.vars
+    state0 = qc.get(qc.states)
+
+    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [float("nan")])
+    assert "I_valve = nan" in msg and "finite" in msg
+    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [2.0])
+    assert "I_valve = 2" in msg and "[0.3, 1.6] A" in msg
+    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [0.1])
+    assert "outside its range" in msg
+    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [1.6 + 1e-9])
+    assert "1.600000001" in msg
+    # an interpolating master's rounding past a limit is taken as the limit
+    f.setReal([vr["I_valve"].valueReference], [np.nextafter(1.6, 2.0)])
+    assert qc.get(["I_valve"])[0] == 1.6
+    f.setReal([vr["I_valve"].valueReference], [1.0])
+    # all or nothing: a good value next to a bad one is not applied either
+    msg = refused(qc, f.setReal, [vr["z_road"].valueReference, vr["I_valve"].valueReference],
+                  [0.01, 5.0])
+    assert qc.get(["z_road"])[0] == 0.0
+    msg = refused(qc, f.setReal, [vr["m_s"].valueReference], [500.0])
+    assert "m_s is a fixed parameter" in msg and "step complete" in msg
+    msg = refused(qc, f.setReal, [vr["state.z_s"].valueReference], [0.0])
+    assert "state.z_s" in msg and "cannot be set" in msg
+    msg = refused(qc, f.setReal, [vr["z_body"].valueReference], [0.0])
+    assert "z_body is an output" in msg
+    msg = refused(qc, f.setReal, [vr["time"].valueReference], [1.0])
+    assert "independent variable" in msg
+    msg = refused(qc, f.setReal, [123456], [1.0])
+    assert "unknown value reference 123456" in msg
+    msg = refused(qc, f.getReal, [123456])
+    assert "unknown value reference" in msg
+    msg = refused(qc, f.setInteger, [vr["rtol"].valueReference], [1])
+    assert "rtol" in msg and "Real variable" in msg
+    msg = refused(qc, f.getBoolean, [vr["rtol"].valueReference])
+    assert "no Boolean variables" in msg
+    msg = refused(qc, f.doStep, 0.0, 0.0)
+    assert "communicationStepSize = 0" in msg and "positive" in msg
+    msg = refused(qc, f.doStep, 0.0, -0.01)
+    assert "expected a positive" in msg
+    msg = refused(qc, f.doStep, 0.0, float("inf"))
+    assert "finite" in msg
+    msg = refused(qc, f.doStep, 0.5, 0.01)
+    assert msg == "Expected currentCommunicationPoint = 0 but was 0.5."
+    msg = refused(qc, f.enterInitializationMode)
+    assert "not allowed in step complete" in msg and "instantiated" in msg
+    msg = refused(qc, f.exitInitializationMode)
+    assert "not allowed in step complete (allowed in: initialization mode)" in msg
+    msg = refused(qc, f.setDebugLogging, True, ["logEverything"])
+    assert "unknown log category logEverything" in msg
+    msg = refused(qc, f.getRealOutputDerivatives, [vr["z_body"].valueReference], [1])
+    assert "maxOutputDerivativeOrder = 0" in msg
+    msg = refused(qc, f.setRealInputDerivatives, [vr["z_road"].valueReference], [1], [0.0])
+    assert "canInterpolateInputs = false" in msg
+    msg = refused(qc, f.getDirectionalDerivative, [vr["z_body"].valueReference],
+                  [vr["m_s"].valueReference], [1.0])
+    assert "known m_s is not a state or an input" in msg
+    # nothing changed: the instance still runs as if no bad call had been made
+    np.testing.assert_array_equal(qc.get(qc.states), state0)
+    other = FmuInstance(fmus["quarter_car"].fmu, unzip_dir=qc.unzip_dir)
+    other.initialize(values={"z_road": 0.0, "I_valve": 1.0})
+    qc.set({"z_road": 0.01})
+    other.set({"z_road": 0.01})
+    np.testing.assert_array_equal(_run(qc, 0.0), _run(other, 0.0))
+    other.free(unload=False)
+
+
+def test_calls_in_the_wrong_state_are_refused(fmus):
+    inst = FmuInstance(fmus["quarter_car"].fmu)
+    msg = refused(inst, inst.fmu.doStep, 0.0, 0.01)
+    assert "fmi2DoStep: not allowed in instantiated" in msg
+    msg = refused(inst, inst.fmu.getReal, [inst.vars["z_body"].valueReference])
+    assert "not allowed in instantiated" in msg
+    msg = refused(inst, inst.fmu.exitInitializationMode)
+    assert "allowed in: initialization mode" in msg
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    # initial unknowns can be inquired in initialisation mode (computed on demand)
+    z = inst.get(["state.z_s", "Fz_tyre"])
+    assert z[0] < 0 and abs(z[1] - 440 * M.G) < 1e-6
+    inst.fmu.exitInitializationMode()
+    # Model Exchange functions on a Co-Simulation instance
+    msg = raw_refused(inst, "fmi2SetTime", [ctypes.c_double], 1.0)
+    assert "instantiated for Co-Simulation" in msg
+    inst.fmu.terminate()
+    msg = refused(inst, inst.fmu.doStep, 0.0, 0.01)
+    assert "not allowed in terminated" in msg
+    inst.fmu.reset()  # back to instantiated, defaults restored
+    inst.initialize()
+    inst.fmu.doStep(0.0, 0.01)
+    inst.free()
+
+
+def test_model_exchange_refuses_bad_states(fmus):
+    inst = FmuInstance(fmus["quarter_car"].fmu, interface="ModelExchange")
+    inst.initialize()
+    x = (ctypes.c_double * 5)(*([float("nan")] * 5))
+    arr = [ctypes.POINTER(ctypes.c_double), ctypes.c_size_t]
+    msg = raw_refused(inst, "fmi2SetContinuousStates", arr, x, 5)
+    assert "x[0] = nan" in msg
+    msg = raw_refused(inst, "fmi2GetDerivatives", arr, x, 4)
+    assert "nx = 4, expected 5" in msg
+    msg = raw_refused(inst, "fmi2DoStep", [ctypes.c_double, ctypes.c_double, ctypes.c_int],
+                      0.0, 0.01, 1)
+    assert "instantiated for Model Exchange" in msg
+    msg = raw_refused(inst, "fmi2GetEventIndicators", arr, x, 1)
+    assert "expected 0" in msg
+    inst.free()
+
+
+def test_initialisation_is_refused_when_the_equilibrium_is_not_found(fmus):
+    inst = FmuInstance(fmus["blowup"].fmu)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.set({"a": 2.0})  # the capped Newton does not converge for a = 2
+    inst.fmu.enterInitializationMode()
+    msg = refused(inst, inst.fmu.exitInitializationMode)
+    assert "static equilibrium not found" in msg and "init_tol = 1e-10" in msg
+    inst.set({"a": 1.0})  # still in initialisation mode: fix the parameter and retry
+    inst.fmu.exitInitializationMode()
+    assert inst.get(["x_out"])[0] == 1.0
+    inst.free()
+
+
+def test_wrong_guid_is_refused(fmus):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from h2plant.fmu.sim import LogRecorder
+
+    path = str(fmus["oscillator"].fmu)
+    md = read_model_description(path)
+    log = LogRecorder()
+    fmu = FMU2Slave(guid="{00000000-0000-0000-0000-000000000000}", unzipDirectory=extract(path),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        fmu.instantiate(callbacks=log.callbacks)
+    assert any("but this binary of TestOscillator has GUID" in m for m in log.messages())
+    fmu.freeLibrary()
+
+
+# ---- FMU state -------------------------------------------------------------------------------
+
+def test_get_set_fmu_state_gives_identical_outputs(qc):
+    qc.set({"z_road": 0.02, "I_valve": 0.6})
+    _run(qc, 0.0, n=5)
+    st = qc.fmu.getFMUstate()
+    first = [_run(qc, 0.05 + 0.01 * k, n=1) for k in range(10)]
+    qc.fmu.setFMUstate(st)
+    again = [_run(qc, 0.05 + 0.01 * k, n=1) for k in range(10)]
+    np.testing.assert_array_equal(np.array(again), np.array(first))
+    qc.fmu.freeFMUstate(st)
+
+
+def test_serialised_state_survives_a_fresh_instance_and_bad_blobs_are_refused(fmus, qc):
+    qc.set({"z_road": 0.02, "I_valve": 1.6})
+    _run(qc, 0.0, n=5)
+    st = qc.fmu.getFMUstate()
+    blob = bytes(qc.fmu.serializeFMUstate(st))
+    qc.fmu.freeFMUstate(st)
+    expected = [_run(qc, 0.05 + 0.01 * k, n=1) for k in range(5)]
+
+    fresh = FmuInstance(fmus["quarter_car"].fmu, unzip_dir=qc.unzip_dir, name="fresh")
+    fresh.initialize()  # different inputs; the state brings its own
+    st2 = fresh.fmu.deSerializeFMUstate(blob)
+    fresh.fmu.setFMUstate(st2)
+    got = [_run(fresh, 0.05 + 0.01 * k, n=1) for k in range(5)]
+    np.testing.assert_array_equal(np.array(got), np.array(expected))
+    assert fresh.get(["I_valve"])[0] == 1.6
+
+    corrupted = bytearray(blob)
+    corrupted[len(blob) // 2] ^= 0x01
+    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, bytes(corrupted))
+    assert "checksum" in msg
+    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, blob[:100])
+    assert "bytes" in msg
+    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, b"\0" * len(blob))
+    assert "bad magic" in msg
+    # a state of another FMU (other GUID) is refused
+    osc = FmuInstance(fmus["oscillator"].fmu)
+    osc.initialize()
+    so = osc.fmu.getFMUstate()
+    foreign = bytes(osc.fmu.serializeFMUstate(so))
+    osc.fmu.freeFMUstate(so)
+    osc.free()
+    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, foreign)
+    assert "belongs to GUID" in msg
+    fresh.fmu.freeFMUstate(st2)
+    fresh.free(unload=False)
+
+
+def test_state_of_a_model_exchange_instance_is_refused_by_co_simulation(fmus, qc):
+    me = FmuInstance(fmus["quarter_car"].fmu, interface="ModelExchange", unzip_dir=qc.unzip_dir)
+    me.initialize()
+    st = me.fmu.getFMUstate()
+    blob = bytes(me.fmu.serializeFMUstate(st))
+    me.fmu.freeFMUstate(st)
+    me.free(unload=False)
+    msg = refused(qc, qc.fmu.deSerializeFMUstate, blob)
+    assert "Model Exchange instance" in msg
+
+
+# ---- directional derivatives ---------------------------------------------------------------
+
+def test_directional_derivatives_equal_central_differences(fmus):
+    inst = FmuInstance(fmus["quarter_car"].fmu, interface="ModelExchange")
+    inst.initialize(values={"z_road": 0.01, "I_valve": 0.8})
+    f = inst.fmu
+    x0 = inst.get(inst.states) + np.array([0.01, 0.2, 0.002, -0.3, 80.0])
+
+    def set_x(x):
+        f.setContinuousStates((ctypes.c_double * 5)(*x), 5)
+
+    set_x(x0)
+    ders = [f"der({s})" for s in inst.states]
+    unknowns = ders + inst.outputs
+    uvr = inst.vr(unknowns)
+    knowns = inst.states + inst.inputs
+    nominal = np.array([float(inst.vars[n].nominal or 1.0) for n in knowns])
+
+    def values(x, u):
+        set_x(x)
+        inst.set(dict(zip(inst.inputs, u)))
+        return inst.get(unknowns)
+
+    u0 = inst.get(inst.inputs)
+    for j, name in enumerate(knowns):
+        d = np.array(f.getDirectionalDerivative(uvr, inst.vr([name]), [1.0]))
+        h = 1e-5 * nominal[j]
+        dx, du = np.zeros(5), np.zeros(2)
+        (dx if j < 5 else du)[j % 5 if j < 5 else j - 5] = h
+        fd = (values(x0 + dx, u0 + du) - values(x0 - dx, u0 - du)) / (2 * h)
+        values(x0, u0)
+        scale = np.maximum(np.abs(fd), 1e-6 * np.abs(fd).max())
+        assert np.max(np.abs(d - fd) / scale) < 1e-6, (name, d, fd)
+    # several knowns at once: a linear combination
+    seed = [0.3, -1.0]
+    d2 = np.array(f.getDirectionalDerivative(uvr, inst.vr(["state.z_s", "z_road"]), seed))
+    d_a = np.array(f.getDirectionalDerivative(uvr, inst.vr(["state.z_s"]), [1.0]))
+    d_b = np.array(f.getDirectionalDerivative(uvr, inst.vr(["z_road"]), [1.0]))
+    np.testing.assert_allclose(d2, 0.3 * d_a - d_b, rtol=1e-12, atol=1e-9)
+    inst.free()
+
+
+# ---- memory ----------------------------------------------------------------------------------
+
+def _rss_kib() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc")
+def test_thousand_instantiate_simulate_free_cycles_leave_memory_flat(fmus):
+    inst = FmuInstance(fmus["quarter_car"].fmu)
+    f = inst.fmu
+    f.fmi2FreeInstance(f.component)
+    vr_in = inst.vr(["z_road"])
+
+    def cycle():
+        f.instantiate(callbacks=inst.log.callbacks)
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        for k in range(5):
+            f.setReal(vr_in, [0.01 * k])
+            f.doStep(0.01 * k, 0.01)
+        st = f.getFMUstate()
+        f.freeFMUstate(st)
+        f.terminate()
+        f.fmi2FreeInstance(f.component)
+
+    for _ in range(200):  # warm-up: allocator pools, ctypes caches
+        cycle()
+    before = _rss_kib()
+    for _ in range(1000):
+        cycle()
+    grown = _rss_kib() - before
+    f.freeLibrary()
+    assert grown < 512, f"RSS grew by {grown} KiB over 1000 cycles"
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
+def test_valgrind_memcheck_on_a_c_driver(fmus, tmp_path):
+    driver = tmp_path / "fmu_driver"
+    subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror",
+                    "-I", str(fmi_headers_dir()), str(ROOT / "benchmarks" / "fmu_driver.c"),
+                    "-ldl", "-o", str(driver)], check=True, capture_output=True)
+    r = fmus["quarter_car"]
+    inst_dir = r.work_dir / "fmu"
+    vr = {v.name: v.valueReference
+          for v in __import__("fmpy").read_model_description(str(r.fmu)).modelVariables}
+    cmd = ["valgrind", "--leak-check=full", "--show-leak-kinds=all",
+           "--errors-for-leak-kinds=all", "--error-exitcode=9", "-q", str(driver),
+           str(inst_dir), "TestQuarterCar", r.guid, "--stop", "0.05", "--step", "0.01",
+           "--cycles", "3", "--exercise", "--me", "5", "--quiet",
+           "--set", f"{vr['z_road']}=0.02", "--get", str(vr["z_body"])]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "logged_errors=21" in proc.stdout  # the refused calls of --exercise, 7 per cycle
+    z = float(proc.stdout.split("=")[-1])
+    assert math.isfinite(z)
+
+
+# ---- logging and solver defaults ---------------------------------------------------------------
+
+def test_log_categories_are_honoured(fmus):
+    inst = FmuInstance(fmus["oscillator"].fmu)  # loggingOn = false
+    inst.initialize()
+    inst.fmu.doStep(0.0, 0.1)
+    assert inst.log.records == []  # nothing but errors is logged by default
+    inst.fmu.setDebugLogging(True, ["logSolver"])
+    inst.fmu.doStep(0.1, 0.1)
+    cats = {c for _, c, _ in inst.log.records}
+    assert cats == {"logSolver"}
+    assert "steps" in inst.log.messages(category="logSolver")[-1]
+    inst.fmu.setDebugLogging(True, ["logFmiCall"])
+    inst.log.clear()
+    inst.fmu.getReal([inst.vars["q_out"].valueReference])
+    assert inst.log.messages(category="logFmiCall") == ["fmi2GetReal"]
+    inst.fmu.setDebugLogging(False, [])  # all debug categories off; errors stay on
+    inst.log.clear()
+    refused(inst, inst.fmu.doStep, 5.0, 0.1)
+    inst.fmu.setDebugLogging(False, ["logStatusError"])  # errors can be silenced explicitly
+    inst.log.clear()
+    with pytest.raises(FMICallException):
+        inst.fmu.doStep(5.0, 0.1)
+    assert inst.log.records == []
+    inst.free()
+
+
+@pytest.mark.parametrize("values, expected", [
+    ({}, "solver ROS34PW2, jacobian reuse 30,"),
+    ({"fixed_step": 0.01}, "solver ROS34PW2, jacobian reuse 1,"),
+    ({"fixed_step": 0.01, "jacobian_reuse": 10}, "solver ROS34PW2, jacobian reuse 10,"),
+    ({"solver": 2}, "solver RODAS4, jacobian reuse 1,"),  # not a W-method: fresh every step
+    ({"solver": 3}, "solver RODAS3, jacobian reuse 1,"),
+])
+def test_measured_defaults_of_tableau_and_jacobian_reuse(fmus, values, expected):
+    inst = FmuInstance(fmus["oscillator"].fmu)
+    inst.fmu.setDebugLogging(True, ["logSolver"])
+    inst.initialize(values=values)
+    assert expected in inst.log.messages(category="logSolver")[0]
+    inst.fmu.doStep(0.0, 1.0)
+    inst.fmu.terminate()
+    last = inst.log.messages(category="logSolver")[-1]
+    assert last.startswith("solver statistics") and "largest error share: state." in last
+    inst.free()
