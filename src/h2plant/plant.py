@@ -1,0 +1,290 @@
+"""The unified hydro-mechanical plant (paper section 5, eq. 32, Fig. 8), one ODE per variant.
+
+Within one evaluation of the right-hand side, the multibody kinematics give the cylinder
+strokes ``Z`` and rates ``Zdot``, the hydraulic circuit turns them (and its pressures and
+flows) into pressure and flow derivatives and cylinder forces, and the forces act back on the
+car as generalised forces: no co-simulation between the two. The state is
+``x = [x_car; x_hydraulics]``.
+
+Variants (SPEC section 4):
+
+============  =====================================  =========================================
+name          car                                    rig
+============  =====================================  =========================================
+H2Poster      Kinetic H2 circuit (22 states)         4-poster: bounce, pitch, roll + 4 travels
+H2Road        Kinetic H2 circuit                     road: 6-DOF chassis, Magic Formula tyres
+RefPoster     4 twin-tube dampers + anti-roll bars   4-poster
+RefRoad       4 twin-tube dampers + anti-roll bars   road
+============  =====================================  =========================================
+
+``h2plant.plant.VARIANTS`` maps each name to a function returning its :class:`PlantSpec`;
+:func:`plant` builds any combination (e.g. the reference car without bars).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .fmu.spec import PlantSpec
+from .hydraulics import load_circuit
+from .variables import Var
+from .vehicle import CORNERS, car
+
+#: Netlist of each suspension kind.
+SUSPENSIONS = {"h2": "kinetic_h2", "ref": "reference_dampers"}
+EQ_TOL = 1e-8  # [m/s2] largest residual acceleration accepted at initialisation
+
+
+@dataclass
+class Plant:
+    """One coupled model: the :class:`PlantSpec` plus the parts it was built from."""
+
+    spec: PlantSpec
+    car: object  # h2plant.vehicle.CarModel
+    circuit: object  # h2plant.hydraulics.Circuit
+    suspension: str
+    rig: str
+    arb: bool
+
+    @property
+    def nx_car(self) -> int:
+        return len(self.car.states)
+
+
+def plant(
+    suspension: str = "h2",
+    rig: str = "poster",
+    arb: bool | None = None,
+    identifier: str | None = None,
+) -> Plant:
+    """Build the coupled plant.
+
+    Parameters
+    ----------
+    suspension : ``"h2"`` (Kinetic H2 circuit) or ``"ref"`` (independent dampers).
+    rig : ``"poster"`` or ``"road"``.
+    arb : anti-roll bars; default False for H2 (the circuit replaces them), True for ref.
+    identifier : FMI model identifier; default e.g. ``"H2Poster"``.
+    """
+    if suspension not in SUSPENSIONS:
+        raise ValueError(f"suspension = {suspension!r}: expected one of {', '.join(SUSPENSIONS)}")
+    if arb is None:
+        arb = suspension == "ref"
+    circuit = load_circuit(SUSPENSIONS[suspension])
+    if list(circuit.cylinders) != list(CORNERS):
+        raise ValueError(f"{circuit.name}: cylinders {circuit.cylinders}, expected {list(CORNERS)}")
+    # design static force and stroke of each cylinder: the springs' default preloads are set so
+    # that the design ride height is the static equilibrium with this force
+    F_static = np.asarray(circuit.static_force()).ravel()
+    Z_design = np.array([circuit.u0[p.i_Z] for p in circuit.cylinder_ports])
+    vehicle = car(
+        rig,
+        arb,
+        static_susp_force={"front": F_static[0], "rear": F_static[2]},
+        stroke_design={"front": Z_design[0], "rear": Z_design[2]},
+    )
+    ident = identifier or f"{'H2' if suspension == 'h2' else 'Ref'}{rig.capitalize()}"
+    spec = _couple(ident, suspension, rig, arb, vehicle, circuit)
+    return Plant(spec=spec, car=vehicle, circuit=circuit, suspension=suspension, rig=rig, arb=arb)
+
+
+def _check_force_independent_of_strokes(circuit):
+    """The coupling evaluates the cylinder forces before the strokes exist in the graph."""
+    x = ca.MX.sym("x", circuit.nx)
+    u = ca.MX.sym("u", len(circuit.inputs))
+    p = ca.MX.sym("p", len(circuit.params))
+    sp = ca.jacobian_sparsity(circuit.force(x, u, p), u)
+    for port in circuit.cylinder_ports:
+        if sp.has_nz(port.i_force, port.i_Z) or sp.has_nz(port.i_force, port.i_Zdot):
+            raise ValueError(
+                f"{circuit.name}: the force of cylinder {port.name} depends on its "
+                "stroke; the coupling needs forces that depend on pressures only"
+            )
+
+
+def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
+    _check_force_independent_of_strokes(circuit)
+    car_x, car_u, car_p, car_y = vehicle.states, vehicle.inputs, vehicle.params, vehicle.outputs
+    hyd_x, hyd_u, hyd_p = circuit.states, circuit.inputs, circuit.params
+    names_p = [v.name for v in car_p]
+    clash = set(names_p) & {v.name for v in hyd_p}
+    if clash:
+        raise ValueError(f"parameter names used by both the car and the circuit: {sorted(clash)}")
+
+    # --- variables of the plant -----------------------------------------------------------------
+    currents = [v for v in hyd_u if v.name.startswith("I_valve")]
+    road_inputs = [v for v in car_u if v.name.startswith("z_road_")]
+    drive_inputs = [v for v in car_u if v.name in ("steer", "F_drive")]
+    inputs = road_inputs + currents + drive_inputs
+    states = list(car_x) + list(hyd_x)
+    params = list(car_p) + list(hyd_p)
+    outputs = list(car_y)
+    hyd_outputs = []
+    if suspension == "h2":
+        hyd_outputs = [Var(v.name, v.unit, v.description, nominal=v.nominal) for v in hyd_x]
+    else:  # damper chamber pressures are worth watching too
+        hyd_outputs = [
+            Var(v.name, v.unit, v.description, nominal=v.nominal) for v in hyd_x if v.unit == "Pa"
+        ]
+    outputs += hyd_outputs
+    ref_names = ["z_eq", "pitch_eq", "roll_eq"]
+    if rig == "road":
+        ref_names.append("F_drive_eq")
+        outputs.append(
+            Var(
+                "F_drive_eq",
+                "N",
+                "drive force holding v0 on the straight (computed at initialisation)",
+                nominal=200.0,
+            )
+        )
+
+    nx, nu, npar = len(states), len(inputs), len(params)
+    ncx = len(car_x)
+    x = ca.MX.sym("x", nx)
+    u = ca.MX.sym("u", nu)
+    p = ca.MX.sym("p", npar)
+    ref = ca.MX.sym("ref", len(ref_names))
+    xc, xh = x[:ncx], x[ncx:]
+    pc, ph = p[: len(car_p)], p[len(car_p) :]
+    U = {v.name: u[i] for i, v in enumerate(inputs)}
+
+    def hyd_inputs(Z, Zdot):
+        vals = []
+        for v in hyd_u:
+            if v.name.startswith("I_valve"):
+                vals.append(U[v.name])
+            elif v.name.startswith("Zdot_"):
+                vals.append(Zdot[CORNERS.index(v.name[5:])])
+            elif v.name.startswith("Z_"):
+                vals.append(Z[CORNERS.index(v.name[2:])])
+            else:
+                raise ValueError(f"{circuit.name}: unexpected circuit input {v.name}")
+        return ca.vertcat(*vals)
+
+    def car_inputs(F):
+        vals = []
+        for v in car_u:
+            if v.name.startswith("F_susp_"):
+                vals.append(F[CORNERS.index(v.name[7:])])
+            else:
+                vals.append(U[v.name])
+        return ca.vertcat(*vals)
+
+    # forces from the pressures (strokes are not needed: checked above)
+    F = circuit.force(xh, hyd_inputs(ca.MX.zeros(4), ca.MX.zeros(4)), ph)
+    g = vehicle.symbolic(xc, car_inputs(F), pc, ref[:3])
+    Z, Zdot = g["corner_y"][:, 0], g["corner_y"][:, 1]
+    xdot_h = circuit.ode(xh, hyd_inputs(Z, Zdot), ph)
+    xdot = ca.vertcat(g["xdot"], xdot_h)
+    y = [g["y"]]
+    if suspension == "h2":
+        y.append(xh)
+    else:
+        y.append(ca.vertcat(*[xh[i] for i, v in enumerate(hyd_x) if v.unit == "Pa"]))
+    if rig == "road":
+        y.append(ref[3])
+    y = ca.vertcat(*y)
+    opts = {"max_num_dir": 1}
+    ode = ca.Function(f"{ident}_ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"], opts)
+    out = ca.Function(f"{ident}_out", [x, u, p, ref], [y], ["x", "u", "p", "ref"], ["y"], opts)
+    init = _init_function(ident, rig, vehicle, circuit, inputs, len(car_p), npar)
+    if rig == "road":  # default drive force: the one that holds v0 with the default parameters
+        _, ref0, _ = init([v.start for v in inputs], [v.start for v in params])
+        k = [v.name for v in inputs].index("F_drive")
+        inputs[k] = inputs[k].with_start(float(ref0[3]))
+    description = {
+        "h2": "Audi A6 class sedan with a Kinetic H2 interconnected semi-active suspension",
+        "ref": "Audi A6 class sedan with independent twin-tube dampers"
+        + (" and anti-roll bars" if arb else ", no anti-roll bars"),
+    }[suspension] + (" on a 4-poster rig" if rig == "poster" else " on the road")
+    spec = PlantSpec(
+        identifier=ident,
+        description=description,
+        states=states,
+        inputs=inputs,
+        params=params,
+        outputs=outputs,
+        ref_names=ref_names,
+        ode=ode,
+        out=out,
+        init=init,
+        init_tol=EQ_TOL,
+        rtol=1e-4,
+        atol=1e-4,
+        max_step=0.01,
+        extra={"suspension": suspension, "rig": rig, "arb": arb, "nx_car": ncx},
+    )
+    spec.check()
+    return spec
+
+
+def _init_function(ident, rig, vehicle, circuit, inputs, n_car_p, npar) -> ca.Function:
+    """``(u, p) -> (x0, ref, res)``: the car in static (poster) or steady straight-line (road)
+    equilibrium with the circuit at rest at its static pressure.
+
+    At rest every chamber and accumulator of a sub-circuit is at the static circuit pressure
+    ``circuit.p_static`` and every flow is 0 (so the oil fill follows from that pressure at the
+    equilibrium strokes); the cylinder forces are then the static rod forces, which enter the
+    car's equilibrium solve.
+    """
+    nu = len(inputs)
+    u = ca.MX.sym("u", nu)
+    p = ca.MX.sym("p", npar)
+    pc, ph = p[:n_car_p], p[n_car_p:]
+    U = {v.name: u[i] for i, v in enumerate(inputs)}
+    n_vol = len(circuit.volume_nodes)
+    p_static = ph[circuit.param_index("circuit.p_static")]
+    xh0 = ca.vertcat(ca.repmat(p_static, n_vol, 1), ca.MX.zeros(circuit.nx - n_vol))
+    uh = []
+    for v in circuit.inputs:
+        uh.append(U[v.name] if v.name.startswith("I_valve") else 0)
+    F = circuit.force(xh0, ca.vertcat(*uh), ph)
+    uc = []
+    for v in vehicle.inputs:
+        uc.append(F[CORNERS.index(v.name[7:])] if v.name.startswith("F_susp_") else U[v.name])
+    eq = vehicle.equilibrium_function("fast_newton", f"{ident}_car_equilibrium")
+    xc0, F_drive_eq, res = eq(ca.vertcat(*uc), pc)
+    x0 = ca.vertcat(xc0, xh0)
+    names = vehicle.x_names
+    ref = [xc0[names.index(k)] for k in ("chassis_z", "chassis_pitch", "chassis_roll")]
+    if rig == "road":
+        ref.append(F_drive_eq)
+    return ca.Function(
+        f"{ident}_init",
+        [u, p],
+        [x0, ca.vertcat(*ref), res],
+        ["u", "p"],
+        ["x0", "ref", "res"],
+        {"max_num_dir": 1},
+    )
+
+
+@functools.cache
+def _variant(suspension: str, rig: str) -> Plant:
+    return plant(suspension, rig)
+
+
+VARIANTS = {
+    "H2Poster": lambda: _variant("h2", "poster").spec,
+    "H2Road": lambda: _variant("h2", "road").spec,
+    "RefPoster": lambda: _variant("ref", "poster").spec,
+    "RefRoad": lambda: _variant("ref", "road").spec,
+}
+
+
+def variant(name: str) -> Plant:
+    """The :class:`Plant` of a named variant (cached)."""
+    table = {
+        "H2Poster": ("h2", "poster"),
+        "H2Road": ("h2", "road"),
+        "RefPoster": ("ref", "poster"),
+        "RefRoad": ("ref", "road"),
+    }
+    if name not in table:
+        raise ValueError(f"variant = {name!r}: expected one of {', '.join(table)}")
+    return _variant(*table[name])

@@ -1,0 +1,104 @@
+"""The paper's experiments on the built FMUs through fmpy: the claims of section 6 hold.
+
+Runs are shortened where the claim allows (wrap: a few periods; curving: the steady state is
+reached by 6 s); the full-length runs are what ``h2plant paper`` does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from h2plant.scenarios import analysis
+from h2plant.scenarios.runner import read_csv, run_scenario, write_csv
+from h2plant.scenarios.spec import load_scenario, parse_case
+
+pytestmark = pytest.mark.slow
+
+
+def _shorten(sc, durations: dict, cases=None):
+    exps = tuple(
+        dataclasses.replace(e, duration=durations[e.name])
+        for e in sc.experiments
+        if e.name in durations
+    )
+    return dataclasses.replace(
+        sc, experiments=exps, cases=tuple(parse_case(c) for c in cases) if cases else sc.cases
+    )
+
+
+@pytest.fixture(scope="module")
+def wrap_results(built_fmus, tmp_path_factory):
+    sc = _shorten(load_scenario("wrap"), {"wrap_1Hz": 2.0, "wrap_5Hz": 0.8})
+    return run_scenario(sc, tmp_path_factory.mktemp("wrap"), built_fmus, jobs=2)
+
+
+def test_wrap_h2_rolls_less_than_the_arb_car(wrap_results):
+    checks = analysis.check_wrap(wrap_results)
+    assert len(checks) == 2
+    for c in checks:
+        assert c.ok, (c.claim, c.measured)
+    amps = analysis.wrap_amplitudes(wrap_results)
+    # wrap is soft for H2: at 1 Hz its roll is a small fraction of the ARB car's
+    for case, a in amps[1.0].items():
+        if case.startswith("H2"):
+            assert a < 0.3 * amps[1.0]["Ref_ARB"]
+
+
+def test_results_are_csv_with_a_header(wrap_results, tmp_path):
+    r = wrap_results[0]
+    path = write_csv(r, tmp_path)
+    assert path == tmp_path / r.experiment / f"{r.case}.csv"
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and {"roll", "z_body", "az_body"} <= set(header)
+    back = read_csv(path)
+    assert np.allclose(back.t, r.t) and np.allclose(back["roll"], r["roll"], rtol=1e-9, atol=1e-15)
+
+
+@pytest.fixture(scope="module")
+def curving_results(built_fmus, tmp_path_factory):
+    sc = _shorten(load_scenario("curving"), {"curving_5deg": 6.0, "curving_15deg": 6.0})
+    return run_scenario(sc, tmp_path_factory.mktemp("curving"), built_fmus, jobs=2)
+
+
+def test_entry_curving_claims(curving_results):
+    checks = {c.claim: c for c in analysis.check_curving(curving_results)}
+    assert len(checks) >= 7
+    for c in checks.values():
+        assert c.ok, (c.claim, c.measured)
+
+
+@pytest.fixture(scope="module")
+def bump_results(built_fmus, tmp_path_factory):
+    sc = _shorten(load_scenario("bump"), {"bump": 3.0}, cases=["H2_0.3A", "H2_1.6A", "Ref_ARB"])
+    return run_scenario(sc, tmp_path_factory.mktemp("bump"), built_fmus, jobs=2)
+
+
+def test_sleeping_policeman_claims(bump_results):
+    checks = analysis.check_bump(bump_results)
+    assert len(checks) == 4
+    for c in checks:
+        assert c.ok, (c.claim, c.measured)
+
+
+def test_speed_controller_holds_10_m_per_s(bump_results):
+    for r in bump_results:
+        assert np.abs(r["vx"] - 10.0).max() < 0.15, r.case
+
+
+def test_bad_scenario_file_is_refused(tmp_path):
+    from h2plant.modeldata import ModelDataError, model_dir
+
+    text = (model_dir() / "scenarios" / "wrap.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace('"H2_0.3A"', '"H2_3.0A"', 1))
+    with pytest.raises(ModelDataError, match=r"scenario.cases.*H2_3.0A.*outside"):
+        load_scenario(bad)
+    bad.write_text(text.replace('name = "z_road_fl"', 'name = "z_road_xx"', 1))
+    with pytest.raises(ModelDataError, match=r"name.*z_road_xx.*one of"):
+        load_scenario(bad)
+    bad.write_text(text.replace('unit = "Hz"', 'unit = "m"', 1))
+    with pytest.raises(ModelDataError, match=r"frequency.*'m'.*frequency"):
+        load_scenario(bad)
