@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..variables import Var, check_in_range
+from ..variables import Var, check_in_range, starts
 from .fluid import FLUID_NAMES
 from .netlist import BranchDecl, Netlist, cross_relations, load_netlist
 from .resistances import CES_CURRENT_RANGE, Line
@@ -211,11 +211,11 @@ class Circuit:
 
     @property
     def p0(self) -> np.ndarray:
-        return np.array([v.start for v in self.params])
+        return starts(self.params)
 
     @property
     def u0(self) -> np.ndarray:
-        return np.array([v.start for v in self.inputs])
+        return starts(self.inputs)
 
     @property
     def nx(self) -> int:

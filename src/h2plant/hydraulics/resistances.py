@@ -351,6 +351,15 @@ class Blowoff(ResistiveComponent):
         return [Atom(lambda Q: two_sided_drop(Q, *args), lambda dp: two_sided_flow(dp, *args))]
 
 
+def _blowoff_joints(c, Q_tr, p_bo, s2, w):
+    """Joints of the blow-off law: blow-off flow ``Q1``, orifice slope ``s1`` there, width
+    ``dQ`` of the transition, its curvature ``a`` and the drop ``p2`` at its end."""
+    Q1 = orifice_flow(p_bo, c, Q_tr)
+    s1 = c * (2 * Q1 * Q1 + Q_tr * Q_tr) / ca.sqrt(Q1 * Q1 + Q_tr * Q_tr)
+    dQ = w * Q1
+    return Q1, s1, dQ, (s2 - s1) / (2 * dQ), p_bo + 0.5 * (s1 + s2) * dQ
+
+
 def blowoff_drop(Q, c, Q_tr, p_bo, s2, w):
     """CES drop [Pa]: orifice up to the blow-off pressure ``p_bo``, then pilot-limited.
 
@@ -359,11 +368,7 @@ def blowoff_drop(Q, c, Q_tr, p_bo, s2, w):
     ``s1`` to ``s2`` over ``[Q1, Q1 (1 + w)]`` (a quadratic piece) and stays ``s2`` after that.
     Odd, strictly increasing (``s1, s2 > 0``), C1 everywhere.
     """
-    Q1 = orifice_flow(p_bo, c, Q_tr)
-    s1 = c * (2 * Q1 * Q1 + Q_tr * Q_tr) / ca.sqrt(Q1 * Q1 + Q_tr * Q_tr)
-    dQ = w * Q1
-    a = (s2 - s1) / (2 * dQ)
-    p2 = p_bo + 0.5 * (s1 + s2) * dQ
+    Q1, s1, dQ, a, p2 = _blowoff_joints(c, Q_tr, p_bo, s2, w)
 
     def beyond(q):  # q >= Q1
         x = q - Q1
@@ -374,11 +379,7 @@ def blowoff_drop(Q, c, Q_tr, p_bo, s2, w):
 
 def blowoff_flow(dp, c, Q_tr, p_bo, s2, w):
     """Exact inverse of :func:`blowoff_drop` [m3/s]."""
-    Q1 = orifice_flow(p_bo, c, Q_tr)
-    s1 = c * (2 * Q1 * Q1 + Q_tr * Q_tr) / ca.sqrt(Q1 * Q1 + Q_tr * Q_tr)
-    dQ = w * Q1
-    a = (s2 - s1) / (2 * dQ)
-    p2 = p_bo + 0.5 * (s1 + s2) * dQ
+    Q1, s1, dQ, a, p2 = _blowoff_joints(c, Q_tr, p_bo, s2, w)
 
     def beyond(d):  # d >= p_bo
         e = d - p_bo

@@ -140,7 +140,8 @@ def check_curving(results) -> list[Check]:
         h2 = {c: us[c] for c in H2_CURRENTS if c in us}
         rows.append(
             Check(
-                "curving 15 deg: understeer mean\\|alpha_F\\| - mean\\|alpha_R\\| lower for H2 than the car with ARB",
+                "curving 15 deg: understeer mean\\|alpha_F\\| - mean\\|alpha_R\\| "
+                "lower for H2 than the car with ARB",
                 "H2 "
                 + ", ".join(f"{c[3:]} {v * 1e3:.2f}" for c, v in h2.items())
                 + f" vs ARB {us['Ref_ARB'] * 1e3:.2f} mrad",

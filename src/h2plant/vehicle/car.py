@@ -26,7 +26,7 @@ import numpy as np
 
 from ..multibody.kane import Kinematics
 from ..multibody.linalg import cholesky_solve
-from ..variables import Var
+from ..variables import Var, starts
 from .corner import (
     CORNER_PRM,
     FUNCTION_OPTS,
@@ -107,11 +107,11 @@ class CarModel:
 
     @property
     def p0(self) -> np.ndarray:
-        return np.array([v.start for v in self.params])
+        return starts(self.params)
 
     @property
     def u0(self) -> np.ndarray:
-        return np.array([v.start for v in self.inputs])
+        return starts(self.inputs)
 
     @property
     def n_coords(self) -> int:
