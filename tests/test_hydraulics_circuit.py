@@ -536,3 +536,18 @@ def test_plot_valves_writes_figures(tmp_path):
     assert main(["plot-valves", "--out", str(tmp_path), "--points", "9"]) == 0
     for name in ("valve_group.png", "force_velocity.png", "valve_group.csv", "force_velocity.csv"):
         assert (tmp_path / name).stat().st_size > 200
+
+
+@pytest.mark.parametrize("name", ["h2", "ref"])
+def test_rhs_is_finite_at_any_trial_pressure(name, h2, ref):
+    """A solver's trial stages may put pressures anywhere, even below the vapour pressure or
+    negative: the right-hand side and its Jacobian stay finite there (no NaN, no overflow), so a
+    stiff solver can reject the step instead of failing."""
+    c = h2 if name == "h2" else ref
+    n = len(c.volume_nodes)
+    u = c.make_u(Zdot=[0.5, -0.5, 0.3, -0.3])
+    for p in (500.0, 0.0, -1e5, -1e9, 1e9):
+        x = c.rest_state()
+        x[:n] = p
+        assert np.all(np.isfinite(np.asarray(c.ode(x, u, c.p0)))), p
+        assert np.all(np.isfinite(np.asarray(c.ode_jacobian(x, u, c.p0)))), p

@@ -21,9 +21,11 @@ closed volume only brings ``p`` asymptotically to ``p_vap``, and reaching it wou
 hard the circuit is driven. At 20 bar with 0.3 % air, ``K_eff`` is about 0.90 ``K_oil``; at 1 bar
 about 0.02 ``K_oil``.
 
-``(p - p_vap)`` enters through :func:`smooth_floor` with a 1 Pa scale (``P_FLOOR_SCALE``), so
-that trial pressures a solver may try below ``p_vap`` (rejected steps, Newton iterates) still give
-a finite, positive density instead of a NaN; above ``p_vap + 40 Pa`` it is exact to round-off.
+``(p - p_vap)`` enters through :func:`smooth_floor` with a 1 Pa scale (``P_FLOOR_SCALE``) and a
+least value of 1 Pa (``P_FLOOR_MIN``), so that trial pressures a solver may try below ``p_vap``
+(rejected stages, Newton iterates, any pressure down to -inf) still give a finite, positive
+density and compliance instead of a NaN or an overflow; above ``p_vap + 42 Pa`` it is exact to
+round-off.
 
 Volume flows: every flow ``Q`` of the model is a *mass* flow divided by the constant reference
 density ``rho_ref = oil.density`` (see :mod:`.volumes` for why this makes oil mass conservation
@@ -37,9 +39,12 @@ import casadi as ca
 from .components import Component, ParamSpec, Relation, register
 from .smooth import smooth_floor
 
-__all__ = ["Fluid", "Ambient", "specific_volume", "fluid_state_function", "FLUID_NAMES"]
+__all__ = [
+    "Fluid", "Ambient", "specific_volume", "fluid_state_function", "floor_pressure", "FLUID_NAMES",
+]
 
 P_FLOOR_SCALE = 1.0  # [Pa] smoothing scale of (p - p_vap) and of absolute pressures.
+P_FLOOR_MIN = 1.0  # [Pa] least value of the floored (p - p_vap): keeps v(p) and v'(p) finite.
 
 # Order of the fluid vector that every component function takes (``fluid`` input).
 FLUID_NAMES = ("rho_0", "K_oil", "x_air", "p_vap", "nu", "p_atm")
@@ -85,6 +90,12 @@ def check_fluid_ambient(fluid: dict, ambient: dict) -> list[Relation]:
     return []
 
 
+def floor_pressure(x):
+    """Smooth floor of a pressure (difference) [Pa]: ``x`` to round-off above 42 Pa, never
+    below ``P_FLOOR_MIN`` (finite logarithms and quotients at any trial state)."""
+    return P_FLOOR_MIN + smooth_floor(x - P_FLOOR_MIN, P_FLOOR_SCALE)
+
+
 def specific_volume(p, rho_0, K_oil, x_air, p_vap, p_atm):
     """Specific volume v(p) [m3/kg] of the oil-air mixture per unit oil mass (see module doc).
 
@@ -99,7 +110,7 @@ def specific_volume(p, rho_0, K_oil, x_air, p_vap, p_atm):
     v_l0 = 1.0 / rho_0
     v_g0 = v_l0 * x_air / (1.0 - x_air)
     liquid = v_l0 * ca.exp(-(p - p_atm) / K_oil)
-    gas = v_g0 * (p_atm - p_vap) / smooth_floor(p - p_vap, P_FLOOR_SCALE)
+    gas = v_g0 * (p_atm - p_vap) / floor_pressure(p - p_vap)
     return liquid + gas
 
 

@@ -55,7 +55,7 @@ import math
 import casadi as ca
 
 from .components import Component, ParamSpec, Relation, register
-from .fluid import FLUID_NAMES, P_FLOOR_SCALE, fluid_state_function
+from .fluid import FLUID_NAMES, floor_pressure, fluid_state_function
 from .smooth import smooth_floor, softplus
 
 __all__ = [
@@ -180,7 +180,7 @@ class Accumulator(Component):
     @staticmethod
     def gas_volume(p, t):
         """V_gas(p) [m3]: smooth min(V0, V0 (p0/p)^(1/gamma)), eq. (12)."""
-        y = ca.log(smooth_floor(p, P_FLOOR_SCALE) / t["p0"])
+        y = ca.log(floor_pressure(p) / t["p0"])
         return t["V0"] * ca.exp(-softplus(y, ACC_SHARPNESS) / t["gamma"])
 
     def volume_function(self) -> ca.Function:
