@@ -141,12 +141,39 @@ static void set_defaults(H2Instance *S, int reset_stats)
 }
 
 /* Static equilibrium for the current u, p (paper eq. 32 at rest); 0 or -1 with a message. */
+/* Name of the variable of a kind with index i (the variable table row), "?" if none. */
+static const char *kind_name(const H2Model *m, H2VarKind kind, int i)
+{
+    int k;
+    for (k = 0; k < m->nvars; ++k)
+        if (m->vars[k].kind == kind && m->vars[k].index == i) return m->vars[k].name;
+    return "?";
+}
+
 static int ensure_init(H2Instance *S, const char *fname)
 {
     const H2Model *m = S->model;
     double res = NAN;
     int k, rc;
     if (S->init_valid) return 0;
+    if (m->nchecks > 0) { /* relations between parameters that their ranges cannot express */
+        double *g = S->cw.checks_g;
+        rc = h2_eval_checks(S, g);
+        if (rc != 0) {
+            h2_log(S, fmi2Error, H2_LOG_ERROR, "%s: parameter check function %s failed (code %d)",
+                   fname, m->checks.name, rc);
+            return -1;
+        }
+        for (k = 0; k < m->nchecks; ++k) {
+            if (!(g[k] > 0.0)) {
+                h2_log(S, fmi2Error, H2_LOG_ERROR,
+                       "%s: the parameters violate the relation '%s' (margin %g): change them "
+                       "before initialisation",
+                       fname, m->check_texts[k], g[k]);
+                return -1;
+            }
+        }
+    }
     rc = h2_eval_init(S, S->v.x, S->v.ref, &res);
     S->y_valid = S->xdot_valid = 0;
     if (rc != 0) {
@@ -175,7 +202,8 @@ static int ensure_init(H2Instance *S, const char *fname)
     if (!(res <= m->init_tol)) {
         h2_log(S, fmi2Error, H2_LOG_ERROR,
                "%s: static equilibrium not found for the parameters and inputs set: scaled "
-               "residual %.3g exceeds init_tol = %.3g",
+               "residual %.3g exceeds init_tol = %.3g (on the road rig, a steer command or a "
+               "left-right road height difference admits no steady straight-line start)",
                fname, res, m->init_tol);
         return -1;
     }
@@ -195,8 +223,9 @@ static int ensure_xdot(H2Instance *S, const char *fname)
     for (k = 0; k < S->model->nx; ++k) {
         if (!isfinite(S->xdot[k])) {
             h2_log(S, fmi2Error, H2_LOG_ERROR,
-                   "%s: derivative of state %d is %g at t = %.16g s: expected a finite number",
-                   fname, k, S->xdot[k], S->v.t);
+                   "%s: der(%s) is %g at t = %.16g s: expected a finite number (check the "
+                   "parameters and inputs)",
+                   fname, kind_name(S->model, H2_KIND_STATE, k), S->xdot[k], S->v.t);
             return -1;
         }
     }
@@ -216,8 +245,8 @@ static int ensure_y(H2Instance *S, const char *fname)
     for (k = 0; k < S->model->ny; ++k) {
         if (!isfinite(S->y[k])) {
             h2_log(S, fmi2Error, H2_LOG_ERROR,
-                   "%s: output %d is %g at t = %.16g s: expected a finite number", fname, k,
-                   S->y[k], S->v.t);
+                   "%s: output %s is %g at t = %.16g s: expected a finite number", fname,
+                   kind_name(S->model, H2_KIND_OUTPUT, k), S->y[k], S->v.t);
             return -1;
         }
     }
@@ -545,13 +574,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 #define H2_LIMIT_REPORT 3 /* states named in the step-size diagnostic at fmi2Terminate */
 
 /* Name of state i (the variable table row of kind STATE with that index). */
-static const char *state_name(const H2Model *m, int i)
-{
-    int k;
-    for (k = 0; k < m->nvars; ++k)
-        if (m->vars[k].kind == H2_KIND_STATE && m->vars[k].index == i) return m->vars[k].name;
-    return "?";
-}
+static const char *state_name(const H2Model *m, int i) { return kind_name(m, H2_KIND_STATE, i); }
 
 static void log_statistics(H2Instance *S, const char *when)
 {

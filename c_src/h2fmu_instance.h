@@ -57,12 +57,14 @@ typedef struct H2CasadiWork {
     int mem_out;
     int mem_init;
     int mem_dirder;
+    int mem_checks;
     const casadi_int *jac_sp;  /* sparsity of the Jacobian result: [n, n, colind, row] */
     double *jac_nz;            /* Jacobian nonzeros as returned by CasADi (nnz) */
     double *seed_x;            /* directional derivative seeds dx (nx) and du (nu) */
     double *seed_u;
     double *sens_x;            /* directional derivative results dxdot (nx) and dy (ny) */
     double *sens_y;
+    double *checks_g;          /* results of the parameter checks (nchecks) */
 } H2CasadiWork;
 
 /* One FMU instance. */
@@ -105,6 +107,7 @@ int h2_eval_ode(H2Instance *S, const double *x, double *xdot);
 int h2_eval_jac(H2Instance *S, const double *x, double *J);  /* dense column-major nx x nx */
 int h2_eval_out(H2Instance *S, double *y);                   /* at S->v.x */
 int h2_eval_init(H2Instance *S, double *x0, double *ref, double *res);
+int h2_eval_checks(H2Instance *S, double *g);                /* parameter relations at S->v.p */
 int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dxdot, double *dy);
 
 /* ---- fmi2_functions.c: logging shared with the other files -------------------------------- */

@@ -124,6 +124,9 @@ typedef struct H2Model {
     H2CasadiFunction out;       /* (x, u, p, ref[nref]) -> y[ny] */
     H2CasadiFunction init;      /* (u, p) -> (x0[nx], ref[nref], res[1]) */
     H2CasadiFunction dirder;    /* (x, u, p, ref, dx[nx], du[nu]) -> (dxdot[nx], dy[ny]) */
+    int nchecks;                /* number of parameter relations */
+    const char *const *check_texts; /* what each relation states (nchecks) */
+    H2CasadiFunction checks;    /* (p) -> g[nchecks]; the parameters are valid iff all g > 0 */
 } H2Model;
 
 /* Defined by the generated <identifier>_model.c of the variant this library is built for. */

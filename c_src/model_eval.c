@@ -72,7 +72,7 @@ static int check_dense_vectors(H2Instance *S, const H2CasadiFunction *f, int ski
 int h2_casadi_setup(H2Instance *S)
 {
     const H2Model *m = S->model;
-    const H2CasadiFunction *fs[5];
+    const H2CasadiFunction *fs[6];
     casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
     long nx = m->nx, nu = m->nu, np = m->np, ny = m->ny, nref = m->nref;
     int k;
@@ -82,14 +82,16 @@ int h2_casadi_setup(H2Instance *S)
         const long in_out[4] = {nx, nu, np, nref}, out_out[1] = {ny};
         const long in_init[2] = {nu, np}, out_init[3] = {nx, nref, 1};
         const long in_dd[6] = {nx, nu, np, nref, nx, nu}, out_dd[2] = {nx, ny};
+        const long in_ck[1] = {np}, out_ck[1] = {m->nchecks};
         if (check_function(S, &m->ode, 3, in_ode, 1, out_ode) ||
             check_function(S, &m->jac, 3, in_jac, 1, out_jac) ||
             check_function(S, &m->out, 4, in_out, 1, out_out) ||
             check_function(S, &m->init, 2, in_init, 3, out_init) ||
             check_function(S, &m->dirder, 6, in_dd, 2, out_dd) ||
+            check_function(S, &m->checks, 1, in_ck, 1, out_ck) ||
             check_dense_vectors(S, &m->ode, 0) || check_dense_vectors(S, &m->jac, 1) ||
             check_dense_vectors(S, &m->out, 0) || check_dense_vectors(S, &m->init, 0) ||
-            check_dense_vectors(S, &m->dirder, 0))
+            check_dense_vectors(S, &m->dirder, 0) || check_dense_vectors(S, &m->checks, 0))
             return -1;
     }
     fs[0] = &m->ode;
@@ -97,7 +99,8 @@ int h2_casadi_setup(H2Instance *S)
     fs[2] = &m->out;
     fs[3] = &m->init;
     fs[4] = &m->dirder;
-    for (k = 0; k < 5; ++k) {
+    fs[5] = &m->checks;
+    for (k = 0; k < 6; ++k) {
         casadi_int a = 0, r = 0, i = 0, w = 0;
         fs[k]->incref();
         if (fs[k]->work(&a, &r, &i, &w) != 0) return -1;
@@ -111,6 +114,7 @@ int h2_casadi_setup(H2Instance *S)
     S->cw.mem_out = m->out.checkout();
     S->cw.mem_init = m->init.checkout();
     S->cw.mem_dirder = m->dirder.checkout();
+    S->cw.mem_checks = m->checks.checkout();
     S->cw.jac_sp = m->jac.sparsity_out(0);
     S->cw.arg = (const casadi_real **)calloc((size_t)sz_arg + 1, sizeof(casadi_real *));
     S->cw.res = (casadi_real **)calloc((size_t)sz_res + 1, sizeof(casadi_real *));
@@ -121,8 +125,9 @@ int h2_casadi_setup(H2Instance *S)
     S->cw.seed_u = (double *)calloc((size_t)nu + 1, sizeof(double));
     S->cw.sens_x = (double *)calloc((size_t)nx + 1, sizeof(double));
     S->cw.sens_y = (double *)calloc((size_t)ny + 1, sizeof(double));
+    S->cw.checks_g = (double *)calloc((size_t)m->nchecks + 1, sizeof(double));
     if (!S->cw.arg || !S->cw.res || !S->cw.iw || !S->cw.w || !S->cw.jac_nz || !S->cw.seed_x ||
-        !S->cw.seed_u || !S->cw.sens_x || !S->cw.sens_y)
+        !S->cw.seed_u || !S->cw.sens_x || !S->cw.sens_y || !S->cw.checks_g)
         return -1;
     return 0;
 }
@@ -136,11 +141,13 @@ void h2_casadi_teardown(H2Instance *S)
         m->out.release(S->cw.mem_out);
         m->init.release(S->cw.mem_init);
         m->dirder.release(S->cw.mem_dirder);
+        m->checks.release(S->cw.mem_checks);
         m->ode.decref();
         m->jac.decref();
         m->out.decref();
         m->init.decref();
         m->dirder.decref();
+        m->checks.decref();
     }
     free((void *)S->cw.arg);
     free(S->cw.res);
@@ -151,6 +158,7 @@ void h2_casadi_teardown(H2Instance *S)
     free(S->cw.seed_u);
     free(S->cw.sens_x);
     free(S->cw.sens_y);
+    free(S->cw.checks_g);
     memset(&S->cw, 0, sizeof(S->cw));
 }
 
@@ -219,4 +227,11 @@ int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dx
     S->cw.res[0] = dxdot;
     S->cw.res[1] = dy;
     return S->model->dirder.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_dirder);
+}
+
+int h2_eval_checks(H2Instance *S, double *g)
+{
+    S->cw.arg[0] = S->v.p;
+    S->cw.res[0] = g;
+    return S->model->checks.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_checks);
 }

@@ -202,6 +202,7 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         "ref": "Audi A6 class sedan with independent twin-tube dampers"
         + (" and anti-roll bars" if arb else ", no anti-roll bars"),
     }[suspension] + (" on a 4-poster rig" if rig == "poster" else " on the road")
+    checks, check_texts = _parameter_checks(params, p, ident)
     spec = PlantSpec(
         identifier=ident,
         description=description,
@@ -217,10 +218,91 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         rtol=1e-4,
         atol=1e-4,
         max_step=0.01,
+        checks=checks,
+        check_texts=tuple(check_texts),
         extra={"suspension": suspension, "rig": rig, "arb": arb, "nx_car": ncx},
     )
     spec.check()
     return spec
+
+
+def _parameter_checks(params, p, ident):
+    """Relations between parameters that their ranges cannot express: ``(p) -> g``, all
+    ``g > 0``, with a text per relation (the FMU refuses initialisation if one fails).
+
+    They mirror the relations the model files are checked against (cylinder rod thinner than
+    its bore, accumulator precharge between the vapour and the static pressure, valve-opening
+    points beyond cracking, ...), so a user changing parameters in an FMI tool gets the same
+    refusal as one editing ``model/``.
+    """
+    names = [v.name for v in params]
+    P = {n: p[i] for i, n in enumerate(names)}
+    rules = []
+
+    def rel(text, g):
+        rules.append((text, g))
+
+    prefixes = sorted({n.rsplit(".", 1)[0] for n in names if "." in n})
+    for c in prefixes:
+
+        def has(*keys, c=c):
+            return all(f"{c}.{k}" in P for k in keys)
+
+        def q(k, c=c):
+            return P[f"{c}.{k}"]
+
+        if has("bore", "rod_diameter", "stroke", "l_comp0"):  # double-acting cylinder/damper
+            rel(f"{c}.rod_diameter < {c}.bore", q("bore") - q("rod_diameter"))
+            rel(f"{c}.l_comp0 > {c}.stroke", q("l_comp0") - q("stroke"))
+        if has("V0", "p0") and "circuit.p_static" in P:  # accumulator / reservoir
+            rel(f"{c}.p0 < circuit.p_static", P["circuit.p_static"] - q("p0"))
+            rel(f"{c}.p0 > oil.vapour_pressure", q("p0") - P["oil.vapour_pressure"])
+        if has("Re_laminar", "Re_turbulent"):  # line
+            rel(f"{c}.Re_turbulent > {c}.Re_laminar", q("Re_turbulent") - q("Re_laminar"))
+        if has("cracking_pressure", "open_pressure_drop", "open_flow", "leakage_conductance"):
+            rel(
+                f"{c}.open_pressure_drop > {c}.cracking_pressure",
+                q("open_pressure_drop") - q("cracking_pressure"),
+            )
+            rel(
+                f"{c}.open_flow > {c}.leakage_conductance * {c}.open_pressure_drop",
+                q("open_flow") - q("leakage_conductance") * q("open_pressure_drop"),
+            )
+        for side in ("forward", "reverse"):  # two-sided blow-off discs
+            if has(
+                "bleed_conductance",
+                f"{side}_opening_pressure",
+                f"{side}_open_flow",
+                f"{side}_open_pressure_drop",
+            ):
+                rel(
+                    f"{c}.{side}_open_pressure_drop > {c}.{side}_opening_pressure",
+                    q(f"{side}_open_pressure_drop") - q(f"{side}_opening_pressure"),
+                )
+                rel(
+                    f"{c}.{side}_open_flow > {c}.bleed_conductance * {c}.{side}_open_pressure_drop",
+                    q(f"{side}_open_flow")
+                    - q("bleed_conductance") * q(f"{side}_open_pressure_drop"),
+                )
+    if "circuit.p_static" in P:
+        rel(
+            "circuit.p_static > oil.vapour_pressure",
+            P["circuit.p_static"] - P["oil.vapour_pressure"],
+        )
+        rel("oil.vapour_pressure < ambient.p_atm", P["ambient.p_atm"] - P["oil.vapour_pressure"])
+    stroke = next((P[f"{c}.stroke"] for c in prefixes if f"{c}.stroke" in P), None)
+    for axle in ("front", "rear"):
+        if stroke is not None and f"{axle}.stroke_design" in P:
+            Zd = P[f"{axle}.stroke_design"]
+            rel(f"0 < {axle}.stroke_design < cylinder/damper stroke", ca.fmin(Zd, stroke - Zd))
+    if "road.bump_length" in P:
+        rel(
+            "road.bump_slope_length <= road.bump_length / 2",
+            0.5 * P["road.bump_length"] - P["road.bump_slope_length"] + 1e-12,
+        )
+    texts = [t for t, _ in rules]
+    g = ca.vertcat(*[e for _, e in rules]) if rules else ca.MX(0, 1)
+    return ca.Function(f"{ident}_checks", [p], [g], ["p"], ["g"]), texts
 
 
 def _init_function(ident, rig, vehicle, circuit, inputs, n_car_p, npar) -> ca.Function:

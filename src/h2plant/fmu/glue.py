@@ -63,7 +63,8 @@ def model_c(
     casadi_header : str
         File name of the CasADi-generated header.
     names : dict
-        Generated C function names (``"ode"``, ``"jac"``, ``"out"``, ``"init"``, ``"dirder"``).
+        Generated C function names (``"ode"``, ``"jac"``, ``"out"``, ``"init"``, ``"dirder"``,
+        ``"checks"``).
     default_step : float
         DefaultExperiment stepSize [s].
 
@@ -83,6 +84,7 @@ def model_c(
         )
     nominals = ", ".join(_c_double(v.nominal) for v in spec.states)
     cats = "\n".join(f"    [{c}] = {_c_string(n)}," for n, c, _ in LOG_CATEGORIES)
+    texts = ",\n".join(f"    {_c_string(t)}" for t in spec.check_texts) or "    0"
 
     def fn(key: str) -> str:
         n = names[key]
@@ -117,6 +119,11 @@ static const char *const log_categories[H2_LOG_COUNT] = {{
 {cats}
 }};
 
+/* what each result g_i of the checks function states (g_i > 0 must hold) */
+static const char *const check_texts[{max(len(spec.check_texts), 1)}] = {{
+{texts}
+}};
+
 const H2Model h2fmu_model = {{
     {_c_string(spec.identifier)},
     {_c_string(guid)},
@@ -136,5 +143,8 @@ const H2Model h2fmu_model = {{
 {fn("out")}
 {fn("init")}
 {fn("dirder")}
+    {len(spec.check_texts)}, /* nchecks */
+    check_texts,
+{fn("checks")}
 }};
 """

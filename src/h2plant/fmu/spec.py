@@ -47,6 +47,13 @@ class PlantSpec:
         Largest acceptable ``res``.
     rtol, atol, max_step : float
         Defaults of the internal Co-Simulation solver (atol is relative to each state's nominal).
+    checks : casadi.Function or None
+        ``(p) -> g``: relations between parameters that ranges cannot express (rod thinner
+        than the bore, precharge below the static pressure, ...); initialisation refuses the
+        parameters unless every ``g_i > 0``.
+    check_texts : tuple of str
+        One line per ``g_i`` saying what must hold, e.g. ``"cylinder.rod_diameter <
+        cylinder.bore"``; quoted in the error message.
     """
 
     identifier: str
@@ -63,6 +70,8 @@ class PlantSpec:
     rtol: float = 1e-4
     atol: float = 1e-4
     max_step: float = 0.01
+    checks: ca.Function | None = None
+    check_texts: tuple = ()
     extra: dict = field(default_factory=dict)
 
     @property
@@ -114,6 +123,13 @@ class PlantSpec:
                         f"{self.identifier}: {f.name()} output {f.name_out(i)} has "
                         f"{shape(f, i, True)} elements, expected {n}"
                     )
+        if self.checks is not None:
+            n = self.checks.sparsity_out(0).numel()
+            if self.checks.n_in() != 1 or self.checks.sparsity_in(0).numel() != self.np:
+                raise ValueError(f"{self.identifier}: checks must take the parameter vector only")
+            if n != len(self.check_texts):
+                raise ValueError(f"{self.identifier}: {n} checks but {len(self.check_texts)} "
+                                 "check texts")
         for group in (self.states, self.inputs, self.params, self.outputs):
             seen = set()
             for v in group:

@@ -133,7 +133,10 @@ class CarModel:
         poster: static equilibrium (all accelerations zero at zero speed). road: steady
         straight-line motion at ``v0``: zero accelerations of x, z, pitch, roll and the travels,
         with the drive force that holds the speed, and lagged slip angles at their steady
-        values; x, y, yaw start at 0. ``res`` is the largest residual acceleration.
+        values; x, y, yaw start at 0. ``res`` is the largest residual acceleration, including
+        the lateral and yaw accelerations, which are not solved for: inputs or parameters that
+        admit no straight-line steady state (a left-right road height difference, a steer
+        command) give a large ``res``, and the FMU refuses them at initialisation.
         """
         return self._equilibrium_builder(plugin, name)
 
@@ -1061,9 +1064,17 @@ class _CarBuilder:
             ] + list(range(nc, n))
         g = self.graph(x, u_eff, p)
         res = ca.vertcat(*[g["udd"][i] for i in res_idx])
+        unsolved = ca.MX(0, 1)
         if self.rig == "road":
             res = ca.vertcat(res, g["xdot"][2 * n : 2 * n + 4])
+            # lateral and yaw accelerations are not unknowns of the straight-line steady state
+            # (a symmetric car has none), but they are reported: a left-right road height
+            # difference, an asymmetric parameter set or a steer input admit no steady
+            # straight-line motion, and the residual then says so
+            k = {nm: i for i, nm in enumerate(names)}
+            unsolved = ca.vertcat(g["udd"][k["chassis_y"]], g["udd"][k["chassis_yaw"]])
         f_res = ca.Function(f"{name}_res", [w, ca.vertcat(u, p)], [res])
+        f_unsolved = ca.Function(f"{name}_unsolved", [w, ca.vertcat(u, p)], [unsolved])
         opts = {"abstol": EQ_ABSTOL, "max_iter": EQ_MAX_ITER}
         if plugin == "fast_newton":
             opts["abstolStep"] = 1e-14
@@ -1072,7 +1083,7 @@ class _CarBuilder:
         rf = ca.rootfinder(f"{name}_newton", plugin, f_res, opts)
         w0 = self._equilibrium_guess(p)
         w_sol = rf(w0, ca.vertcat(u, p))
-        res_sol = f_res(w_sol, ca.vertcat(u, p))
+        res_sol = ca.vertcat(f_res(w_sol, ca.vertcat(u, p)), f_unsolved(w_sol, ca.vertcat(u, p)))
         x_sol = ca.substitute(x, w, w_sol)
         F_eq = w_sol[-1] if self.rig == "road" else ca.MX(0)
         return ca.Function(
