@@ -129,9 +129,17 @@ class Report:
     build: dict = field(default_factory=dict)
 
 
-def scaled_error(y: np.ndarray, y_ref: np.ndarray) -> float:
-    scale = np.maximum(np.abs(y_ref).max(axis=0), 1e-12)
-    return float(np.max(np.abs(y - y_ref) / scale))
+def scaled_error(y: np.ndarray, y_ref: np.ndarray, nominal=None) -> float:
+    """max over outputs of max|y - y_ref| / max(max|y_ref|, nominal).
+
+    The nominal floor keeps outputs that stay near zero in a scenario (the lateral position in
+    a straight run, the pitch in a symmetric wrap) from turning round-off into huge relative
+    errors.
+    """
+    scale = np.abs(y_ref).max(axis=0)
+    if nominal is not None:
+        scale = np.maximum(scale, np.asarray(nominal, dtype=float))
+    return float(np.max(np.abs(y - y_ref) / np.maximum(scale, 1e-12)))
 
 
 def fmu_coarse(fmu: Path, t_end: float, step: float, spec, inputs, values) -> tuple[float, dict]:
@@ -283,6 +291,7 @@ def run_benchmark(spec, *, t_end: float, inputs: dict[str, str], rtol: float | N
 
     names = [v.name for v in spec.inputs]
     sig = fmpy_signal(names, t, u)
+    nominal = [v.nominal for v in spec.outputs]
     outputs = [v.name for v in spec.outputs]
     for kind, label in (("CoSimulation", "fmpy simulate_fmu CS, 1 ms"),
                         ("ModelExchange", "fmpy simulate_fmu ME (CVODE), 1 ms")):
@@ -294,17 +303,17 @@ def run_benchmark(spec, *, t_end: float, inputs: dict[str, str], rtol: float | N
         keep = np.r_[np.diff(res["time"]) > 0, True]  # at events keep the later sample
         res = res[keep]
         y = np.column_stack([np.interp(t, res["time"], res[n]) for n in outputs])
-        report.rows.append(Row(label, wall, t_end, scaled_error(y, ref.y)))
+        report.rows.append(Row(label, wall, t_end, scaled_error(y, ref.y, nominal)))
     for method in ("Radau", "BDF"):
         wall, y, work = solve_ivp_peer(spec, t, u, values, method, rtol)
         report.rows.append(Row(f"solve_ivp {method} + CasADi J", wall, t_end,
-                               scaled_error(y, ref.y), work))
+                               scaled_error(y, ref.y, nominal), work))
     # accuracy of the FMU's own CS on the 1 ms grid (same inputs as the reference)
     from h2plant.fmu.sim import simulate_cs
 
     cs = simulate_cs(fmu, t, u, values=fmu_values)
     report.rows.append(Row("FMU CS via h2plant.fmu.sim, 1 ms", cs.seconds, t_end,
-                           scaled_error(cs.y, ref.y),
+                           scaled_error(cs.y, ref.y, nominal),
                            ", ".join(f"{k} {v}" for k, v in cs.stats.items())))
     try:
         report.evals = eval_timings(sources, spec.identifier, spec, values)
