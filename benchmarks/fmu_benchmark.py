@@ -341,7 +341,7 @@ def print_report(spec, report: Report, rtol: float) -> None:
         print(f"{r.method:<48} {r.wall:9.4f} {r.rtf:9.1f} {ratio:7.1f} {r.error:9.2e}  "
               f"{r.work} {r.note}".rstrip())
     print("x FMU: wall time relative to the FMU's time inside doStep; error: max over outputs "
-          "of max|y - y_ref| / max|y_ref| on the 1 ms grid")
+          "of max|y - y_ref| / max(max|y_ref|, nominal) on the 1 ms grid")
 
 
 def main(argv=None) -> int:
