@@ -1,4 +1,4 @@
-"""Shared fixtures: the four plant FMUs, built once per test session."""
+"""Shared fixtures: the two hydraulic circuits and the four plant FMUs, built once per session."""
 
 from __future__ import annotations
 
@@ -14,3 +14,19 @@ def built_fmus(tmp_path_factory):
     folder = tmp_path_factory.mktemp("fmu")
     build_fmus([make() for make in VARIANTS.values()], folder)
     return {name: folder / f"{name}.fmu" for name in VARIANTS}
+
+
+@pytest.fixture(scope="session")
+def h2():
+    """The Kinetic H2 circuit (``model/hydraulics/kinetic_h2.toml``)."""
+    from h2plant.hydraulics import load_circuit
+
+    return load_circuit("kinetic_h2")
+
+
+@pytest.fixture(scope="session")
+def ref():
+    """The reference car's four twin-tube dampers (``model/hydraulics/reference_dampers.toml``)."""
+    from h2plant.hydraulics import load_circuit
+
+    return load_circuit("reference_dampers")

@@ -444,3 +444,20 @@ def built_fmus() -> dict[str, object]:
         results = build_fmus([ALL_SPECS[k]() for k in keys], root)
         _BUILT.update(zip(keys, results))
     return _BUILT
+
+
+def refused(inst, call, *args, status=None) -> str:
+    """Run an FMI call that must be refused with ``status`` (default fmi2Error); return its
+    logged message (the last one at that status or worse)."""
+    import pytest
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import fmi2Error
+
+    status = fmi2Error if status is None else status
+    inst.log.clear()
+    with pytest.raises(FMICallException) as exc:
+        call(*args)
+    assert exc.value.status == status
+    msgs = inst.log.messages(min_status=status)
+    assert msgs, "a refused call must log why"
+    return msgs[-1]

@@ -35,17 +35,6 @@ def qc(fmus):
     inst.free()
 
 
-def refused(inst, call, *args, status=fmi2Error) -> str:
-    """Run a call that must be refused; return its logged message."""
-    inst.log.clear()
-    with pytest.raises(FMICallException) as exc:
-        call(*args)
-    assert exc.value.status == status
-    msgs = inst.log.messages(min_status=status)
-    assert msgs, "a refused call must log why"
-    return msgs[-1]
-
-
 def raw_refused(inst, name, argtypes, *args) -> str:
     """Call an fmi2 function through ctypes (also one that fmpy does not bind for this
     interface); it must return fmi2Error; return its logged message."""
@@ -71,57 +60,57 @@ def test_bad_calls_are_refused_with_a_message_and_change_nothing(fmus, qc):
     f, vr = qc.fmu, qc.vars
     state0 = qc.get(qc.states)
 
-    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [float("nan")])
+    msg = M.refused(qc, f.setReal, [vr["I_valve"].valueReference], [float("nan")])
     assert "I_valve = nan" in msg and "finite" in msg
-    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [2.0])
+    msg = M.refused(qc, f.setReal, [vr["I_valve"].valueReference], [2.0])
     assert "I_valve = 2" in msg and "[0.3, 1.6] A" in msg
-    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [0.1])
+    msg = M.refused(qc, f.setReal, [vr["I_valve"].valueReference], [0.1])
     assert "outside its range" in msg
-    msg = refused(qc, f.setReal, [vr["I_valve"].valueReference], [1.6 + 1e-9])
+    msg = M.refused(qc, f.setReal, [vr["I_valve"].valueReference], [1.6 + 1e-9])
     assert "1.600000001" in msg
     # an interpolating master's rounding past a limit is taken as the limit
     f.setReal([vr["I_valve"].valueReference], [np.nextafter(1.6, 2.0)])
     assert qc.get(["I_valve"])[0] == 1.6
     f.setReal([vr["I_valve"].valueReference], [1.0])
     # all or nothing: a good value next to a bad one is not applied either
-    msg = refused(qc, f.setReal, [vr["z_road"].valueReference, vr["I_valve"].valueReference],
+    msg = M.refused(qc, f.setReal, [vr["z_road"].valueReference, vr["I_valve"].valueReference],
                   [0.01, 5.0])
     assert qc.get(["z_road"])[0] == 0.0
-    msg = refused(qc, f.setReal, [vr["m_s"].valueReference], [500.0])
+    msg = M.refused(qc, f.setReal, [vr["m_s"].valueReference], [500.0])
     assert "m_s is a fixed parameter" in msg and "step complete" in msg
-    msg = refused(qc, f.setReal, [vr["state.z_s"].valueReference], [0.0])
+    msg = M.refused(qc, f.setReal, [vr["state.z_s"].valueReference], [0.0])
     assert "state.z_s" in msg and "cannot be set" in msg
-    msg = refused(qc, f.setReal, [vr["z_body"].valueReference], [0.0])
+    msg = M.refused(qc, f.setReal, [vr["z_body"].valueReference], [0.0])
     assert "z_body is an output" in msg
-    msg = refused(qc, f.setReal, [vr["time"].valueReference], [1.0])
+    msg = M.refused(qc, f.setReal, [vr["time"].valueReference], [1.0])
     assert "independent variable" in msg
-    msg = refused(qc, f.setReal, [123456], [1.0])
+    msg = M.refused(qc, f.setReal, [123456], [1.0])
     assert "unknown value reference 123456" in msg
-    msg = refused(qc, f.getReal, [123456])
+    msg = M.refused(qc, f.getReal, [123456])
     assert "unknown value reference" in msg
-    msg = refused(qc, f.setInteger, [vr["rtol"].valueReference], [1])
+    msg = M.refused(qc, f.setInteger, [vr["rtol"].valueReference], [1])
     assert "rtol" in msg and "Real variable" in msg
-    msg = refused(qc, f.getBoolean, [vr["rtol"].valueReference])
+    msg = M.refused(qc, f.getBoolean, [vr["rtol"].valueReference])
     assert "no Boolean variables" in msg
-    msg = refused(qc, f.doStep, 0.0, 0.0)
+    msg = M.refused(qc, f.doStep, 0.0, 0.0)
     assert "communicationStepSize = 0" in msg and "positive" in msg
-    msg = refused(qc, f.doStep, 0.0, -0.01)
+    msg = M.refused(qc, f.doStep, 0.0, -0.01)
     assert "expected a positive" in msg
-    msg = refused(qc, f.doStep, 0.0, float("inf"))
+    msg = M.refused(qc, f.doStep, 0.0, float("inf"))
     assert "finite" in msg
-    msg = refused(qc, f.doStep, 0.5, 0.01)
+    msg = M.refused(qc, f.doStep, 0.5, 0.01)
     assert msg == "Expected currentCommunicationPoint = 0 but was 0.5."
-    msg = refused(qc, f.enterInitializationMode)
+    msg = M.refused(qc, f.enterInitializationMode)
     assert "not allowed in step complete" in msg and "instantiated" in msg
-    msg = refused(qc, f.exitInitializationMode)
+    msg = M.refused(qc, f.exitInitializationMode)
     assert "not allowed in step complete (allowed in: initialization mode)" in msg
-    msg = refused(qc, f.setDebugLogging, True, ["logEverything"])
+    msg = M.refused(qc, f.setDebugLogging, True, ["logEverything"])
     assert "unknown log category logEverything" in msg
-    msg = refused(qc, f.getRealOutputDerivatives, [vr["z_body"].valueReference], [1])
+    msg = M.refused(qc, f.getRealOutputDerivatives, [vr["z_body"].valueReference], [1])
     assert "maxOutputDerivativeOrder = 0" in msg
-    msg = refused(qc, f.setRealInputDerivatives, [vr["z_road"].valueReference], [1], [0.0])
+    msg = M.refused(qc, f.setRealInputDerivatives, [vr["z_road"].valueReference], [1], [0.0])
     assert "canInterpolateInputs = false" in msg
-    msg = refused(qc, f.getDirectionalDerivative, [vr["z_body"].valueReference],
+    msg = M.refused(qc, f.getDirectionalDerivative, [vr["z_body"].valueReference],
                   [vr["m_s"].valueReference], [1.0])
     assert "known m_s is not a state or an input" in msg
     # nothing changed: the instance still runs as if no bad call had been made
@@ -136,11 +125,11 @@ def test_bad_calls_are_refused_with_a_message_and_change_nothing(fmus, qc):
 
 def test_calls_in_the_wrong_state_are_refused(fmus):
     inst = FmuInstance(fmus["quarter_car"].fmu)
-    msg = refused(inst, inst.fmu.doStep, 0.0, 0.01)
+    msg = M.refused(inst, inst.fmu.doStep, 0.0, 0.01)
     assert "fmi2DoStep: not allowed in instantiated" in msg
-    msg = refused(inst, inst.fmu.getReal, [inst.vars["z_body"].valueReference])
+    msg = M.refused(inst, inst.fmu.getReal, [inst.vars["z_body"].valueReference])
     assert "not allowed in instantiated" in msg
-    msg = refused(inst, inst.fmu.exitInitializationMode)
+    msg = M.refused(inst, inst.fmu.exitInitializationMode)
     assert "allowed in: initialization mode" in msg
     inst.fmu.setupExperiment(startTime=0.0)
     inst.fmu.enterInitializationMode()
@@ -152,7 +141,7 @@ def test_calls_in_the_wrong_state_are_refused(fmus):
     msg = raw_refused(inst, "fmi2SetTime", [ctypes.c_double], 1.0)
     assert "instantiated for Co-Simulation" in msg
     inst.fmu.terminate()
-    msg = refused(inst, inst.fmu.doStep, 0.0, 0.01)
+    msg = M.refused(inst, inst.fmu.doStep, 0.0, 0.01)
     assert "not allowed in terminated" in msg
     inst.fmu.reset()  # back to instantiated, defaults restored
     inst.initialize()
@@ -182,7 +171,7 @@ def test_initialisation_is_refused_when_the_equilibrium_is_not_found(fmus):
     inst.fmu.setupExperiment(startTime=0.0)
     inst.set({"a": 2.0})  # the capped Newton does not converge for a = 2
     inst.fmu.enterInitializationMode()
-    msg = refused(inst, inst.fmu.exitInitializationMode)
+    msg = M.refused(inst, inst.fmu.exitInitializationMode)
     assert "static equilibrium not found" in msg and "init_tol = 1e-10" in msg
     inst.set({"a": 1.0})  # still in initialisation mode: fix the parameter and retry
     inst.fmu.exitInitializationMode()
@@ -238,11 +227,11 @@ def test_serialised_state_survives_a_fresh_instance_and_bad_blobs_are_refused(fm
 
     corrupted = bytearray(blob)
     corrupted[len(blob) // 2] ^= 0x01
-    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, bytes(corrupted))
+    msg = M.refused(fresh, fresh.fmu.deSerializeFMUstate, bytes(corrupted))
     assert "checksum" in msg
-    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, blob[:100])
+    msg = M.refused(fresh, fresh.fmu.deSerializeFMUstate, blob[:100])
     assert "bytes" in msg
-    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, b"\0" * len(blob))
+    msg = M.refused(fresh, fresh.fmu.deSerializeFMUstate, b"\0" * len(blob))
     assert "bad magic" in msg
     # a state of another FMU (other GUID) is refused
     osc = FmuInstance(fmus["oscillator"].fmu)
@@ -251,7 +240,7 @@ def test_serialised_state_survives_a_fresh_instance_and_bad_blobs_are_refused(fm
     foreign = bytes(osc.fmu.serializeFMUstate(so))
     osc.fmu.freeFMUstate(so)
     osc.free()
-    msg = refused(fresh, fresh.fmu.deSerializeFMUstate, foreign)
+    msg = M.refused(fresh, fresh.fmu.deSerializeFMUstate, foreign)
     assert "belongs to GUID" in msg
     fresh.fmu.freeFMUstate(st2)
     fresh.free(unload=False)
@@ -264,7 +253,7 @@ def test_state_of_a_model_exchange_instance_is_refused_by_co_simulation(fmus, qc
     blob = bytes(me.fmu.serializeFMUstate(st))
     me.fmu.freeFMUstate(st)
     me.free(unload=False)
-    msg = refused(qc, qc.fmu.deSerializeFMUstate, blob)
+    msg = M.refused(qc, qc.fmu.deSerializeFMUstate, blob)
     assert "Model Exchange instance" in msg
 
 
@@ -387,7 +376,7 @@ def test_log_categories_are_honoured(fmus):
     assert inst.log.messages(category="logFmiCall") == ["fmi2GetReal"]
     inst.fmu.setDebugLogging(False, [])  # all debug categories off; errors stay on
     inst.log.clear()
-    refused(inst, inst.fmu.doStep, 5.0, 0.1)
+    M.refused(inst, inst.fmu.doStep, 5.0, 0.1)
     inst.fmu.setDebugLogging(False, ["logStatusError"])  # errors can be silenced explicitly
     inst.log.clear()
     with pytest.raises(FMICallException):

@@ -37,8 +37,9 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import fmi2Error, fmi2LastSuccessfulTime
+from fmpy.fmi2 import fmi2LastSuccessfulTime
 from fmpy.validation import validate_fmu
+from fmu_models import refused
 
 from h2plant.fmu.sim import FmuInstance, simulate_cs
 from h2plant.jit import compiled
@@ -158,17 +159,6 @@ def _held_steps(sig, t) -> np.ndarray:
     before = np.array([sig[n][0] for n in names])
     after = np.array([sig[n][-1] for n in names])
     return np.where((t[:-1] >= t_step - 1e-12)[:, None], after, before)
-
-
-def _refused(inst, call, *args, status=fmi2Error) -> str:
-    """Run a call that must be refused with ``status``; return its logged message."""
-    inst.log.clear()
-    with pytest.raises(FMICallException) as exc:
-        call(*args)
-    assert exc.value.status == status
-    msgs = inst.log.messages(min_status=status)
-    assert msgs, "a refused call must log why"
-    return msgs[-1]
 
 
 def _wrap_signals():
@@ -484,17 +474,17 @@ def test_bad_calls_on_h2road_are_refused_with_a_message_and_change_nothing(built
     inst = FmuInstance(path)
     f, vr = inst.fmu, {n: v.valueReference for n, v in inst.vars.items()}
     # wrong state: before initialisation
-    msg = _refused(inst, f.doStep, 0.0, 0.01)
+    msg = refused(inst, f.doStep, 0.0, 0.01)
     assert msg == "fmi2DoStep: not allowed in instantiated (allowed in: step complete, step failed)"
     f.setupExperiment(startTime=0.0)
     # parameters: not finite, outside their physical range
-    msg = _refused(inst, f.setReal, [vr["chassis.mass"]], [math.inf])
+    msg = refused(inst, f.setReal, [vr["chassis.mass"]], [math.inf])
     assert msg == "fmi2SetReal: chassis.mass = inf: expected a finite number [kg]"
-    msg = _refused(inst, f.setReal, [vr["chassis.mass"]], [-1430.0])
+    msg = refused(inst, f.setReal, [vr["chassis.mass"]], [-1430.0])
     assert "chassis.mass = -1430 kg is outside its range" in msg and "[1, 100000] kg" in msg
-    msg = _refused(inst, f.setReal, [vr["cylinder.bore"]], [-0.05])
+    msg = refused(inst, f.setReal, [vr["cylinder.bore"]], [-0.05])
     assert "cylinder.bore = -0.05" in msg and "expected a value in [0.005, 0.3] m" in msg
-    msg = _refused(inst, f.setReal, [vr["v0"], vr["cylinder.bore"]], [12.0, 0.0])
+    msg = refused(inst, f.setReal, [vr["v0"], vr["cylinder.bore"]], [12.0, 0.0])
     assert "cylinder.bore = 0 m" in msg  # all or nothing: v0 is not taken either
     f.enterInitializationMode()
     f.exitInitializationMode()
@@ -508,33 +498,33 @@ def test_bad_calls_on_h2road_are_refused_with_a_message_and_change_nothing(built
     kept = inst.get(inst.outputs + inst.states)
     np.testing.assert_array_equal(kept[:len(inst.outputs)], expected)
 
-    msg = _refused(inst, f.setReal, [vr["steer"]], [math.nan])
+    msg = refused(inst, f.setReal, [vr["steer"]], [math.nan])
     assert msg == "fmi2SetReal: steer = nan: expected a finite number [rad]"
-    msg = _refused(inst, f.setReal, [vr["I_valve_3"]], [2.0])
+    msg = refused(inst, f.setReal, [vr["I_valve_3"]], [2.0])
     assert msg == ("fmi2SetReal: I_valve_3 = 2 A is outside its range: expected a value in "
                    "[0.3, 1.6] A")
-    msg = _refused(inst, f.setReal, [vr["chassis.mass"]], [1500.0])
+    msg = refused(inst, f.setReal, [vr["chassis.mass"]], [1500.0])
     assert "chassis.mass is a fixed parameter" in msg
     assert "before fmi2ExitInitializationMode (the instance is in step complete)" in msg
-    msg = _refused(inst, f.setReal, [vr["rtol"]], [1e-6])
+    msg = refused(inst, f.setReal, [vr["rtol"]], [1e-6])
     assert "rtol is a fixed parameter" in msg
     for h in (0.0, -0.01, math.nan):
-        msg = _refused(inst, f.doStep, 1.0, h)
+        msg = refused(inst, f.doStep, 1.0, h)
         assert f"communicationStepSize = {h:g} s: expected a positive, finite step" in msg
     t_now = inst.fmu.getRealStatus(fmi2LastSuccessfulTime)
     assert t_now == pytest.approx(1.0, abs=1e-12)
     for t_wrong in (1.5, 0.99):  # ahead, and a step that was already done
-        msg = _refused(inst, f.doStep, t_wrong, 0.01)
+        msg = refused(inst, f.doStep, t_wrong, 0.01)
         assert msg == f"Expected currentCommunicationPoint = {t_now:.16g} but was {t_wrong:.16g}."
     n_vr = len(inst.vars)
-    msg = _refused(inst, f.setReal, [n_vr + 7], [1.0])
+    msg = refused(inst, f.setReal, [n_vr + 7], [1.0])
     assert msg == (f"fmi2SetReal: unknown value reference {n_vr + 7} (this FMU has value "
                    f"references 0 to {n_vr - 1})")
-    msg = _refused(inst, f.getReal, [n_vr])
+    msg = refused(inst, f.getReal, [n_vr])
     assert f"unknown value reference {n_vr}" in msg
-    msg = _refused(inst, f.enterInitializationMode)
+    msg = refused(inst, f.enterInitializationMode)
     assert "not allowed in step complete (allowed in: instantiated)" in msg
-    msg = _refused(inst, f.getDirectionalDerivative, [vr["roll"]], [vr["chassis.mass"]], [1.0])
+    msg = refused(inst, f.getDirectionalDerivative, [vr["roll"]], [vr["chassis.mass"]], [1.0])
     assert "known chassis.mass is not a state or an input" in msg
 
     # nothing changed: the same values, and it runs on exactly as the clean instance
@@ -637,7 +627,7 @@ def test_parameters_violating_a_relation_are_refused_at_initialisation(built_fmu
     f.setupExperiment(startTime=0.0)
     inst.set(values)
     f.enterInitializationMode()
-    msg = _refused(inst, f.exitInitializationMode)
+    msg = refused(inst, f.exitInitializationMode)
     assert f"violate the relation '{relation}'" in msg
     inst.set({k: _starts(built_fmus[name], [k])[0] for k in values})  # correct it
     f.exitInitializationMode()
@@ -645,7 +635,7 @@ def test_parameters_violating_a_relation_are_refused_at_initialisation(built_fmu
     inst.free()
 
 
-def test_road_start_without_a_straight_line_steady_state_is_refused(built_fmus):
+def test_road_start_without_a_straight_line_steady_state_isrefused(built_fmus):
     """A left-right road height difference admits no steady straight-line motion at zero
     steer: the lateral/yaw residual makes initialisation refuse instead of starting a car that
     drifts sideways."""
@@ -654,7 +644,7 @@ def test_road_start_without_a_straight_line_steady_state_is_refused(built_fmus):
     f.setupExperiment(startTime=0.0)
     inst.set({"z_road_fl": 0.01, "z_road_fr": -0.005, "z_road_rl": 0.003})
     f.enterInitializationMode()
-    msg = _refused(inst, f.exitInitializationMode)
+    msg = refused(inst, f.exitInitializationMode)
     assert "static equilibrium not found" in msg and "straight-line" in msg
     inst.set({"z_road_fl": 0.01, "z_road_fr": 0.01, "z_road_rl": 0.0})  # front-rear only: fine
     f.exitInitializationMode()

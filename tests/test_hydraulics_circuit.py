@@ -42,16 +42,6 @@ H2_JUNCTIONS = {
 }
 
 
-@pytest.fixture(scope="module")
-def h2():
-    return load_circuit("kinetic_h2")
-
-
-@pytest.fixture(scope="module")
-def ref():
-    return load_circuit("reference_dampers")
-
-
 def pv(c, name):
     return c.p0[c.param_index(name)]
 

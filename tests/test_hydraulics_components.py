@@ -13,7 +13,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from h2plant.hydraulics import load_circuit
 from h2plant.hydraulics.fluid import FLUID_NAMES, fluid_state_function
 from h2plant.hydraulics.resistances import (
     line_drop,
@@ -27,16 +26,6 @@ from h2plant.hydraulics.tables import MonotoneCubic
 from h2plant.hydraulics.volumes import volume_node_function
 
 L_PER_MIN = 1e-3 / 60
-
-
-@pytest.fixture(scope="module")
-def h2():
-    return load_circuit("kinetic_h2")
-
-
-@pytest.fixture(scope="module")
-def ref():
-    return load_circuit("reference_dampers")
 
 
 def pv(c, name):

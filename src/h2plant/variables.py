@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["Var", "names", "starts", "nominals", "index_of", "check_in_range"]
+__all__ = ["Var", "VariableSets", "names", "starts", "nominals", "index_of", "check_in_range"]
 
 
 @dataclass(frozen=True)
@@ -92,3 +92,34 @@ def check_in_range(vs: Sequence[Var], values, what: str) -> None:
                 f"{what} {v.name} = {x:g} {v.unit}: "
                 f"expected a value in [{v.min:g}, {v.max:g}] {v.unit}"
             )
+
+
+class VariableSets:
+    """Mixin for models holding ``states``, ``inputs`` and ``params`` lists of :class:`Var`:
+    their names and default vectors, under both spellings the package uses."""
+
+    @property
+    def state_names(self) -> list[str]:
+        return names(self.states)
+
+    @property
+    def input_names(self) -> list[str]:
+        return names(self.inputs)
+
+    @property
+    def param_names(self) -> list[str]:
+        return names(self.params)
+
+    x_names = state_names
+    u_names = input_names
+    p_names = param_names
+
+    @property
+    def p0(self) -> np.ndarray:
+        """Default parameter vector."""
+        return starts(self.params)
+
+    @property
+    def u0(self) -> np.ndarray:
+        """Default input vector."""
+        return starts(self.inputs)

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..variables import Var, check_in_range, starts
+from ..variables import Var, VariableSets, check_in_range
 from .fluid import FLUID_NAMES
 from .netlist import BranchDecl, Netlist, cross_relations, load_netlist
 from .resistances import CES_CURRENT_RANGE, Line
@@ -84,7 +84,7 @@ def _natural_key(s: str):
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", s)]
 
 
-class Circuit:
+class Circuit(VariableSets):
     """A hydraulic circuit as a CasADi ODE, with its variables and output functions.
 
     Attributes
@@ -196,26 +196,6 @@ class Circuit:
             for i, c in enumerate(net.cylinders)
         ]
         self._nv = nv
-
-    @property
-    def state_names(self) -> list[str]:
-        return [v.name for v in self.states]
-
-    @property
-    def input_names(self) -> list[str]:
-        return [v.name for v in self.inputs]
-
-    @property
-    def param_names(self) -> list[str]:
-        return [v.name for v in self.params]
-
-    @property
-    def p0(self) -> np.ndarray:
-        return starts(self.params)
-
-    @property
-    def u0(self) -> np.ndarray:
-        return starts(self.inputs)
 
     @property
     def nx(self) -> int:

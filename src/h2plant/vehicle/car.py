@@ -26,7 +26,7 @@ import numpy as np
 
 from ..multibody.kane import Kinematics
 from ..multibody.linalg import cholesky_solve
-from ..variables import Var, starts
+from ..variables import Var, VariableSets, names
 from .corner import (
     CORNER_PRM,
     FUNCTION_OPTS,
@@ -57,7 +57,7 @@ EQ_MAX_ITER = 30
 
 
 @dataclass
-class CarModel:
+class CarModel(VariableSets):
     """A car on one rig: named variables, CasADi functions and the equilibrium solve.
 
     Attributes
@@ -88,30 +88,10 @@ class CarModel:
     _graph: object = field(default=None, repr=False)
     _equilibrium_builder: object = field(default=None, repr=False)
 
-    # -- names ---------------------------------------------------------------------------------
-    @property
-    def x_names(self):
-        return [v.name for v in self.states]
-
-    @property
-    def u_names(self):
-        return [v.name for v in self.inputs]
-
-    @property
-    def p_names(self):
-        return [v.name for v in self.params]
-
+    # -- names (x_names, u_names, p_names, p0, u0 from VariableSets) --------------------------
     @property
     def y_names(self):
-        return [v.name for v in self.outputs]
-
-    @property
-    def p0(self) -> np.ndarray:
-        return starts(self.params)
-
-    @property
-    def u0(self) -> np.ndarray:
-        return starts(self.inputs)
+        return names(self.outputs)
 
     @property
     def n_coords(self) -> int:
