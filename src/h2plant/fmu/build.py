@@ -24,7 +24,15 @@ from .model_description import dependencies, make_guid, model_description_xml
 from .spec import PlantSpec
 from .table import variable_table
 
-__all__ = ["BuildResult", "build_fmu", "build_fmus", "C_FLAGS", "PLATFORM", "fmi_headers_dir"]
+__all__ = [
+    "BuildResult",
+    "build_fmu",
+    "build_fmus",
+    "expected_guid",
+    "C_FLAGS",
+    "PLATFORM",
+    "fmi_headers_dir",
+]
 
 PLATFORM = "linux64"  # FMI 2.0 binaries folder of this build host
 CC = os.environ.get("CC", "gcc")
@@ -144,19 +152,39 @@ def _prepare(spec: PlantSpec, work: Path, jac_dense: bool) -> _Job:
     xml, glue = render(guid)
     (sources / model_file).write_text(glue)
     (work / "modelDescription.xml").write_text(xml)
-    subst = {"@MODEL_IDENTIFIER@": spec.identifier, "@CFLAGS@": " ".join(C_FLAGS),
-             "@FILES@": "\n".join("    " + n for n in sorted(os.listdir(sources)))}
+    subst = {
+        "@MODEL_IDENTIFIER@": spec.identifier,
+        "@CFLAGS@": " ".join(C_FLAGS),
+        "@FILES@": "\n".join("    " + n for n in sorted(os.listdir(sources))),
+    }
     for tmpl, name in (("CMakeLists.txt.in", "CMakeLists.txt"), ("BUILD.txt.in", "BUILD.txt")):
         text = (RECIPE / tmpl).read_text()
         for k, v in subst.items():
             text = text.replace(k, v)
         (sources / name).write_text(text)
     result = BuildResult(
-        identifier=spec.identifier, fmu=Path(), work_dir=work, guid=guid,
-        jac_nnz=gen.jac_nnz, generated_lines=gen.lines,
+        identifier=spec.identifier,
+        fmu=Path(),
+        work_dir=work,
+        guid=guid,
+        jac_nnz=gen.jac_nnz,
+        generated_lines=gen.lines,
         seconds={"codegen": t_gen, "describe": time.perf_counter() - t1},
     )
     return _Job(spec=spec, work=work, sources=sources, result=result)
+
+
+def expected_guid(spec: PlantSpec, *, jac_dense: bool = False) -> str:
+    """The GUID an FMU built now from ``spec`` would carry (sources generated, not compiled).
+
+    Comparing it with the GUID of an existing ``.fmu`` tells whether that FMU is stale (built
+    from other model data, code or recipe).
+    """
+    import tempfile
+
+    _check_layout()
+    with tempfile.TemporaryDirectory(prefix="h2guid_") as tmp:
+        return _prepare(spec, Path(tmp) / spec.identifier, jac_dense).result.guid
 
 
 def build_fmus(
@@ -224,8 +252,10 @@ def build_fmus(
     def compile_one(task):
         src, obj, flags, label = task
         t0 = time.perf_counter()
-        _run([CC, *C_FLAGS, *flags, "-I", str(src.parent), "-c", str(src), "-o", str(obj)],
-             cwd=src.parent)
+        _run(
+            [CC, *C_FLAGS, *flags, "-I", str(src.parent), "-c", str(src), "-o", str(obj)],
+            cwd=src.parent,
+        )
         times[label] = time.perf_counter() - t0
 
     t_pool = time.perf_counter()
@@ -245,9 +275,19 @@ def build_fmus(
         bindir = tree / "binaries" / PLATFORM
         bindir.mkdir(parents=True)
         so = bindir / f"{job.spec.identifier}.so"
-        _run([CC, "-shared", "-o", str(so), *map(str, job.objects),
-              f"-Wl,--version-script={job.sources / 'exports.map'}", "-Wl,--no-undefined", "-lm"],
-             cwd=job.work)
+        _run(
+            [
+                CC,
+                "-shared",
+                "-o",
+                str(so),
+                *map(str, job.objects),
+                f"-Wl,--version-script={job.sources / 'exports.map'}",
+                "-Wl,--no-undefined",
+                "-lm",
+            ],
+            cwd=job.work,
+        )
         r.seconds["link"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         shutil.copy2(job.work / "modelDescription.xml", tree / "modelDescription.xml")

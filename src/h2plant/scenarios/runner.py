@@ -60,18 +60,27 @@ def fmu_dir(root: str | Path | None = None) -> Path:
 
 
 def ensure_fmus(variants, folder: Path, rebuild: bool = False) -> dict[str, Path]:
-    """Paths of the variants' FMUs in ``folder``, building the missing ones (all if rebuild)."""
+    """Paths of the variants' FMUs in ``folder``, building those that are missing or stale
+    (GUID differs from what the current model data and code give) -- all if ``rebuild``."""
+    from fmpy import read_model_description
+
+    from ..fmu.build import build_fmus, expected_guid
+    from ..plant import VARIANTS as SPECS
+
     folder = Path(folder)
     paths = {v: folder / f"{v}.fmu" for v in variants}
-    missing = [v for v, p in paths.items() if rebuild or not p.is_file()]
-    if missing:
-        from ..fmu import build_fmus
-        from ..plant import VARIANTS as SPECS
-
-        print(f"building {', '.join(missing)} into {folder} ...", flush=True)
+    todo = []
+    for v, p in paths.items():
+        if rebuild or not p.is_file():
+            todo.append(v)
+        elif read_model_description(str(p)).guid != expected_guid(SPECS[v]()):
+            print(f"{p} is stale (built from other model data or code)", flush=True)
+            todo.append(v)
+    if todo:
+        print(f"building {', '.join(todo)} into {folder} ...", flush=True)
         t0 = time.perf_counter()
-        build_fmus([SPECS[v]() for v in missing], folder)
-        print(f"built {len(missing)} FMU(s) in {time.perf_counter() - t0:.1f} s", flush=True)
+        build_fmus([SPECS[v]() for v in todo], folder)
+        print(f"built {len(todo)} FMU(s) in {time.perf_counter() - t0:.1f} s", flush=True)
     return paths
 
 
