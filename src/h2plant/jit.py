@@ -19,6 +19,8 @@ from pathlib import Path
 
 import casadi as ca
 
+from .modeldata import checkout_root
+
 DEFAULT_FLAGS = ("-O1", "-fPIC", "-shared")  # -O1: fast to compile, within 20 % of -O2 here
 
 
@@ -28,8 +30,7 @@ def cache_dir() -> Path:
     if env:
         path = Path(env)
     else:
-        here = Path(__file__).resolve()
-        root = next((p for p in here.parents if (p / "pyproject.toml").is_file()), None)
+        root = checkout_root()
         path = (root / "build" / "cache") if root else Path(tempfile.gettempdir()) / "h2plant-cache"
     path.mkdir(parents=True, exist_ok=True)
     return path

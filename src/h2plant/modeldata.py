@@ -43,6 +43,7 @@ __all__ = [
     "Table",
     "load_toml",
     "model_dir",
+    "checkout_root",
     "resolve_model_file",
 ]
 
@@ -69,16 +70,23 @@ def _show(value) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
+def checkout_root() -> Path | None:
+    """The h2plant source checkout this package runs from (the folder with pyproject.toml and
+    model/), or None for an installation without it."""
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "pyproject.toml").is_file() and (parent / "model").is_dir():
+            return parent
+    return None
+
+
 def model_dir() -> Path:
     """The ``model/`` directory: ``$H2PLANT_MODEL_DIR`` if set, else the one of this checkout."""
     env = os.environ.get("H2PLANT_MODEL_DIR")
     if env:
         return Path(env)
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        candidate = parent / "model"
-        if candidate.is_dir() and (parent / "pyproject.toml").is_file():
-            return candidate
+    root = checkout_root()
+    if root is not None:
+        return root / "model"
     raise FileNotFoundError(
         "cannot find the model/ directory of h2plant; install h2plant from its checkout "
         "(pip install -e .) or set H2PLANT_MODEL_DIR"

@@ -346,27 +346,30 @@ def _init_function(ident, rig, vehicle, circuit, inputs, n_car_p, npar) -> ca.Fu
     )
 
 
+#: FMU variant name -> (suspension, rig) of :func:`plant`.
+VARIANT_TABLE = {
+    "H2Poster": ("h2", "poster"),
+    "H2Road": ("h2", "road"),
+    "RefPoster": ("ref", "poster"),
+    "RefRoad": ("ref", "road"),
+}
+
+
 @functools.cache
 def _variant(suspension: str, rig: str) -> Plant:
     return plant(suspension, rig)
 
 
-VARIANTS = {
-    "H2Poster": lambda: _variant("h2", "poster").spec,
-    "H2Road": lambda: _variant("h2", "road").spec,
-    "RefPoster": lambda: _variant("ref", "poster").spec,
-    "RefRoad": lambda: _variant("ref", "road").spec,
-}
-
-
 def variant(name: str) -> Plant:
     """The :class:`Plant` of a named variant (cached)."""
-    table = {
-        "H2Poster": ("h2", "poster"),
-        "H2Road": ("h2", "road"),
-        "RefPoster": ("ref", "poster"),
-        "RefRoad": ("ref", "road"),
-    }
-    if name not in table:
-        raise ValueError(f"variant = {name!r}: expected one of {', '.join(table)}")
-    return _variant(*table[name])
+    if name not in VARIANT_TABLE:
+        raise ValueError(f"variant = {name!r}: expected one of {', '.join(VARIANT_TABLE)}")
+    return _variant(*VARIANT_TABLE[name])
+
+
+def _spec_of(name: str) -> PlantSpec:
+    return variant(name).spec
+
+
+#: Variant name -> zero-argument function returning its PlantSpec (built on first call).
+VARIANTS = {name: functools.partial(_spec_of, name) for name in VARIANT_TABLE}

@@ -95,12 +95,9 @@ def _cases(sc, currents, only):
 def _figures(sc, results, out: Path) -> list[Path]:
     from .analysis import wrap_amplitudes
     from .figures import experiment_figure, wrap_amplitude_figure
+    from .spec import parse_case
 
-    labels = {c.name: c.label for c in sc.cases}
-    for r in results:
-        labels.setdefault(r.case, r.case)
-        if r.case.startswith("H2_"):
-            labels[r.case] = f"{float(r.case[3:-1]):.1f} A"
+    labels = {r.case: parse_case(r.case).label for r in results}
     paths = []
     for e in sc.experiments:
         rs = [r for r in results if r.experiment == e.name]

@@ -52,11 +52,11 @@ DERIVED_FUNCS = {"understeer": _understeer}
 
 def fmu_dir(root: str | Path | None = None) -> Path:
     """Where ``h2plant build-fmu`` puts the FMUs: ``build/fmu`` of the checkout by default."""
+    from ..modeldata import checkout_root
+
     if root is not None:
         return Path(root)
-    here = Path(__file__).resolve()
-    top = next((p for p in here.parents if (p / "pyproject.toml").is_file()), Path.cwd())
-    return top / "build" / "fmu"
+    return (checkout_root() or Path.cwd()) / "build" / "fmu"
 
 
 def ensure_fmus(variants, folder: Path, rebuild: bool = False) -> dict[str, Path]:

@@ -118,9 +118,6 @@ class Scenario:
         )
 
 
-DERIVED = ("understeer",)  # signals computed from the outputs (see runner.derived_signals)
-
-
 def _experiment(sec: Section) -> Experiment:
     name = sec.string("name")
     if not re.match(r"^[A-Za-z0-9_.-]+$", name):

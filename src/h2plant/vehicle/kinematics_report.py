@@ -42,19 +42,20 @@ def sweep(travel: float = 0.10, points: int = 81):
     import casadi as ca
     import numpy as np
 
-    from .car import _CarBuilder
+    from .corner import CornerKinematics
     from .data import load_car_data
 
     data = load_car_data()
-    b = _CarBuilder("poster", True, data, {"front": 0.0, "rear": 0.0}, {"front": 0.0, "rear": 0.0})
-    kin = b.kin
+    kin = CornerKinematics()  # the loop closure alone: no equations of motion needed here
+    geoms = {c: data.corners[c].flat() for c in ("fl", "fr", "rl")}
+    guess = {c: kin.fit_guess(data.corners[c], data.max_rack_travel) for c in geoms}
     R0 = data.tyre.unloaded_radius
     t = np.linspace(-travel, travel, points)
     out = {}
     R_fun = ca.Function("R", [kin.v], [kin.R_rel])
     for c in ("fl", "rl"):
         cg = data.corners[c]
-        geom = b.geoms[c]
+        geom = geoms[c]
         rows = {
             k: []
             for k in (
@@ -67,7 +68,7 @@ def sweep(travel: float = 0.10, points: int = 81):
             )
         }
         for ti in t:
-            v = np.array(kin.solve(ti, 0.0, geom, b.guess_C[c])).ravel()
+            v = np.array(kin.solve(ti, 0.0, geom, guess[c])).ravel()
             res = np.abs(np.array(kin.loop.residual(v, np.r_[geom[2] + ti, 0.0, geom]))).max()
             R = np.array(R_fun(v))
             axis = R[:, 1]
@@ -90,10 +91,7 @@ def sweep(travel: float = 0.10, points: int = 81):
     steer = {"rack": racks}
     for c in ("fl", "fr"):
         steer[c] = np.array(
-            [
-                np.degrees(np.array(kin.solve(0.0, s, b.geoms[c], b.guess_C[c])).ravel()[4])
-                for s in racks
-            ]
+            [np.degrees(np.array(kin.solve(0.0, s, geoms[c], guess[c])).ravel()[4]) for s in racks]
         )
     out["steering"] = steer
     return out
