@@ -5,10 +5,10 @@ Runs every experiment x case of every scenario (``h2plant paper``'s runs) on the
 outputs (not the rounded CSV). ``--compare A.json B.json`` prints the runs that differ and
 exits 1 if any does.
 
-    python .ci/fmu_output_digest.py --fmu-dir build/fmu --out /tmp/before.json
+    python ci/fmu_output_digest.py --fmu-dir build/fmu --out /tmp/before.json
     ... change, rebuild ...
-    python .ci/fmu_output_digest.py --fmu-dir build/fmu --out /tmp/after.json
-    python .ci/fmu_output_digest.py --compare /tmp/before.json /tmp/after.json
+    python ci/fmu_output_digest.py --fmu-dir build/fmu --out /tmp/after.json
+    python ci/fmu_output_digest.py --compare /tmp/before.json /tmp/after.json
 """
 
 from __future__ import annotations
