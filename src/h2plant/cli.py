@@ -55,6 +55,7 @@ COMMANDS: dict[str, Command] = {
         "h2plant.control.cli",
         "design the semi-active controllers and run them in closed loop on the FMUs",
     ),
+    "sweep": Command("h2plant.sweep.cli", "parameter studies on the FMUs, local or on Dask"),
 }
 
 

@@ -1,0 +1,127 @@
+"""``h2plant sweep SPEC.toml --out DIR``: a parameter study on the FMUs.
+
+The spec (TOML, see ``examples/sweep_roll_vs_wrap.toml`` and :mod:`h2plant.sweep.spec`) names
+the variant, the experiments, the FMU parameters with their ranges or values, the design
+(grid, Latin hypercube or Sobol') and the KPIs. The FMUs are built if missing or stale; every
+key of the spec and every parameter value is checked against the FMUs before the first run.
+Runs go to local worker processes (default: one per core), or to dask.distributed with
+``--dask local`` (a LocalCluster) or ``--dask tcp://host:8786`` (an existing scheduler).
+Results: ``DIR/results.parquet`` and ``DIR/results.csv`` (one row per run, written as runs
+finish), ``DIR/sensitivity.md`` / ``.csv`` and the figures. Running the same command again
+resumes: runs whose input hash is in ``results.parquet`` are skipped.
+Exit code 0 when every run succeeded, 1 when some failed (their ``message`` says why), 2 on a
+bad spec or option.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ..cli import positive_int
+
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = (
+        "examples:\n"
+        "  h2plant sweep examples/sweep_roll_vs_wrap.toml --out results/sweep\n"
+        "  h2plant sweep SPEC.toml --out DIR --dask local --workers 4\n"
+        "  h2plant sweep SPEC.toml --out DIR --dask tcp://scheduler:8786\n"
+        "  h2plant sweep --list-kpis wrap/wrap_1Hz\n"
+        "  h2plant sweep --list-parameters H2Poster")
+    parser.add_argument("spec", nargs="?", type=Path, help="the sweep spec (TOML)")
+    parser.add_argument("--out", "-o", type=Path, default=None,
+                        help="results folder (required to run a sweep; re-use it to resume)")
+    parser.add_argument("--workers", "-j", type=positive_int, default=None,
+                        help="local worker processes, or LocalCluster workers with --dask "
+                             "local (default: the cores of this machine)")
+    parser.add_argument("--dask", metavar="local|ADDRESS", default=None,
+                        help="run on dask.distributed: 'local' starts a LocalCluster, an "
+                             "address (tcp://host:8786) uses a running scheduler")
+    parser.add_argument("--fmu-dir", type=Path, default=None,
+                        help="where the FMUs are built/reused (default: build/fmu)")
+    parser.add_argument("--retry-failed", action="store_true",
+                        help="run again the runs stored as failed (default: skip them too)")
+    parser.add_argument("--no-analysis", action="store_true",
+                        help="skip the sensitivity table and the figures")
+    parser.add_argument("--list-kpis", metavar="SCENARIO", default=None,
+                        help="print the KPI names of a scenario entry (wrap, wrap/wrap_1Hz, "
+                             "control/iso_C_20, ...), one per line, and exit")
+    parser.add_argument("--list-parameters", metavar="VARIANT", default=None,
+                        help="print the parameters of an FMU variant (H2Poster, H2Road, "
+                             "RefPoster, RefRoad) with unit, default and range, and exit")
+
+
+def _list_kpis(entry: str) -> int:
+    from . import kpis
+    from .spec import scenario_experiments
+
+    names: list[str] = []
+    for x in scenario_experiments(entry, file="--list-kpis", field="SCENARIO"):
+        names += [n for n in kpis.kpis_for(x.kind, x.rig) if n not in names]
+    for n in names:
+        print(n)
+    return 0
+
+
+def _list_parameters(variant: str, fmu_dir) -> int:
+    from fmpy import read_model_description
+
+    from ..cli import UserError
+    from ..scenarios.runner import ensure_fmus, fmu_dir as default_dir
+    from .spec import VARIANTS
+
+    if variant not in VARIANTS:
+        raise UserError(f"--list-parameters {variant!r}: expected one of {', '.join(VARIANTS)}")
+    path = ensure_fmus([variant], default_dir(fmu_dir))[variant]
+    md = read_model_description(str(path))
+    for v in md.modelVariables:
+        if v.causality == "parameter":
+            print(f"{v.name}\t{v.type}\t{v.unit or ''}\tstart {v.start}\tmin {v.min}\t"
+                  f"max {v.max}\t{v.description or ''}")
+    return 0
+
+
+def run(args) -> int:
+    from ..cli import UserError, check_output_dir, new_output_dir
+
+    if args.list_kpis is not None:
+        return _list_kpis(args.list_kpis)
+    if args.list_parameters is not None:
+        return _list_parameters(args.list_parameters, args.fmu_dir)
+    if args.spec is None:
+        raise UserError("expected a sweep spec SPEC.toml (or --list-kpis / --list-parameters)")
+    if args.out is None:
+        raise UserError("--out DIR: expected the results folder")
+    check_output_dir(args.out)
+    if args.dask is not None and args.dask != "local" and "://" not in args.dask:
+        raise UserError(f"--dask {args.dask!r}: expected 'local' or a scheduler address "
+                        "such as tcp://host:8786")
+    from ..scenarios.runner import ensure_fmus, fmu_dir, status
+    from .driver import analyse, run_sweep
+    from .execute import default_workers
+    from .spec import load_spec
+
+    spec = load_spec(args.spec)  # refused before anything is built or run
+    workers = args.workers or default_workers()
+    with new_output_dir(args.out) as out:
+        fmus = ensure_fmus(spec.variants, fmu_dir(args.fmu_dir), jobs=workers)
+        where = ("local processes" if args.dask is None else
+                 "a dask LocalCluster" if args.dask == "local" else f"dask at {args.dask}")
+        status(f"{spec.title}: {spec.method} design of {spec.n_points} points x "
+               f"{len(spec.experiments)} experiment(s) on {where}"
+               + (f" ({workers} workers)" if args.dask in (None, "local") else ""))
+        rep = run_sweep(spec, fmus, out, workers=workers, dask=args.dask,
+                        retry_failed=args.retry_failed)
+        status(f"{rep.ran} runs in {rep.elapsed:.1f} s ({rep.skipped} already done, "
+               f"{rep.failed} failed): {out / 'results.parquet'}")
+        if not args.no_analysis:
+            for p in analyse(spec, out):
+                print(p)
+    failed = [r for r in rep.store.rows.values() if r["status"] != "ok"]
+    for r in failed[:10]:
+        status(f"failed: run {r['run']} {r['experiment']}: {r['message']}")
+    if len(failed) > 10:
+        status(f"... and {len(failed) - 10} more failed runs (status column of results.csv)")
+    return 1 if failed else 0

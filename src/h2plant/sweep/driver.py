@@ -1,0 +1,164 @@
+"""A whole sweep: spec -> FMUs -> design -> runs (skipping those already stored) -> results,
+sensitivity table and figures."""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .design import design
+from .spec import SweepSpec, check_parameters
+from .store import ResultStore, input_hash
+
+
+class Progress:
+    """A progress bar with ETA on stderr (``[####  ] 12/40 runs 30 s, ETA 1:10``); plain lines
+    when stderr is not a terminal (at most one every ``every`` seconds, and the last)."""
+
+    def __init__(self, total: int, label: str = "runs", stream=None, every: float = 5.0):
+        self.total, self.done, self.failed, self.label = total, 0, 0, label
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.t0 = self._last = time.monotonic()
+        self.every = every
+        self._shown = 0
+        self._emit(force=True)
+
+    @staticmethod
+    def _clock(s: float) -> str:
+        s = int(round(s))
+        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else \
+            f"{s // 60}:{s % 60:02d}"
+
+    def text(self) -> str:
+        el = time.monotonic() - self.t0
+        eta = (el / self.done * (self.total - self.done)) if self.done else None
+        frac = self.done / self.total if self.total else 1.0
+        bar = "#" * int(round(30 * frac))
+        fail = f", {self.failed} failed" if self.failed else ""
+        return (f"[{bar:<30}] {self.done}/{self.total} {self.label}{fail}  "
+                f"{self._clock(el)} elapsed, ETA {self._clock(eta) if eta is not None else '?'}")
+
+    def _emit(self, force=False):
+        msg = self.text()
+        if self.tty:
+            pad = max(0, self._shown - len(msg))
+            self._shown = len(msg)
+            self.stream.write("\r" + msg + " " * pad + ("\n" if self.done == self.total else ""))
+        elif force or self.done == self.total or time.monotonic() - self._last >= self.every:
+            self.stream.write(msg + "\n")
+            self._last = time.monotonic()
+        self.stream.flush()
+
+    def step(self, ok: bool = True):
+        self.done += 1
+        self.failed += 0 if ok else 1
+        self._emit()
+
+
+@dataclass
+class SweepReport:
+    total: int
+    skipped: int
+    ran: int
+    failed: int
+    elapsed: float
+    store: ResultStore
+
+
+def plan(spec: SweepSpec, fmus: dict):
+    """``[(hash, experiment index, params, meta)]`` of every run of the spec, in design order."""
+    from fmpy import read_model_description
+
+    guid = {v: read_model_description(str(fmus[v])).guid for v in spec.variants}
+    points = design(spec.method, list(spec.parameters), spec.samples, spec.seed)
+    out = []
+    run = 0
+    for i, exp in enumerate(spec.experiments):
+        kp = spec.kpis_of(exp)
+        fp = exp.fingerprint()
+        for pt in points:
+            h = input_hash(guid[exp.variant], fp, pt.values, kp)
+            out.append((h, i, pt.values, {"run": run, "experiment": exp.key,
+                                           "sample": pt.sample, "block": pt.block}))
+            run += 1
+    return out
+
+
+def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
+              retry_failed: bool = False, stream=None, on_row=None,
+              flush_interval: float = 2.0) -> SweepReport:
+    """Run the spec's runs that ``out/results.parquet`` does not hold yet.
+
+    ``dask``: None (local processes), ``"local"``, an address, or a ready
+    :class:`distributed.Client`. ``on_row(row)`` is called after each stored row (tests,
+    benchmark)."""
+    from . import execute
+    from .runs import FmuBlob
+
+    check_parameters(spec, fmus)
+    tasks = plan(spec, fmus)
+    store = ResultStore(out, [p.name for p in spec.parameters], spec.kpis,
+                        interval=flush_interval)
+    skip = {"ok", "failed"} if not retry_failed else {"ok"}
+    todo = [t for t in tasks if store.status_of(t[0]) not in skip]
+    meta = {t[0]: (t[2], t[3]) for t in todo}
+    stream = stream or sys.stderr
+    if len(todo) < len(tasks):
+        stream.write(f"{out}/results.parquet holds {len(tasks) - len(todo)} of the "
+                     f"{len(tasks)} runs: running the other {len(todo)}\n")
+    tic = time.monotonic()
+    failed = 0
+    if todo:
+        blobs = {v: FmuBlob.read(v, fmus[v]) for v in spec.variants}
+        kpis = [spec.kpis_of(e) for e in spec.experiments]
+        bar = Progress(len(todo), "runs", stream=stream)
+
+        def on_result(h, row):
+            nonlocal failed
+            params, m = meta[h]
+            full = {**m, **params, **row, "input_hash": h}
+            store.add(full)
+            failed += row["status"] != "ok"
+            bar.step(row["status"] == "ok")
+            if on_row is not None:
+                on_row(full)
+
+        triples = [(h, i, p) for h, i, p, _ in todo]
+        try:
+            if dask is None:
+                execute.run_local(triples, blobs, list(spec.experiments), kpis, on_result,
+                                  workers=min(workers, len(triples)))
+            else:
+                client, cluster = (dask, None) if not isinstance(dask, str) else \
+                    execute.open_client(dask, workers)
+                try:
+                    execute.run_dask(triples, blobs, list(spec.experiments), kpis, on_result,
+                                     client=client)
+                finally:
+                    if isinstance(dask, str):
+                        client.close()
+                        if cluster is not None:
+                            cluster.close()
+        finally:
+            store.close()
+    else:
+        store.close()
+    return SweepReport(len(tasks), len(tasks) - len(todo), len(todo), failed,
+                       time.monotonic() - tic, store)
+
+
+def analyse(spec: SweepSpec, out) -> list[Path]:
+    """Sensitivity table (``sensitivity.csv``, ``sensitivity.md``) and figures from the
+    stored results; returns the files written."""
+    from . import figures, sensitivity
+    from .store import read_results
+
+    out = Path(out)
+    table = read_results(out)
+    rows = sensitivity.analyse(spec, table)
+    written = sensitivity.write(rows, spec, out)
+    written += figures.draw(spec, table, rows, out)
+    return written

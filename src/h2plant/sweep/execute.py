@@ -1,0 +1,160 @@
+"""Run a sweep's runs in parallel: local worker processes, or a dask.distributed cluster.
+
+Both back ends take the same tasks ``(input hash, experiment index, parameters)`` and call
+``on_result(hash, row)`` in the calling process as each run finishes, in completion order.
+
+``local``
+    a :class:`concurrent.futures.ProcessPoolExecutor` whose processes receive the FMUs' bytes
+    and the experiments once, at start-up. A worker process that dies (killed, out of memory)
+    breaks the pool; the runs that had not reported are submitted again to a new pool (at most
+    ``MAX_RESTARTS`` times).
+``dask``
+    a :class:`distributed.Client` on a new ``LocalCluster`` (``"local"``: ``workers``
+    processes of one thread each) or on an existing scheduler (``"tcp://host:8786"``). The FMU
+    bytes are scattered to every worker once (``broadcast=True``; a worker that joins or
+    restarts later fetches them from a peer); each run is one task keyed by its input hash, so
+    the scheduler can never hold a run twice, and a task whose worker dies is rescheduled by
+    the scheduler on another worker.
+
+At most ``window`` runs are in flight at once (more are submitted as runs finish), so a
+sweep of a million runs does not build a million futures.
+"""
+
+from __future__ import annotations
+
+import os
+
+MAX_RESTARTS = 3
+
+# -- local processes -------------------------------------------------------------------------
+
+_G: dict = {}
+
+
+def _init(blobs, experiments, kpis):
+    _G.update(blobs=blobs, experiments=experiments, kpis=kpis)
+
+
+def _local_task(h, i, params):
+    from .runs import run_one
+
+    exp = _G["experiments"][i]
+    return h, run_one(_G["blobs"][exp.variant], exp, params, _G["kpis"][i])
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def run_local(tasks, blobs, experiments, kpis, on_result, *, workers: int,
+              window: int | None = None) -> None:
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    todo = list(tasks)
+    window = window or max(4 * workers, 16)
+    restarts = 0
+    while todo:
+        done_hashes = set()
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_init,
+                                   initargs=(blobs, experiments, kpis))
+        try:
+            it = iter(todo)
+            pending = {}
+
+            def top_up():
+                while len(pending) < window:
+                    try:
+                        h, i, p = next(it)
+                    except StopIteration:
+                        return
+                    pending[pool.submit(_local_task, h, i, p)] = h
+
+            top_up()
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for f in finished:
+                    pending.pop(f)
+                    h, row = f.result()  # BrokenProcessPool if a worker died
+                    done_hashes.add(h)
+                    on_result(h, row)
+                top_up()
+            todo = []
+        except BrokenProcessPool:
+            restarts += 1
+            todo = [t for t in todo if t[0] not in done_hashes]
+            if restarts > MAX_RESTARTS:
+                raise RuntimeError(f"worker processes died {restarts} times; {len(todo)} runs "
+                                   "not done (re-run the same command to resume)") from None
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+# -- dask.distributed ------------------------------------------------------------------------
+
+
+def open_client(dask: str, workers: int):
+    """``(client, cluster or None)`` for ``--dask local`` or ``--dask ADDRESS``."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - declared dependency
+        raise ValueError("--dask: dask.distributed is not installed "
+                         "(pip install 'dask[distributed]')") from None
+    if dask == "local":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        return Client(cluster), cluster
+    try:
+        return Client(dask, timeout="20s"), None
+    except OSError as exc:
+        raise ValueError(f"--dask {dask}: cannot reach a dask scheduler there ({exc}); start "
+                         "one with `dask scheduler` and workers with `dask worker ADDRESS`") \
+            from None
+
+
+def _dask_task(blob, exp, params, kpis, h):
+    from .runs import run_one
+
+    return h, run_one(blob, exp, params, kpis)
+
+
+def run_dask(tasks, blobs, experiments, kpis, on_result, *, client,
+             window: int | None = None) -> None:
+    from distributed import as_completed
+
+    nthreads = sum(client.nthreads().values()) or 1
+    window = window or max(4 * nthreads, 16)
+    blob_f = client.scatter(dict(blobs), broadcast=True, hash=False)
+    exp_f = client.scatter(list(experiments), broadcast=True, hash=False)
+    it = iter(tasks)
+    ac = as_completed()
+    live = {}
+
+    def submit_next() -> bool:
+        try:
+            h, i, p = next(it)
+        except StopIteration:
+            return False
+        f = client.submit(_dask_task, blob_f[experiments[i].variant], exp_f[i], p, kpis[i], h,
+                          key=f"h2plant-sweep-{h}", pure=False)
+        live[f.key] = h
+        ac.add(f)
+        return True
+
+    for _ in range(window):
+        if not submit_next():
+            break
+    for f in ac:
+        h = live.pop(f.key)
+        try:
+            _, row = f.result()
+        except Exception as exc:  # noqa: BLE001 - a task dask itself gave up on
+            row = {k: None for k in kpis[0]} | {
+                "status": "failed", "message": f"dask: {type(exc).__name__}: {exc}"[:2000],
+                "wall_time": None, "sim_time": None}
+        f.release()
+        on_result(h, row)
+        submit_next()
