@@ -58,8 +58,27 @@ def _list_kpis(entry: str) -> int:
     from .spec import scenario_experiments
 
     names: list[str] = []
-    for x in scenario_experiments(entry, file="--list-kpis", field="SCENARIO"):
-        names += [n for n in kpis.kpis_for(x.kind, x.rig) if n not in names]
+    if entry.startswith("control/"):  # from the campaign file, without building the roads
+        from ..modeldata import load_toml, model_dir
+        from .spec import campaign_names
+
+        name = entry[len("control/"):]
+        if name not in campaign_names():
+            from ..cli import UserError
+
+            raise UserError(f"--list-kpis {entry!r}: expected control/<excitation>, one of "
+                            + ", ".join(campaign_names()))
+        doc = load_toml(model_dir() / "control" / "campaign.toml").data
+        roads = [r["name"] for r in doc.get("road", [])]
+        kind = ("random" if name in roads else "transient" if name == doc["bump"]["name"]
+                else "steady")
+        rigs = ("poster", "road") if name in roads else ("road",)
+        pairs = [(kind, r) for r in rigs]
+    else:
+        pairs = [(x.kind, x.rig) for x in
+                 scenario_experiments(entry, file="--list-kpis", field="SCENARIO")]
+    for kind, rig in pairs:
+        names += [n for n in kpis.kpis_for(kind, rig) if n not in names]
     for n in names:
         print(n)
     return 0

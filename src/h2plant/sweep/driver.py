@@ -70,9 +70,9 @@ class SweepReport:
 
 def plan(spec: SweepSpec, fmus: dict):
     """``[(hash, experiment index, params, meta)]`` of every run of the spec, in design order."""
-    from fmpy import read_model_description
+    from .spec import model_description
 
-    guid = {v: read_model_description(str(fmus[v])).guid for v in spec.variants}
+    guid = {v: model_description(fmus[v]).guid for v in spec.variants}
     points = design(spec.method, list(spec.parameters), spec.samples, spec.seed)
     out = []
     run = 0

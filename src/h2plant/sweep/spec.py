@@ -6,6 +6,7 @@
     variant = "H2"        # "H2" / "Ref": the rig's variant of each experiment, or H2Poster, ...
     scenario = ["wrap/wrap_1Hz", "curving/curving_5deg"]   # or one string
     current = 1.0         # [A] the H2 valves in scenario experiments (default 1.0)
+    duration = 2.0        # [s] optional: run only the first 2 s of every experiment
     controller = "constant"   # closed-loop excitations (control/<name>): a controller design
     method = "sobol"      # "grid", "lhs" or "sobol"
     samples = 16          # grid: levels of each range; lhs: points; sobol: N (a power of 2)
@@ -41,6 +42,8 @@ METHODS = ("grid", "lhs", "sobol")
 FAMILIES = {"H2": ("H2Poster", "H2Road"), "Ref": ("RefPoster", "RefRoad")}
 VARIANTS = ("H2Poster", "H2Road", "RefPoster", "RefRoad")
 MAX_RUNS = 1_000_000
+KEYS = ("title", "variant", "scenario", "current", "duration", "controller", "method",
+        "samples", "seed", "parameters", "kpis", "tradeoff")
 
 
 @dataclass(frozen=True)
@@ -95,9 +98,7 @@ def scenario_experiments(entry: str, variant: str = "H2", current: float = 1.0,
         hits = [(s, e.name) for s in names for e in load_scenario(s).experiments
                 if e.name == entry]
         if not hits:
-            from ..control.manoeuvres import load_campaign
-
-            excs = list(load_campaign()["excitations"])
+            excs = campaign_names()
             raise ModelDataError(
                 file, field, entry,
                 f"a scenario ({', '.join(names)}), scenario/experiment (e.g. wrap/wrap_1Hz), an "
@@ -127,16 +128,25 @@ def scenario_experiments(entry: str, variant: str = "H2", current: float = 1.0,
     return out
 
 
+def campaign_names() -> list[str]:
+    """Names of the closed-loop campaign's excitations (read without building the roads)."""
+    from ..modeldata import model_dir
+
+    doc = load_toml(model_dir() / "control" / "campaign.toml").data
+    return ([r["name"] for r in doc.get("road", [])]
+            + [doc[k]["name"] for k in ("bump", "curving", "step_steer") if k in doc])
+
+
 def _closed_loop(name, variant, current, controller, file, field) -> Experiment:
     from ..control.controllers import NAMES
     from ..control.manoeuvres import IsoRoad, SteerRamp, load_campaign
     from ..vehicle import CORNERS
 
+    if name not in campaign_names():
+        raise ModelDataError(file, field, f"control/{name}",
+                             "control/<excitation>, one of " + ", ".join(campaign_names()))
     campaign = load_campaign()
     excs = campaign["excitations"]
-    if name not in excs:
-        raise ModelDataError(file, field, f"control/{name}",
-                             "control/<excitation>, one of " + ", ".join(excs))
     ex = excs[name]
     v = _variant_for(variant, ex.rig, f"excitation {name} (rig {ex.rig})", file)
     rig = ex.rig if ex.rig != "any" else ("road" if v.endswith("Road") else "poster")
@@ -226,6 +236,23 @@ def load_spec(path) -> SweepSpec:
             if x.key in [y.key for y in exps]:
                 raise doc.error(where, e, f"experiments not already named ({x.key} is)")
             exps.append(x)
+    if doc.has("duration"):
+        from dataclasses import replace
+
+        dur = doc._get("duration")
+        longest = min(x.duration for x in exps)
+        if not _number(dur) or not 0 < dur <= longest:
+            raise doc.error("duration", dur, f"a time in (0, {longest:g}] s (the shortest "
+                            "experiment's duration)")
+        for k, x in enumerate(exps):
+            n = round(dur / x.dt)
+            if n < 4 or abs(n * x.dt - dur) > 1e-9 * max(1.0, dur):
+                raise doc.error("duration", dur, f"a multiple of {x.key}'s output interval "
+                                f"{x.dt:g} s, at least 4 of them")
+            if x.kind == "periodic" and dur < 1.0 / x.frequency:
+                raise doc.error("duration", dur, f"at least one period of {x.key} "
+                                f"({1.0 / x.frequency:g} s)")
+            exps[k] = replace(x, duration=float(dur))
     if controller is not None and not any(x.excitation is not None for x in exps):
         raise doc.error("controller", controller,
                         "no controller: it applies to control/<excitation> entries only")
@@ -276,6 +303,7 @@ def load_spec(path) -> SweepSpec:
         if len(pairs) != 2:
             raise doc.error("tradeoff", raw, "two entries '<experiment>:<kpi>'")
         tradeoff = tuple(pairs)
+    doc._read.update(KEYS)  # so that a misspelt key's message lists every known one
     doc.finish()
     spec = SweepSpec(file=path, title=title, variant=variant, experiments=tuple(exps),
                      parameters=params, method=method, samples=samples, seed=seed,
@@ -286,13 +314,27 @@ def load_spec(path) -> SweepSpec:
     return spec
 
 
+def model_description(path):
+    """fmpy's modelDescription of an FMU file, read once per (path, size, mtime)."""
+    import os
+
+    st = os.stat(path)
+    key = (str(path), st.st_size, st.st_mtime_ns)
+    if key not in _MD:
+        from fmpy import read_model_description
+
+        _MD[key] = read_model_description(str(path))
+    return _MD[key]
+
+
+_MD: dict = {}
+
+
 def check_parameters(spec: SweepSpec, fmus: dict) -> None:
     """Every swept parameter is a parameter of every FMU the spec runs, of the right type,
     and every value lies in its range (ModelDataError naming the file, key and value)."""
-    from fmpy import read_model_description
-
     for v in spec.variants:
-        md = read_model_description(str(fmus[v]))
+        md = model_description(fmus[v])
         mv = {x.name: x for x in md.modelVariables}
         params = sorted(x.name for x in md.modelVariables if x.causality == "parameter")
         for p in spec.parameters:
@@ -300,7 +342,9 @@ def check_parameters(spec: SweepSpec, fmus: dict) -> None:
             shown = [p.low, p.high] if p.values is None else {"values": list(p.values)}
             x = mv.get(p.name)
             if x is None or x.causality != "parameter":
-                close = [n for n in params if p.name.split(".")[-1] in n][:8]
+                import difflib
+
+                close = difflib.get_close_matches(p.name, params, n=5, cutoff=0.6)
                 hint = f" (similar: {', '.join(close)})" if close else ""
                 raise ModelDataError(spec.file, field, shown,
                                      f"a parameter of the FMU {v}{hint}; `h2plant sweep "
