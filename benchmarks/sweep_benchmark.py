@@ -52,8 +52,8 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=12, help="runs per sweep (default 12)")
     ap.add_argument("--scenario", default="curving/curving_5deg",
                     help="the experiment (default curving/curving_5deg)")
-    ap.add_argument("--fmu-dir", type=Path, default=None, help="FMU folder (default build/fmu; "
-                    "built if missing or stale)")
+    ap.add_argument("--fmu-dir", type=Path, default=None, help="use the FMUs in this folder as "
+                    "they are (default: build/fmu, built if missing or stale)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS_sweep.md")
     args = ap.parse_args(argv)
 
@@ -78,7 +78,13 @@ def main(argv=None) -> int:
         "accumulator.p0" = [0.8e6, 1.6e6]
         """))
     spec = load_spec(spec_file)
-    fmus = ensure_fmus(spec.variants, fmu_dir(args.fmu_dir))
+    if args.fmu_dir is None:
+        fmus = ensure_fmus(spec.variants, fmu_dir(None))
+    else:
+        fmus = {v: args.fmu_dir / f"{v}.fmu" for v in spec.variants}
+        missing = [str(p) for p in fmus.values() if not p.is_file()]
+        if missing:
+            ap.error(f"--fmu-dir {args.fmu_dir}: no {', '.join(missing)}")
     load0 = os.getloadavg()
     quiet = open(os.devnull, "w")
     res = {}

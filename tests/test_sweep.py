@@ -263,7 +263,19 @@ def test_tiny_sweep_local_then_resume_then_dask_with_a_worker_killed(tmp_path, b
     # resume: nothing to do; a grown grid runs only the new points
     assert run_sweep(spec, built_fmus, out, workers=2).ran == 0
     spec3 = load_spec(_spec(tmp_path, TINY.replace("samples = 2", "samples = 3"), "s3.toml"))
-    rep3 = run_sweep(spec3, built_fmus, out, workers=2)
+    import psutil
+
+    killed_local = []
+
+    def kill_pool_worker(row):  # a local worker process dies: a new pool runs the rest
+        if not killed_local:
+            kids = [c for c in psutil.Process().children()
+                    if "resource_tracker" not in " ".join(c.cmdline())]
+            os.kill(kids[0].pid, 9)
+            killed_local.append(kids[0].pid)
+
+    rep3 = run_sweep(spec3, built_fmus, out, workers=2, on_row=kill_pool_worker)
+    assert killed_local
     assert rep3.skipped == 8 and rep3.ran == 4  # the new V0 level (midpoint) only
     files = analyse(spec3, out)
     assert (out / "sensitivity.md").exists() and any(p.suffix == ".png" for p in files)

@@ -1,6 +1,7 @@
 """``h2plant sweep SPEC.toml --out DIR``: a parameter study on the FMUs.
 
-The spec (TOML, see ``examples/sweep_roll_vs_wrap.toml`` and :mod:`h2plant.sweep.spec`) names
+The spec (TOML, e.g. ``examples/sweep_roll_vs_wrap.toml``; every key: README, Parameter
+studies) names
 the variant, the experiments, the FMU parameters with their ranges or values, the design
 (grid, Latin hypercube or Sobol') and the KPIs. The FMUs are built if missing or stale; every
 key of the spec and every parameter value is checked against the FMUs before the first run.
@@ -23,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from ..cli import positive_int
 
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.description = __doc__.split("\n", 1)[1].strip().replace("``", "")
     parser.epilog = (
         "examples:\n"
         "  h2plant sweep examples/sweep_roll_vs_wrap.toml --out results/sweep\n"

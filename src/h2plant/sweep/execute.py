@@ -84,13 +84,23 @@ def run_local(tasks, blobs, experiments, kpis, on_result, *, workers: int,
                 top_up()
             todo = []
         except BrokenProcessPool:
+            # the surviving workers may wait forever on a queue lock the dead one held
+            # (CPython's pool cannot recover): end them, then start a new pool
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.kill()
+            pool.shutdown(wait=False, cancel_futures=True)
             restarts += 1
             todo = [t for t in todo if t[0] not in done_hashes]
             if restarts > MAX_RESTARTS:
                 raise RuntimeError(f"worker processes died {restarts} times; {len(todo)} runs "
                                    "not done (re-run the same command to resume)") from None
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            continue
+        except BaseException:
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.kill()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
 
 
 # -- dask.distributed ------------------------------------------------------------------------

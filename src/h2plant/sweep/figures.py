@@ -5,7 +5,7 @@
 * ``scatter_<experiment>.png``: every KPI against every parameter (failed runs as red marks
   on the axis);
 * ``tradeoff.png`` (spec key ``tradeoff``): one experiment's KPI against another's, each
-  design point once, coloured by the first parameter.
+  design point once, coloured by the parameter that matters most to the first KPI.
 """
 
 from __future__ import annotations
@@ -95,8 +95,10 @@ def scatter(data, exp_key: str, params, kpis, path: Path) -> Path:
     return path
 
 
-def tradeoff(data, spec, path: Path):
+def tradeoff(data, spec, path: Path, colour: str | None = None):
+    """Colour: ``colour``, a parameter name (default the first parameter)."""
     (ea, ka), (eb, kb) = spec.tradeoff
+    colour = colour or spec.parameters[0].name
     plt = _plt()
     pts = {}
     for k, e in enumerate(data["experiment"]):
@@ -104,7 +106,7 @@ def tradeoff(data, spec, path: Path):
             continue
         key = (data["block"][k], data["sample"][k])
         pts.setdefault(key, {})[e] = data[ka if e == ea else kb][k]
-        pts[key]["_c"] = data[spec.parameters[0].name][k]
+        pts[key]["_c"] = data[colour][k]
     both = [v for v in pts.values() if ea in v and eb in v
             and v[ea] is not None and v[eb] is not None]
     if not both:
@@ -114,10 +116,10 @@ def tradeoff(data, spec, path: Path):
     c = np.array([v["_c"] for v in both])
     fig, ax = plt.subplots(figsize=(5.5, 4.2))
     sc = ax.scatter(x, y, c=c, s=14, cmap="viridis")
-    fig.colorbar(sc, ax=ax, label=spec.parameters[0].name)
+    fig.colorbar(sc, ax=ax, label=colour)
     ax.set_xlabel(f"{ka} ({ea})")
     ax.set_ylabel(f"{kb} ({eb})")
-    ax.set_title(f"{spec.title}: {len(both)} design points", fontsize=9)
+    ax.set_title(f"trade-off: {len(both)} design points", fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -138,7 +140,11 @@ def draw(spec, table, rows, out) -> list[Path]:
                                spec.method))
         written.append(scatter(data, exp.key, params, kp, out / f"scatter_{_safe(exp.key)}.png"))
     if spec.tradeoff:
-        p = tradeoff(data, spec, out / "tradeoff.png")
+        (ea, ka), _ = spec.tradeoff  # colour by the parameter that matters most to the first
+        rs = [r for r in rows if r.experiment == ea and r.kpi == ka
+              and not math.isnan(r.importance)]
+        top = max(rs, key=lambda r: r.importance).parameter if rs else None
+        p = tradeoff(data, spec, out / "tradeoff.png", top)
         if p:
             written.append(p)
     return written
