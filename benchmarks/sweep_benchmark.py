@@ -149,14 +149,14 @@ def main(argv=None) -> int:
                                                               else sys.argv[1:])
     md = f"""# `h2plant sweep` benchmark
 
-Command: `{cmd.strip()}`  
-Date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}  
-Machine: {_cpu()}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()},
+- Command: `{cmd.strip()}`
+- Date: {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}
+- Machine: {_cpu()}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()},
 Python {platform.python_version()}; load average at start {load0[0]:.2f} / {load0[1]:.2f} /
-{load0[2]:.2f} (1 / 5 / 15 min)  
-Sweep: Latin hypercube of {n} points over accumulator.V0 x accumulator.p0 on `{args.scenario}`
+{load0[2]:.2f} (1 / 5 / 15 min)
+- Sweep: Latin hypercube of {n} points over accumulator.V0 x accumulator.p0 on `{args.scenario}`
 (H2 car, 1.0 A); mean FMU time per run (`sim_time`) {sum(sims) / n:.3f} s.
-All {len(ok)} runs ok: {yes(all(ok))}.
+- All {len(ok)} runs ok: {yes(all(ok))}.
 
 | measurement | value | target | met |
 |---|---|---|---|

@@ -90,7 +90,8 @@ def _list_parameters(variant: str, fmu_dir) -> int:
     from fmpy import read_model_description
 
     from ..cli import UserError
-    from ..scenarios.runner import ensure_fmus, fmu_dir as default_dir
+    from ..scenarios.runner import ensure_fmus
+    from ..scenarios.runner import fmu_dir as default_dir
     from .spec import VARIANTS
 
     if variant not in VARIANTS:
@@ -140,7 +141,7 @@ def run(args) -> int:
         if not args.no_analysis:
             for p in analyse(spec, out):
                 print(p)
-    failed = [r for r in rep.store.rows.values() if r["status"] != "ok"]
+    failed = [r for r in rep.rows() if r["status"] != "ok"]
     for r in failed[:10]:
         status(f"failed: run {r['run']} {r['experiment']}: {r['message']}")
     if len(failed) > 10:

@@ -66,6 +66,11 @@ class SweepReport:
     failed: int
     elapsed: float
     store: ResultStore
+    hashes: tuple = ()  # the input hashes of the spec's runs
+
+    def rows(self) -> list[dict]:
+        """The stored rows of this spec's runs (the folder may hold others)."""
+        return [self.store.rows[h] for h in self.hashes if h in self.store.rows]
 
 
 def plan(spec: SweepSpec, fmus: dict):
@@ -147,7 +152,7 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
     else:
         store.close()
     return SweepReport(len(tasks), len(tasks) - len(todo), len(todo), failed,
-                       time.monotonic() - tic, store)
+                       time.monotonic() - tic, store, tuple(t[0] for t in tasks))
 
 
 def analyse(spec: SweepSpec, out) -> list[Path]:

@@ -65,7 +65,7 @@ def run_local(tasks, blobs, experiments, kpis, on_result, *, workers: int,
             it = iter(todo)
             pending = {}
 
-            def top_up():
+            def top_up(pool=pool, it=it, pending=pending):
                 while len(pending) < window:
                     try:
                         h, i, p = next(it)
@@ -150,7 +150,7 @@ def run_dask(tasks, blobs, experiments, kpis, on_result, *, client,
             return False
         f = client.submit(_dask_task, blob_f[experiments[i].variant], exp_f[i], p, kpis[i], h,
                           key=f"h2plant-sweep-{h}", pure=False)
-        live[f.key] = h
+        live[f.key] = (h, i)
         ac.add(f)
         return True
 
@@ -158,11 +158,11 @@ def run_dask(tasks, blobs, experiments, kpis, on_result, *, client,
         if not submit_next():
             break
     for f in ac:
-        h = live.pop(f.key)
+        h, i = live.pop(f.key)
         try:
             _, row = f.result()
         except Exception as exc:  # noqa: BLE001 - a task dask itself gave up on
-            row = {k: None for k in kpis[0]} | {
+            row = dict.fromkeys(kpis[i]) | {
                 "status": "failed", "message": f"dask: {type(exc).__name__}: {exc}"[:2000],
                 "wall_time": None, "sim_time": None}
         f.release()

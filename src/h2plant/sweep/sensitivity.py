@@ -113,7 +113,7 @@ def analyse(spec, table) -> list[Row]:
             if kpi not in data:
                 continue
 
-            def val(k):
+            def val(k, kpi=kpi):
                 v = data[kpi][k]
                 ok = data["status"][k] == "ok" and v is not None and math.isfinite(v)
                 return v if ok else None
