@@ -13,10 +13,12 @@ the paper's entry curving at 5 deg, 10 s simulated), run four times into fresh f
    finished: every run must come back exactly once, with the same KPIs as in 1.
 
 Overhead per run: everything the sweep spends besides the FMU's own work (the time inside
-fmi2Reset/Set/Initialize/DoStep/Get, ``sim_time`` of each row), relative to it:
-``(workers x elapsed - sum sim_time) / sum sim_time`` for the 1-worker sweep (process start,
-FMU extraction and instantiation, KPIs, result storage, all included; target <= 5 %), and the
-in-worker part ``mean(wall_time - sim_time) / mean(sim_time)``.
+fmi2SetReal/Initialize/DoStep/GetReal, ``sim_time`` of each row), relative to it. Per run
+(target <= 5 %): on 1 worker the runs follow each other, so the time from the first result to
+the last holds runs 2..n plus everything the sweep spends on them (dispatch, fmi2Reset, KPIs,
+storing the row, the progress bar): ``(t_last - t_first) / sum(sim_time of runs 2..n) - 1``.
+The one-time start-up (worker processes, imports, FMU extraction and instantiation) is
+reported apart, and so is the total overhead with it included.
 Writes the table to ``--out`` with the machine, the date and the arguments.
 """
 
@@ -89,13 +91,21 @@ def main(argv=None) -> int:
     quiet = open(os.devnull, "w")
     res = {}
 
-    def sweep(name, **kw):
+    def sweep(name, on_row=None, **kw):
         out = tmp / name
+        times = []  # (time, hash) of each stored result, in completion order
+
+        def stamp(row):
+            times.append((time.perf_counter(), row["input_hash"]))
+            if on_row is not None:
+                on_row(row)
+
         tic = time.perf_counter()
-        rep = run_sweep(spec, fmus, out, stream=quiet, **kw)
+        rep = run_sweep(spec, fmus, out, stream=quiet, on_row=stamp, **kw)
         el = time.perf_counter() - tic
         rows = read_results(out).to_pylist()
-        res[name] = {"elapsed": el, "rows": rows, "failed": rep.failed}
+        res[name] = {"elapsed": el, "rows": rows, "failed": rep.failed, "t0": tic,
+                     "times": times}
         print(f"{name}: {len(rows)} runs in {el:.2f} s", file=sys.stderr)
         return rows
 
@@ -128,9 +138,17 @@ def main(argv=None) -> int:
     eff = T1 / (2 * T2)
     eff_d = T1 / (2 * res["dask_2"]["elapsed"])
     sims = [r["sim_time"] for r in res["local_1"]["rows"]]
-    walls = [r["wall_time"] for r in res["local_1"]["rows"]]
     over_total = (T1 - sum(sims)) / sum(sims)
-    over_worker = (sum(walls) - sum(sims)) / sum(sims)
+    # steady state, 1 worker: runs follow each other; the interval between the first and the
+    # last result holds runs 2..n and everything the sweep does around them
+    by = {r["input_hash"]: r for r in res["local_1"]["rows"]}
+    times = res["local_1"]["times"]
+    later = [by[h] for _, h in times[1:]]
+    span = times[-1][0] - times[0][0]
+    sim_later = sum(r["sim_time"] for r in later)
+    over_run = span / sim_later - 1.0
+    over_worker = sum(r["wall_time"] - r["sim_time"] for r in later) / sim_later
+    startup = times[0][0] - res["local_1"]["t0"] - by[times[0][1]]["sim_time"]
     sims2 = [r["sim_time"] for r in res["local_2"]["rows"]]
     over_2 = (2 * T2 - sum(sims2)) / sum(sims2)
     ref = {r["input_hash"]: r for r in res["local_1"]["rows"]}
@@ -165,9 +183,11 @@ Python {platform.python_version()}; load average at start {load0[0]:.2f} / {load
 | parallel efficiency T1 / (2 T2), local processes | {100 * eff:.1f} % | >= 80 % | {yes(eff >= 0.8)} |
 | dask LocalCluster, 2 workers: elapsed (cluster start excluded) | {res['dask_2']['elapsed']:.2f} s | | |
 | parallel efficiency T1 / (2 T_dask) | {100 * eff_d:.1f} % | >= 80 % | {yes(eff_d >= 0.8)} |
-| overhead per run, 1 worker: (elapsed - sum sim_time) / sum sim_time | {100 * over_total:.2f} % | <= 5 % | {yes(over_total <= 0.05)} |
-| overhead per run, 2 workers: (2 elapsed - sum sim_time) / sum sim_time | {100 * over_2:.2f} % | | |
-| in-worker overhead (reset, KPIs): sum(wall_time - sim_time) / sum sim_time | {100 * over_worker:.2f} % | | |
+| overhead per run, 1 worker, steady state: (t_last - t_first result) / sum sim_time of runs 2..n - 1 | {100 * over_run:.2f} % | <= 5 % | {yes(over_run <= 0.05)} |
+| ... of which in the worker (fmi2Reset/Terminate, KPIs): sum(wall_time - sim_time) / sum sim_time, runs 2..n | {100 * over_worker:.2f} % | | |
+| one-time start-up, 1 worker (pool, imports, FMU extraction and instantiation): time to the first result - its sim_time | {startup:.2f} s | | |
+| all overhead, start-up included, 1 worker: (elapsed - sum sim_time) / sum sim_time | {100 * over_total:.2f} % | | |
+| all overhead, start-up included, 2 workers: (2 elapsed - sum sim_time) / sum sim_time | {100 * over_2:.2f} % | | |
 | worker killed (SIGKILL) after 2 of {n} runs, dask LocalCluster | pid {killed[0] if killed else '-'} | | |
 | ... every run in results.parquet exactly once | {len(kr)} rows, {len(set(hashes))} distinct hashes | {n} | {yes(complete)} |
 | ... each result reported once | {len(callbacks)} callbacks, {len(set(callbacks))} distinct | {n} | {yes(once)} |
@@ -175,7 +195,7 @@ Python {platform.python_version()}; load average at start {load0[0]:.2f} / {load
 """
     args.out.write_text(md)
     print(md)
-    return 0 if (all(ok) and complete and once and same) else 1
+    return 0 if (all(ok) and complete and once and same) else 1  # timing targets: see table
 
 
 if __name__ == "__main__":

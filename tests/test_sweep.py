@@ -215,7 +215,7 @@ def test_worker_reuses_one_instance_and_reset_repeats_runs(tmp_path, built_fmus)
     assert other["roll_steady"] != first["roll_steady"]
     assert bad["status"] == "failed" and "accumulator.p0 < circuit.p_static" in bad["message"]
     st = worker_stats()[blob.sha256]
-    assert st["instantiations"] == 1 and st["resets"] == 3
+    assert st["instances"] == st["instantiations"] == 1 and st["resets"] == 3
     # second formulation: the scenario runner on a fresh instance
     from dataclasses import replace
 

@@ -7,7 +7,8 @@ values, the road rig's PI speed controller) or a closed-loop excitation of the c
 (``model/control/campaign.toml``: ISO 8608 roads, the sleeping policeman, curving, step steer)
 with a controller design. The FMU travels as bytes (:class:`FmuBlob`), so a remote worker
 needs no shared file system; each worker process keeps one extracted copy and one instance per
-FMU (per thread, for dask workers with several threads) for its lifetime.
+FMU (one per thread running at the same time, for dask workers with several threads) for its
+lifetime.
 
 The stepping conventions are those of :func:`h2plant.scenarios.runner.run_case` (inputs at the
 step's start, the PI on ``F_drive`` on the road) and :func:`h2plant.control.closed_loop.
@@ -92,18 +93,9 @@ class _Loaded:
     """One extracted FMU and its instance, kept for the worker's lifetime."""
 
     def __init__(self, blob: FmuBlob):
-        import atexit
-        import io
-        import shutil
-        import tempfile
-        import zipfile
-
         from ..fmu.sim import FmuInstance
 
-        self.dir = tempfile.mkdtemp(prefix=f"h2plant_sweep_{blob.variant}_")
-        atexit.register(shutil.rmtree, self.dir, True)
-        with zipfile.ZipFile(io.BytesIO(blob.data)) as zf:
-            zf.extractall(self.dir)
+        self.dir = _extracted(blob)
         self.blob_sha = blob.sha256
         self.inst = FmuInstance(self.dir, name=blob.variant, unzip_dir=self.dir)
         self.pressures = [v.name for v in self.inst.model_description.modelVariables
@@ -136,24 +128,52 @@ class _Loaded:
         self.used = False
 
 
-_LOCAL = threading.local()
+_LOCK = threading.Lock()
+_DIRS: dict[str, str] = {}  # sha256 -> folder this process extracted the FMU into
+_IDLE: dict[str, list] = {}  # sha256 -> instances not in use
+_ALL: dict[str, list] = {}  # sha256 -> every instance this process made
 
 
-def loaded(blob: FmuBlob) -> _Loaded:
-    """This thread's instance of ``blob`` (extracted and instantiated on first use)."""
-    cache = getattr(_LOCAL, "fmus", None)
-    if cache is None:
-        cache = _LOCAL.fmus = {}
-    if blob.sha256 not in cache:
-        cache[blob.sha256] = _Loaded(blob)
-    return cache[blob.sha256]
+def _extracted(blob: FmuBlob) -> str:
+    import atexit
+    import io
+    import shutil
+    import tempfile
+    import zipfile
+
+    with _LOCK:
+        if blob.sha256 not in _DIRS:
+            d = tempfile.mkdtemp(prefix=f"h2plant_sweep_{blob.variant}_")
+            atexit.register(shutil.rmtree, d, True)
+            with zipfile.ZipFile(io.BytesIO(blob.data)) as zf:
+                zf.extractall(d)
+            _DIRS[blob.sha256] = d
+        return _DIRS[blob.sha256]
+
+
+def acquire(blob: FmuBlob) -> _Loaded:
+    """An idle instance of ``blob`` in this process (made on first use: one per thread that
+    runs at the same time, kept for the process's lifetime and reused by any thread)."""
+    with _LOCK:
+        idle = _IDLE.setdefault(blob.sha256, [])
+        if idle:
+            return idle.pop()
+    ld = _Loaded(blob)
+    with _LOCK:
+        _ALL.setdefault(blob.sha256, []).append(ld)
+    return ld
+
+
+def release(ld: _Loaded) -> None:
+    with _LOCK:
+        _IDLE.setdefault(ld.blob_sha, []).append(ld)
 
 
 def worker_stats() -> dict:
-    """Instantiations and resets of this thread's FMUs (for tests and the benchmark)."""
-    cache = getattr(_LOCAL, "fmus", {}) or {}
-    return {sha: {"instantiations": v.instantiations, "resets": v.resets}
-            for sha, v in cache.items()}
+    """Instances, instantiations and resets of this process's FMUs (tests, benchmark)."""
+    with _LOCK:
+        return {sha: {"instances": len(v), "instantiations": sum(x.instantiations for x in v),
+                      "resets": sum(x.resets for x in v)} for sha, v in _ALL.items()}
 
 
 # -- one run ---------------------------------------------------------------------------------
@@ -303,8 +323,9 @@ def run_one(blob: FmuBlob, exp: Experiment, params: dict, kpis: list[str]) -> di
     tic = time.perf_counter()
     row: dict = dict.fromkeys(kpis, math.nan)
     sim = 0.0
+    ld = None
     try:
-        ld = loaded(blob)
+        ld = acquire(blob)
         inst = ld.fresh()
         t0 = time.perf_counter()
         try:
@@ -322,6 +343,9 @@ def run_one(blob: FmuBlob, exp: Experiment, params: dict, kpis: list[str]) -> di
     except Exception as exc:  # noqa: BLE001 - recorded; the sweep goes on
         msg = str(exc) if isinstance(exc, RunFailed) else f"{type(exc).__name__}: {exc}"
         row.update(status="failed", message=msg[:2000])
+    finally:
+        if ld is not None:
+            release(ld)
     row["sim_time"] = sim
     row["wall_time"] = time.perf_counter() - tic
     return row
