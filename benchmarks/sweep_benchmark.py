@@ -14,9 +14,11 @@ the paper's entry curving at 5 deg, 10 s simulated), run four times into fresh f
 
 Overhead per run: everything the sweep spends besides the FMU's own work (the time inside
 fmi2SetReal/Initialize/DoStep/GetReal, ``sim_time`` of each row), relative to it. Per run
-(target <= 5 %): on 1 worker the runs follow each other, so the time from the first result to
-the last holds runs 2..n plus everything the sweep spends on them (dispatch, fmi2Reset, KPIs,
-storing the row, the progress bar): ``(t_last - t_first) / sum(sim_time of runs 2..n) - 1``.
+(target <= 5 %): on 1 worker the runs follow each other, so the time from the end of the first
+run to the end of the last holds runs 2..n plus everything the sweep spends on them (dispatch, fmi2Reset, KPIs,
+storing the row, the progress bar, as far as they hold the worker up):
+``(finished_n - finished_1) / sum(sim_time of runs 2..n) - 1``, ``finished`` being the
+worker's clock at the end of each run.
 The one-time start-up (worker processes, imports, FMU extraction and instantiation) is
 reported apart, and so is the total overhead with it included.
 Writes the table to ``--out`` with the machine, the date and the arguments.
@@ -112,8 +114,11 @@ def main(argv=None) -> int:
     try:
         sweep("local_1", workers=1)
         sweep("local_2", workers=2)
+        from h2plant.sweep.runs import warm_up
+
         with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None,
                           silence_logs=40) as cluster, Client(cluster) as client:
+            client.run(warm_up)  # spawned workers import h2plant once: cluster start-up
             sweep("dask_2", workers=2, dask=client)
         with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None,
                           silence_logs=40) as cluster, Client(cluster) as client:
@@ -141,14 +146,15 @@ def main(argv=None) -> int:
     over_total = (T1 - sum(sims)) / sum(sims)
     # steady state, 1 worker: runs follow each other; the interval between the first and the
     # last result holds runs 2..n and everything the sweep does around them
-    by = {r["input_hash"]: r for r in res["local_1"]["rows"]}
-    times = res["local_1"]["times"]
-    later = [by[h] for _, h in times[1:]]
-    span = times[-1][0] - times[0][0]
+    rows1 = sorted(res["local_1"]["rows"], key=lambda r: r["finished"])  # the worker's clock
+    later = rows1[1:]
+    span = rows1[-1]["finished"] - rows1[0]["finished"]
     sim_later = sum(r["sim_time"] for r in later)
     over_run = span / sim_later - 1.0
     over_worker = sum(r["wall_time"] - r["sim_time"] for r in later) / sim_later
-    startup = times[0][0] - res["local_1"]["t0"] - by[times[0][1]]["sim_time"]
+    times = res["local_1"]["times"]
+    first = next(r for r in rows1 if r["input_hash"] == times[0][1])
+    startup = times[0][0] - res["local_1"]["t0"] - first["sim_time"]
     sims2 = [r["sim_time"] for r in res["local_2"]["rows"]]
     over_2 = (2 * T2 - sum(sims2)) / sum(sims2)
     ref = {r["input_hash"]: r for r in res["local_1"]["rows"]}
@@ -181,9 +187,9 @@ Python {platform.python_version()}; load average at start {load0[0]:.2f} / {load
 | local, 1 worker: elapsed for {n} runs | {T1:.2f} s ({n / T1:.3f} runs/s) | | |
 | local, 2 workers: elapsed | {T2:.2f} s ({n / T2:.3f} runs/s) | | |
 | parallel efficiency T1 / (2 T2), local processes | {100 * eff:.1f} % | >= 80 % | {yes(eff >= 0.8)} |
-| dask LocalCluster, 2 workers: elapsed (cluster start excluded) | {res['dask_2']['elapsed']:.2f} s | | |
+| dask LocalCluster, 2 workers: elapsed (cluster start and the workers' imports excluded) | {res['dask_2']['elapsed']:.2f} s | | |
 | parallel efficiency T1 / (2 T_dask) | {100 * eff_d:.1f} % | >= 80 % | {yes(eff_d >= 0.8)} |
-| overhead per run, 1 worker, steady state: (t_last - t_first result) / sum sim_time of runs 2..n - 1 | {100 * over_run:.2f} % | <= 5 % | {yes(over_run <= 0.05)} |
+| overhead per run, 1 worker, steady state: (end of run n - end of run 1) / sum sim_time of runs 2..n - 1 | {100 * over_run:.2f} % | <= 5 % | {yes(over_run <= 0.05)} |
 | ... of which in the worker (fmi2Reset/Terminate, KPIs): sum(wall_time - sim_time) / sum sim_time, runs 2..n | {100 * over_worker:.2f} % | | |
 | one-time start-up, 1 worker (pool, imports, FMU extraction and instantiation): time to the first result - its sim_time | {startup:.2f} s | | |
 | all overhead, start-up included, 1 worker: (elapsed - sum sim_time) / sum sim_time | {100 * over_total:.2f} % | | |

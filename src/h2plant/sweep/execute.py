@@ -164,7 +164,7 @@ def run_dask(tasks, blobs, experiments, kpis, on_result, *, client,
         except Exception as exc:  # noqa: BLE001 - a task dask itself gave up on
             row = dict.fromkeys(kpis[i]) | {
                 "status": "failed", "message": f"dask: {type(exc).__name__}: {exc}"[:2000],
-                "wall_time": None, "sim_time": None}
+                "wall_time": None, "sim_time": None, "finished": None}
         f.release()
         on_result(h, row)
         submit_next()

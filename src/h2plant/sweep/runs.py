@@ -318,7 +318,8 @@ def _simulate(inst, exp: Experiment, params: dict):
 
 def run_one(blob: FmuBlob, exp: Experiment, params: dict, kpis: list[str]) -> dict:
     """One run on this worker's instance of ``blob``: a row ``{kpi: value, "status",
-    "message", "wall_time", "sim_time"}``. A refused parameter, a failed initialisation or a
+    "message", "wall_time", "sim_time", "finished"}`` (``finished``: the worker's clock, s since
+    the epoch). A refused parameter, a failed initialisation or a
     discarded step gives ``status = "failed"`` and the FMU's message, never an exception."""
     tic = time.perf_counter()
     row: dict = dict.fromkeys(kpis, math.nan)
@@ -348,7 +349,14 @@ def run_one(blob: FmuBlob, exp: Experiment, params: dict, kpis: list[str]) -> di
             release(ld)
     row["sim_time"] = sim
     row["wall_time"] = time.perf_counter() - tic
+    row["finished"] = time.time()
     return row
+
+
+def warm_up() -> None:
+    """Import what a run needs (for a dask worker started by spawn, before timing it)."""
+    from ..fmu import sim  # noqa: F401
+    from ..ride import kpi  # noqa: F401
 
 
 def run_batch(blob: FmuBlob, exp: Experiment, batch: list[tuple[str, dict]],

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 META = ("run", "experiment", "sample", "block")
-TAIL = ("status", "message", "wall_time", "sim_time", "input_hash")
+TAIL = ("status", "message", "wall_time", "sim_time", "finished", "input_hash")
 
 
 def input_hash(fmu_guid: str, experiment_fingerprint: dict, params: dict, kpis) -> str:
