@@ -303,6 +303,6 @@ def test_tiny_sweep_local_then_resume_then_dask_with_a_worker_killed(tmp_path, b
     local = {r["input_hash"]: r for r in read_results(out).to_pylist()}
     assert len(dk) == 12 and {r["input_hash"] for r in dk} == set(local)  # none lost or twice
     for r in dk:
-        assert r["status"] == local[r["input_hash"]]["status"]
+        assert r["status"] == local[r["input_hash"]]["status"], r["message"]
         for k in spec3.kpis:
             assert _same(r[k], local[r["input_hash"]][k]), k

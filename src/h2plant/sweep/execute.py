@@ -12,9 +12,11 @@ Both back ends take the same tasks ``(input hash, experiment index, parameters)`
     a :class:`distributed.Client` on a new ``LocalCluster`` (``"local"``: ``workers``
     processes of one thread each) or on an existing scheduler (``"tcp://host:8786"``). The FMU
     bytes are scattered to every worker once (``broadcast=True``; a worker that joins or
-    restarts later fetches them from a peer); each run is one task keyed by its input hash, so
-    the scheduler can never hold a run twice, and a task whose worker dies is rescheduled by
-    the scheduler on another worker.
+    restarts later fetches them from a peer); each run is one task keyed by its input hash (and
+    attempt), one attempt live at a time, so the scheduler never holds a run twice. A task
+    whose worker dies is rescheduled by the scheduler on another worker; a task dask gives up
+    on (its scattered inputs lost with a dead worker, say) is submitted again with the FMUs
+    scattered anew, at most ``max_tries`` times.
 
 At most ``window`` runs are in flight at once (more are submitted as runs finish), so a
 sweep of a million runs does not build a million futures.
@@ -132,36 +134,53 @@ def _dask_task(blob, exp, params, kpis, h):
 
 
 def run_dask(tasks, blobs, experiments, kpis, on_result, *, client,
-             window: int | None = None) -> None:
+             window: int | None = None, max_tries: int = 3) -> None:
+    """Run ``tasks`` on ``client``'s cluster. A task dask itself loses (its worker died and
+    took data with it, say) is submitted again with freshly scattered FMUs, up to
+    ``max_tries`` times, then stored as failed with dask's message."""
     from distributed import as_completed
 
     nthreads = sum(client.nthreads().values()) or 1
     window = window or max(4 * nthreads, 16)
-    blob_f = client.scatter(dict(blobs), broadcast=True, hash=False)
-    exp_f = client.scatter(list(experiments), broadcast=True, hash=False)
+    shared = {}
+
+    def scatter():
+        shared["blobs"] = client.scatter(dict(blobs), broadcast=True, hash=False)
+        shared["exps"] = client.scatter(list(experiments), broadcast=True, hash=False)
+
+    scatter()
     it = iter(tasks)
     ac = as_completed()
     live = {}
+
+    def submit(h, i, p, attempt):
+        f = client.submit(_dask_task, shared["blobs"][experiments[i].variant],
+                          shared["exps"][i], p, kpis[i], h,
+                          key=f"h2plant-sweep-{h}-{attempt}", pure=False)
+        live[f.key] = (h, i, p, attempt)
+        ac.add(f)
 
     def submit_next() -> bool:
         try:
             h, i, p = next(it)
         except StopIteration:
             return False
-        f = client.submit(_dask_task, blob_f[experiments[i].variant], exp_f[i], p, kpis[i], h,
-                          key=f"h2plant-sweep-{h}", pure=False)
-        live[f.key] = (h, i)
-        ac.add(f)
+        submit(h, i, p, 0)
         return True
 
     for _ in range(window):
         if not submit_next():
             break
     for f in ac:
-        h, i = live.pop(f.key)
+        h, i, p, attempt = live.pop(f.key)
         try:
             _, row = f.result()
-        except Exception as exc:  # noqa: BLE001 - a task dask itself gave up on
+        except Exception as exc:  # noqa: BLE001 - dask lost the task, not the FMU's failure
+            f.release()
+            if attempt + 1 < max_tries:
+                scatter()
+                submit(h, i, p, attempt + 1)
+                continue
             row = dict.fromkeys(kpis[i]) | {
                 "status": "failed", "message": f"dask: {type(exc).__name__}: {exc}"[:2000],
                 "wall_time": None, "sim_time": None, "finished": None}
