@@ -306,3 +306,46 @@ def test_tiny_sweep_local_then_resume_then_dask_with_a_worker_killed(tmp_path, b
         assert r["status"] == local[r["input_hash"]]["status"], r["message"]
         for k in spec3.kpis:
             assert _same(r[k], local[r["input_hash"]][k]), k
+
+
+def test_sobol_analysis_of_a_stored_table(tmp_path):
+    """The stored-results path: a Saltelli design of the spec, Ishigami values as a KPI, one
+    base sample with a failed AB_2 run (left out of every index), through results.parquet."""
+    from h2plant.sweep.store import ResultStore, read_results
+
+    body = """
+    variant = "H2"
+    scenario = "wrap/wrap_1Hz"
+    method = "sobol"
+    samples = 1024
+    seed = 5
+    kpis = ["roll_peak"]
+    [parameters]
+    x1 = [-3.141592653589793, 3.141592653589793]
+    x2 = [-3.141592653589793, 3.141592653589793]
+    x3 = [-3.141592653589793, 3.141592653589793]
+    """
+    spec = load_spec(_spec(tmp_path, body))
+    pts = design.design(spec.method, list(spec.parameters), spec.samples, spec.seed)
+    X = np.array([[p.values[n] for n in ("x1", "x2", "x3")] for p in pts])
+    f = _ishigami(X)
+    st = ResultStore(tmp_path / "out", ["x1", "x2", "x3"], ["roll_peak"], interval=1e9)
+    for k, (p, v) in enumerate(zip(pts, f)):
+        bad = p.block == "AB2" and p.sample == 7
+        st.add({"run": k, "experiment": "wrap/wrap_1Hz", "sample": p.sample, "block": p.block,
+                **p.values, "roll_peak": None if bad else float(v),
+                "status": "failed" if bad else "ok", "message": "", "input_hash": f"h{k}"})
+    st.close()
+    rows = sensitivity.analyse(spec, read_results(tmp_path / "out"))
+    a, b = 7.0, 0.1
+    V1, V2 = 0.5 * (1 + b * np.pi**4 / 5) ** 2, a**2 / 8
+    V13 = b**2 * np.pi**8 * (1 / 18 - 1 / 50)
+    V = V1 + V2 + V13
+    want = {"x1": (V1 / V, (V1 + V13) / V), "x2": (V2 / V, V2 / V), "x3": (0.0, V13 / V)}
+    assert [r.parameter for r in rows] == ["x1", "x2", "x3"]
+    for r in rows:
+        assert r.method == "sobol" and r.n == 1023
+        assert r.S1 == pytest.approx(want[r.parameter][0], abs=0.05)
+        assert r.ST == pytest.approx(want[r.parameter][1], abs=0.05)
+    sensitivity.write(rows, spec, tmp_path)
+    assert "Saltelli (2010)" in (tmp_path / "sensitivity.md").read_text()
