@@ -1,6 +1,6 @@
 """Test-only plant specs for the FMU machinery (not product models).
 
-Each is a small :class:`~h2plant.fmu.spec.PlantSpec` with a known truth, chosen to exercise one
+Each is a small :class:`~h2plant.plant_spec.PlantSpec` with a known truth, chosen to exercise one
 feature of the generic FMU layer:
 
 - :func:`oscillator_spec`: damped linear oscillator with an analytic step response
@@ -23,7 +23,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from h2plant.fmu.spec import PlantSpec
+from h2plant.plant_spec import PlantSpec
 from h2plant.variables import Var
 
 G = 9.81  # gravitational acceleration [m/s2]

@@ -394,7 +394,7 @@ def test_guid_is_a_cheap_hash_of_the_inputs():
     files = {p.relative_to(build._ROOT).as_posix() for p in build.guid_inputs()}
     for f in ("model/vehicle/audi_a6.toml", "model/hydraulics/kinetic_h2.toml",
               "c_src/fmi2_functions.c", "fmu_build/exports.map", "src/h2plant/plant.py",
-              "src/h2plant/fmu/build.py", "src/h2plant/codegen.py"):
+              "src/h2plant/fmu/build.py", "src/h2plant/fmu/codegen.py"):
         assert f in files
     for f in ("model/scenarios/bump.toml", "src/h2plant/scenarios/cli.py", "src/h2plant/cli.py"):
         assert f not in files

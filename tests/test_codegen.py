@@ -10,7 +10,7 @@ import fmu_models as M
 import numpy as np
 import pytest
 
-from h2plant.codegen import FUNCTION_KEYS, generate_c, plant_functions
+from h2plant.fmu.codegen import FUNCTION_KEYS, generate_c, plant_functions
 from h2plant.fmu.model_description import dependencies, unit_base
 from h2plant.fmu.table import SOLVER_PARAMS, STATE_PREFIX, variable_table
 from h2plant.variables import Var

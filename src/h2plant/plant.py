@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .fmu.spec import PlantSpec
+from .plant_spec import PlantSpec
 from .hydraulics import load_circuit
 from .variables import Var
 from .vehicle import CORNERS, car

@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .fmu.spec import PlantSpec
+from .plant_spec import PlantSpec
 from .variables import nominals, starts
 
 __all__ = ["ReferenceResult", "parameter_vector", "input_matrix", "simulate_reference"]
@@ -177,7 +177,7 @@ def simulate_reference(
     RuntimeError
         If the initialisation residual exceeds ``spec.init_tol`` or the integration fails.
     """
-    from .codegen import plant_functions
+    from .fmu.codegen import plant_functions
 
     t = np.asarray(t, dtype=float).ravel()
     if t.size < 2 or np.any(np.diff(t) <= 0):

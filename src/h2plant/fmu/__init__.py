@@ -1,12 +1,11 @@
 """FMI 2.0 export: the variable table, modelDescription.xml, generated glue C and packaging.
 
-``build_fmu`` and ``build_fmus`` are imported lazily so that ``import h2plant.fmu`` (and the
-command line) stays light.
+The plant contract they consume is :class:`h2plant.plant_spec.PlantSpec`; the CasADi -> C step
+is :mod:`.codegen`. ``build_fmu`` and ``build_fmus`` are imported lazily so that
+``import h2plant.fmu`` (and the command line) stays light.
 """
 
-from .spec import PlantSpec
-
-__all__ = ["PlantSpec", "build_fmu", "build_fmus"]
+__all__ = ["build_fmu", "build_fmus"]
 
 
 def build_fmu(spec, out_dir, **kwargs):

@@ -18,10 +18,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .. import codegen
+from . import codegen
 from .glue import model_c
 from .model_description import dependencies, make_guid, model_description_xml
-from .spec import PlantSpec
+from ..plant_spec import PlantSpec
 from .table import variable_table
 
 __all__ = [
@@ -297,7 +297,7 @@ def build_fmus(
     jobs : int, optional
         Parallel compiler processes; default: number of CPUs.
     jac_dense : bool
-        Generate the Jacobian densified (see :func:`h2plant.codegen.plant_functions`).
+        Generate the Jacobian densified (see :func:`h2plant.fmu.codegen.plant_functions`).
     guids : dict, optional
         identifier -> GUID to give the FMU (default: a hash of its generated sources).
     progress : callable, optional

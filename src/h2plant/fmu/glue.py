@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from .. import __version__
-from .spec import PlantSpec
+from ..plant_spec import PlantSpec
 from .table import LOG_CATEGORIES, SOLVER_PARAMS, FmuVar
 
 __all__ = ["model_c"]

@@ -15,7 +15,7 @@ import xml.etree.ElementTree as ET
 import casadi as ca
 
 from .. import __version__
-from .spec import PlantSpec
+from ..plant_spec import PlantSpec
 from .table import LOG_CATEGORIES, FmuVar
 
 __all__ = ["unit_base", "dependencies", "model_description_xml", "make_guid"]

@@ -17,7 +17,7 @@ import re
 from dataclasses import dataclass
 
 from ..variables import Var
-from .spec import PlantSpec
+from ..plant_spec import PlantSpec
 
 __all__ = [
     "FmuVar",

@@ -1,7 +1,8 @@
-"""The contract between a plant variant (``h2plant.plant``) and the FMU export.
+"""The plant contract: what a variant (``h2plant.plant``) gives the FMU export, the scenarios,
+the controllers and the reference solver.
 
-A :class:`PlantSpec` is everything the exporter needs: the named variables and four CasADi
-functions. The exporter derives the rest (value references, ModelStructure dependencies from the
+A :class:`PlantSpec` is everything the exporter needs: the named variables, three CasADi
+functions (``ode``, ``out``, ``init``) and the parameter relations (``checks``). The exporter derives the rest (value references, ModelStructure dependencies from the
 functions' sparsity, the exact Jacobian and directional derivatives by CasADi AD).
 """
 
@@ -11,7 +12,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 
-from ..variables import Var
+from .variables import Var
 
 
 @dataclass(frozen=True)

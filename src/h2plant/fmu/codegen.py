@@ -1,7 +1,7 @@
 """CasADi -> C: the generated functions of one FMU variant.
 
-From a :class:`~h2plant.fmu.spec.PlantSpec` this module builds five CasADi functions with named
-inputs and outputs and writes them, with ``casadi.CodeGenerator``, into one C file (plus its
+From a :class:`~h2plant.plant_spec.PlantSpec` this module builds the CasADi functions below, with
+named inputs and outputs, and writes them, with ``casadi.CodeGenerator``, into one C file (plus its
 header) in a build folder. Generated code is build output: never committed, never edited, and
 called from ``c_src`` only through CasADi's documented entry points (``f``, ``f_work``,
 ``f_sparsity_in``/``_out``, ``f_n_in``/``_out``, ``f_checkout``/``_release``,
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from .fmu.spec import PlantSpec
+from ..plant_spec import PlantSpec
 
 __all__ = ["PREFIX", "FUNCTION_KEYS", "plant_functions", "GeneratedCode", "generate_c"]
 
@@ -43,7 +43,7 @@ JACOBIAN_AD_WEIGHT = {"forward": 0.0, "reverse": 1.0}
 def plant_functions(
     spec: PlantSpec, *, jac_dense: bool = False, jac_mode: str = "reverse", prefix: str = PREFIX
 ) -> dict[str, ca.Function]:
-    """The five CasADi functions that the FMU calls, built from a plant spec.
+    """The CasADi functions that the FMU calls (one per ``FUNCTION_KEYS``), built from a plant spec.
 
     Parameters
     ----------
