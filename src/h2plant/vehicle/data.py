@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..modeldata import Section, load_toml, model_dir
+from ..modeldata import Document, load_toml, model_dir
+from .catalogue import Catalogue, load_catalogue, parameter_keys
 
 CORNERS = ("fl", "fr", "rl", "rr")
 ROD_NAMES = ("upper_front", "upper_back", "lateral", "trailing", "tierod")
@@ -142,6 +143,7 @@ class CarData:
     gravity: float  # [m/s2]
     tyre: TyreData
     road: RoadData
+    catalogue: Catalogue = None  # the parameter entries the values above come from
     corners: dict[str, CornerGeometry] = field(default_factory=dict)
 
     def axle(self, corner: str) -> AxleData:
@@ -169,72 +171,79 @@ class CarData:
         return 0.5 * f * self.total_mass * self.gravity
 
 
-def _axle(sec: Section) -> AxleData:
-    q = sec.quantity
+def _axle(doc: Document, axle: str, cat: Catalogue) -> AxleData:
+    sec = doc.section(axle)
+
+    def v(key):
+        return cat.value(f"{axle}.{key}")
+
     a = AxleData(
-        track=q("track", "length", positive=True),
-        unsprung_mass=q("unsprung_mass", "mass", positive=True),
-        unsprung_inertia=np.array(
-            [q(f"unsprung_I{ax}", "inertia", positive=True) for ax in ("xx", "yy", "zz")]
-        ),
-        spring_rate=q("spring_rate", "stiffness", positive=True),
-        bump_clearance=q("bump_clearance", "length", positive=True),
-        bump_stiffness=q("bump_stiffness", "stiffness", nonnegative=True),
-        rebound_clearance=q("rebound_clearance", "length", positive=True),
-        rebound_stiffness=q("rebound_stiffness", "stiffness", nonnegative=True),
-        arb_rate=q("arb_rate", "stiffness", nonnegative=True),
+        track=sec.quantity("track", "length", positive=True),
+        unsprung_mass=v("unsprung_mass"),
+        unsprung_inertia=np.array([v(f"unsprung_I{ax}") for ax in ("xx", "yy", "zz")]),
+        spring_rate=v("spring_rate"),
+        bump_clearance=v("bump_clearance"),
+        bump_stiffness=v("bump_stiffness"),
+        rebound_clearance=v("rebound_clearance"),
+        rebound_stiffness=v("rebound_stiffness"),
+        arb_rate=v("arb_rate"),
     )
-    sec.finish()
+    sec.finish(allowed_extra=parameter_keys(sec))
     return a
 
 
-def _tyre(path: Path) -> TyreData:
-    doc = load_toml(path)
+def _tyre(doc: Document, cat: Catalogue) -> TyreData:
     mf = doc.section("magic_formula")
-    st = doc.section("structure")
-    coeffs = {
-        k: mf.quantity(k, "dimensionless")
-        for k in ("PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")
-    }
+
+    def v(key):
+        return cat.value(f"tyre.{key}")
+
     t = TyreData(
-        FNOMIN=mf.quantity("FNOMIN", "force", positive=True),
-        **coeffs,
-        unloaded_radius=st.quantity("unloaded_radius", "length", positive=True),
-        rolling_resistance=st.quantity("rolling_resistance", "dimensionless", nonnegative=True),
-        vertical_stiffness=st.quantity("vertical_stiffness", "stiffness", positive=True),
-        vertical_damping=st.quantity("vertical_damping", "damping", nonnegative=True),
-        relaxation_length=st.quantity("relaxation_length", "length", positive=True),
-        slip_speed_floor=st.quantity("slip_speed_floor", "velocity", positive=True),
+        **{k: v(k) for k in ("FNOMIN", "PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")},
+        **{
+            k: v(k)
+            for k in (
+                "unloaded_radius",
+                "rolling_resistance",
+                "vertical_stiffness",
+                "vertical_damping",
+                "relaxation_length",
+                "slip_speed_floor",
+            )
+        },
     )
-    if not t.PCY1 > 0:
-        raise mf.error("PCY1", t.PCY1, "a positive shape factor")
     if not t.PEY1 + abs(t.PEY2) < 1:
         raise mf.error("PEY1", t.PEY1, "a curvature factor E < 1 over the load range")
-    for s in (mf, st, doc):
-        s.finish()
+    for s in (doc.section("structure"), mf):
+        s.finish(allowed_extra=parameter_keys(s))
+    doc.finish()
     return t
 
 
-def _road(path: Path) -> RoadData:
-    doc = load_toml(path)
+def _road(doc: Document, cat: Catalogue) -> RoadData:
     b = doc.section("bump")
     t = doc.section("table")
-    r = doc.section("rig")
+
+    def v(key):
+        return cat.value(f"road.{key}")
+
     road = RoadData(
-        bump_height=b.quantity("height", "length"),
-        bump_start=b.quantity("start", "length"),
-        bump_length=b.quantity("length", "length", positive=True),
-        bump_slope_length=b.quantity("slope_length", "length", positive=True),
-        bump_corner_radius=b.quantity("corner_radius", "length", positive=True),
+        bump_height=v("bump_height"),
+        bump_start=v("bump_start"),
+        bump_length=v("bump_length"),
+        bump_slope_length=v("bump_slope_length"),
+        bump_corner_radius=v("bump_corner_radius"),
         table_points=t.integer("points", minimum=4),
         table_start=t.quantity("start", "length"),
         table_spacing=t.quantity("spacing", "length", positive=True),
-        initial_speed=r.quantity("initial_speed", "velocity", positive=True),
+        initial_speed=cat.value("v0"),
     )
     if 2 * road.bump_slope_length > road.bump_length:
         raise b.error("slope_length", road.bump_slope_length, "at most half the bump length")
-    for s in (b, t, r, doc):
-        s.finish()
+    r = doc.section("rig")
+    for s in (b, t, r):
+        s.finish(allowed_extra=parameter_keys(s))
+    doc.finish()
     return road
 
 
@@ -303,36 +312,41 @@ def _corners(path: Path, data_no_corners: CarData) -> dict[str, CornerGeometry]:
 
 
 def load_car_data(folder: str | Path | None = None) -> CarData:
-    """Load the A6 data set from ``model/vehicle/`` (or ``folder``)."""
+    """Load the A6 data set from ``model/vehicle/`` (or ``folder``): the parameter catalogue
+    (:mod:`.catalogue`) and the build-time data around it."""
     folder = Path(folder) if folder is not None else model_dir() / "vehicle"
-    doc = load_toml(folder / "audi_a6.toml")
+    docs: dict[str, Document] = {}
+    cat = load_catalogue(folder, docs)
+    doc = docs["audi_a6.toml"]
     v = doc.section("vehicle")
-    ch = doc.section("chassis")
     st = doc.section("steering")
-    ae = doc.section("aero")
-    env = doc.section("environment")
+    total_mass = v.quantity("total_mass", "mass", positive=True)
+    front = _axle(doc, "front", cat)
+    rear = _axle(doc, "rear", cat)
     base = CarData(
-        total_mass=v.quantity("total_mass", "mass", positive=True),
+        total_mass=total_mass,
         wheelbase=v.quantity("wheelbase", "length", positive=True),
         front_load_fraction=v.quantity(
             "front_load_fraction", "dimensionless", minimum=0.3, maximum=0.7
         ),
         cog_height=v.quantity("cog_height", "length", positive=True),
-        chassis_inertia=np.array(
-            [ch.quantity(k, "inertia", positive=True) for k in ("Ixx", "Iyy", "Izz")]
-        ),
-        front=_axle(doc.section("front")),
-        rear=_axle(doc.section("rear")),
-        rack_wn=st.quantity("rack_wn", "angular_frequency", positive=True),
-        rack_zeta=st.quantity("rack_zeta", "dimensionless", positive=True),
+        chassis_inertia=np.array([cat.value(f"chassis.{k}") for k in ("Ixx", "Iyy", "Izz")]),
+        front=front,
+        rear=rear,
+        rack_wn=cat.value("steering.rack_wn"),
+        rack_zeta=cat.value("steering.rack_zeta"),
         max_rack_travel=st.quantity("max_rack_travel", "length", positive=True),
-        drag_area=ae.quantity("drag_area", "area", nonnegative=True),
-        air_density=ae.quantity("air_density", "density", positive=True),
-        gravity=env.quantity("gravity", "acceleration", positive=True),
-        tyre=_tyre(folder / "tyre_205_60R15.toml"),
-        road=_road(folder / "road.toml"),
+        drag_area=cat.value("aero.drag_area"),
+        air_density=cat.value("aero.air_density"),
+        gravity=cat.value("gravity"),
+        tyre=_tyre(docs["tyre_205_60R15.toml"], cat),
+        road=_road(docs["road.toml"], cat),
+        catalogue=cat,
     )
-    for s in (v, ch, st, ae, env, doc):
-        s.finish()
+    if not base.sprung_mass > 0:
+        raise v.error("total_mass", v.data["total_mass"], "more than the four unsprung masses")
+    for s in (v, st, doc.section("chassis"), doc.section("environment"), doc.section("aero")):
+        s.finish(allowed_extra=parameter_keys(s))
+    doc.finish()
     corners = _corners(folder / "five_link.toml", base)
     return CarData(**{**base.__dict__, "corners": corners})
