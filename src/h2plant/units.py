@@ -23,6 +23,7 @@ _UNITS: dict[str, dict[str, float]] = {
     "flow": {"m3/s": 1.0, "L/min": 1e-3 / 60.0, "l/min": 1e-3 / 60.0, "cm3/s": 1e-6},
     "force": {"N": 1.0, "kN": 1e3},
     "stiffness": {"N/m": 1.0, "N/mm": 1e3, "kN/m": 1e3},
+    "quadratic_stiffness": {"N/m2": 1.0},  # force per squared length (bump stops)
     "damping": {"N s/m": 1.0, "kN s/m": 1e3},
     "torsional_stiffness": {"N m/rad": 1.0, "N m/deg": 180.0 / math.pi},
     "angle": {"rad": 1.0, "deg": math.pi / 180.0, "mrad": 1e-3},
