@@ -116,7 +116,3 @@ class Kinematics:
     def add_distance_force(self, L, F):
         """An axial force ``F`` (positive pushes the two ends apart) on the distance ``L(c)``."""
         self.Q += self.partial(L).T @ F
-
-    def add_potential(self, V):
-        """A conservative load from a potential energy ``V(c)``."""
-        self.Q -= self.partial(V).T

@@ -1,4 +1,9 @@
-"""The A6 car on a 4-poster rig or on the road: chassis + four five-link corners (paper section 4).
+"""The A6 car on a 4-poster rig or on the road: :func:`car` and the :class:`CarModel` it builds.
+
+The car is built top-down: :func:`car` -> :mod:`.catalogue` (parameters) and :mod:`.assembly`
+(variables, graph, equations of motion) -> :mod:`.corner` (one five-link corner block, its
+forces from :mod:`.forces`) -> :mod:`h2plant.multibody`; :mod:`.equilibrium` sets the spring
+preloads and builds the equilibrium solve. Chassis + four five-link corners (paper section 4).
 
 State ``x = [u; du/dt; extra]`` with the independent coordinates ``u``:
 
@@ -24,37 +29,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..multibody.kane import Kinematics
-from ..multibody.linalg import cholesky_solve
 from ..variables import Var, VariableSets, names
-from .corner import (
-    CORNER_PRM,
-    FUNCTION_OPTS,
-    ROAD_PRM,
-    ROAD_TYRE_PRM,
-    CornerKinematics,
-    RoadTable,
-    build_corner_accelerations,
-    build_corner_functions,
-    chassis_pose,
-)
-from .data import CORNERS, CarData, load_car_data
-
-RIGS = ("poster", "road")
-_CHASSIS_COORDS = {
-    "poster": ("chassis_z", "chassis_pitch", "chassis_roll"),
-    "road": ("chassis_x", "chassis_y", "chassis_z", "chassis_yaw", "chassis_pitch", "chassis_roll"),
-}
-_COORD_UNITS = {
-    "chassis_x": "m",
-    "chassis_y": "m",
-    "chassis_z": "m",
-    "chassis_yaw": "rad",
-    "chassis_pitch": "rad",
-    "chassis_roll": "rad",
-}
-EQ_ABSTOL = 1e-11  # equilibrium Newton tolerance on accelerations [m/s2, rad/s2]
-EQ_MAX_ITER = 30
+from . import equilibrium as _eq
+from .assembly import CHASSIS_COORDS, REF_COORDS, CarAssembly
+from .catalogue import RIGS
+from .corner import CornerKinematics
+from .data import CarData, load_car_data
 
 
 @dataclass
@@ -86,8 +66,10 @@ class CarModel(VariableSets):
     corner_outputs: ca.Function = None
     steer_gain: float = 0.0  # mean front road-wheel angle per rack travel at design [rad/m]
     design_q: np.ndarray = None
-    _graph: object = field(default=None, repr=False)
-    _equilibrium_builder: object = field(default=None, repr=False)
+    kinematics: CornerKinematics = field(default=None, repr=False)
+    geometry: dict = field(default=None, repr=False)  # corner -> geometry vector (length 45)
+    loop_guess: dict = field(default=None, repr=False)  # corner -> loop-closure guess (5 x 16)
+    _assembly: CarAssembly = field(default=None, repr=False)
 
     # -- names (x_names, u_names, p_names, p0, u0 from VariableSets) --------------------------
     @property
@@ -95,8 +77,17 @@ class CarModel(VariableSets):
         return names(self.outputs)
 
     @property
+    def n_chassis(self) -> int:
+        """Number of chassis coordinates (3 poster, 6 road)."""
+        return len(CHASSIS_COORDS[self.rig])
+
+    @property
     def n_coords(self) -> int:
-        return len(_CHASSIS_COORDS[self.rig]) + 4
+        return self.n_chassis + 4
+
+    def param_index(self, name: str) -> int:
+        """Position of parameter ``name`` in ``p``."""
+        return self._assembly.p_index[name]
 
     def symbolic(self, x, u, p, ref=None):
         """Build the model graph on MX expressions: dict with ``xdot``, ``y``, ``udd``,
@@ -105,7 +96,7 @@ class CarModel(VariableSets):
         ``u`` may hold expressions (the plant passes the hydraulic cylinder forces as
         ``F_susp_*``) as long as they do not depend on the corner outputs of this same call.
         """
-        return self._graph(x, u, p, ref)
+        return self._assembly.graph(x, u, p, ref)
 
     # -- equilibrium ---------------------------------------------------------------------------
     def equilibrium_function(self, plugin: str = "fast_newton", name: str = "car_equilibrium"):
@@ -119,7 +110,7 @@ class CarModel(VariableSets):
         admit no straight-line steady state (a left-right road height difference, a steer
         command) give a large ``res``, and the FMU refuses them at initialisation.
         """
-        return self._equilibrium_builder(plugin, name)
+        return _eq.equilibrium_function(self._assembly, plugin, name)
 
     def equilibrium(self, u=None, p=None):
         """Static (poster) or steady straight-line (road) equilibrium state, numpy (nx,)."""
@@ -141,9 +132,7 @@ class CarModel(VariableSets):
         """``ref = (z, pitch, roll)`` of an equilibrium state."""
         x_eq = np.asarray(x_eq, float).ravel()
         names = self.x_names
-        return np.array(
-            [x_eq[names.index(k)] for k in ("chassis_z", "chassis_pitch", "chassis_roll")]
-        )
+        return np.array([x_eq[names.index(k)] for k in REF_COORDS])
 
 
 def car(
@@ -175,606 +164,22 @@ def car(
     data = data or load_car_data()
     static_susp_force = {"front": 0.0, "rear": 0.0, **(static_susp_force or {})}
     stroke_design = {"front": 0.0, "rear": 0.0, **(stroke_design or {})}
-    builder = _CarBuilder(rig, arb, data, static_susp_force, stroke_design)
-    return builder.model
-
-
-class _CarBuilder:
-    def __init__(self, rig, arb, data: CarData, static_force, stroke_design):
-        self.rig, self.arb, self.data = rig, arb, data
-        self.nc = len(_CHASSIS_COORDS[rig])
-        self.n = self.nc + 4
-        self.kin = CornerKinematics()
-        self.n_table = data.road.table_points if rig == "road" else 0
-        r = data.road
-        self.table = (
-            RoadTable(r.table_start, r.table_spacing, r.table_points) if rig == "road" else None
-        )
-        self.cf = build_corner_functions(rig, self.kin, self.table)
-        self.accel = build_corner_accelerations(rig, self.kin)
-        self.geoms = {c: data.corners[c].flat() for c in CORNERS}
-        self.pre = {c: self.kin.preconditioner(data.corners[c]) for c in CORNERS}
-        max_rack = data.max_rack_travel
-        self.guess_C = {c: self.kin.fit_guess(data.corners[c], max_rack) for c in CORNERS}
-        self.steer_gain = self._steer_gain() if rig == "road" else 0.0
-        self.params = self._params(static_force, stroke_design)
-        self.p_index = {v.name: i for i, v in enumerate(self.params)}
-        self.states = self._states()
-        self.inputs = self._inputs()
-        self.outputs = self._outputs()
-        self._build_eom()
-        model = CarModel(
-            rig=rig,
-            arb=arb,
-            data=data,
-            states=self.states,
-            inputs=self.inputs,
-            params=self.params,
-            outputs=self.outputs,
-            steer_gain=self.steer_gain,
-        )
-        model._graph = self.graph
-        model._equilibrium_builder = self.equilibrium_function
-        self.model = model
-        self._set_preloads(static_force)
-        self._functions()
-
-    # -- variables -----------------------------------------------------------------------------
-    def _steer_gain(self):
-        """d(mean front road-wheel angle)/d(rack travel) at the design pose [rad/m]."""
-        ds = 1e-5
-        deltas = []
-        for s in (ds, -ds):
-            mean = 0.0
-            for c in ("fl", "fr"):
-                g = self.geoms[c]
-                v = np.array(self.kin.solve(0.0, s, g, self.guess_C[c])).ravel()
-                mean += 0.5 * v[4]
-            deltas.append(mean)
-        return (deltas[0] - deltas[1]) / (2 * ds)
-
-    def _params(self, static_force, stroke_design):
-        d = self.data
-        values = {"chassis.mass": d.sprung_mass}
-        for axle in ("front", "rear"):
-            values[f"{axle}.spring_preload"] = 0.0  # set by _set_preloads
-            values[f"{axle}.stroke_design"] = stroke_design[axle]
-            if not self.arb:
-                values[f"{axle}.arb_rate"] = 0.0
-        r = d.road
-        grid = [r.table_start + k * r.table_spacing for k in range(self.n_table)]
-        return d.catalogue.params(self.rig, values, grid)
-
-    def _states(self):
-        coords = list(_CHASSIS_COORDS[self.rig]) + [f"travel_{c}" for c in CORNERS]
-        units = [_COORD_UNITS.get(k, "m") for k in coords]
-        S = [
-            Var(k, u, f"independent coordinate {k}", nominal=(0.1 if u == "m" else 0.02))
-            for k, u in zip(coords, units)
-        ]
-        S += [
-            Var(f"der_{k}", f"{u}/s", f"rate of {k}", nominal=(1.0 if u == "m" else 0.2))
-            for k, u in zip(coords, units)
-        ]
-        if self.rig == "road":
-            S[0] = Var("chassis_x", "m", "chassis CoG x (world)", nominal=10.0)
-            S[1] = Var("chassis_y", "m", "chassis CoG y (world)", nominal=1.0)
-            S[self.n] = Var("der_chassis_x", "m/s", "rate of chassis_x", nominal=10.0)
-            S += [
-                Var(
-                    f"alpha_lag_{c}",
-                    "rad",
-                    f"lagged slip angle {c} (relaxation length)",
-                    nominal=0.02,
-                )
-                for c in CORNERS
-            ]
-            S += [
-                Var("rack_pos", "m", "steering rack travel", nominal=0.01),
-                Var("rack_vel", "m/s", "steering rack velocity", nominal=0.05),
-            ]
-        return S
-
-    def _inputs(self):
-        U = [
-            Var(
-                f"F_susp_{c}",
-                "N",
-                f"suspension cylinder/damper axial force {c}, positive pushes the mounts apart",
-                0.0,
-                -1e6,
-                1e6,
-                1e3,
-            )
-            for c in CORNERS
-        ]
-        U += [
-            Var(
-                f"z_road_{c}",
-                "m",
-                f"{'post' if self.rig == 'poster' else 'road'} height under wheel {c}",
-                0.0,
-                -1.0,
-                1.0,
-                0.01,
-            )
-            for c in CORNERS
-        ]
-        if self.rig == "road":
-            lim = abs(self.steer_gain) * self.data.max_rack_travel
-            U += [
-                Var(
-                    "steer",
-                    "rad",
-                    "commanded mean front road-wheel angle (positive = left)",
-                    0.0,
-                    -lim,
-                    lim,
-                    0.05,
-                ),
-                Var(
-                    "F_drive",
-                    "N",
-                    "total drive force, shared by the front wheels",
-                    0.0,
-                    -2e4,
-                    2e4,
-                    300.0,
-                ),
-            ]
-        return U
-
-    def _outputs(self):
-        Y = [
-            Var(
-                "z_body",
-                "m",
-                "chassis CoG vertical displacement from static equilibrium",
-                nominal=0.01,
-            ),
-            Var(
-                "roll",
-                "rad",
-                "chassis roll angle from equilibrium (ISO: right side down positive)",
-                nominal=0.01,
-            ),
-            Var(
-                "pitch",
-                "rad",
-                "chassis pitch angle from equilibrium (ISO: nose down positive)",
-                nominal=0.01,
-            ),
-            Var("az_body", "m/s2", "chassis CoG vertical acceleration (world)", nominal=1.0),
-            Var("roll_rate", "rad/s", "rate of the chassis roll angle", nominal=0.1),
-            Var("pitch_rate", "rad/s", "rate of the chassis pitch angle", nominal=0.1),
-        ]
-        Y += [
-            Var(
-                f"az_corner_{c}",
-                "m/s2",
-                f"absolute vertical acceleration of the body at the suspension top mount {c} "
-                "(world z, gravity excluded: a production body accelerometer)",
-                nominal=1.0,
-            )
-            for c in CORNERS
-        ]
-        Y += [
-            Var(
-                f"az_wheel_{c}",
-                "m/s2",
-                f"absolute vertical acceleration of the wheel centre {c} (world z)",
-                nominal=5.0,
-            )
-            for c in CORNERS
-        ]
-        Y += [
-            Var(f"stroke_{c}", "m", f"cylinder/damper extension Z {c}", nominal=0.05)
-            for c in CORNERS
-        ]
-        Y += [
-            Var(f"stroke_vel_{c}", "m/s", f"cylinder/damper extension rate {c}", nominal=0.1)
-            for c in CORNERS
-        ]
-        Y += [
-            Var(f"F_susp_{c}", "N", f"cylinder/damper axial force {c}", nominal=1e3)
-            for c in CORNERS
-        ]
-        Y += [
-            Var(f"Fz_tyre_{c}", "N", f"tyre vertical (normal) force {c}", nominal=4e3)
-            for c in CORNERS
-        ]
-        if self.rig == "road":
-            Y += [
-                Var("x_body", "m", "chassis CoG x (world)", nominal=10.0),
-                Var("y_body", "m", "chassis CoG y (world)", nominal=1.0),
-                Var("yaw", "rad", "chassis yaw angle", nominal=0.1),
-                Var("yaw_rate", "rad/s", "rate of the chassis yaw angle", nominal=0.1),
-                Var("vx", "m/s", "forward speed of the CoG (heading frame)", nominal=10.0),
-                Var(
-                    "ay_body",
-                    "m/s2",
-                    "lateral acceleration of the CoG (heading frame)",
-                    nominal=1.0,
-                ),
-            ]
-            Y += [
-                Var(
-                    f"alpha_{c}",
-                    "rad",
-                    f"tyre slip angle {c} (contact-point velocity)",
-                    nominal=0.02,
-                )
-                for c in CORNERS
-            ]
-            Y += [Var(f"Fy_tyre_{c}", "N", f"tyre lateral force {c}", nominal=1e3) for c in CORNERS]
-            Y += [
-                Var(
-                    "delta_fl",
-                    "rad",
-                    "road-wheel steer angle front left (relative to chassis)",
-                    nominal=0.05,
-                ),
-                Var(
-                    "delta_fr",
-                    "rad",
-                    "road-wheel steer angle front right (relative to chassis)",
-                    nominal=0.05,
-                ),
-            ]
-        return Y
-
-    # -- graph ---------------------------------------------------------------------------------
-    def _p(self, p, name):
-        return p[self.p_index[name]]
-
-    def _corner_prm(self, p, corner):
-        axle = "front" if corner[0] == "f" else "rear"
-        vals = []
-        for k in CORNER_PRM:
-            if k == "gravity":
-                vals.append(self._p(p, "gravity"))
-            elif k in ("unloaded_radius", "vertical_stiffness", "vertical_damping"):
-                vals.append(self._p(p, f"tyre.{k}"))
-            else:
-                vals.append(self._p(p, f"{axle}.{k}"))
-        if self.rig == "road":
-            vals += [self._p(p, f"tyre.{k}") for k in ROAD_TYRE_PRM]
-        return ca.vertcat(*vals)
-
-    def _road_prm(self, p):
-        if self.rig != "road":
-            return ca.DM.zeros(0)
-        vals = [self._p(p, f"road.{k}") for k in ROAD_PRM]
-        vals += [self._p(p, f"road.table_h[{k}]") for k in range(self.n_table)]
-        return ca.vertcat(*vals)
-
-    def graph(self, x, u, p, ref=None):
-        """Model graph on MX (or DM) vectors; see :meth:`CarModel.symbolic`."""
-        n, nc = self.n, self.nc
-        q = x[:n]
-        qd = x[n : 2 * n]
-        qc, qcd = q[:nc], qd[:nc]
-        travels, traveld = q[nc:], qd[nc:]
-        U = {v.name: u[i] for i, v in enumerate(self.inputs)}
-        if self.rig == "road":
-            alpha_r = x[2 * n : 2 * n + 4]
-            s, sd = x[2 * n + 4], x[2 * n + 5]
-            wn, zeta = self._p(p, "steering.rack_wn"), self._p(p, "steering.rack_zeta")
-            s_cmd = U["steer"] / self.steer_gain
-            sdd = wn**2 * (s_cmd - s) - 2 * zeta * wn * sd
-            F_long = 0.5 * U["F_drive"]
-        else:
-            alpha_r = ca.DM.zeros(4)
-            s = sd = sdd = 0
-            F_long = 0
-        road = self._road_prm(p)
-        blocks, cys, alpha_dots, vs = [], [], [], []
-        for i, c in enumerate(CORNERS):
-            geom = ca.DM(self.geoms[c])
-            v = self.kin.solve(travels[i], s, geom, ca.DM(self.guess_C[c]))
-            vs.append(v)
-            inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], F_long if c[0] == "f" else 0)
-            M_b, Q_b, ad, yc = self.cf.dyn(
-                qc,
-                qcd,
-                travels[i],
-                traveld[i],
-                v,
-                ca.vertcat(s, sd, sdd),
-                geom,
-                ca.DM(self.pre[c]),
-                self._corner_prm(p, c),
-                inp,
-                alpha_r[i],
-                road,
-            )
-            blocks.append((M_b, Q_b))
-            cys.append(yc)
-            alpha_dots.append(ad)
-        chassis_prm = ca.vertcat(*[self._p(p, k) for k in self._chassis_prm_names()])
-        blk_args = []
-        for M_b, Q_b in blocks:
-            blk_args += [M_b, Q_b]
-        udd = self.eom(qc, qcd, travels, chassis_prm, *blk_args)
-        M = self.eom_M(qc, qcd, travels, chassis_prm, *blk_args)
-        xdot = [qd, udd]
-        if self.rig == "road":
-            xdot += [ca.vertcat(*alpha_dots), sd, sdd]
-        xdot = ca.vertcat(*xdot)
-        corner_y = ca.horzcat(*cys).T  # (4, 7)
-        out = {"xdot": xdot, "udd": udd, "corner_y": corner_y, "M": M}
-        if ref is not None:
-            rack = ca.vertcat(s, sd, sdd)
-            az = [
-                self.accel(
-                    qc, qcd, udd[:nc], travels[i], traveld[i], udd[nc + i], vs[i], rack,
-                    ca.DM(self.geoms[c]), ca.DM(self.pre[c]),
-                )
-                for i, c in enumerate(CORNERS)
-            ]
-            expr = self._outputs_expr(q, qd, udd, corner_y, U, ref, az)
-            out["y"] = ca.vertcat(*[expr[v.name] for v in self.outputs])
-        return out
-
-    def _chassis_prm_names(self):
-        names = [
-            "gravity",
-            "chassis.mass",
-            "chassis.Ixx",
-            "chassis.Iyy",
-            "chassis.Izz",
-            "front.arb_rate",
-            "rear.arb_rate",
-        ]
-        if self.rig == "road":
-            names += ["aero.drag_area", "aero.air_density"]
-        return names
-
-    def _build_eom(self):
-        """SX functions assembling M and Q from the chassis and four corner blocks, and solving."""
-        nc, n = self.nc, self.n
-        qc = ca.SX.sym("qc", nc)
-        qcd = ca.SX.sym("qcd", nc)
-        travels = ca.SX.sym("travels", 4)
-        names = self._chassis_prm_names()
-        cp = ca.SX.sym("cp", len(names))
-        C = {k: cp[i] for i, k in enumerate(names)}
-        kin = Kinematics(qc, qcd, ca.SX.eye(nc))
-        r_c, R_c = chassis_pose(self.rig, qc)
-        m = C["chassis.mass"]
-        I = ca.diag(ca.vertcat(C["chassis.Ixx"], C["chassis.Iyy"], C["chassis.Izz"]))
-        force = ca.vertcat(0, 0, -m * C["gravity"])
-        if self.rig == "road":
-            vcog = qcd[:3]
-            speed = ca.sqrt(vcog[0] ** 2 + vcog[1] ** 2 + 1e-6)
-            drag = -0.5 * C["aero.air_density"] * C["aero.drag_area"] * speed
-            force = force + ca.vertcat(drag * vcog[0], drag * vcog[1], 0)
-        kin.add_body(m, I, r_c, R_c, force=force)
-        M = ca.SX.zeros(n, n)
-        Q = ca.SX.zeros(n)
-        M[:nc, :nc] = kin.M
-        Q[:nc] = kin.Q
-        blk = []
-        for i in range(4):
-            Mb = ca.SX.sym(f"M_{CORNERS[i]}", nc + 1, nc + 1)
-            Qb = ca.SX.sym(f"Q_{CORNERS[i]}", nc + 1)
-            blk += [Mb, Qb]
-            idx = list(range(nc)) + [nc + i]
-            for a, ia in enumerate(idx):
-                Q[ia] += Qb[a]
-                for b, ib in enumerate(idx):
-                    M[ia, ib] += Mb[a, b]
-        # anti-roll bars: V = 1/2 k (t_left - t_right)^2 per axle
-        for axle, (il, ir) in (("front.arb_rate", (0, 1)), ("rear.arb_rate", (2, 3))):
-            dt = travels[il] - travels[ir]
-            Q[nc + il] -= C[axle] * dt
-            Q[nc + ir] += C[axle] * dt
-        udd = cholesky_solve(M, Q)
-        ins = [qc, qcd, travels, cp] + blk
-        in_names = ["qc", "qcd", "travels", "chassis_prm"] + [
-            f"{k}_{c}" for c in CORNERS for k in ("M", "Q")
-        ]
-        self.eom = ca.Function("car_eom", ins, ca.cse([udd]), in_names, ["udd"], FUNCTION_OPTS)
-        self.eom_M = ca.Function("car_mass", ins, [M], in_names, ["M"])
-        # chassis energy for the energy function
-        v_c = qcd[:3] if self.rig == "road" else ca.vertcat(0, 0, qcd[0])
-        omega, _, _ = kin.rotation(R_c)
-        T = 0.5 * m * ca.dot(v_c, v_c) + 0.5 * ca.dot(omega, I @ omega)
-        V = m * C["gravity"] * r_c[2]
-        for axle, (il, ir) in (("front.arb_rate", (0, 1)), ("rear.arb_rate", (2, 3))):
-            V += 0.5 * C[axle] * (travels[il] - travels[ir]) ** 2
-        self.chassis_energy = ca.Function("chassis_energy", [qc, qcd, travels, cp], [T, V])
-
-    def _outputs_expr(self, q, qd, udd, cy, U, ref, az) -> dict:
-        """Output name -> expression (``cy``: corner outputs, ``az``: corner accelerations)."""
-        k = {nm: i for i, nm in enumerate(_CHASSIS_COORDS[self.rig])}
-        y = {
-            "z_body": q[k["chassis_z"]] - ref[0],
-            "roll": q[k["chassis_roll"]] - ref[2],
-            "pitch": q[k["chassis_pitch"]] - ref[1],
-            "az_body": udd[k["chassis_z"]],
-            "roll_rate": qd[k["chassis_roll"]],
-            "pitch_rate": qd[k["chassis_pitch"]],
-        }
-        for i, c in enumerate(CORNERS):
-            y[f"stroke_{c}"] = cy[i, 0]
-            y[f"stroke_vel_{c}"] = cy[i, 1]
-            y[f"F_susp_{c}"] = U[f"F_susp_{c}"]
-            y[f"Fz_tyre_{c}"] = cy[i, 2]
-            y[f"az_corner_{c}"] = az[i][0]
-            y[f"az_wheel_{c}"] = az[i][1]
-        if self.rig == "road":
-            psi = q[k["chassis_yaw"]]
-            ax, ay = udd[0], udd[1]
-            y["x_body"] = q[0]
-            y["y_body"] = q[1]
-            y["yaw"] = psi
-            y["yaw_rate"] = qd[k["chassis_yaw"]]
-            y["vx"] = ca.cos(psi) * qd[0] + ca.sin(psi) * qd[1]
-            y["ay_body"] = -ca.sin(psi) * ax + ca.cos(psi) * ay
-            for i, c in enumerate(CORNERS):
-                y[f"alpha_{c}"] = cy[i, 4]
-                y[f"Fy_tyre_{c}"] = cy[i, 3]
-            y["delta_fl"] = cy[0, 5]
-            y["delta_fr"] = cy[1, 5]
-        return y
-
-    def _functions(self):
-        m = self.model
-        nx, nu, npar = len(self.states), len(self.inputs), len(self.params)
-        x = ca.MX.sym("x", nx)
-        u = ca.MX.sym("u", nu)
-        p = ca.MX.sym("p", npar)
-        ref = ca.MX.sym("ref", 3)
-        g = self.graph(x, u, p, ref)
-        m.ode = ca.Function("car_ode", [x, u, p], [g["xdot"]], ["x", "u", "p"], ["xdot"])
-        m.y = ca.Function("car_y", [x, u, p, ref], [g["y"]], ["x", "u", "p", "ref"], ["y"])
-        m.mass_matrix = ca.Function("car_M", [x, u, p], [g["M"]], ["x", "u", "p"], ["M"])
-        m.accelerations = ca.Function("car_udd", [x, u, p], [g["udd"]], ["x", "u", "p"], ["udd"])
-        m.corner_outputs = ca.Function(
-            "car_corner_y", [x, u, p], [g["corner_y"]], ["x", "u", "p"], ["corner_y"]
-        )
-        # energy
-        n, nc = self.n, self.nc
-        q, qd = x[:n], x[n : 2 * n]
-        Tc, Vc = self.chassis_energy(
-            q[:nc], qd[:nc], q[nc:], ca.vertcat(*[self._p(p, k) for k in self._chassis_prm_names()])
-        )
-        T, V = Tc, Vc
-        U = {v.name: u[i] for i, v in enumerate(self.inputs)}
-        s = x[2 * n + 4] if self.rig == "road" else 0
-        sd = x[2 * n + 5] if self.rig == "road" else 0
-        for i, c in enumerate(CORNERS):
-            geom = ca.DM(self.geoms[c])
-            v = self.kin.solve(q[nc + i], s, geom, ca.DM(self.guess_C[c]))
-            inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], 0)
-            Ti, Vi = self.cf.energy(
-                q[:nc],
-                qd[:nc],
-                q[nc + i],
-                qd[nc + i],
-                v,
-                ca.vertcat(s, sd, 0),
-                geom,
-                ca.DM(self.pre[c]),
-                self._corner_prm(p, c),
-                inp,
-                0,
-                self._road_prm(p),
-            )
-            T += Ti
-            V += Vi
-        m.energy = ca.Function("car_energy", [x, u, p], [T, V], ["x", "u", "p"], ["T", "V"])
-        m.design_q = self.design_q()
-
-    def design_q(self):
-        q = np.zeros(self.n)
-        names = _CHASSIS_COORDS[self.rig]
-        q[names.index("chassis_z")] = self.data.cog_height
-        return q
-
-    # -- preloads and equilibrium ----------------------------------------------------------------
-    def _set_preloads(self, static_force):
-        """Spring preloads that make the design pose the static equilibrium (design masses)."""
-        nx = len(self.states)
-        x = np.zeros(nx)
-        x[: self.n] = self.design_q()
-        u = np.array([v.start for v in self.inputs], float)
-        for i, c in enumerate(CORNERS):
-            u[i] = static_force["front" if c[0] == "f" else "rear"]
-        p = np.array([v.start for v in self.params], float)
-        xs, us, ps = ca.MX.sym("x", nx), ca.MX.sym("u", len(u)), ca.MX.sym("p", len(p))
-        Q_fun = ca.Function("Q", [xs, us, ps], [self._generalized_forces(xs, us, ps)])
-        for axle in ("front", "rear"):
-            k = self.p_index[f"{axle}.spring_preload"]
-            i_c = self.nc + (0 if axle == "front" else 2)
-            p0 = p.copy()
-            p0[k] = 0.0
-            q0 = float(Q_fun(x, u, p0)[i_c])
-            p1 = p0.copy()
-            p1[k] = 1.0
-            q1 = float(Q_fun(x, u, p1)[i_c])
-            preload = -q0 / (q1 - q0)
-            p[k] = preload
-            self.params[k] = self.params[k].with_start(preload)
-        self.model.params = self.params
-
-    def _generalized_forces(self, x, u, p):
-        """Q (n,) of M udd = Q, for the preload computation."""
-        g = self.graph(x, u, p)
-        return g["M"] @ g["udd"]
-
-    def equilibrium_function(self, plugin="fast_newton", name="car_equilibrium"):
-        n, nc = self.n, self.nc
-        nx, nu, npar = len(self.states), len(self.inputs), len(self.params)
-        u = ca.MX.sym("u", nu)
-        p = ca.MX.sym("p", npar)
-        names = _CHASSIS_COORDS[self.rig]
-        if self.rig == "poster":
-            nw = n
-        else:
-            nw = 3 + 4 + 4 + 1  # z pitch roll, travels (4), alpha_lag (4), F_drive (1)
-        w = ca.MX.sym("w", nw)
-        x = ca.MX.zeros(nx)
-        if self.rig == "poster":
-            x = ca.vertcat(w, ca.MX.zeros(n))
-            u_eff = u
-            res_idx = list(range(n))
-        else:
-            k = {nm: i for i, nm in enumerate(names)}
-            q = ca.MX.zeros(n)
-            q[k["chassis_z"]] = w[0]
-            q[k["chassis_pitch"]] = w[1]
-            q[k["chassis_roll"]] = w[2]
-            q[nc:] = w[3:7]
-            qd = ca.MX.zeros(n)
-            qd[0] = self._p(p, "v0")
-            U = {v.name: i for i, v in enumerate(self.inputs)}
-            s_cmd = u[U["steer"]] / self.steer_gain
-            x = ca.vertcat(q, qd, w[7:11], s_cmd, 0)
-            u_eff = ca.vertcat(u[: U["F_drive"]], w[11], u[U["F_drive"] + 1 :])
-            res_idx = [
-                k["chassis_x"],
-                k["chassis_z"],
-                k["chassis_pitch"],
-                k["chassis_roll"],
-            ] + list(range(nc, n))
-        g = self.graph(x, u_eff, p)
-        res = ca.vertcat(*[g["udd"][i] for i in res_idx])
-        unsolved = ca.MX(0, 1)
-        if self.rig == "road":
-            res = ca.vertcat(res, g["xdot"][2 * n : 2 * n + 4])
-            # lateral and yaw accelerations are not unknowns of the straight-line steady state
-            # (a symmetric car has none), but they are reported: a left-right road height
-            # difference, an asymmetric parameter set or a steer input admit no steady
-            # straight-line motion, and the residual then says so
-            k = {nm: i for i, nm in enumerate(names)}
-            unsolved = ca.vertcat(g["udd"][k["chassis_y"]], g["udd"][k["chassis_yaw"]])
-        f_res = ca.Function(f"{name}_res", [w, ca.vertcat(u, p)], [res])
-        f_unsolved = ca.Function(f"{name}_unsolved", [w, ca.vertcat(u, p)], [unsolved])
-        opts = {"abstol": EQ_ABSTOL, "max_iter": EQ_MAX_ITER}
-        if plugin == "fast_newton":
-            opts["abstolStep"] = 1e-14
-        else:
-            opts = {"abstol": EQ_ABSTOL, "max_iter": EQ_MAX_ITER, "error_on_fail": False}
-        rf = ca.rootfinder(f"{name}_newton", plugin, f_res, opts)
-        w0 = self._equilibrium_guess(p)
-        w_sol = rf(w0, ca.vertcat(u, p))
-        res_sol = ca.vertcat(f_res(w_sol, ca.vertcat(u, p)), f_unsolved(w_sol, ca.vertcat(u, p)))
-        x_sol = ca.substitute(x, w, w_sol)
-        F_eq = w_sol[-1] if self.rig == "road" else ca.MX(0)
-        return ca.Function(
-            name,
-            [u, p],
-            [x_sol, F_eq, ca.norm_inf(res_sol)],
-            ["u", "p"],
-            ["x_eq", "F_drive_eq", "res"],
-        )
-
-    def _equilibrium_guess(self, p):
-        if self.rig == "poster":
-            return ca.DM(self.design_q())
-        w0 = np.zeros(3 + 4 + 4 + 1)
-        w0[0] = self.data.cog_height
-        w0[-1] = 0.01 * self.data.total_mass * self.data.gravity  # rolling resistance
-        return ca.DM(w0)
+    a = CarAssembly(rig, arb, data, stroke_design)
+    preloads = _eq.spring_preloads(a, static_susp_force)
+    a.params = [v.with_start(preloads[v.name]) if v.name in preloads else v for v in a.params]
+    return CarModel(
+        rig=rig,
+        arb=arb,
+        data=data,
+        states=a.states,
+        inputs=a.inputs,
+        params=a.params,
+        outputs=a.outputs,
+        steer_gain=a.steer_gain,
+        design_q=a.design_q(),
+        kinematics=a.kin,
+        geometry=a.geoms,
+        loop_guess=a.guess_C,
+        _assembly=a,
+        **a.functions(),
+    )

@@ -1,4 +1,4 @@
-"""The five-link corner: loop closure, coilover, tyre, and its share of the car's equations.
+"""The five-link corner: loop closure and its block of the car's equations (forces: .forces).
 
 One corner is one set of CasADi functions, called four times with each corner's geometry
 (``CornerGeometry.flat()``) and axle data as inputs, so the generated C holds a single copy.
@@ -22,6 +22,16 @@ from ..multibody.kane import Kinematics
 from ..multibody.loop import LoopClosure
 from ..multibody.rotations import bryant, rot_x, rot_y, yaw_pitch_roll
 from .data import GEOM_SIZE, TIEROD, CornerGeometry
+from .forces import (
+    ROAD_PRM,
+    RoadTable,
+    add_coilover_potential,
+    add_tyre_potential,
+    coilover_force,
+    road_height,
+    tyre_normal_force,
+    tyre_slip,
+)
 
 #: Order of the per-corner physical parameters (an axle's and the tyre's data) in ``prm``.
 CORNER_PRM = (
@@ -57,8 +67,24 @@ ROAD_TYRE_PRM = (
 )
 #: Corner outputs, in order.
 CORNER_Y = ("stroke", "stroke_vel", "Fz", "Fy", "alpha", "delta", "camber")
-#: Road-profile parameters before the height table.
-ROAD_PRM = ("bump_height", "bump_start", "bump_length", "bump_slope_length", "bump_corner_radius")
+_TYRE_PRM = ("unloaded_radius", "vertical_stiffness", "vertical_damping")
+
+
+def corner_param_names(axle: str, rig: str) -> list[str]:
+    """Catalogue names (:mod:`.catalogue`) of a corner's ``prm`` vector, in order: the axle's
+    ``<axle>.<key>``, ``gravity`` and the tyre's ``tyre.<key>``."""
+    names = []
+    for k in CORNER_PRM:
+        if k == "gravity":
+            names.append("gravity")
+        elif k in _TYRE_PRM:
+            names.append(f"tyre.{k}")
+        else:
+            names.append(f"{axle}.{k}")
+    if rig == "road":
+        names += [f"tyre.{k}" for k in ROAD_TYRE_PRM]
+    return names
+
 
 GUESS_DEG_TRAVEL = 3  # polynomial degree of the Newton starting guess in travel
 GUESS_DEG_RACK = 3  # ... and in rack travel (front corners)
@@ -91,11 +117,6 @@ def chassis_pose(rig: str, qc):
     if rig == "poster":
         return ca.vertcat(0, 0, qc[0]), rot_y(qc[1]) @ rot_x(qc[2])
     return ca.vertcat(qc[0], qc[1], qc[2]), yaw_pitch_roll(qc[3], qc[4], qc[5])
-
-
-def _pos(x):
-    """max(x, 0), whose square is C1."""
-    return ca.fmax(x, 0)
 
 
 class CornerKinematics:
@@ -179,61 +200,6 @@ class CornerKinematics:
         return coef.T  # (5, GUESS_TERMS)
 
 
-def magic_formula_fy(alpha, Fz, P):
-    """Pure-slip lateral force [N], Magic Formula (Pacejka 2006, eq. 4.E19-4.E30, zero camber).
-
-    ``P`` maps FNOMIN, PCY1, PDY1, PDY2, PEY1, PEY2, PKY1, PKY2 to values or symbols. ``B`` is
-    written without dividing by Fz (``sin(2 atan y) = 2y/(1+y^2)``), so a lifted wheel (Fz = 0)
-    gives zero force with finite derivatives.
-    """
-    F0 = P["FNOMIN"]
-    dfz = (Fz - F0) / F0
-    C = P["PCY1"]
-    mu = P["PDY1"] + P["PDY2"] * dfz
-    D = mu * Fz
-    y = Fz / (P["PKY2"] * F0)
-    B = 2 * P["PKY1"] / (P["PKY2"] * (1 + y**2) * C * mu)  # = K_alpha / (C D)
-    E = P["PEY1"] + P["PEY2"] * dfz
-    Ba = B * alpha
-    return D * ca.sin(C * ca.atan(Ba - E * (Ba - ca.atan(Ba))))
-
-
-def road_height(x, rp, table, table_fn=None):
-    """Road height [m] at longitudinal position ``x`` [m]: flat + bump + height table.
-
-    The trapezoid bump rises over ``bump_slope_length``, stays flat, and falls again over the
-    same length; its four corners are rounded over ``bump_corner_radius`` by a C1 quadratic so
-    the profile has a continuous slope. ``table_fn`` is a parametric cubic-spline interpolant
-    ``(x, heights) -> h`` on the table's fixed grid (C2; evaluated at ``x`` clamped to the grid,
-    so the profile holds the end heights beyond it).
-    """
-    H, x0, Lb, Ls, w = (rp[k] for k in range(5))
-
-    def ramp(xi):  # C1 rounded max(xi, 0): quadratic blend over |xi| < w
-        return ca.if_else(xi <= -w, 0, ca.if_else(xi >= w, xi, (xi + w) ** 2 / (4 * w)))
-
-    rise = (ramp(x - x0) - ramp(x - x0 - Ls)) / Ls
-    fall = (ramp(x - (x0 + Lb - Ls)) - ramp(x - (x0 + Lb))) / Ls
-    h = H * (rise - fall)
-    if table_fn is not None and table.numel():
-        lo, hi = table_fn.grid
-        h = h + table_fn(ca.fmin(ca.fmax(x, lo), hi), table)
-    return h
-
-
-class RoadTable:
-    """Parametric cubic-spline height table on a fixed grid (heights are model parameters)."""
-
-    def __init__(self, start: float, spacing: float, points: int):
-        grid = start + spacing * np.arange(points)
-        self.fn = ca.interpolant("road_table", "bspline", [grid], 1, {})
-        self.grid = (float(grid[0]), float(grid[-1]))
-        self.points = points
-
-    def __call__(self, x, heights):
-        return self.fn(x, heights)
-
-
 @dataclass
 class CornerFunctions:
     """The CasADi functions of one corner for one rig."""
@@ -305,13 +271,8 @@ def build_corner_functions(
     L_d = ca.norm_2(G["wc"] + G["coil_w"] - G["coil_c"])  # design length
     Ld = K.rate(L)
     dL = L - L_d
-    F_spring = P["spring_preload"] - P["spring_rate"] * dL
-    pen_bump = -dL - P["bump_clearance"]
-    pen_reb = dL - P["rebound_clearance"]
-    F_stops = (
-        P["bump_stiffness"] * _pos(pen_bump) ** 2 - P["rebound_stiffness"] * _pos(pen_reb) ** 2
-    )
-    K.add_distance_force(L, F_spring + F_stops + inp[0])
+    F_coil, pen_bump, pen_reb = coilover_force(P, dL)
+    K.add_distance_force(L, F_coil + inp[0])
     stroke = P["stroke_design"] + dL
 
     # --- tyre: rigid disc, lowest point relative to the ground normal --------------------------
@@ -337,9 +298,7 @@ def build_corner_functions(
         hP, hxP = slope_fn(P_c[0], road)
         pen = (hP + inp[1] - P_c[2]) * n[2]
         pen_rate = (hxP * v_P[0] - v_P[2]) * n[2]
-    Fz = ca.if_else(
-        pen > 0, ca.fmax(P["vertical_stiffness"] * pen + P["vertical_damping"] * pen_rate, 0), 0
-    )
+    Fz = tyre_normal_force(P, pen, pen_rate)
     force = Fz * n
     if rig == "road":
         e_long = ca.cross(axis, n)
@@ -347,11 +306,7 @@ def build_corner_functions(
         e_lat = ca.cross(n, e_long)
         vx = ca.dot(v_P, e_long)
         vy = ca.dot(v_P, e_lat)
-        v_reg = ca.sqrt(vx**2 + P["slip_speed_floor"] ** 2)
-        alpha = ca.atan(vy / v_reg)  # ISO: Fy = K alpha with K < 0 opposes the sliding
-        alpha_dot = v_reg / P["relaxation_length"] * (alpha - alpha_r)
-        Fy = magic_formula_fy(alpha_r, Fz, P)
-        Fx = inp[2] - P["rolling_resistance"] * Fz * ca.tanh(vx / P["slip_speed_floor"])
+        alpha, alpha_dot, Fx, Fy = tyre_slip(P, vx, vy, alpha_r, Fz, inp[2])
         force = force + Fx * e_long + Fy * e_lat
     else:
         alpha = ca.SX(0)
@@ -378,14 +333,8 @@ def build_corner_functions(
 
     # --- energy (tests): kinetic, and potential of gravity, springs, stops, vertical tyre -----
     T = 0.5 * m_w * ca.dot(v_w, v_w) + 0.5 * ca.dot(omega_w, I_w @ omega_w)
-    V = (
-        m_w * g * r_w[2]
-        - P["spring_preload"] * dL
-        + 0.5 * P["spring_rate"] * dL**2
-        + P["bump_stiffness"] * _pos(pen_bump) ** 3 / 3
-        + P["rebound_stiffness"] * _pos(pen_reb) ** 3 / 3
-        + 0.5 * P["vertical_stiffness"] * _pos(pen) ** 2
-    )
+    V = add_coilover_potential(m_w * g * r_w[2], P, dL, pen_bump, pen_reb)
+    V = add_tyre_potential(V, P, pen)
     energy = ca.Function(f"corner_energy_{rig}", ins, ca.cse([T, V]), in_names, ["T", "V"])
     return CornerFunctions(dyn=dyn, energy=energy, nc=nc)
 
