@@ -59,18 +59,22 @@ def test_corner_and_wheel_accelerations_are_second_derivatives_of_positions(post
     x = np.array(x0).ravel()
     names = [v.name for v in spec.states]
     # a violent state: body heaving, pitching and rolling, wheels moving
-    for k, val in {"der_chassis_z": 0.3, "der_chassis_pitch": 0.4, "der_chassis_roll": -0.6,
-                   "chassis_pitch": 0.01, "chassis_roll": -0.02, "der_travel_fl": 0.5,
-                   "der_travel_rr": -0.7, "travel_fr": 0.02}.items():
+    for k, val in {
+        "der_chassis_z": 0.3,
+        "der_chassis_pitch": 0.4,
+        "der_chassis_roll": -0.6,
+        "chassis_pitch": 0.01,
+        "chassis_roll": -0.02,
+        "der_travel_fl": 0.5,
+        "der_travel_rr": -0.7,
+        "travel_fr": 0.02,
+    }.items():
         x[names.index(k)] += val
     ode = lambda z: np.array(spec.ode(z, u, p)).ravel()  # noqa: E731
     h = 2e-5  # small: the hydraulic modes near 190 Hz need it for a 0.2 % central difference
     traj = _rk4(ode, x, h, 2)
     y = dict(zip([v.name for v in spec.outputs], np.array(spec.out(traj[1], u, p, ref)).ravel()))
-    data = car.data
-    from h2plant.vehicle.corner import CornerKinematics
-
-    kin = CornerKinematics()
+    data, kin = car.data, car.kinematics
     i_z, i_p, i_r = (names.index(k) for k in ("chassis_z", "chassis_pitch", "chassis_roll"))
     for c in CORNERS:
         geom = data.corners[c]
@@ -80,7 +84,7 @@ def test_corner_and_wheel_accelerations_are_second_derivatives_of_positions(post
             r = np.array([0, 0, xs[i_z]])
             mount.append((r + R @ geom.coil_chassis)[2])
             t = xs[names.index(f"travel_{c}")]
-            v = np.array(kin.solve(t, 0.0, geom.flat(), kin.fit_guess(geom, 0.08))).ravel()
+            v = np.array(kin.solve(t, 0.0, geom.flat(), car.loop_guess[c])).ravel()
             rho = np.array([v[0], v[1], geom.wheel_centre[2] + t])
             wheel.append((r + R @ rho)[2])
         a_mount = (mount[2] - 2 * mount[1] + mount[0]) / h**2
@@ -104,8 +108,14 @@ def test_sensors_read_zero_at_rest(poster):
 
 def _integrate(spec, x0, u, p, T):
     x = ca.MX.sym("x", spec.nx)
-    F = ca.integrator("F", "cvodes", {"x": x, "ode": spec.ode(x, u, p)}, 0.0, T,
-                      {"abstol": 1e-10, "reltol": 1e-10})
+    F = ca.integrator(
+        "F",
+        "cvodes",
+        {"x": x, "ode": spec.ode(x, u, p)},
+        0.0,
+        T,
+        {"abstol": 1e-10, "reltol": 1e-10},
+    )
     return np.array(F(x0=x0)["xf"]).ravel()
 
 

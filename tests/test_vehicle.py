@@ -23,34 +23,29 @@ def road():
     return car("road", arb=True)
 
 
-def _builder(m):
-    return m._graph.__self__
-
-
 # --------------------------------------------------------------------------------------------
 # loop closure
 # --------------------------------------------------------------------------------------------
 def test_loop_closure_residual_over_travel_and_steering(poster):
-    b = _builder(poster)
-    max_rack = b.data.max_rack_travel
+    kin = poster.kinematics
+    max_rack = poster.data.max_rack_travel
     worst = 0.0
     for c in CORNERS:
-        geom = b.geoms[c]
+        geom = poster.geometry[c]
         racks = np.linspace(-max_rack, max_rack, 9) if c[0] == "f" else [0.0]
         for s in racks:
             for t in np.linspace(-0.12, 0.12, 13):
-                v = np.array(b.kin.solve(t, s, geom, b.guess_C[c])).ravel()
-                res = np.array(b.kin.loop.residual(v, np.r_[geom[2] + t, s, geom])).ravel()
+                v = np.array(kin.solve(t, s, geom, poster.loop_guess[c])).ravel()
+                res = np.array(kin.loop.residual(v, np.r_[geom[2] + t, s, geom])).ravel()
                 worst = max(worst, np.abs(res).max())
     assert worst < 1e-10, f"loop-closure residual {worst:.2e} m"
 
 
 def test_steering_turns_the_front_wheels_only(road):
-    b = _builder(road)
     s = 0.03
     angles = {}
     for c in CORNERS:
-        v = np.array(b.kin.solve(0.0, s, b.geoms[c], b.guess_C[c])).ravel()
+        v = np.array(road.kinematics.solve(0.0, s, road.geometry[c], road.loop_guess[c])).ravel()
         angles[c] = v[4]
     assert abs(angles["rl"]) < 1e-12 and abs(angles["rr"]) < 1e-12
     # same sign, magnitudes a few degrees apart (Ackermann-like), and the gain is consistent
@@ -94,14 +89,13 @@ def _lagrangian_accelerations(m):
     theorem), not from the velocity maps B_u, c_v; generalized forces are gradients of the
     potential energy, not virtual powers.
     """
-    b = _builder(m)
-    n, nc = b.n, b.nc
+    n, nc = m.n_coords, m.n_chassis
     q = ca.MX.sym("q", n)
     qd = ca.MX.sym("qd", n)
     p = ca.MX.sym("p", len(m.p0))
 
     def P(k):
-        return p[b.p_index[k]]
+        return p[m.param_index(k)]
 
     def vel(r):
         return ca.jtimes(r, q, qd)
@@ -119,10 +113,10 @@ def _lagrangian_accelerations(m):
     V = P("chassis.mass") * P("gravity") * r_c[2]
     for i, c in enumerate(CORNERS):
         ax = "front" if c[0] == "f" else "rear"
-        geom = ca.DM(b.geoms[c])
+        geom = ca.DM(m.geometry[c])
         G = unpack_geom(geom)
         t = q[nc + i]
-        v = b.kin.solve(t, 0, geom, ca.DM(b.guess_C[c]))
+        v = m.kinematics.solve(t, 0, geom, ca.DM(m.loop_guess[c]))
         rho = ca.vertcat(v[0], v[1], G["wc"][2] + t)
         R_rel = bryant(v[2], v[3], v[4])
         r_w, R_w = r_c + R_c @ rho, R_c @ R_rel
@@ -130,7 +124,7 @@ def _lagrangian_accelerations(m):
         I_w = ca.diag(ca.vertcat(*[P(f"{ax}.unsprung_I{k}") for k in ("xx", "yy", "zz")]))
         T += 0.5 * m_w * ca.sumsqr(vel(r_w)) + 0.5 * ca.dot(omega(R_w), I_w @ omega(R_w))
         V += m_w * P("gravity") * r_w[2]
-        cg = b.data.corners[c]
+        cg = m.data.corners[c]
         dL = ca.norm_2(rho + R_rel @ G["coil_w"] - G["coil_c"]) - cg.coil_length_design
         V += (
             -P(f"{ax}.spring_preload") * dL
@@ -365,33 +359,137 @@ def test_roll_gradient_of_a_mid_size_sedan(turns):
 # --------------------------------------------------------------------------------------------
 # model data errors
 # --------------------------------------------------------------------------------------------
-def test_bad_vehicle_file_is_refused(tmp_path):
+@pytest.fixture
+def vehicle_copy(tmp_path):
+    """A copy of model/vehicle/ and a function that edits one file of it."""
     import shutil
 
-    from h2plant.modeldata import ModelDataError, model_dir
+    from h2plant.modeldata import model_dir
 
     folder = tmp_path / "vehicle"
     shutil.copytree(model_dir() / "vehicle", folder)
-    path = folder / "audi_a6.toml"
-    text = path.read_text()
-    path.write_text(
-        text.replace(
-            'total_mass = { value = 1600.0, unit = "kg"',
-            'total_mass = { value = 1600.0, unit = "m"',
-        )
-    )
+
+    def edit(name, old, new):
+        path = folder / name
+        text = path.read_text()
+        assert text.count(old) == 1, old
+        path.write_text(text.replace(old, new))
+
+    return folder, edit
+
+
+def _refused(folder):
+    from h2plant.modeldata import ModelDataError
+
     with pytest.raises(ModelDataError) as err:
         load_car_data(folder)
-    msg = str(err.value)
-    assert "audi_a6.toml" in msg and "vehicle.total_mass" in msg and "'m'" in msg and "mass" in msg
-    path.write_text(
-        text.replace("unsprung_mass = { value = 45.0", "unsprung_mass = { value = -45.0")
+    return err.value
+
+
+def test_bad_build_time_data_is_refused(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit(
+        "audi_a6.toml",
+        'total_mass = { value = 1600.0, unit = "kg"',
+        'total_mass = { value = 1600.0, unit = "m"',
     )
-    with pytest.raises(ModelDataError, match="front.unsprung_mass.*positive mass"):
-        load_car_data(folder)
-    path.write_text(text.replace("cog_height", "cog_heigth"))
-    with pytest.raises(ModelDataError, match="cog_height.*present"):
-        load_car_data(folder)
+    msg = str(_refused(folder))
+    assert "audi_a6.toml" in msg and "vehicle.total_mass" in msg and "'m'" in msg and "mass" in msg
+
+
+def test_bad_build_time_key_is_refused(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit("audi_a6.toml", "cog_height =", "cog_heigth =")
+    err = _refused(folder)
+    assert err.file.endswith("audi_a6.toml") and "cog_height" in str(err)
+
+
+def test_catalogue_refuses_a_value_outside_its_range(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit("audi_a6.toml", "value = 45.0\n", "value = -45.0\n")
+    err = _refused(folder)
+    assert err.file.endswith("audi_a6.toml")
+    assert err.field == "front.unsprung_mass.value" and err.value == -45.0
+    assert "range [0.001, 1000] kg" in err.expected
+
+
+def test_catalogue_refuses_a_missing_unit(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit("tyre_205_60R15.toml", 'value = 200000.0\nunit = "N/m"\n', "value = 200000.0\n")
+    err = _refused(folder)
+    assert err.file.endswith("tyre_205_60R15.toml")
+    assert err.field == "structure.vertical_stiffness.unit" and "present" in err.expected
+
+
+def test_catalogue_refuses_a_unit_of_the_wrong_dimension(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit("road.toml", 'value = 3.0\nunit = "m"', 'value = 3.0\nunit = "kg"')
+    err = _refused(folder)
+    assert err.file.endswith("road.toml")
+    assert err.field == "bump.length.unit" and err.value == "kg"
+    assert "a unit of length" in err.expected
+
+
+def test_catalogue_refuses_an_unknown_key(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit(
+        "audi_a6.toml",
+        'parameter = "front.spring_rate"\n',
+        'parameter = "front.spring_rate"\nnominla = 1.0\n',
+    )
+    err = _refused(folder)
+    assert err.file.endswith("audi_a6.toml")
+    assert err.field == "front.spring_rate.nominla" and err.value == 1.0
+    assert "no such key" in err.expected and "nominal" in err.expected
+
+
+def test_catalogue_refuses_a_missing_or_unknown_parameter(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit("audi_a6.toml", 'parameter = "rear.arb_rate"', 'parameter = "rear.arb_rat"')
+    err = _refused(folder)
+    assert err.field == "rear.arb_rate" and "a parameter entry" in err.expected
+    edit("audi_a6.toml", 'parameter = "rear.arb_rat"', 'parameter = "rear.arb_rate"')
+    with open(folder / "audi_a6.toml", "a") as fh:
+        fh.write(
+            '\n[aero.lift_area]\nparameter = "aero.lift_area"\ndescription = "lift"\n'
+            'value = 0.1\nunit = "m2"\nassumed = "because"\n'
+            'range = { min = 0.0, max = 1.0, assumed = "because" }\nnominal = 0.1\n'
+        )
+    err = _refused(folder)
+    assert err.file.endswith("audi_a6.toml")
+    assert err.field == "aero.lift_area.parameter" and err.value == "aero.lift_area"
+    assert "a parameter of the car model" in err.expected
+
+
+def test_catalogue_refuses_a_range_without_reason(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit(
+        "audi_a6.toml",
+        'max = 30.0, assumed = "because 0 (weightless) to about 3 g covers '
+        'every test of a car; more is a typing error" }',
+        "max = 30.0 }",
+    )
+    err = _refused(folder)
+    assert err.field == "environment.gravity.range"
+    assert "'source' or 'assumed" in err.expected and "for the range" in err.expected
+
+
+def test_catalogue_refuses_a_value_without_source(vehicle_copy):
+    folder, edit = vehicle_copy
+    edit("audi_a6.toml", 'source = "standard gravity, rounded"\n', "")
+    err = _refused(folder)
+    assert err.field == "environment.gravity.value" and err.value == 9.81
+    assert "source" in err.expected
+
+
+def test_catalogue_holds_every_parameter_with_unit_range_reason_and_source(poster, road):
+    cat = poster.data.catalogue
+    for m in (poster, road):
+        for v in m.params:
+            e = cat[v.name.split("[")[0]]
+            assert (v.unit, v.min, v.max, v.nominal) == (e.unit, e.min, e.max, e.nominal)
+            assert e.range_source.startswith("because") and (e.computed or e.source)
+    assert len(road.params) == len(cat.entries) + road.data.road.table_points - 1
 
 
 def test_bad_rig_argument():

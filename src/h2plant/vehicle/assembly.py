@@ -69,19 +69,30 @@ def output_table(rig: str) -> list[Output]:
     """The car's outputs, in order: each output's variable and expression as one entry."""
     Y = [
         Output(
-            Var("z_body", "m", "chassis CoG vertical displacement from static equilibrium",
-                nominal=0.01),
+            Var(
+                "z_body",
+                "m",
+                "chassis CoG vertical displacement from static equilibrium",
+                nominal=0.01,
+            ),
             lambda s: s.q[s.k["chassis_z"]] - s.ref["chassis_z"],
         ),
         Output(
-            Var("roll", "rad",
+            Var(
+                "roll",
+                "rad",
                 "chassis roll angle from equilibrium (ISO: right side down positive)",
-                nominal=0.01),
+                nominal=0.01,
+            ),
             lambda s: s.q[s.k["chassis_roll"]] - s.ref["chassis_roll"],
         ),
         Output(
-            Var("pitch", "rad", "chassis pitch angle from equilibrium (ISO: nose down positive)",
-                nominal=0.01),
+            Var(
+                "pitch",
+                "rad",
+                "chassis pitch angle from equilibrium (ISO: nose down positive)",
+                nominal=0.01,
+            ),
             lambda s: s.q[s.k["chassis_pitch"]] - s.ref["chassis_pitch"],
         ),
         Output(
@@ -100,29 +111,40 @@ def output_table(rig: str) -> list[Output]:
 
     def per_corner(name, unit, text, nominal, fn):
         return [
-            Output(Var(f"{name}_{c}", unit, text.format(c=c), nominal=nominal),
-                   lambda s, i=i, c=c: fn(s, i, c))
+            Output(
+                Var(f"{name}_{c}", unit, text.format(c=c), nominal=nominal),
+                lambda s, i=i, c=c: fn(s, i, c),
+            )
             for i, c in enumerate(CORNERS)
         ]
 
     Y += per_corner(
-        "az_corner", "m/s2",
+        "az_corner",
+        "m/s2",
         "absolute vertical acceleration of the body at the suspension top mount {c} "
         "(world z, gravity excluded: a production body accelerometer)",
-        1.0, lambda s, i, c: s.az[i][0],
+        1.0,
+        lambda s, i, c: s.az[i][0],
     )
     Y += per_corner(
-        "az_wheel", "m/s2", "absolute vertical acceleration of the wheel centre {c} (world z)",
-        5.0, lambda s, i, c: s.az[i][1],
+        "az_wheel",
+        "m/s2",
+        "absolute vertical acceleration of the wheel centre {c} (world z)",
+        5.0,
+        lambda s, i, c: s.az[i][1],
     )
-    Y += per_corner("stroke", "m", "cylinder/damper extension Z {c}", 0.05,
-                    lambda s, i, c: s.cy[i, 0])
-    Y += per_corner("stroke_vel", "m/s", "cylinder/damper extension rate {c}", 0.1,
-                    lambda s, i, c: s.cy[i, 1])
-    Y += per_corner("F_susp", "N", "cylinder/damper axial force {c}", 1e3,
-                    lambda s, i, c: s.U[f"F_susp_{c}"])
-    Y += per_corner("Fz_tyre", "N", "tyre vertical (normal) force {c}", 4e3,
-                    lambda s, i, c: s.cy[i, 2])
+    Y += per_corner(
+        "stroke", "m", "cylinder/damper extension Z {c}", 0.05, lambda s, i, c: s.cy[i, 0]
+    )
+    Y += per_corner(
+        "stroke_vel", "m/s", "cylinder/damper extension rate {c}", 0.1, lambda s, i, c: s.cy[i, 1]
+    )
+    Y += per_corner(
+        "F_susp", "N", "cylinder/damper axial force {c}", 1e3, lambda s, i, c: s.U[f"F_susp_{c}"]
+    )
+    Y += per_corner(
+        "Fz_tyre", "N", "tyre vertical (normal) force {c}", 4e3, lambda s, i, c: s.cy[i, 2]
+    )
     if rig == "road":
         Y += [
             Output(Var("x_body", "m", "chassis CoG x (world)", nominal=10.0), lambda s: s.q[0]),
@@ -137,24 +159,40 @@ def output_table(rig: str) -> list[Output]:
                 lambda s: ca.cos(s.psi) * s.qd[0] + ca.sin(s.psi) * s.qd[1],
             ),
             Output(
-                Var("ay_body", "m/s2", "lateral acceleration of the CoG (heading frame)",
-                    nominal=1.0),
+                Var(
+                    "ay_body",
+                    "m/s2",
+                    "lateral acceleration of the CoG (heading frame)",
+                    nominal=1.0,
+                ),
                 lambda s: -ca.sin(s.psi) * s.ax + ca.cos(s.psi) * s.ay,
             ),
         ]
-        Y += per_corner("alpha", "rad", "tyre slip angle {c} (contact-point velocity)", 0.02,
-                        lambda s, i, c: s.cy[i, 4])
-        Y += per_corner("Fy_tyre", "N", "tyre lateral force {c}", 1e3,
-                        lambda s, i, c: s.cy[i, 3])
+        Y += per_corner(
+            "alpha",
+            "rad",
+            "tyre slip angle {c} (contact-point velocity)",
+            0.02,
+            lambda s, i, c: s.cy[i, 4],
+        )
+        Y += per_corner("Fy_tyre", "N", "tyre lateral force {c}", 1e3, lambda s, i, c: s.cy[i, 3])
         Y += [
             Output(
-                Var("delta_fl", "rad",
-                    "road-wheel steer angle front left (relative to chassis)", nominal=0.05),
+                Var(
+                    "delta_fl",
+                    "rad",
+                    "road-wheel steer angle front left (relative to chassis)",
+                    nominal=0.05,
+                ),
                 lambda s: s.cy[0, 5],
             ),
             Output(
-                Var("delta_fr", "rad",
-                    "road-wheel steer angle front right (relative to chassis)", nominal=0.05),
+                Var(
+                    "delta_fr",
+                    "rad",
+                    "road-wheel steer angle front right (relative to chassis)",
+                    nominal=0.05,
+                ),
                 lambda s: s.cy[1, 5],
             ),
         ]
@@ -253,52 +291,19 @@ class CarAssembly:
         return S
 
     def _inputs(self):
-        U = [
-            Var(
-                f"F_susp_{c}",
-                "N",
-                f"suspension cylinder/damper axial force {c}, positive pushes the mounts apart",
-                0.0,
-                -1e6,
-                1e6,
-                1e3,
-            )
-            for c in CORNERS
-        ]
-        U += [
-            Var(
-                f"z_road_{c}",
-                "m",
-                f"{'post' if self.rig == 'poster' else 'road'} height under wheel {c}",
-                0.0,
-                -1.0,
-                1.0,
-                0.01,
-            )
-            for c in CORNERS
-        ]
-        if self.rig == "road":
-            lim = abs(self.steer_gain) * self.data.max_rack_travel
-            U += [
-                Var(
-                    "steer",
-                    "rad",
-                    "commanded mean front road-wheel angle (positive = left)",
-                    0.0,
-                    -lim,
-                    lim,
-                    0.05,
-                ),
-                Var(
-                    "F_drive",
-                    "N",
-                    "total drive force, shared by the front wheels",
-                    0.0,
-                    -2e4,
-                    2e4,
-                    300.0,
-                ),
-            ]
+        """The input vector from the input entries (``model/vehicle/inputs.toml``); the steer
+        command's range is the rack's travel through the steering gain."""
+        U = []
+        for e in self.data.inputs:
+            if self.rig not in e.rigs:
+                continue
+            if "{c}" in e.name:
+                U += [e.var(name=e.name.format(c=c), fmt={"c": c}) for c in CORNERS]
+            elif e.name == "steer":
+                lim = abs(self.steer_gain) * self.data.max_rack_travel
+                U.append(e.var(bounds=(-lim, lim)))
+            else:
+                U.append(e.var())
         return U
 
     # -- graph ---------------------------------------------------------------------------------
@@ -375,8 +380,16 @@ class CarAssembly:
             rack = ca.vertcat(s, sd, sdd)
             az = [
                 self.accel(
-                    qc, qcd, udd[:nc], travels[i], traveld[i], udd[nc + i], vs[i], rack,
-                    ca.DM(self.geoms[c]), ca.DM(self.pre[c]),
+                    qc,
+                    qcd,
+                    udd[:nc],
+                    travels[i],
+                    traveld[i],
+                    udd[nc + i],
+                    vs[i],
+                    rack,
+                    ca.DM(self.geoms[c]),
+                    ca.DM(self.pre[c]),
                 )
                 for i, c in enumerate(CORNERS)
             ]
@@ -500,4 +513,3 @@ class CarAssembly:
         names = CHASSIS_COORDS[self.rig]
         q[names.index("chassis_z")] = self.data.cog_height
         return q
-

@@ -1,4 +1,4 @@
-"""The car's parameter catalogue: reads the parameter entries of ``model/vehicle/*.toml``.
+"""The car's parameter catalogue: reads the parameter (and input) entries of model/vehicle/.
 
 A parameter entry is a TOML table with a ``parameter`` key; every number of it is model data::
 
@@ -12,6 +12,9 @@ A parameter entry is a TOML table with a ``parameter`` key; every number of it i
     nominal = 3e4                            # typical magnitude (> 0)
     rigs = ["road"]                          # optional: only on these rigs (default: all)
     per_grid_point = true                    # optional: one parameter per road-table point
+
+Input entries (``inputs.toml``) have the same form with ``input`` instead of ``parameter``; a
+range may be ``{ computed = "what sets it" }`` (the steering command's: the rack's end stops).
 
 The FMU unit is the SI unit of the entry unit's dimension (:mod:`h2plant.units`); a spelling
 that belongs to several dimensions needs ``dimension = "..."``. The order of the FMU parameter
@@ -30,7 +33,7 @@ from .. import units
 from ..modeldata import Document, ModelDataError, Section, load_toml
 from ..variables import Var
 
-__all__ = ["Entry", "Catalogue", "SECTIONS", "RIGS", "load_catalogue"]
+__all__ = ["Entry", "Catalogue", "SECTIONS", "RIGS", "load_catalogue", "load_inputs"]
 
 RIGS = ("poster", "road")
 
@@ -75,38 +78,47 @@ class Entry:
     name: str
     description: str
     unit: str  # SI unit (the FMU's)
+    dimension: str  # of h2plant.units
+    written_unit: str  # as in the file
     value: float | None
     computed: str | None
     min: float
     max: float
     nominal: float
     source: str | None
-    range_source: str
+    range_source: str | None
+    range_computed: str | None  # a computed range: what sets it (min, max are then -inf, inf)
     rigs: tuple[str, ...]
     per_grid_point: bool
     file: Path
     field: str
 
-    def var(self, value: float | None = None, *, name: str | None = None, x: float | None = None):
-        """The parameter as a :class:`Var`; ``value`` replaces the default (computed entries
-        must be given one); ``name``/``x`` for one point of a per-grid-point entry."""
+    def var(self, value=None, *, name=None, fmt=None, bounds=None) -> Var:
+        """The entry as a :class:`Var`; ``value`` replaces the default (computed entries must be
+        given one); ``name`` and ``fmt`` (fields of the description, e.g. ``{"x": "0.5"}``) for
+        one instance of a templated entry; ``bounds`` = (min, max) for a computed range."""
         start = self.value if value is None else float(value)
         if start is None:
-            raise ValueError(f"parameter {self.name} is computed ({self.computed}): give its value")
-        if not self.min <= start <= self.max:
+            raise ValueError(f"{self.name} is computed ({self.computed}): give its value")
+        lo, hi = (self.min, self.max) if bounds is None else (float(b) for b in bounds)
+        if self.range_computed and bounds is None:
+            raise ValueError(f"the range of {self.name} is computed ({self.range_computed})")
+        if not lo <= start <= hi:
             raise ValueError(
-                f"parameter {self.name} = {start:g} {self.unit}: expected a value in "
-                f"[{self.min:g}, {self.max:g}] {self.unit} (its range in {self.file.name})"
+                f"{self.name} = {start:g} {self.unit}: expected a value in "
+                f"[{lo:g}, {hi:g}] {self.unit} (its range in {self.file.name})"
             )
-        text = self.description if x is None else self.description.format(x=f"{x:g}")
-        return Var(name or self.name, self.unit, text, start, self.min, self.max, self.nominal)
+        text = self.description if fmt is None else self.description.format(**fmt)
+        return Var(name or self.name, self.unit, text, start, lo, hi, self.nominal)
 
 
 class Catalogue:
     """The catalogue entries by parameter name, in parameter-vector order."""
 
-    def __init__(self, entries: list[Entry]):
+    def __init__(self, entries: list[Entry], folder: Path | None = None):
         self.entries = {e.name: e for e in entries}
+        self.folder = folder
+        self._used: set[str] = set()
 
     def __getitem__(self, name: str) -> Entry:
         try:
@@ -116,9 +128,47 @@ class Catalogue:
                 f"no parameter {name!r} in the vehicle catalogue; known: {', '.join(self.entries)}"
             ) from None
 
-    def value(self, name: str) -> float:
-        """Default SI value of a non-computed entry."""
-        return self[name].value
+    def expect(self, name: str, dimension: str) -> Entry:
+        """The entry ``name``, refused unless its unit is one of ``dimension`` (the quantity
+        the model uses it as)."""
+        if name not in self.entries:
+            raise ModelDataError(
+                self.folder,
+                name,
+                "<missing>",
+                f"a parameter entry (a table with parameter = {name!r}) in one of "
+                + ", ".join(sorted({f for f, _ in SECTIONS})),
+            )
+        e = self[name]
+        self._used.add(name)
+        if e.dimension != dimension:
+            raise ModelDataError(
+                e.file,
+                f"{e.field}.unit",
+                e.written_unit,
+                f"a unit of {dimension.replace('_', ' ')} ({name} is used as one), e.g. "
+                f"{units.SI_UNIT[dimension]!r}",
+            )
+        return e
+
+    def value(self, name: str, dimension: str) -> float:
+        """Default SI value of the non-computed entry ``name``, a ``dimension``."""
+        e = self.expect(name, dimension)
+        if e.value is None:
+            raise ModelDataError(e.file, e.field, e.computed, "a 'value' (it is used as data)")
+        return e.value
+
+    def finish(self) -> None:
+        """Refuse entries the model did not ask for (:meth:`expect`): a misspelt or unknown
+        parameter name."""
+        for name, e in self.entries.items():
+            if name not in self._used:
+                raise ModelDataError(
+                    e.file,
+                    f"{e.field}.parameter",
+                    name,
+                    "a parameter of the car model; known: " + ", ".join(sorted(self._used)),
+                )
 
     def params(self, rig: str, values: dict[str, float], grid=()) -> list[Var]:
         """The parameter vector of ``rig``. ``values`` sets computed entries and overrides
@@ -131,7 +181,9 @@ class Catalogue:
             if rig not in e.rigs:
                 continue
             if e.per_grid_point:
-                out += [e.var(name=f"{e.name}[{k}]", x=x) for k, x in enumerate(grid)]
+                out += [
+                    e.var(name=f"{e.name}[{k}]", fmt={"x": f"{x:g}"}) for k, x in enumerate(grid)
+                ]
             else:
                 out.append(e.var(values.get(e.name)))
         return out
@@ -161,7 +213,18 @@ def load_catalogue(folder: Path, documents: dict[str, Document] | None = None) -
                 )
             seen[entry.name] = entry.field
             entries.append(entry)
-    return Catalogue(entries)
+    return Catalogue(entries, folder)
+
+
+INPUTS_FILE = "inputs.toml"
+
+
+def load_inputs(folder: Path) -> tuple[Document, list[Entry]]:
+    """The input entries of ``inputs.toml``, in input-vector order (each top-level table one
+    entry, named by its ``input`` key; ``{c}`` in the name stands for each corner)."""
+    doc = load_toml(folder / INPUTS_FILE)
+    entries = [read_entry(doc, key, kind="input") for key in doc.keys()]
+    return doc, entries
 
 
 def parameter_keys(sec: Section) -> list[str]:
@@ -190,13 +253,20 @@ def _dimension(e: Section) -> str:
     return dims[0]
 
 
-def read_entry(sec: Section, key: str) -> Entry:
-    """One parameter entry ``sec.<key>`` (see the module docstring for its form)."""
+def read_entry(sec: Section, key: str, kind: str = "parameter") -> Entry:
+    """One ``kind`` entry (``"parameter"`` or ``"input"``, the key that names it) ``sec.<key>``
+    (see the module docstring for its form)."""
     e = sec.section(key)
+    known = (kind,) + _KEYS[1:]
     for k in e.data:
-        if k not in _KEYS:
-            raise e.error(k, e.data[k], "no such key in a parameter entry; known: " + ", ".join(_KEYS))
-    name = e.string("parameter")
+        if k not in known:
+            raise e.error(
+                k,
+                e.data[k],
+                f"no such key in a{'n' * (kind == 'input')} {kind} entry; "
+                "known: " + ", ".join(known),
+            )
+    name = e.string(kind)
     if not name or any(c.isspace() for c in name):
         raise e.error("parameter", name, "a parameter name without spaces")
     description = e.string("description")
@@ -222,24 +292,32 @@ def read_entry(sec: Section, key: str) -> Entry:
         raise e.error("value", "<missing>", "a 'value' (or 'computed = \"...\"')")
 
     rng = e.section("range")
-    for k in ("min", "max"):
-        if not rng.has(k):
-            raise rng.error(k, "<missing>", "a number (in the entry's unit)")
-    lo = _number(rng, "min", rng.data["min"]) * factor
-    hi = _number(rng, "max", rng.data["max"]) * factor
-    range_source = rng.data.get("source") or rng.data.get("assumed")
-    if not isinstance(range_source, str) or not range_source.strip():
-        raise e.error("range", rng.data, "a 'source' or 'assumed = \"because ...\"' for the range")
-    rng.finish(allowed_extra=("min", "max"))
-    if not lo <= hi:
-        raise rng.error("max", rng.data["max"], f"a maximum >= the minimum {rng.data['min']!r}")
-    if value is not None and not lo <= value <= hi:
-        raise e.error(
-            "value",
-            e.data["value"],
-            f"a value in the entry's range [{rng.data['min']:g}, {rng.data['max']:g}] "
-            f"{e.data['unit']}",
-        )
+    range_source = range_computed = None
+    if rng.has("computed"):
+        range_computed = rng.string("computed")
+        rng.finish()
+        lo, hi = -math.inf, math.inf
+    else:
+        for k in ("min", "max"):
+            if not rng.has(k):
+                raise rng.error(k, "<missing>", "a number (in the entry's unit)")
+        lo = _number(rng, "min", rng.data["min"]) * factor
+        hi = _number(rng, "max", rng.data["max"]) * factor
+        range_source = rng.data.get("source") or rng.data.get("assumed")
+        if not isinstance(range_source, str) or not range_source.strip():
+            raise e.error(
+                "range", rng.data, "a 'source' or 'assumed = \"because ...\"' for the range"
+            )
+        rng.finish(allowed_extra=("min", "max"))
+        if not lo <= hi:
+            raise rng.error("max", rng.data["max"], f"a maximum >= the minimum {rng.data['min']!r}")
+        if value is not None and not lo <= value <= hi:
+            raise e.error(
+                "value",
+                e.data["value"],
+                f"a value in the entry's range [{rng.data['min']:g}, {rng.data['max']:g}] "
+                f"{e.data['unit']}",
+            )
     if not e.has("nominal"):
         raise e.error("nominal", "<missing>", "a positive typical magnitude (in the entry's unit)")
     nominal = _number(e, "nominal", e.data["nominal"]) * factor
@@ -255,6 +333,8 @@ def read_entry(sec: Section, key: str) -> Entry:
         name=name,
         description=description,
         unit=si,
+        dimension=dim,
+        written_unit=e.data["unit"],
         value=value,
         computed=computed,
         min=lo,
@@ -262,6 +342,7 @@ def read_entry(sec: Section, key: str) -> Entry:
         nominal=nominal,
         source=e.source,
         range_source=range_source,
+        range_computed=range_computed,
         rigs=rigs,
         per_grid_point=per_point,
         file=e.file,

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..modeldata import Document, load_toml, model_dir
-from .catalogue import Catalogue, load_catalogue, parameter_keys
+from ..modeldata import Document, ModelDataError, load_toml, model_dir
+from .catalogue import Catalogue, Entry, load_catalogue, load_inputs, parameter_keys
 
 CORNERS = ("fl", "fr", "rl", "rr")
 ROD_NAMES = ("upper_front", "upper_back", "lateral", "trailing", "tierod")
@@ -144,6 +144,7 @@ class CarData:
     tyre: TyreData
     road: RoadData
     catalogue: Catalogue = None  # the parameter entries the values above come from
+    inputs: tuple[Entry, ...] = ()  # the input entries, in input-vector order
     corners: dict[str, CornerGeometry] = field(default_factory=dict)
 
     def axle(self, corner: str) -> AxleData:
@@ -174,20 +175,22 @@ class CarData:
 def _axle(doc: Document, axle: str, cat: Catalogue) -> AxleData:
     sec = doc.section(axle)
 
-    def v(key):
-        return cat.value(f"{axle}.{key}")
+    def v(key, dimension):
+        return cat.value(f"{axle}.{key}", dimension)
 
     a = AxleData(
         track=sec.quantity("track", "length", positive=True),
-        unsprung_mass=v("unsprung_mass"),
-        unsprung_inertia=np.array([v(f"unsprung_I{ax}") for ax in ("xx", "yy", "zz")]),
-        spring_rate=v("spring_rate"),
-        bump_clearance=v("bump_clearance"),
-        bump_stiffness=v("bump_stiffness"),
-        rebound_clearance=v("rebound_clearance"),
-        rebound_stiffness=v("rebound_stiffness"),
-        arb_rate=v("arb_rate"),
+        unsprung_mass=v("unsprung_mass", "mass"),
+        unsprung_inertia=np.array([v(f"unsprung_I{ax}", "inertia") for ax in ("xx", "yy", "zz")]),
+        spring_rate=v("spring_rate", "stiffness"),
+        bump_clearance=v("bump_clearance", "length"),
+        bump_stiffness=v("bump_stiffness", "quadratic_stiffness"),
+        rebound_clearance=v("rebound_clearance", "length"),
+        rebound_stiffness=v("rebound_stiffness", "quadratic_stiffness"),
+        arb_rate=v("arb_rate", "stiffness"),
     )
+    for key, dimension in (("spring_preload", "force"), ("stroke_design", "length")):
+        cat.expect(f"{axle}.{key}", dimension)  # computed when the car is built
     sec.finish(allowed_extra=parameter_keys(sec))
     return a
 
@@ -195,23 +198,17 @@ def _axle(doc: Document, axle: str, cat: Catalogue) -> AxleData:
 def _tyre(doc: Document, cat: Catalogue) -> TyreData:
     mf = doc.section("magic_formula")
 
-    def v(key):
-        return cat.value(f"tyre.{key}")
-
-    t = TyreData(
-        **{k: v(k) for k in ("FNOMIN", "PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")},
-        **{
-            k: v(k)
-            for k in (
-                "unloaded_radius",
-                "rolling_resistance",
-                "vertical_stiffness",
-                "vertical_damping",
-                "relaxation_length",
-                "slip_speed_floor",
-            )
-        },
-    )
+    dims = {
+        "FNOMIN": "force",
+        **{k: "dimensionless" for k in ("PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")},
+        "unloaded_radius": "length",
+        "rolling_resistance": "dimensionless",
+        "vertical_stiffness": "stiffness",
+        "vertical_damping": "damping",
+        "relaxation_length": "length",
+        "slip_speed_floor": "velocity",
+    }
+    t = TyreData(**{k: cat.value(f"tyre.{k}", dim) for k, dim in dims.items()})
     if not t.PEY1 + abs(t.PEY2) < 1:
         raise mf.error("PEY1", t.PEY1, "a curvature factor E < 1 over the load range")
     for s in (doc.section("structure"), mf):
@@ -225,8 +222,9 @@ def _road(doc: Document, cat: Catalogue) -> RoadData:
     t = doc.section("table")
 
     def v(key):
-        return cat.value(f"road.{key}")
+        return cat.value(f"road.{key}", "length")
 
+    cat.expect("road.table_h", "length")
     road = RoadData(
         bump_height=v("bump_height"),
         bump_start=v("bump_start"),
@@ -236,7 +234,7 @@ def _road(doc: Document, cat: Catalogue) -> RoadData:
         table_points=t.integer("points", minimum=4),
         table_start=t.quantity("start", "length"),
         table_spacing=t.quantity("spacing", "length", positive=True),
-        initial_speed=cat.value("v0"),
+        initial_speed=cat.value("v0", "velocity"),
     )
     if 2 * road.bump_slope_length > road.bump_length:
         raise b.error("slope_length", road.bump_slope_length, "at most half the bump length")
@@ -311,6 +309,38 @@ def _corners(path: Path, data_no_corners: CarData) -> dict[str, CornerGeometry]:
     return out
 
 
+#: The car's inputs and the quantity each is used as.
+INPUT_DIMENSIONS = {
+    "F_susp_{c}": "force",
+    "z_road_{c}": "length",
+    "steer": "angle",
+    "F_drive": "force",
+}
+
+
+def _inputs(folder: Path) -> tuple[Entry, ...]:
+    doc, entries = load_inputs(folder)
+    found = set()
+    for e in entries:
+        if e.name not in INPUT_DIMENSIONS:
+            raise ModelDataError(
+                e.file,
+                f"{e.field}.input",
+                e.name,
+                "an input of the car model; known: " + ", ".join(INPUT_DIMENSIONS),
+            )
+        dim = INPUT_DIMENSIONS[e.name]
+        if e.dimension != dim:
+            raise ModelDataError(
+                e.file, f"{e.field}.unit", e.written_unit, f"a unit of {dim} ({e.name} is one)"
+            )
+        found.add(e.name)
+    missing = [n for n in INPUT_DIMENSIONS if n not in found]
+    if missing:
+        raise ModelDataError(doc.file, missing[0], "<missing>", "an entry with this input")
+    return tuple(entries)
+
+
 def load_car_data(folder: str | Path | None = None) -> CarData:
     """Load the A6 data set from ``model/vehicle/`` (or ``folder``): the parameter catalogue
     (:mod:`.catalogue`) and the build-time data around it."""
@@ -330,23 +360,28 @@ def load_car_data(folder: str | Path | None = None) -> CarData:
             "front_load_fraction", "dimensionless", minimum=0.3, maximum=0.7
         ),
         cog_height=v.quantity("cog_height", "length", positive=True),
-        chassis_inertia=np.array([cat.value(f"chassis.{k}") for k in ("Ixx", "Iyy", "Izz")]),
+        chassis_inertia=np.array(
+            [cat.value(f"chassis.{k}", "inertia") for k in ("Ixx", "Iyy", "Izz")]
+        ),
         front=front,
         rear=rear,
-        rack_wn=cat.value("steering.rack_wn"),
-        rack_zeta=cat.value("steering.rack_zeta"),
+        rack_wn=cat.value("steering.rack_wn", "angular_frequency"),
+        rack_zeta=cat.value("steering.rack_zeta", "dimensionless"),
         max_rack_travel=st.quantity("max_rack_travel", "length", positive=True),
-        drag_area=cat.value("aero.drag_area"),
-        air_density=cat.value("aero.air_density"),
-        gravity=cat.value("gravity"),
+        drag_area=cat.value("aero.drag_area", "area"),
+        air_density=cat.value("aero.air_density", "density"),
+        gravity=cat.value("gravity", "acceleration"),
         tyre=_tyre(docs["tyre_205_60R15.toml"], cat),
         road=_road(docs["road.toml"], cat),
         catalogue=cat,
     )
+    cat.expect("chassis.mass", "mass")  # computed: total mass minus the unsprung masses
     if not base.sprung_mass > 0:
         raise v.error("total_mass", v.data["total_mass"], "more than the four unsprung masses")
     for s in (v, st, doc.section("chassis"), doc.section("environment"), doc.section("aero")):
         s.finish(allowed_extra=parameter_keys(s))
     doc.finish()
+    cat.finish()
     corners = _corners(folder / "five_link.toml", base)
+    base = CarData(**{**base.__dict__, "inputs": _inputs(folder)})
     return CarData(**{**base.__dict__, "corners": corners})
