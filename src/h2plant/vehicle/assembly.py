@@ -19,6 +19,7 @@ from ..multibody.kane import Kinematics
 from ..multibody.linalg import cholesky_solve
 from ..variables import Var
 from .corner import (
+    CORNER_Y,
     FUNCTION_OPTS,
     CornerKinematics,
     build_corner_accelerations,
@@ -54,6 +55,7 @@ _CHASSIS_PRM = (
     "rear.arb_rate",
 )
 _CHASSIS_PRM_ROAD = ("aero.drag_area", "aero.air_density")
+_CY = {name: i for i, name in enumerate(CORNER_Y)}  # column of each corner output
 
 
 @dataclass(frozen=True)
@@ -134,16 +136,24 @@ def output_table(rig: str) -> list[Output]:
         lambda s, i, c: s.az[i][1],
     )
     Y += per_corner(
-        "stroke", "m", "cylinder/damper extension Z {c}", 0.05, lambda s, i, c: s.cy[i, 0]
+        "stroke",
+        "m",
+        "cylinder/damper extension Z {c}",
+        0.05,
+        lambda s, i, c: s.cy[i, _CY["stroke"]],
     )
     Y += per_corner(
-        "stroke_vel", "m/s", "cylinder/damper extension rate {c}", 0.1, lambda s, i, c: s.cy[i, 1]
+        "stroke_vel",
+        "m/s",
+        "cylinder/damper extension rate {c}",
+        0.1,
+        lambda s, i, c: s.cy[i, _CY["stroke_vel"]],
     )
     Y += per_corner(
         "F_susp", "N", "cylinder/damper axial force {c}", 1e3, lambda s, i, c: s.U[f"F_susp_{c}"]
     )
     Y += per_corner(
-        "Fz_tyre", "N", "tyre vertical (normal) force {c}", 4e3, lambda s, i, c: s.cy[i, 2]
+        "Fz_tyre", "N", "tyre vertical (normal) force {c}", 4e3, lambda s, i, c: s.cy[i, _CY["Fz"]]
     )
     if rig == "road":
         Y += [
@@ -173,9 +183,11 @@ def output_table(rig: str) -> list[Output]:
             "rad",
             "tyre slip angle {c} (contact-point velocity)",
             0.02,
-            lambda s, i, c: s.cy[i, 4],
+            lambda s, i, c: s.cy[i, _CY["alpha"]],
         )
-        Y += per_corner("Fy_tyre", "N", "tyre lateral force {c}", 1e3, lambda s, i, c: s.cy[i, 3])
+        Y += per_corner(
+            "Fy_tyre", "N", "tyre lateral force {c}", 1e3, lambda s, i, c: s.cy[i, _CY["Fy"]]
+        )
         Y += [
             Output(
                 Var(
@@ -184,7 +196,7 @@ def output_table(rig: str) -> list[Output]:
                     "road-wheel steer angle front left (relative to chassis)",
                     nominal=0.05,
                 ),
-                lambda s: s.cy[0, 5],
+                lambda s: s.cy[0, _CY["delta"]],
             ),
             Output(
                 Var(
@@ -193,7 +205,7 @@ def output_table(rig: str) -> list[Output]:
                     "road-wheel steer angle front right (relative to chassis)",
                     nominal=0.05,
                 ),
-                lambda s: s.cy[1, 5],
+                lambda s: s.cy[1, _CY["delta"]],
             ),
         ]
     return Y

@@ -318,7 +318,9 @@ def build_corner_functions(
     axis_c = R_rel[:, 1]
     side = ca.sign(G["wc"][1])
     camber = -side * ca.asin(axis_c[2])
-    y = ca.vertcat(stroke, Ld, Fz, Fy, alpha, v[4], camber)
+    ys = {"stroke": stroke, "stroke_vel": Ld, "Fz": Fz, "Fy": Fy, "alpha": alpha, "delta": v[4]}
+    ys["camber"] = camber
+    y = ca.vertcat(*[ys[k] for k in CORNER_Y])
 
     ins = [qc, qcd, t, td, v, rack, geom, pre, prm, inp, alpha_r, road]
     in_names = ["qc", "qcd", "t", "td", "v", "rack", "geom", "pre", "prm", "inp", "alpha_r", "road"]

@@ -16,7 +16,6 @@ from ..modeldata import Document, ModelDataError, load_toml, model_dir
 from .catalogue import Catalogue, Entry, load_catalogue, load_inputs, parameter_keys
 
 CORNERS = ("fl", "fr", "rl", "rr")
-ROD_NAMES = ("upper_front", "upper_back", "lateral", "trailing", "tierod")
 _ROD_POINTS = (
     ("upper_front_chassis", "upper_carrier"),
     ("upper_back_chassis", "upper_carrier"),
@@ -146,9 +145,6 @@ class CarData:
     catalogue: Catalogue = None  # the parameter entries the values above come from
     inputs: tuple[Entry, ...] = ()  # the input entries, in input-vector order
     corners: dict[str, CornerGeometry] = field(default_factory=dict)
-
-    def axle(self, corner: str) -> AxleData:
-        return self.front if corner[0] == "f" else self.rear
 
     @property
     def sprung_mass(self) -> float:
