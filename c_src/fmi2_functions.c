@@ -166,11 +166,11 @@ static int ensure_init(H2Instance *S, const char *fname)
             return -1;
         }
         for (k = 0; k < m->nchecks; ++k) {
-            if (!(g[k] > 0.0)) {
+            if (!(g[k] > 0.0)) { /* g[k] is the relation itself: 1 holds, 0 (or NaN) not */
                 h2_log(S, fmi2Error, H2_LOG_ERROR,
-                       "%s: the parameters violate the relation '%s' (margin %g): change them "
-                       "before initialisation",
-                       fname, m->check_texts[k], g[k]);
+                       "%s: the parameters violate the relation '%s': change them before "
+                       "initialisation",
+                       fname, m->check_texts[k]);
                 return -1;
             }
         }

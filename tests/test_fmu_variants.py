@@ -28,10 +28,8 @@ import ctypes
 import dataclasses
 import functools
 import math
-import os
 from pathlib import Path
 
-import casadi as ca
 import fmpy
 import numpy as np
 import pytest
@@ -39,14 +37,13 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2LastSuccessfulTime
 from fmpy.validation import validate_fmu
-from fmu_models import refused
+from fmu_models import refused, rss_kib
 
 from h2plant.fmu.sim import FmuInstance, simulate_cs
-from h2plant.jit import compiled
 from h2plant.plant import VARIANTS
+from h2plant.reference import simulate_reference
 from h2plant.scenarios.signals import Signal
 from h2plant.scenarios.spec import load_scenario
-from h2plant.variables import nominals
 
 ALL_VARIANTS = ("H2Poster", "H2Road", "RefPoster", "RefRoad")
 CORNERS = ("fl", "fr", "rl", "rr")
@@ -94,43 +91,11 @@ def _held_inputs(path, spec, t, signals=(), values=None) -> np.ndarray:
 
 
 def _cvodes_reference(spec, p, t, um, tol=REF_TOL):
-    """States and outputs of ``spec`` on the grid ``t`` by CVODES, inputs ``um[k]`` held on
-    ``[t_k, t_{k+1})``.
-
-    The integration restarts wherever the inputs change (one CVODES call per run of equal
-    input rows, states read at the grid points inside it) and is started from the spec's
-    ``init``; outputs at ``t_{k+1}`` use ``um[k]``, as an FMU reports them after ``doStep``.
-    ``max_step_size`` is one communication step so that no input change is stepped over.
-    """
-    x = ca.MX.sym("x", spec.nx)
-    u = ca.MX.sym("u", spec.nu)
-    f = compiled(ca.Function(f"vref_{spec.identifier}", [x, u], [spec.ode(x, u, p)],
-                             ["x", "u"], ["xdot"], {"max_num_dir": 1}))
-    scale = nominals(spec.states)
-    z = ca.MX.sym("z", spec.nx)
-    dae = {"x": z, "p": u, "ode": f(scale * z, u) / scale}
-    opts = {"abstol": tol, "reltol": tol, "max_num_steps": 10**7,
-            "max_step_size": float(np.diff(t).max())}
-    x0, ref, res = (np.asarray(v, dtype=float).ravel() for v in spec.init(um[0], p))
-    assert float(res[0]) <= spec.init_tol
-    X = np.empty((t.size, spec.nx))
-    X[0] = x0
-    integrators = {}
-    k, zk = 0, x0 / scale
-    while k < t.size - 1:
-        end = k + 1
-        while end < t.size - 1 and np.array_equal(um[end], um[k]):
-            end += 1
-        grid = tuple(np.round(t[k + 1:end + 1] - t[k], 12))
-        if grid not in integrators:
-            integrators[grid] = ca.integrator("F", "cvodes", dae, 0.0, list(grid), opts)
-        Z = np.asarray(integrators[grid](x0=zk, p=um[k])["xf"]).reshape(spec.nx, -1)
-        X[k + 1:end + 1] = (Z * scale[:, None]).T
-        zk = Z[:, -1]
-        k = end
-    Y = np.array([np.asarray(spec.out(X[k], um[max(k - 1, 0)], p, ref)).ravel()
-                  for k in range(t.size)])
-    return X, Y
+    """States and outputs of ``spec`` on the grid ``t`` by CVODES (``rtol = atol = tol``),
+    inputs ``um[k]`` held on ``[t_k, t_{k+1})``: :func:`h2plant.reference.simulate_reference`,
+    the one sample-and-hold reference of the tests."""
+    r = simulate_reference(spec, t, um, p, method="cvodes", rtol=tol, atol=tol)
+    return r.x, r.y
 
 
 def _peak_errors(y, y_ref) -> np.ndarray:
@@ -192,11 +157,6 @@ def _run(inst, t0, n, h, inputs=None, names=None) -> np.ndarray:
 def _step(inst, k, h, inputs) -> np.ndarray:
     """Step ``k`` of a run with steps ``h`` (the same times as ``_run(inst, 0.0, n, h)``)."""
     return _run(inst, 0.0 + k * h, 1, h, inputs)[0]
-
-
-def _rss_kib() -> int:
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
 
 
 # ---- 1. validation and fmpy ------------------------------------------------------------------
@@ -600,11 +560,11 @@ def test_instantiate_initialise_simulate_free_cycles_leave_memory_flat(built_fmu
     for k in range(50):  # warm-up: allocator pools, ctypes caches, the logger's records
         cycle(k)
     inst.log.clear()
-    before = _rss_kib()
+    before = rss_kib()
     for k in range(RSS_CYCLES):
         y, size = cycle(k)
         inst.log.clear()  # the Python-side log (one refused call per cycle) is not the FMU's
-    grown = _rss_kib() - before
+    grown = rss_kib() - before
     f.freeLibrary()
     assert np.all(np.isfinite(y)) and size > 36 * 36 * 8
     assert grown < RSS_BOUND_KIB, f"RSS grew by {grown} KiB over {RSS_CYCLES} cycles"
@@ -615,7 +575,7 @@ def test_instantiate_initialise_simulate_free_cycles_leave_memory_flat(built_fmu
     ("H2Poster", {"accumulator.p0": 2.5e6}, "accumulator.p0 < circuit.p_static"),
     ("RefRoad", {"road.bump_slope_length": 2.0},
      "road.bump_slope_length <= road.bump_length / 2"),
-    ("RefPoster", {"damper.l_comp0": 0.1}, "damper.l_comp0 > damper.stroke"),
+    ("RefPoster", {"damper.l_comp0": 0.1}, "damper.l_comp0 >= damper.stroke"),
 ])
 def test_parameters_violating_a_relation_are_refused_at_initialisation(built_fmus, name, values,
                                                                        relation):

@@ -29,9 +29,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .plant_spec import PlantSpec
 from .hydraulics import load_circuit
-from .variables import Var
+from .plant_spec import PlantSpec
+from .variables import Relation, Var
 from .vehicle import CORNERS, car
 
 #: Netlist of each suspension kind.
@@ -95,6 +95,12 @@ class Plant:
     @property
     def nx_car(self) -> int:
         return len(self.car.states)
+
+    @property
+    def relations(self) -> list[Relation]:
+        """The parameter relations this variant checks, in the order of ``spec.check_texts``
+        (the expressions behind ``spec.checks``; see :func:`plant_relations`)."""
+        return _variant_relations(self.circuit, self.spec.params)
 
 
 def plant(
@@ -275,7 +281,7 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         "ref": "Audi A6 class sedan with independent twin-tube dampers"
         + (" and anti-roll bars" if arb else ", no anti-roll bars"),
     }[suspension] + (" on a 4-poster rig" if rig == "poster" else " on the road")
-    checks, check_texts = _parameter_checks(params, p, ident)
+    checks, check_texts = _parameter_checks(params, p, ident, circuit)
     spec = PlantSpec(
         identifier=ident,
         description=description,
@@ -299,82 +305,45 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
     return spec
 
 
-def _parameter_checks(params, p, ident):
-    """Relations between parameters that their ranges cannot express: ``(p) -> g``, all
-    ``g > 0``, with a text per relation (the FMU refuses initialisation if one fails).
+def plant_relations(circuit) -> list[Relation]:
+    """Relations between plant parameters that ranges cannot express, on full names.
 
-    They mirror the relations the model files are checked against (cylinder rod thinner than
-    its bore, accumulator precharge between the vapour and the static pressure, valve-opening
-    points beyond cracking, ...), so a user changing parameters in an FMI tool gets the same
-    refusal as one editing ``model/``.
+    The circuit's own (:meth:`Circuit.relations <h2plant.hydraulics.Circuit.relations>`: rod
+    thinner than the bore, precharge between the vapour and the static pressure, valve-opening
+    points beyond cracking, ...), the same expressions its loader and ``check_params`` evaluate,
+    then those of the coupling: the design stroke of each axle inside the cylinder stroke, and
+    the road bump's slopes within its length.
     """
-    names = [v.name for v in params]
-    P = {n: p[i] for i, n in enumerate(names)}
-    rules = []
-
-    def rel(text, g):
-        rules.append((text, g))
-
-    prefixes = sorted({n.rsplit(".", 1)[0] for n in names if "." in n})
-    for c in prefixes:
-
-        def has(*keys, c=c):
-            return all(f"{c}.{k}" in P for k in keys)
-
-        def q(k, c=c):
-            return P[f"{c}.{k}"]
-
-        if has("bore", "rod_diameter", "stroke", "l_comp0"):  # double-acting cylinder/damper
-            rel(f"{c}.rod_diameter < {c}.bore", q("bore") - q("rod_diameter"))
-            rel(f"{c}.l_comp0 > {c}.stroke", q("l_comp0") - q("stroke"))
-        if has("V0", "p0") and "circuit.p_static" in P:  # accumulator / reservoir
-            rel(f"{c}.p0 < circuit.p_static", P["circuit.p_static"] - q("p0"))
-            rel(f"{c}.p0 > oil.vapour_pressure", q("p0") - P["oil.vapour_pressure"])
-        if has("Re_laminar", "Re_turbulent"):  # line
-            rel(f"{c}.Re_turbulent > {c}.Re_laminar", q("Re_turbulent") - q("Re_laminar"))
-        if has("cracking_pressure", "open_pressure_drop", "open_flow", "leakage_conductance"):
-            rel(
-                f"{c}.open_pressure_drop > {c}.cracking_pressure",
-                q("open_pressure_drop") - q("cracking_pressure"),
-            )
-            rel(
-                f"{c}.open_flow > {c}.leakage_conductance * {c}.open_pressure_drop",
-                q("open_flow") - q("leakage_conductance") * q("open_pressure_drop"),
-            )
-        for side in ("forward", "reverse"):  # two-sided blow-off discs
-            if has(
-                "bleed_conductance",
-                f"{side}_opening_pressure",
-                f"{side}_open_flow",
-                f"{side}_open_pressure_drop",
-            ):
-                rel(
-                    f"{c}.{side}_open_pressure_drop > {c}.{side}_opening_pressure",
-                    q(f"{side}_open_pressure_drop") - q(f"{side}_opening_pressure"),
-                )
-                rel(
-                    f"{c}.{side}_open_flow > {c}.bleed_conductance * {c}.{side}_open_pressure_drop",
-                    q(f"{side}_open_flow")
-                    - q("bleed_conductance") * q(f"{side}_open_pressure_drop"),
-                )
-    if "circuit.p_static" in P:
-        rel(
-            "circuit.p_static > oil.vapour_pressure",
-            P["circuit.p_static"] - P["oil.vapour_pressure"],
-        )
-        rel("oil.vapour_pressure < ambient.p_atm", P["ambient.p_atm"] - P["oil.vapour_pressure"])
-    stroke = next((P[f"{c}.stroke"] for c in prefixes if f"{c}.stroke" in P), None)
+    rules = list(circuit.relations())
+    cylinder = circuit.netlist.cylinders[0].component
     for axle in ("front", "rear"):
-        if stroke is not None and f"{axle}.stroke_design" in P:
-            Zd = P[f"{axle}.stroke_design"]
-            rel(f"0 < {axle}.stroke_design < cylinder/damper stroke", ca.fmin(Zd, stroke - Zd))
-    if "road.bump_length" in P:
-        rel(
-            "road.bump_slope_length <= road.bump_length / 2",
-            0.5 * P["road.bump_length"] - P["road.bump_slope_length"] + 1e-12,
-        )
-    texts = [t for t, _ in rules]
-    g = ca.vertcat(*[e for _, e in rules]) if rules else ca.MX(0, 1)
+        rules += cylinder.design_stroke_relations(f"{axle}.stroke_design")
+    rules.append(ROAD_BUMP_RELATION)
+    return rules
+
+
+#: The road bump's two slopes fit in its length (also checked on ``model/vehicle`` files).
+ROAD_BUMP_RELATION = Relation(
+    ("road.bump_slope_length", "road.bump_length"),
+    "road.bump_slope_length <= road.bump_length / 2",
+    lambda slope, length: slope <= length / 2,
+    "the rising and the falling slope of the bump must fit in its length",
+)
+
+
+def _variant_relations(circuit, params) -> list[Relation]:
+    names = {v.name for v in params}
+    return [r for r in plant_relations(circuit) if set(r.names) <= names]
+
+
+def _parameter_checks(params, p, ident, circuit):
+    """``(p) -> g`` with a text per relation of :func:`plant_relations` whose parameters the
+    variant has: ``g_i`` is the relation's own expression on the symbols (1 holds, 0 not); the
+    FMU refuses initialisation unless every ``g_i > 0``."""
+    P = {v.name: p[i] for i, v in enumerate(params)}
+    rules = _variant_relations(circuit, params)
+    texts = [r.text for r in rules]
+    g = ca.vertcat(*[r.evaluate(P) for r in rules]) if rules else ca.MX(0, 1)
     return ca.Function(f"{ident}_checks", [p], [g], ["p"], ["g"]), texts
 
 

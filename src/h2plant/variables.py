@@ -3,18 +3,22 @@
 A :class:`Var` describes one scalar of a state, input, parameter or output vector: its name, SI
 unit, a description, a default/start value, the physical range and a nominal magnitude (used to
 scale solver tolerances). The FMU variable table and ``modelDescription.xml`` are generated from
-lists of these, so names, units and ranges are written exactly once.
+lists of these, so names, units and ranges are written exactly once. A :class:`Relation` is a
+constraint between parameters that their ranges cannot express, also written once.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+import re
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Var", "VariableSets", "names", "starts", "nominals", "index_of", "check_in_range"]
+__all__ = ["Var", "VariableSets", "names", "starts", "nominals", "index_of", "check_in_range",
+           "Relation"]
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,60 @@ def check_in_range(vs: Sequence[Var], values, what: str) -> None:
                 f"{what} {v.name} = {x:g} {v.unit}: "
                 f"expected a value in [{v.min:g}, {v.max:g}] {v.unit}"
             )
+
+
+@dataclass(frozen=True)
+class Relation:
+    """A relation between parameters that their ranges cannot express, written once.
+
+    The same :attr:`holds` expression is evaluated on floats by the model-file loaders and
+    :meth:`Circuit.check_params <h2plant.hydraulics.Circuit.check_params>` (giving a bool), and
+    on CasADi symbols by the plant's ``checks`` function (``h2plant.plant.plant_relations``),
+    which the FMU evaluates before initialisation (giving 1 or 0). A relation holds iff the
+    value is true / positive, so NaN never passes.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The parameters it relates, in the order :attr:`holds` takes them; ``names[0]`` is the
+        one a refusal blames (the field reported in a model file).
+    text : str
+        What must hold, written with :attr:`names`, e.g. ``"rod_diameter < bore"``.
+    holds : callable
+        ``holds(*values)``: a comparison (``<``, ``<=``, ...) of the values, written with
+        operators that floats and CasADi symbols share.
+    why : str
+        The physical reason, quoted in refusals.
+    """
+
+    names: tuple[str, ...]
+    text: str
+    holds: Callable[..., Any]
+    why: str
+
+    def qualified(self, prefix: str) -> Relation:
+        """The relation with every name written ``<prefix>.<name>`` (a component's parameters)."""
+        full = {n: f"{prefix}.{n}" for n in self.names}
+        text = re.sub(r"[A-Za-z_][A-Za-z_0-9.]*", lambda m: full.get(m.group(0), m.group(0)),
+                      self.text)
+        return Relation(tuple(full[n] for n in self.names), text, self.holds, self.why)
+
+    def evaluate(self, values: Mapping[str, Any]):
+        """:attr:`holds` of ``values[name]`` for each of :attr:`names`."""
+        return self.holds(*(values[n] for n in self.names))
+
+    def violated(self, values: Mapping[str, float]) -> bool:
+        return not bool(self.evaluate(values))
+
+    def expected(self, values: Mapping[str, float]) -> str:
+        """What a refusal says was expected: the relation, its reason and the other values."""
+        others = ", ".join(f"{n} = {values[n]:g}" for n in self.names[1:])
+        return f"{self.text} ({self.why}{'; here ' + others if others else ''})"
+
+    def refusal(self, values: Mapping[str, float]) -> str:
+        """The error message of run-time parameter checks (names the blamed parameter)."""
+        return f"parameter {self.names[0]} = {values[self.names[0]]:g}: expected " \
+            + self.expected(values)
 
 
 class VariableSets:

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ..modeldata import ModelDataError, Section
-from ..variables import Var
+from ..variables import Relation, Var
 
 __all__ = ["ParamSpec", "Component", "KINDS", "register", "Relation"]
 
@@ -48,15 +48,6 @@ class ParamSpec:
     description: str
     min: float
     max: float
-
-
-@dataclass(frozen=True)
-class Relation:
-    """A violated relation between parameters: which field, its value, what was expected."""
-
-    key: str
-    value: float
-    expected: str
 
 
 class Component:
@@ -98,16 +89,20 @@ class Component:
                 spec.key, spec.dimension, minimum=spec.min, maximum=spec.max
             )
         self.read_extra(section, library)
-        for rel in self.relations(self.values):
-            raise section.error(rel.key, section.data.get(rel.key), rel.expected)
+        for rel in self.relations():
+            if rel.violated(self.values):
+                raise section.error(rel.names[0], section.data.get(rel.names[0]),
+                                    rel.qualified(name).expected(self.own_values))
         section.finish(allowed_extra=("kind",))
 
     # -- hooks for subclasses ---------------------------------------------------------------
     def read_extra(self, section: Section, library: dict) -> None:
         """Read fields that are not parameters (tables, references, design data)."""
 
-    def relations(self, v: dict[str, float]) -> list[Relation]:
-        """Relations between parameters that their ranges alone cannot express."""
+    @classmethod
+    def relations(cls) -> list[Relation]:
+        """Relations between the kind's own parameters (by key) that their ranges alone cannot
+        express; evaluated by the loader, :meth:`Circuit.check_params` and the FMU."""
         return []
 
     def referenced(self) -> list[Component]:
@@ -118,6 +113,15 @@ class Component:
     @property
     def own_param_names(self) -> list[str]:
         return [f"{self.name}.{s.key}" for s in self.PARAMS]
+
+    @property
+    def own_values(self) -> dict[str, float]:
+        """SI value of every own parameter, by full name ``<component>.<key>``."""
+        return {f"{self.name}.{k}": v for k, v in self.values.items()}
+
+    def own_relations(self) -> list[Relation]:
+        """:meth:`relations` on the full parameter names of this component."""
+        return [rel.qualified(self.name) for rel in self.relations()]
 
     @property
     def theta_names(self) -> list[str]:

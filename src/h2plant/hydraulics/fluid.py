@@ -41,6 +41,7 @@ from .smooth import smooth_floor
 
 __all__ = [
     "Fluid", "Ambient", "specific_volume", "fluid_state_function", "floor_pressure", "FLUID_NAMES",
+    "FLUID_PARAM_KEYS",
 ]
 
 P_FLOOR_SCALE = 1.0  # [Pa] smoothing scale of (p - p_vap) and of absolute pressures.
@@ -48,6 +49,9 @@ P_FLOOR_MIN = 1.0  # [Pa] least value of the floored (p - p_vap): keeps v(p) and
 
 # Order of the fluid vector that every component function takes (``fluid`` input).
 FLUID_NAMES = ("rho_0", "K_oil", "x_air", "p_vap", "nu", "p_atm")
+#: Keys of the fluid component's parameters in the order of the first five of FLUID_NAMES
+#: (the sixth, p_atm, is the ambient's).
+FLUID_PARAM_KEYS = ("density", "bulk_modulus", "air_fraction", "vapour_pressure", "viscosity")
 
 
 @register
@@ -81,13 +85,11 @@ class Ambient(Component):
     PARAMS = (ParamSpec("p_atm", "pressure", "absolute atmospheric pressure", 5e4, 1.2e5),)
 
 
-def check_fluid_ambient(fluid: dict, ambient: dict) -> list[Relation]:
-    """``p_vap < p_atm`` (otherwise the oil would boil in the open air)."""
-    if not fluid["vapour_pressure"] < ambient["p_atm"]:
-        return [Relation("vapour_pressure", fluid["vapour_pressure"],
-                         "a vapour pressure below the atmospheric pressure "
-                         f"{ambient['p_atm']:g} Pa")]
-    return []
+def fluid_ambient_relation(fluid: str, ambient: str) -> Relation:
+    """``<fluid>.vapour_pressure < <ambient>.p_atm`` (else the oil boils in the open air)."""
+    p_vap, p_atm = f"{fluid}.vapour_pressure", f"{ambient}.p_atm"
+    return Relation((p_vap, p_atm), f"{p_vap} < {p_atm}", lambda p_vap, p_atm: p_vap < p_atm,
+                    "the oil must not boil at atmospheric pressure")
 
 
 def floor_pressure(x):
@@ -126,13 +128,3 @@ def fluid_state_function() -> ca.Function:
     rho = 1.0 / specific_volume(p, rho_0, K_oil, x_air, p_vap, p_atm)
     drho = ca.jacobian(rho, p)
     return ca.Function("oil_state", [p, fl], [rho, drho], ["p", "fluid"], ["rho", "drho_dp"])
-
-
-def effective_bulk_modulus(p: float, fluid_values: dict, p_atm: float) -> float:
-    """K_eff(p) [Pa] numerically, for reports and tests."""
-    f = fluid_state_function()
-    vec = [fluid_values["density"], fluid_values["bulk_modulus"], fluid_values["air_fraction"],
-           fluid_values["vapour_pressure"], fluid_values["viscosity"], p_atm]
-    rho, drho = f(p, vec)
-    return float(rho / drho)
-

@@ -50,7 +50,7 @@ from pathlib import Path
 
 from ..modeldata import Document, ModelDataError, Section, load_toml, resolve_model_file
 from .components import KINDS, Component, Relation
-from .fluid import Ambient, Fluid, check_fluid_ambient
+from .fluid import Ambient, Fluid, fluid_ambient_relation
 from .resistances import ResistiveComponent
 from .volumes import Accumulator, Cylinder, FixedVolume
 
@@ -130,8 +130,6 @@ def load_netlist(name_or_path: str | os.PathLike) -> Netlist:
 
     fluid = _component(head, "fluid", library, Fluid)
     ambient = _component(head, "ambient", library, Ambient)
-    for rel in check_fluid_ambient(fluid.values, ambient.values):
-        raise ModelDataError(fluid.file, f"{fluid.path}.{rel.key}", rel.value, rel.expected)
     head.finish()
 
     circ = doc.section("circuit")
@@ -374,35 +372,39 @@ def _name_circuits(net: Netlist, doc: Document, sec: Section | None, comps: list
 
 
 def _check_cross_relations(net: Netlist, doc: Document) -> None:
-    for rel, comp in cross_relations(net, _values_of(net)):
-        if comp is None:
-            raise ModelDataError(net.file, f"circuit.{rel.key}", rel.value, rel.expected)
-        raise ModelDataError(comp.file, f"{comp.path}.{rel.key}", rel.value, rel.expected)
+    vals = _values_of(net)
+    for rel, comp in cross_relations(net):
+        if not rel.violated(vals):
+            continue
+        field = rel.names[0] if comp is None else f"{comp.path}.{rel.names[0].split('.', 1)[1]}"
+        raise ModelDataError(net.file if comp is None else comp.file, field, vals[rel.names[0]],
+                             rel.expected(vals))
 
 
 def _values_of(net: Netlist) -> dict[str, float]:
     vals = {"circuit.p_static": net.p_static}
     for comp in net.components.values():
-        for k, v in comp.values.items():
-            vals[f"{comp.name}.{k}"] = v
+        vals.update(comp.own_values)
     return vals
 
 
-def cross_relations(net: Netlist, values: dict[str, float]):
-    """Relations between components (yield (Relation, component or None for circuit))."""
-    p_vap = values[f"{net.fluid.name}.vapour_pressure"]
-    p_static = values["circuit.p_static"]
-    if not p_static > p_vap:
-        yield Relation("p_static", p_static,
-                       f"a pressure above the vapour pressure {p_vap:g} Pa"), None
+def cross_relations(net: Netlist) -> list[tuple[Relation, Component | None]]:
+    """Relations between components, on full parameter names, each with the component whose
+    file a refusal names (None: the netlist's ``[circuit]``)."""
+    p_vap = f"{net.fluid.name}.vapour_pressure"
+    out = [(fluid_ambient_relation(net.fluid.name, net.ambient.name), net.fluid),
+           (Relation(("circuit.p_static", p_vap), f"circuit.p_static > {p_vap}",
+                     lambda p_static, p_vap: p_static > p_vap,
+                     "the oil must not boil at rest"), None)]
     for v in net.volumes:
         if isinstance(v.component, Accumulator):
-            p0 = values[f"{v.component.name}.p0"]
-            if not p0 > p_vap:
-                yield Relation("p0", p0, f"a precharge above the vapour pressure {p_vap:g} Pa"), \
-                    v.component
-            if not p0 < p_static:
-                yield Relation("p0", p0, "a precharge below circuit.p_static = "
-                               f"{p_static:g} Pa (at "
-                               "rest the accumulator must hold oil, else it is no gas spring)"), \
-                    v.component
+            out += [(rel, v.component)
+                    for rel in v.component.circuit_relations("circuit.p_static", p_vap)]
+    return out
+
+
+def relations(net: Netlist) -> list[Relation]:
+    """Every parameter relation of the netlist, on full parameter names: each component's own
+    (:meth:`Component.relations`) and those between components (:func:`cross_relations`)."""
+    own = [rel for comp in net.components.values() for rel in comp.own_relations()]
+    return own + [rel for rel, _ in cross_relations(net)]

@@ -244,11 +244,11 @@ class Line(ResistiveComponent):
                   "Reynolds number above which the flow is fully turbulent (Blasius)", 500.0, 1e5),
     )
 
-    def relations(self, v):
-        if not v["Re_turbulent"] > v["Re_laminar"]:
-            return [Relation("Re_turbulent", v["Re_turbulent"],
-                             f"a value above Re_laminar = {v['Re_laminar']:g}")]
-        return []
+    @classmethod
+    def relations(cls):
+        return [Relation(("Re_turbulent", "Re_laminar"), "Re_turbulent > Re_laminar",
+                         lambda re_t, re_l: re_t > re_l,
+                         "the laminar-turbulent transition needs a positive width")]
 
     def atoms(self, I, theta, fluid):
         t = self.unpack(theta)
@@ -285,16 +285,16 @@ class Orifice(ResistiveComponent):
         return [Atom(lambda Q: orifice_drop(Q, c, Q_tr), lambda dp: orifice_flow(dp, c, Q_tr))]
 
 
-def _disc_relations(v, G, prefix_open, prefix_flow, prefix_dp, label):
-    out = []
-    if not v[prefix_dp] > v[prefix_open]:
-        out.append(Relation(prefix_dp, v[prefix_dp],
-                            f"a drop above the {label} pressure {v[prefix_open]:g} Pa"))
-    elif not v[prefix_flow] > G * v[prefix_dp]:
-        out.append(Relation(prefix_flow, v[prefix_flow],
-                            f"more flow than the bleed/leakage alone passes at {v[prefix_dp]:g} Pa "
-                            f"({G * v[prefix_dp]:g} m3/s): the disc must open"))
-    return out
+def _disc_relations(G, opening, flow, drop, label):
+    """A disc's open point ``(flow, drop)`` beyond its opening pressure and above the flow of
+    the bleed (conductance ``G``) alone: else the disc never opens."""
+    return [
+        Relation((drop, opening), f"{drop} > {opening}", lambda dp, p_open: dp > p_open,
+                 f"the open point must lie beyond the {label} pressure"),
+        Relation((flow, G, drop), f"{flow} > {G} * {drop}", lambda Q, g, dp: Q > g * dp,
+                 "more flow than the bleed/leakage alone passes at that drop: the disc must "
+                 "open"),
+    ]
 
 
 @register
@@ -311,8 +311,9 @@ class CheckValve(ResistiveComponent):
         ParamSpec("open_pressure_drop", "pressure", "the drop at that flow", 1.0, 1e8),
     )
 
-    def relations(self, v):
-        return _disc_relations(v, v["leakage_conductance"], "cracking_pressure", "open_flow",
+    @classmethod
+    def relations(cls):
+        return _disc_relations("leakage_conductance", "cracking_pressure", "open_flow",
                                "open_pressure_drop", "cracking")
 
     def law(self, t):
@@ -349,12 +350,14 @@ class Blowoff(ResistiveComponent):
                   "the reverse drop (magnitude) at that flow", 1.0, 1e8),
     )
 
-    def relations(self, v):
-        G = v["bleed_conductance"]
-        return (_disc_relations(v, G, "forward_opening_pressure", "forward_open_flow",
-                                "forward_open_pressure_drop", "forward opening")
-                + _disc_relations(v, G, "reverse_opening_pressure", "reverse_open_flow",
-                                  "reverse_open_pressure_drop", "reverse opening"))
+    @classmethod
+    def relations(cls):
+        return (_disc_relations("bleed_conductance", "forward_opening_pressure",
+                                "forward_open_flow", "forward_open_pressure_drop",
+                                "forward opening")
+                + _disc_relations("bleed_conductance", "reverse_opening_pressure",
+                                  "reverse_open_flow", "reverse_open_pressure_drop",
+                                  "reverse opening"))
 
     def atoms(self, I, theta, fluid):
         t = self.unpack(theta)

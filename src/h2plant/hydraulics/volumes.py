@@ -100,25 +100,45 @@ class Cylinder(Component):
         self.design_static_stroke = section.quantity(
             "design_static_stroke", "length", minimum=0.0, maximum=self.values["stroke"]
         )
+        vals = {"design_static_stroke": self.design_static_stroke, **self.own_values}
+        for rel in self.design_stroke_relations("design_static_stroke"):
+            if rel.violated(vals):
+                raise section.error("design_static_stroke", section.data["design_static_stroke"],
+                                    rel.expected(vals))
 
-    def relations(self, v):
-        out = []
-        if not v["rod_diameter"] < v["bore"]:
-            out.append(Relation("rod_diameter", v["rod_diameter"],
-                                f"a rod diameter smaller than the bore {v['bore']:g} m"))
-        if not v["l_comp0"] >= v["stroke"]:
-            out.append(Relation("l_comp0", v["l_comp0"],
-                                f"l_comp0 >= stroke {v['stroke']:g} m (compression chamber length "
-                                "at full rebound must cover the stroke)"))
-        a_comp = math.pi * v["bore"] ** 2 / 4
-        a_reb = a_comp - math.pi * v["rod_diameter"] ** 2 / 4
-        if not (v["l_comp0"] - v["stroke"]) * a_comp + v["dead_volume_comp"] > 0:
-            out.append(Relation("dead_volume_comp", v["dead_volume_comp"],
-                                "a positive compression chamber volume at full compression"))
-        if not v["l_reb0"] * a_reb + v["dead_volume_reb"] > 0:
-            out.append(Relation("dead_volume_reb", v["dead_volume_reb"],
-                                "a positive rebound chamber volume at full rebound"))
-        return out
+    def design_stroke_relations(self, name: str) -> list[Relation]:
+        """A design (static) stroke ``name`` strictly inside the stroke: travel both ways.
+        Checked on ``design_static_stroke`` here and on the car's ``<axle>.stroke_design``."""
+        stroke = f"{self.name}.stroke"
+        return [
+            Relation((name,), f"{name} > 0", lambda zd: zd > 0,
+                     "the design ride height must leave compression travel"),
+            Relation((name, stroke), f"{name} < {stroke}", lambda zd, stroke: zd < stroke,
+                     "the design ride height must leave rebound travel"),
+        ]
+
+    @classmethod
+    def relations(cls):
+        # The piston may touch the end at full compression (l_comp0 = stroke: the ports' dead
+        # volume still holds oil), so the length relation is not strict; what the chamber
+        # equations need is a positive volume at both ends of the stroke.
+        return [
+            Relation(("rod_diameter", "bore"), "rod_diameter < bore", lambda rod, bore: rod < bore,
+                     "the rebound chamber needs a positive annulus area"),
+            Relation(("l_comp0", "stroke"), "l_comp0 >= stroke",
+                     lambda l_comp0, stroke: l_comp0 >= stroke,
+                     "the compression chamber length at full rebound must cover the stroke"),
+            Relation(("dead_volume_comp", "l_comp0", "stroke", "bore"),
+                     "(l_comp0 - stroke) * pi * bore^2 / 4 + dead_volume_comp > 0",
+                     lambda dv, l_comp0, stroke, bore:
+                     (l_comp0 - stroke) * (math.pi * bore**2 / 4) + dv > 0,
+                     "a positive compression chamber volume at full compression"),
+            Relation(("dead_volume_reb", "l_reb0", "bore", "rod_diameter"),
+                     "l_reb0 * pi * (bore^2 - rod_diameter^2) / 4 + dead_volume_reb > 0",
+                     lambda dv, l_reb0, bore, rod:
+                     l_reb0 * (math.pi * bore**2 / 4 - math.pi * rod**2 / 4) + dv > 0,
+                     "a positive rebound chamber volume at full rebound"),
+        ]
 
     # -- symbolic ---------------------------------------------------------------------------
     @staticmethod
@@ -176,6 +196,17 @@ class Accumulator(Component):
         ParamSpec("gamma", "dimensionless", "adiabatic exponent of the gas (paper: 1.4)",
                   1.0, 1.67),
     )
+
+    def circuit_relations(self, p_static: str, p_vap: str) -> list[Relation]:
+        """The precharge between the vapour pressure ``p_vap`` and the static circuit pressure
+        ``p_static`` (full parameter names of the circuit the accumulator sits in)."""
+        p0 = f"{self.name}.p0"
+        return [
+            Relation((p0, p_vap), f"{p0} > {p_vap}", lambda p0, p_vap: p0 > p_vap,
+                     "a gas precharge above the vapour pressure"),
+            Relation((p0, p_static), f"{p0} < {p_static}", lambda p0, p_static: p0 < p_static,
+                     "at rest the accumulator must hold oil, else it is no gas spring"),
+        ]
 
     @staticmethod
     def gas_volume(p, t):
