@@ -42,10 +42,6 @@ H2_JUNCTIONS = {
 }
 
 
-def pv(c, name):
-    return c.p0[c.param_index(name)]
-
-
 def atol(c):
     return RTOL * np.array([v.nominal for v in c.states])
 
@@ -75,8 +71,8 @@ def test_parameters_out_of_range_are_refused(h2):
     h2.check_params(h2.p0)
     for name, value, words in [
         ("accumulator.V0", -0.5e-3, "accumulator.V0"),
-        ("cylinder.rod_diameter", 0.06, "smaller than the bore"),
-        ("accumulator.p0", 25e5, "below circuit.p_static"),
+        ("cylinder.rod_diameter", 0.06, "cylinder.rod_diameter < cylinder.bore"),
+        ("accumulator.p0", 25e5, "accumulator.p0 < circuit.p_static"),
         ("ces.discharge_coefficient", 1.5, "[0.1, 1]"),
         ("oil.air_fraction", 0.0, "oil.air_fraction"),
     ]:
@@ -151,7 +147,7 @@ def test_jacobian_in_motion_matches_finite_differences(h2, ref):
         scale = np.array([v.nominal for v in c.states])
         rng = np.random.default_rng(3)
         x = c.rest_state() * (1 + 0.05 * rng.standard_normal(c.nx))
-        x[c._nv:] = 3e-4 * rng.standard_normal(c.nx - c._nv)  # flows well outside the leak band
+        x[c.nv:] = 3e-4 * rng.standard_normal(c.nx - c.nv)  # flows well outside the leak band
         u = c.make_u(Z=[0.05, 0.1, 0.07, 0.12], Zdot=[0.4, -0.7, 0.2, -0.1])
         J = num.jac(x, u)
         Jfd = fd_jacobian(num.rhs, x, u, 1e-6 * scale)
@@ -223,16 +219,16 @@ def test_violent_run_is_violent(violent):
     c, sol, U = violent
     n = len(c.cylinders)
     peak_rate = np.abs(U[n:2 * n]).max()
-    p = sol.y[:c._nv]
+    p = sol.y[:c.nv]
     print(f"\nviolent run: peak stroke rate {peak_rate:.2f} m/s, pressures {p.min() / 1e5:.3f} .. "
           f"{p.max() / 1e5:.1f} bar, {sol.nfev} rhs evaluations")
     assert peak_rate > 0.9
-    assert p.max() > 3 * pv(c, "circuit.p_static")
+    assert p.max() > 3 * c.default("circuit.p_static")
 
 
 def test_junction_constraints_hold_to_round_off(violent):
     c, sol, _ = violent
-    Qmax = np.abs(sol.y[c._nv:c.nx]).max()
+    Qmax = np.abs(sol.y[c.nv:c.nx]).max()
     worst = 0.0
     for j, names in H2_JUNCTIONS.items():
         total = sum(sol.y[c.state_names.index(nm)] for nm in names)
@@ -245,7 +241,7 @@ def test_junction_constraints_hold_to_round_off(violent):
         xdot = num.rhs(sol.y[:c.nx, k], c.u0 if k == 0 else _u_at(c, sol, k))
         for names in H2_JUNCTIONS.values():
             s = sum(xdot[c.state_names.index(nm)] for nm in names)
-            assert abs(s) <= 1e-9 * max(np.abs(xdot[c._nv:]).max(), 1e-12)
+            assert abs(s) <= 1e-9 * max(np.abs(xdot[c.nv:]).max(), 1e-12)
 
 
 def _u_at(c, sol, k):
@@ -271,12 +267,12 @@ def test_accumulators_follow_the_adiabatic_law_of_the_oil_that_flowed_in(violent
     c, sol, U = violent
     acc = c.netlist.components["accumulator"]
     V0, p0, V_port, gamma = (acc.values[k] for k in ("V0", "p0", "V_port", "gamma"))
-    rho_ref = pv(c, "oil.density")
+    rho_ref = c.default("oil.density")
     from h2plant.hydraulics.fluid import fluid_state_function
 
     state = fluid_state_function()
-    fl = [pv(c, f"oil.{k}") for k in ("density", "bulk_modulus", "air_fraction",
-                                        "vapour_pressure", "viscosity")] + [pv(c, "ambient.p_atm")]
+    keys = ("density", "bulk_modulus", "air_fraction", "vapour_pressure", "viscosity")
+    fl = [c.default(f"oil.{k}") for k in keys] + [c.default("ambient.p_atm")]
     for k_acc, name in enumerate(("p_acc_a", "p_acc_b")):
         p = sol.y[c.state_names.index(name)]
         assert p.min() > 1.1 * p0, "the run must keep the accumulators in their gas range"
@@ -341,8 +337,8 @@ def mode_stiffness(h2):
 def test_roll_is_stiff_wrap_and_bounce_are_soft(h2, mode_stiffness):
     c = h2
     A_comp, A_reb, A_rod = c.netlist.components["cylinder"].numeric_areas()
-    gamma, V0, p0 = pv(c, "accumulator.gamma"), pv(c, "accumulator.V0"), pv(c, "accumulator.p0")
-    p_s = pv(c, "circuit.p_static")
+    gamma, V0, p0 = (c.default(f"accumulator.{k}") for k in ("gamma", "V0", "p0"))
+    p_s = c.default("circuit.p_static")
     kappa = gamma * p_s / (V0 * (p0 / p_s) ** (1 / gamma))  # gas stiffness [Pa/m3]
     estimate = {"roll": 2 * kappa * (A_comp + A_reb) ** 2, "bounce": 2 * kappa * A_rod**2,
                 "wrap": 0.0}
@@ -391,19 +387,20 @@ def run_steps(c, I):
                         jac=lambda tt, y: num.jac(y, u_of(tt)), rtol=RTOL, atol=atol(c),
                         dense_output=True)
         assert sol.status == 0, sol.message
-        dense = sol.sol(np.linspace(t, t + dur, 2001))[:c._nv]
-        p_min = min(p_min, sol.y[:c._nv].min(), dense.min())
+        dense = sol.sol(np.linspace(t, t + dur, 2001))[:c.nv]
+        p_min = min(p_min, sol.y[:c.nv].min(), dense.min())
         x, Z, t = sol.y[:, -1], Z + rate * dur, t + dur
     return p_min
 
 
 @pytest.mark.parametrize("I", [0.3, 1.6])
 def test_no_pressure_reaches_vapour_pressure_with_1_m_per_s_steps(h2, I):
-    p_vap = pv(h2, "oil.vapour_pressure")
+    p_vap = h2.default("oil.vapour_pressure")
     p_min = run_steps(h2, I)
     print(f"\n{I} A: lowest pressure {p_min:.1f} Pa absolute, {p_min - p_vap:.1f} Pa above p_vap")
     assert p_min > p_vap
-    assert p_min < 0.1 * pv(h2, "ambient.p_atm"), "the steps must drive the chambers to cavitation"
+    assert p_min < 0.1 * h2.default("ambient.p_atm"), \
+        "the steps must drive the chambers to cavitation"
 
 
 # -- steady flow and damping --------------------------------------------------------------------
@@ -462,8 +459,8 @@ def test_linked_junctions_follow_the_weighted_laplacian():
     assert c.junction_names == ["j1", "j2"]
     rng = np.random.default_rng(11)
     x = c.rest_state()
-    x[:c._nv] += rng.uniform(-3e5, 3e5, c._nv)
-    x[c._nv:] = rng.uniform(-1e-3, 1e-3, c.nx - c._nv)
+    x[:c.nv] += rng.uniform(-3e5, 3e5, c.nv)
+    x[c.nv:] = rng.uniform(-1e-3, 1e-3, c.nx - c.nv)
     # make the flows satisfy eq. (25): into j1 Q_v1 + Q_v2 = Q_j1j2, out of j2 Q_v3 + Q_v4 = Q_j1j2
     idx = {n: i for i, n in enumerate(c.state_names)}
     x[idx["Q_j1j2"]] = x[idx["Q_v1"]] + x[idx["Q_v2"]]
@@ -479,13 +476,13 @@ def test_linked_junctions_follow_the_weighted_laplacian():
     nb = len(c.netlist.branches)
     Qb = np.asarray(c.branch_flows(x, u, c.p0)).ravel()
     dp = np.asarray(c.branch_drops(Qb, u, c.p0)).ravel()
-    rho = pv(c, "oil.density")
+    rho = c.default("oil.density")
     L = []  # inertances in series add (eq. 17, 23)
     for b in c.netlist.branches:
         L.append(sum(e.component.values["length"] * rho
                      / (math.pi * e.component.values["bore"] ** 2 / 4)
                      for e in b.elements if e.component.kind == "line"))
-    pV = dict(zip(c.volume_nodes, x[:c._nv], strict=True))
+    pV = dict(zip(c.volume_nodes, x[:c.nv], strict=True))
     # unknowns p_j1, p_j2: sum over branches of N Qdot = 0
     M, r = np.zeros((2, 2)), np.zeros(2)
     jn = {"j1": 0, "j2": 1}

@@ -34,7 +34,7 @@ def test_generated_c_matches_casadi(name, tmp_path):
     rng = np.random.default_rng(0)
     for _ in range(5):
         x = c.rest_state() * (1 + 0.2 * rng.standard_normal(c.nx))
-        x[c._nv:] = 1e-3 * rng.standard_normal(c.nx - c._nv)
+        x[c.nv:] = 1e-3 * rng.standard_normal(c.nx - c.nv)
         u = c.make_u(Z=rng.uniform(0.02, 0.14, 4), Zdot=rng.uniform(-1, 1, 4))
         ref = np.asarray(c.ode_expanded(x, u, c.p0)).ravel()
         np.testing.assert_allclose(np.asarray(ode_c(x, u, c.p0)).ravel(), ref, rtol=1e-12,

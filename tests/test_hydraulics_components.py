@@ -28,14 +28,10 @@ from h2plant.hydraulics.volumes import volume_node_function
 L_PER_MIN = 1e-3 / 60
 
 
-def pv(c, name):
-    return c.p0[c.param_index(name)]
-
-
 def fluid_vector(c):
-    return np.array([pv(c, f"oil.{k}") for k in
+    return np.array([c.default(f"oil.{k}") for k in
                      ("density", "bulk_modulus", "air_fraction", "vapour_pressure", "viscosity")]
-                    + [pv(c, "ambient.p_atm")])
+                    + [c.default("ambient.p_atm")])
 
 
 def sx_fn(expr_builder, nin=1):
@@ -46,9 +42,9 @@ def sx_fn(expr_builder, nin=1):
 
 # -- lines, eq. (16)-(17) -------------------------------------------------------------------------
 def test_line_is_hagen_poiseuille_at_low_reynolds_and_blasius_at_high(h2):
-    d, l = pv(h2, "chamber_line.bore"), pv(h2, "chamber_line.length")
-    rho, nu = pv(h2, "oil.density"), pv(h2, "oil.viscosity")
-    Re_lo, Re_hi = pv(h2, "chamber_line.Re_laminar"), pv(h2, "chamber_line.Re_turbulent")
+    d, l = h2.default("chamber_line.bore"), h2.default("chamber_line.length")
+    rho, nu = h2.default("oil.density"), h2.default("oil.viscosity")
+    Re_lo, Re_hi = h2.default("chamber_line.Re_laminar"), h2.default("chamber_line.Re_turbulent")
     A = math.pi * d**2 / 4
 
     def reynolds(Q):
@@ -82,11 +78,12 @@ def test_line_inertance_is_l_rho_over_A(h2):
     x = h2.rest_state()
     J = np.asarray(h2.ode_jacobian(x, h2.u0, h2.p0))
     i_Q, i_p = h2.state_names.index("Q_acc_a1"), h2.state_names.index("p_acc_a")
-    d, l = pv(h2, "accumulator_line.bore"), pv(h2, "accumulator_line.length")
-    rho = pv(h2, "oil.density")
+    d, l = h2.default("accumulator_line.bore"), h2.default("accumulator_line.length")
+    rho = h2.default("oil.density")
     # dQdot/dp_acc = -1/L_h (+ the junction pressure's share, eq. 26)
     L_acc = l * rho / (math.pi * d**2 / 4)
-    L_ch = pv(h2, "chamber_line.length") * rho / (math.pi * pv(h2, "chamber_line.bore") ** 2 / 4)
+    d_ch = h2.default("chamber_line.bore")
+    L_ch = h2.default("chamber_line.length") * rho / (math.pi * d_ch**2 / 4)
     w_acc = (1 / L_acc) / (1 / L_acc + 2 / L_ch)
     assert J[i_Q, i_p] == pytest.approx(-(1 - w_acc) / L_acc, rel=1e-12)
 
@@ -111,9 +108,9 @@ def test_orifice_inverse_round_trip_and_limits():
 
 
 def test_check_valve_law_matches_its_forward_characteristic(h2):
-    G = pv(h2, "check_in.leakage_conductance")
-    p_c = pv(h2, "check_in.cracking_pressure")
-    Q_o, dp_o = pv(h2, "check_in.open_flow"), pv(h2, "check_in.open_pressure_drop")
+    G = h2.default("check_in.leakage_conductance")
+    p_c = h2.default("check_in.cracking_pressure")
+    Q_o, dp_o = h2.default("check_in.open_flow"), h2.default("check_in.open_pressure_drop")
     k = (Q_o - G * dp_o) / (dp_o - p_c) ** 2
     drop = sx_fn(lambda Q: two_sided_drop(Q, G, p_c, k, 0.0, 0.0))
     Qc = G * p_c
@@ -197,13 +194,13 @@ def ces_drop_reference(h2, Q, I):
     (``q sqrt(c^2 q^2 + (c Q_tr)^2 + R_b^2)``) up to the pilot pressure, then a slope that
     falls linearly (in flow) from that law's slope to ``blowoff_slope`` over ``w Q1``."""
     ces = h2.netlist.components["ces"]
-    A = pv(h2, "ces.area_scale") * float(ces.area_table(np.array([I]))[0])
-    rho, nu = pv(h2, "oil.density"), pv(h2, "oil.viscosity")
-    Cd, Re_c = pv(h2, "ces.discharge_coefficient"), pv(h2, "ces.critical_reynolds")
+    A = h2.default("ces.area_scale") * float(ces.area_table(np.array([I]))[0])
+    rho, nu = h2.default("oil.density"), h2.default("oil.viscosity")
+    Cd, Re_c = h2.default("ces.discharge_coefficient"), h2.default("ces.critical_reynolds")
     c = rho / (2 * Cd**2 * A**2)
     Q_tr = Re_c * nu * A / math.sqrt(4 * A / math.pi)
-    p_bo = pv(h2, "ces.blowoff_scale") * float(ces.blowoff_table(np.array([I]))[0])
-    s2, w = pv(h2, "ces.blowoff_slope"), pv(h2, "ces.blowoff_width")
+    p_bo = h2.default("ces.blowoff_scale") * float(ces.blowoff_table(np.array([I]))[0])
+    s2, w = h2.default("ces.blowoff_slope"), h2.default("ces.blowoff_width")
     R_b = ces_bleed_reference(h2, I)
 
     def orifice(q):
@@ -235,7 +232,7 @@ def ces_drop_reference(h2, Q, I):
 def test_ces_blowoff_is_digressive_monotone_c1_and_inverts(h2):
     from h2plant.hydraulics.resistances import blowoff_drop, blowoff_flow
 
-    rho = pv(h2, "oil.density")
+    rho = h2.default("oil.density")
     c, Q_tr = rho / (2 * 0.7**2 * (20e-6) ** 2), 2e-6
     p_bo, s2, w = 6e5, 2e8, 0.3
     drop = sx_fn(lambda Q: blowoff_drop(Q, c, Q_tr, p_bo, s2, w))
@@ -258,24 +255,25 @@ def test_ces_blowoff_is_digressive_monotone_c1_and_inverts(h2):
 
 
 def test_valve_group_is_check_pair_plus_ces_and_c1_through_zero(h2):
-    G = pv(h2, "check_in.leakage_conductance") + pv(h2, "check_out.leakage_conductance")
+    G = h2.default("check_in.leakage_conductance") + h2.default("check_out.leakage_conductance")
     Q = np.linspace(-2e-3, 2e-3, 801)
     I = 1.0
     group = h2.component_drop("valve_group", Q, I=I)
     # independent: parallel check pair (forward form inverted by bisection) + CES orifice
     ces = h2.netlist.components["ces"]
-    A = pv(h2, "ces.area_scale") * float(ces.area_table(np.array([I]))[0])
-    rho, nu = pv(h2, "oil.density"), pv(h2, "oil.viscosity")
-    Cd, Re_c = pv(h2, "ces.discharge_coefficient"), pv(h2, "ces.critical_reynolds")
+    A = h2.default("ces.area_scale") * float(ces.area_table(np.array([I]))[0])
+    rho, nu = h2.default("oil.density"), h2.default("oil.viscosity")
+    Cd, Re_c = h2.default("ces.discharge_coefficient"), h2.default("ces.critical_reynolds")
     c = rho / (2 * Cd**2 * A**2)
     Q_tr = Re_c * nu * A / math.sqrt(4 * A / math.pi)
 
     def k_of(name):
-        g = pv(h2, f"{name}.leakage_conductance")
-        return ((pv(h2, f"{name}.open_flow") - g * pv(h2, f"{name}.open_pressure_drop"))
-                / (pv(h2, f"{name}.open_pressure_drop") - pv(h2, f"{name}.cracking_pressure")) ** 2)
+        g = h2.default(f"{name}.leakage_conductance")
+        dp_open = h2.default(f"{name}.open_pressure_drop")
+        return ((h2.default(f"{name}.open_flow") - g * dp_open)
+                / (dp_open - h2.default(f"{name}.cracking_pressure")) ** 2)
 
-    p_f, p_r = pv(h2, "check_in.cracking_pressure"), pv(h2, "check_out.cracking_pressure")
+    p_f, p_r = h2.default("check_in.cracking_pressure"), h2.default("check_out.cracking_pressure")
     k_f, k_r = k_of("check_in"), k_of("check_out")
 
     def pair_flow(dp):
@@ -367,5 +365,5 @@ def test_cylinder_volumes_rates_and_force(h2):
     p_atm = fl[FLUID_NAMES.index("p_atm")]
     eq8 = A_comp * 1e6 - A_reb * 3e6 - A_rod * p_atm
     assert float(F(3e6, 1e6, theta, fl)) == pytest.approx(eq8)
-    rod_force = A_rod * (pv(h2, "circuit.p_static") - p_atm)
+    rod_force = A_rod * (h2.default("circuit.p_static") - p_atm)
     np.testing.assert_allclose(h2.static_force(), rod_force, rtol=1e-13)

@@ -25,10 +25,6 @@ SPEEDS = (0.02, 0.05, 0.1)  # [m/s] peak stroke velocity
 LOW, HIGH = 0.3, 1.6  # [A]
 
 
-def pv(c, name):
-    return c.p0[c.param_index(name)]
-
-
 def fl_damping(c, num, v, I, pattern):
     """FL damping force amplitude [N]: over the 2nd period, fit F_fl - F_static against the
     stroke d and the velocity's sign-preserving odd part (least squares of F = k d + F_v(t)),
@@ -104,10 +100,10 @@ def test_characteristic_is_monotone_in_flow_and_in_current(h2, component):
 def _ces_functions(h2):
     ces = h2.netlist.components["ces"]
     Q, dp, I = ca.SX.sym("Q"), ca.SX.sym("dp"), ca.SX.sym("I")
-    theta = ca.DM([pv(h2, n) for n in ces.theta_names])
-    fluid = ca.DM([pv(h2, f"oil.{k}") for k in
+    theta = ca.DM([h2.default(n) for n in ces.theta_names])
+    fluid = ca.DM([h2.default(f"oil.{k}") for k in
                    ("density", "bulk_modulus", "air_fraction", "vapour_pressure", "viscosity")]
-                  + [pv(h2, "ambient.p_atm")])
+                  + [h2.default("ambient.p_atm")])
     assert fluid.numel() == len(FLUID_NAMES)
     (atom,) = ces.atoms(I, theta, fluid)
     drop = ca.Function("d", [Q, I], [atom.drop(Q)])

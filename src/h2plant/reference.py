@@ -154,8 +154,11 @@ def simulate_reference(
         Inputs, piecewise constant between communication points.
     p : see :func:`parameter_vector`
         Parameters.
-    method : {"Radau", "BDF", "LSODA"}
-        Implicit method of ``solve_ivp``.
+    method : {"Radau", "BDF", "LSODA", "cvodes"}
+        Implicit method of ``solve_ivp``, or CasADi's CVODES (BDF with the AD Jacobian, on the
+        ODE compiled to C by :func:`h2plant.jit.compiled`; ``max_step`` defaults to the
+        largest communication step there, so that no input change is stepped over; the
+        evaluation counters are 0).
     rtol : float
         Relative tolerance.
     atol : float
@@ -204,6 +207,12 @@ def simulate_reference(
     x = x0
     if restart not in ("segments", "every"):
         raise ValueError(f"restart = {restart!r}: expected 'segments' or 'every'")
+    if method == "cvodes":
+        _cvodes(spec, pv, t, um, xs, rtol, atol, max_step, restart)
+        for k in range(1, t.size):
+            ys[k] = y_of(xs[k], um[k - 1])
+        return ReferenceResult(t=t, x=xs, y=ys, u=um, p=pv, ref=ref, init_res=float(res[0]),
+                               nfev=0, njev=0, nlu=0, seconds=time.perf_counter() - tic)
     k = 0
     while k < t.size - 1:
         k_end = k + 1  # intervals k .. k_end-1 share the inputs of interval k
@@ -233,3 +242,33 @@ def simulate_reference(
         k = k_end
     return ReferenceResult(t=t, x=xs, y=ys, u=um, p=pv, ref=ref, init_res=float(res[0]),
                            nfev=nfev, njev=njev, nlu=nlu, seconds=time.perf_counter() - tic)
+
+
+def _cvodes(spec, pv, t, um, xs, rtol, atol, max_step, restart) -> None:
+    """States ``xs[1:]`` by CVODES from ``xs[0]``, inputs ``um[k]`` held on ``[t_k, t_{k+1})``:
+    one integrator call per run of equal input rows (``restart="segments"``), on states scaled
+    by their nominals (so ``atol`` is relative to them, as in the FMU)."""
+    from .jit import compiled
+
+    x = ca.MX.sym("x", spec.nx)
+    u = ca.MX.sym("u", spec.nu)
+    f = compiled(ca.Function(f"vref_{spec.identifier}", [x, u], [spec.ode(x, u, pv)],
+                             ["x", "u"], ["xdot"], {"max_num_dir": 1}))
+    scale = nominals(spec.states)
+    z = ca.MX.sym("z", spec.nx)
+    dae = {"x": z, "p": u, "ode": f(scale * z, u) / scale}
+    h = float(np.diff(t).max()) if not np.isfinite(max_step) else float(max_step)
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 10**7, "max_step_size": h}
+    integrators = {}
+    k, zk = 0, xs[0] / scale
+    while k < t.size - 1:
+        end = k + 1
+        while restart == "segments" and end < t.size - 1 and np.array_equal(um[end], um[k]):
+            end += 1
+        grid = tuple(np.round(t[k + 1:end + 1] - t[k], 12))
+        if grid not in integrators:
+            integrators[grid] = ca.integrator("F", "cvodes", dae, 0.0, list(grid), opts)
+        Z = np.asarray(integrators[grid](x0=zk, p=um[k])["xf"]).reshape(spec.nx, -1)
+        xs[k + 1:end + 1] = (Z * scale[:, None]).T
+        zk = Z[:, -1]
+        k = end

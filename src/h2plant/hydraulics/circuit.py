@@ -1,4 +1,6 @@
-"""Generic assembly: a validated netlist becomes a CasADi ODE ``(x, u, p) -> xdot``.
+"""Assembly: a validated netlist becomes a Circuit, its variables and its CasADi ODE.
+
+``(x, u, p) -> xdot``, generic over netlists.
 
 No virtual volume is ever inserted (paper sec. 3.2):
 
@@ -30,6 +32,10 @@ No virtual volume is ever inserted (paper sec. 3.2):
 Every component function is a ``casadi.Function`` built once per kind (or per table) and *called*
 once per instance (the 8 H2 valve groups share one, the 12 lines one, the 10 volumes one), so the
 generated C stays small; ``ode.expand()`` inlines them for fast numeric evaluation.
+
+This module holds the variables and the assembly; the junction solve and the algebraic
+inversion are in :mod:`.algebraic`, the numeric helpers (rest and steady states, static force,
+buffered ODE) in :mod:`.numeric` (methods of :class:`Circuit` all the same).
 """
 
 from __future__ import annotations
@@ -42,19 +48,20 @@ import casadi as ca
 import numpy as np
 
 from ..variables import Var, VariableSets, check_in_range
-from .fluid import FLUID_NAMES
-from .netlist import BranchDecl, Netlist, cross_relations, load_netlist
+from .algebraic import algebraic_flow_function, junction_pressures
+from .components import Relation
+from .fluid import FLUID_NAMES, FLUID_PARAM_KEYS
+from .netlist import BranchDecl, Netlist, load_netlist
+from .netlist import relations as netlist_relations
+from .numeric import CircuitNumerics, NumericODE
 from .resistances import CES_CURRENT_RANGE, Line
-from .smooth import solve_increasing
 from .volumes import Accumulator, volume_mass_function, volume_node_function
 
-__all__ = ["Circuit", "load_circuit", "CylinderPorts"]
+__all__ = ["Circuit", "load_circuit", "CylinderPorts", "NumericODE"]
 
-ALG_NEWTON_ITER = 6  # Safeguarded Newton steps, algebraic series branch (round-off after 4).
 PRESSURE_NOMINAL = 1e6  # [Pa] typical pressure magnitude (solver tolerance scaling).
 FLOW_NOMINAL = 1e-4  # [m3/s] typical flow magnitude.
 STROKE_RATE_LIMIT = 10.0  # [m/s] physical bound of |Zdot| (suspension strokes stay below ~3 m/s).
-FLUID_PARAM_KEYS = ("density", "bulk_modulus", "air_fraction", "vapour_pressure", "viscosity")
 
 
 @dataclass(frozen=True)
@@ -84,7 +91,7 @@ def _natural_key(s: str):
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", s)]
 
 
-class Circuit(VariableSets):
+class Circuit(CircuitNumerics, VariableSets):
     """A hydraulic circuit as a CasADi ODE, with its variables and output functions.
 
     Attributes
@@ -201,6 +208,15 @@ class Circuit(VariableSets):
     def nx(self) -> int:
         return len(self.states)
 
+    @property
+    def nv(self) -> int:
+        """Number of pressure states (one per volume node); they come first in ``x``."""
+        return self._nv
+
+    def default(self, name: str) -> float:
+        """Default (file) value of parameter ``name`` [SI]."""
+        return float(self.p0[self.param_index(name)])
+
     def param_index(self, name: str) -> int:
         """Index of parameter ``name`` in ``p``."""
         try:
@@ -216,23 +232,25 @@ class Circuit(VariableSets):
             p[self.param_index(key.replace("__", "."))] = value
         return p
 
+    def relations(self) -> list[Relation]:
+        """The relations between this circuit's parameters (full names), each once: those of
+        the components it uses and those between them (:func:`.netlist.relations`). The plant
+        evaluates the same expressions symbolically for the FMU's initialisation check."""
+        names, out, seen = set(self.param_names), [], set()
+        for rel in netlist_relations(self.netlist):
+            if set(rel.names) <= names and rel.text not in seen:
+                seen.add(rel.text)
+                out.append(rel)
+        return out
+
     def check_params(self, p) -> None:
         """Refuse (ValueError naming the parameter) values outside their range or violating a
-        relation (rod < bore, precharge below p_static, ...)."""
+        relation (:meth:`relations`: rod < bore, precharge below p_static, ...)."""
         check_in_range(self.params, p, "parameter")
         vals = dict(zip(self.param_names, np.asarray(p, dtype=float), strict=True))
-        comps = [self.netlist.fluid, self.netlist.ambient] + list(self.netlist.components.values())
-        for comp in comps:
-            if not all(f"{comp.name}.{s.key}" in vals for s in comp.PARAMS):
-                continue
-            own = {s.key: vals[f"{comp.name}.{s.key}"] for s in comp.PARAMS}
-            for rel in comp.relations(own):
-                raise ValueError(f"parameter {comp.name}.{rel.key} = {rel.value:g}: expected "
-                                 f"{rel.expected}")
-        for rel, comp in cross_relations(self.netlist, {**_file_values(self.netlist), **vals}):
-            where = "circuit" if comp is None else comp.name
-            raise ValueError(f"parameter {where}.{rel.key} = {rel.value:g}: "
-                             f"expected {rel.expected}")
+        for rel in self.relations():
+            if rel.violated(vals):
+                raise ValueError(rel.refusal(vals))
 
     def make_u(self, Z=None, Zdot=None, I=None) -> np.ndarray:
         """An input vector from strokes, rates (per cylinder: scalar, sequence or dict) and
@@ -315,7 +333,8 @@ class Circuit(VariableSets):
             L[b.name] = Lb
 
         # Junction pressures from the derivative of the flow constraints (eq. 26, generalised).
-        P.update(self._junction_pressures(P, drops, L))
+        P.update(junction_pressures(self.junction_names, self.inertial, P, drops, L,
+                                    self._fn))
 
         # Algebraic branches: exact inverse of the folded characteristic.
         for b in self.algebraic:
@@ -383,333 +402,12 @@ class Circuit(VariableSets):
             dp = dp + fdrop(Qb, current_of(e), self._theta(p, e.component), fluid)
         return dp
 
-    def _junction_pressures(self, P, drops, L) -> dict:
-        """Junction pressures from ``N_J Lambda N_J^T p_J = -N_J Lambda (N_V^T p_V + dp)``.
-
-        Solved for the deviation from a reference pressure ``p_ref`` (a volume next to the
-        junction cluster): since every branch column of ``N`` sums to zero the system is the same
-        with all pressures shifted, and the shifted form is exact at rest (uniform pressure gives
-        ``p_J = p_ref`` bit for bit) and free of the cancellation of 1e6 Pa magnitudes.
-        """
-        J = self.junction_names
-        if not J:
-            return {}
-        jidx = {j: i for i, j in enumerate(J)}
-        nJ = len(J)
-        # Cluster of each junction (junctions linked directly) and its reference pressure.
-        cluster = list(range(nJ))
-
-        def root(i):
-            while cluster[i] != i:
-                i = cluster[i]
-            return i
-
-        for b in self.inertial:
-            if b.a in jidx and b.c in jidx:
-                cluster[root(jidx[b.a])] = root(jidx[b.c])
-        p_ref: dict[int, ca.MX] = {}
-        for b in self.inertial:
-            for n, other in ((b.a, b.c), (b.c, b.a)):
-                if n in jidx and other not in jidx:
-                    p_ref.setdefault(root(jidx[n]), P[other])
-        ref = [p_ref[root(i)] for i in range(nJ)]
-
-        M = [[0] * nJ for _ in range(nJ)]
-        rhs = [0] * nJ
-        for b in self.inertial:
-            ends = [(b.a, -1), (b.c, +1)]  # incidence N[n, b]
-            inv_L = 1 / L[b.name]
-            jends = [(jidx[n], N) for n, N in ends if n in jidx]
-            if not jends:
-                continue
-            shift = ref[jends[0][0]]  # one cluster per branch
-            known = 0  # sum of N[n, b] (p_n - p_ref) over the branch's volume ends
-            for n, N in ends:
-                if n not in jidx:
-                    known = known + N * (P[n] - shift)
-            for j, N in jends:
-                rhs[j] = rhs[j] - N * inv_L * (known + drops[b.name])
-                for m, Nm in jends:
-                    M[j][m] = M[j][m] + N * Nm * inv_L
-        diagonal = all(isinstance(M[i][k], int) and M[i][k] == 0
-                       for i in range(nJ) for k in range(nJ) if i != k)
-        if diagonal:
-            # eq. (26) for N lines: p_n = [sum (p_i + dp_i)/L_i] / [sum 1/L_i]
-            return {j: ref[i] + rhs[i] / M[i][i] for i, j in enumerate(J)}
-        Mmx = ca.vertcat(*[ca.horzcat(*[ca.MX(v) if isinstance(v, int) else v for v in row])
-                           for row in M])
-        solve = self._fn(f"junction_solve_{nJ}", lambda: _spd_solve_function(nJ))
-        dpJ = solve(Mmx, ca.vertcat(*rhs))
-        return {j: ref[i] + dpJ[i] for i, j in enumerate(J)}
-
     def _algebraic_flow(self, b: BranchDecl, dp, current_of, p, fluid):
         """Flow of a branch without inertance: inverse of its folded characteristic."""
         key = "flow_" + "_".join(e.component.function_key for e in b.elements)
-        elements = b.elements
-
-        def build():
-            dps = ca.SX.sym("dp")
-            Is = ca.SX.sym("I", len(elements))
-            ths = [e.component.theta_sym() for e in elements]
-            fl = ca.SX.sym("fluid", len(FLUID_NAMES))
-            atoms = []
-            for k, e in enumerate(elements):
-                atoms += e.component.atoms(Is[k], ths[k], fl)
-            if len(atoms) == 1:
-                Qsol = atoms[0].flow(dps)
-            else:
-                q = ca.SX.sym("q")
-                r = sum((a.drop(q) for a in atoms), ca.SX(0)) - dps
-                inputs = [q, dps, Is, *ths, fl]
-                frdr = ca.Function("residual", inputs, [r, ca.jacobian(r, q)])
-
-                def rdr(Qk):
-                    return frdr(Qk, dps, Is, *ths, fl)
-
-                n = len(atoms)
-                near = [a.flow(dps / n) for a in atoms]
-                far = [a.flow(dps) for a in atoms]
-
-                def nearest_zero(vals):
-                    lo_ = hi_ = vals[0]
-                    for v in vals[1:]:
-                        lo_, hi_ = ca.fmin(lo_, v), ca.fmax(hi_, v)
-                    return ca.if_else(dps >= 0, lo_, hi_)
-
-                e1, e2 = nearest_zero(near), nearest_zero(far)
-                Qsol = solve_increasing(rdr, ca.fmin(e1, e2), ca.fmax(e1, e2), ALG_NEWTON_ITER)
-            names = ["dp", "I"] + [f"theta_{k}" for k in range(len(elements))] + ["fluid"]
-            return ca.Function(key, [dps, Is, *ths, fl], [Qsol], names, ["Q"])
-
-        f = self._fn(key, build)
-        Is = ca.vertcat(*[current_of(e) for e in elements])
-        return f(dp, Is, *[self._theta(p, e.component) for e in elements], fluid)
-
-    # ------------------------------------------------------------------------------------------
-    # Numeric helpers
-    # ------------------------------------------------------------------------------------------
-    @property
-    def ode_expanded(self) -> ca.Function:
-        """``ode.expand()`` (SX, fast numeric evaluation), built once."""
-        if self._ode_num is None:
-            self._ode_num = self.ode.expand()
-        return self._ode_num
-
-    @property
-    def ode_jacobian(self) -> ca.Function:
-        """``(x, u, p) -> dxdot/dx`` (nx, nx), exact (AD of the expanded ODE), built once."""
-        if self._jac_num is None:
-            f = self.ode_expanded
-            x, u, p = (ca.SX.sym(n, f.size1_in(i)) for i, n in enumerate("xup"))
-            self._jac_num = ca.Function("ode_jac_x", [x, u, p], [ca.jacobian(f(x, u, p), x)],
-                                        ["x", "u", "p"], ["dxdot_dx"])
-        return self._jac_num
-
-    def component_drop(self, component: str, Q, I=0.0, params=None) -> np.ndarray:
-        """Pressure drop [Pa] of one resistive component at flows ``Q`` [m3/s] (array).
-
-        Parameters
-        ----------
-        component : name of a component used in a branch (``"valve_group"``, ``"chamber_line"``).
-        Q : array_like of flows [m3/s]; I : current [A] for current-driven components.
-        params : parameter vector (default ``p0``).
-        """
-        comps = {e.component.name: e.component for b in self.netlist.branches for e in b.elements}
-        if component not in comps:
-            raise KeyError(f"no component {component!r} in a branch; known: {', '.join(comps)}")
-        comp = comps[component]
-        params = self.p0 if params is None else np.asarray(params, dtype=float)
-        f = self._fn(f"{comp.function_key}_drop", comp.drop_function)
-        theta = [params[self._pidx[n]] for n in comp.theta_names]
-        fluid = [params[self._pidx[f"{self.netlist.fluid.name}.{k}"]] for k in FLUID_PARAM_KEYS]
-        fluid.append(params[self._pidx[f"{self.netlist.ambient.name}.p_atm"]])
-        Q = np.atleast_1d(np.asarray(Q, dtype=float))
-        fm = f.map(Q.size)
-        return np.asarray(fm(Q[None, :], I, theta, fluid)).ravel()
-
-    def numeric(self, params=None) -> NumericODE:
-        """A fast numeric evaluator of ``ode`` and its Jacobian for fixed parameters.
-
-        For scipy-style integration: ``rhs(x, u)`` and ``jac(x, u)`` return new numpy arrays and
-        cost a few microseconds (CasADi function buffers on the expanded ODE, instead of about
-        50 us per call through CasADi's generic Python interface).
-        """
-        return NumericODE(self, self.p0 if params is None else params)
-
-    def _circuit_list(self, value, what: str) -> list[float]:
-        names = list(self.circuits)
-        if isinstance(value, dict):
-            unknown = set(value) - set(names)
-            if unknown:
-                raise ValueError(f"{what}: unknown sub-circuit(s) {sorted(unknown)}; known {names}")
-            return [value.get(n) for n in names]
-        arr = np.broadcast_to(np.asarray(value, dtype=float), (len(names),))
-        return [float(v) for v in arr]
-
-    def _uniform_state(self, pressures: list[float]) -> np.ndarray:
-        x = np.zeros(self.nx)
-        node_p = {}
-        for nodes, pc in zip(self.circuits.values(), pressures, strict=True):
-            for n in nodes:
-                node_p[n] = pc
-        for i, n in enumerate(self.volume_nodes):
-            x[i] = node_p[n]
-        return x
-
-    def rest_state(self, *, Z=None, p=None, mass=None, same_mass: bool = False,
-                   params=None) -> np.ndarray:
-        """A consistent state at rest: every flow exactly 0, each sub-circuit at one pressure.
-
-        Parameters
-        ----------
-        Z : strokes [m] (scalar, sequence over :attr:`cylinders` or dict); default design.
-        p : rest pressure(s) [Pa] per sub-circuit (scalar, sequence over :attr:`circuits` or
-            dict); default ``circuit.p_static``.
-        mass : oil mass(es) [kg] per sub-circuit: solve each sub-circuit's pressure so that it
-            holds this oil mass (at strokes ``Z``).
-        same_mass : if True, ``mass`` is the oil of the design rest state (design strokes,
-            ``circuit.p_static``): the circuit as filled, moved to strokes ``Z``.
-        params : parameter vector (default ``p0``).
-
-        Returns
-        -------
-        x : (nx,) ndarray. With zero rates ``ode(x, u, p) = 0`` to round-off.
-        """
-        params = self.p0 if params is None else np.asarray(params, dtype=float)
-        u = self.make_u(Z=Z, Zdot=0.0)
-        p_static = params[self._pidx["circuit.p_static"]]
-        if same_mass:
-            if mass is not None:
-                raise ValueError("rest_state: give either mass or same_mass, not both")
-            design = self._uniform_state([p_static] * len(self.circuits))
-            mass = np.asarray(self.oil_mass(design, self.u0, params)).ravel()
-        if mass is None:
-            pressures = self._circuit_list(p_static if p is None else p, "p")
-            pressures = [p_static if v is None else v for v in pressures]
-            return self._uniform_state(pressures)
-        if p is not None:
-            raise ValueError("rest_state: give either p or mass, not both")
-        from scipy.optimize import brentq
-
-        targets = self._circuit_list(mass, "mass")
-        pressures = [p_static] * len(self.circuits)
-        p_vap = params[self._pidx[f"{self.netlist.fluid.name}.vapour_pressure"]]
-        for k, m_target in enumerate(targets):
-            if m_target is None:
-                continue
-
-            def defect(pc, k=k, m_target=m_target):
-                trial = list(pressures)
-                trial[k] = pc
-                m = np.asarray(self.oil_mass(self._uniform_state(trial), u, params)).ravel()
-                return m[k] / m_target - 1.0
-
-            # Oil mass grows strictly with pressure (compressible oil, gas spring).
-            pressures[k] = brentq(defect, p_vap + 10.0, 1e9, xtol=1e-9, rtol=1e-15, maxiter=200)
-        return self._uniform_state(pressures)
-
-    def static_force(self, p_static=None, params=None, Z=None) -> np.ndarray:
-        """Cylinder forces [N] at rest with every chamber at ``p_static`` (default parameter).
-
-        Equals the static rod force ``A_rod (p_static - p_atm)`` per cylinder (eq. 8): with both
-        chambers at one pressure the piston areas cancel except for the rod's.
-        """
-        params = self.p0 if params is None else np.asarray(params, dtype=float)
-        x = self.rest_state(Z=Z, p=p_static, params=params)
-        return np.asarray(self.force(x, self.make_u(Z=Z, Zdot=0.0), params)).ravel()
-
-    def steady_state(self, Zdot, *, I=None, Z=None, params=None, p=None, n_density_iter: int = 5):
-        """The steady-flow state at constant stroke rates (force-velocity curves).
-
-        Chambers keep their pressure (their volume change is fed through the branches), the
-        accumulators absorb the net flow at the rest pressure ``p`` (default ``circuit.p_static``):
-        every chamber pressure derivative and every flow derivative of :attr:`ode` vanish, only
-        the accumulator pressures drift. Needs every sub-circuit to be a tree with exactly one
-        accumulator (true for the H2 circuit and the reference dampers).
-
-        Returns
-        -------
-        x : (nx,) ndarray -- the state. F : (ncyl,) ndarray -- cylinder forces [N].
-        """
-        params = self.p0 if params is None else np.asarray(params, dtype=float)
-        u = self.make_u(Z=Z, Zdot=Zdot, I=I)
-        net = self.netlist
-        rest = self.rest_state(Z=Z, p=p, params=params)
-        nodes_p = {n: rest[i] for i, n in enumerate(self.volume_nodes)}
-        incident: dict[str, list[tuple[int, BranchDecl]]] = {n: [] for n in self.node_names}
-        for i, b in enumerate(net.branches):
-            incident[b.a].append((i, b))
-            incident[b.c].append((i, b))
-        roots = {}
-        for cname, nodes in self.circuits.items():
-            acc = [n for n in nodes if n in self.accumulators]
-            nb = sum(1 for b in net.branches if b.a in nodes)
-            if len(acc) != 1 or nb != len(nodes) - 1:
-                raise ValueError(f"steady_state: sub-circuit {cname} must be a tree with exactly "
-                                 "one "
-                                 f"accumulator (has {len(acc)} accumulators, {nb} branches, "
-                                 f"{len(nodes)} nodes)")
-            roots[cname] = acc[0]
-        fvol = ca.Function("vols", list(self._sym), [self._node_volume_rates()])
-        pressures = dict(nodes_p)
-        Qb = np.zeros(len(net.branches))
-        for _ in range(n_density_iter):
-            x = self._state_from(pressures, Qb)
-            demand = dict(zip(self.volume_nodes, np.asarray(fvol(x, u, params)).ravel(),
-                              strict=True))
-            for root in roots.values():
-                order, parent = [root], {root: None}
-                for n in order:  # breadth-first from the accumulator
-                    for i, b in incident[n]:
-                        other = b.c if b.a == n else b.a
-                        if other not in parent:
-                            parent[other] = (n, i, b)
-                            order.append(other)
-                sub = {n: demand.get(n, 0.0) if n != root else 0.0 for n in order}
-                for n in reversed(order[1:]):  # flow toward n through its parent branch
-                    par, i, b = parent[n]
-                    Qb[i] = sub[n] if b.c == n else -sub[n]
-                    sub[par] += sub[n]
-                dps = np.asarray(self.branch_drops(Qb, u, params)).ravel()
-                pressures[root] = nodes_p[root]
-                for n in order[1:]:
-                    par, i, b = parent[n]
-                    # steady branch: p_from - p_to = dp(Q)
-                    pressures[n] = (pressures[par] - dps[i] if b.a == par
-                                    else pressures[par] + dps[i])
-        x = self._state_from(pressures, Qb)
-        return x, np.asarray(self.force(x, u, params)).ravel()
-
-    def _state_from(self, pressures: dict, Qb: np.ndarray) -> np.ndarray:
-        x = np.zeros(self.nx)
-        for i, n in enumerate(self.volume_nodes):
-            x[i] = pressures[n]
-        pos = {b.name: i for i, b in enumerate(self.netlist.branches)}
-        for k, b in enumerate(self.inertial):
-            x[self._nv + k] = Qb[pos[b.name]]
-        return x
-
-    def _node_volume_rates(self):
-        """Net inflow each volume node needs to hold its pressure, symbolic (nv,).
-
-        From (1'): ``dp/dt = 0`` iff ``Q_in = rho(p)/rho_ref dV/dt``; zero for rigid volumes and
-        for the accumulators (they absorb the rest).
-        """
-        from .fluid import fluid_state_function
-
-        x, u, p = self._sym
-        fl = self._fluid_mx(p)
-        fstate = fluid_state_function()
-        net = self.netlist
-        ncyl = len(net.cylinders)
-        vec = [ca.MX(0)] * self._nv
-        for i, cyl in enumerate(net.cylinders):
-            geom = self._funcs[f"{cyl.component.function_key}_volumes"]
-            _, dV_reb, _, dV_comp = geom(u[i], u[ncyl + i], self._theta(p, cyl.component))
-            for k, dV in ((i, dV_reb), (ncyl + i, dV_comp)):
-                rho, _ = fstate(x[k], fl)
-                vec[k] = rho / fl[FLUID_NAMES.index("rho_0")] * dV
-        return ca.vertcat(*vec)
+        f = self._fn(key, lambda: algebraic_flow_function(key, b.elements))
+        Is = ca.vertcat(*[current_of(e) for e in b.elements])
+        return f(dp, Is, *[self._theta(p, e.component) for e in b.elements], fluid)
 
     def _fluid_mx(self, p):
         net = self.netlist
@@ -720,71 +418,4 @@ class Circuit(VariableSets):
         return (f"<Circuit {self.name!r}: {self.nx} states, {len(self.inputs)} inputs, "
                 f"{len(self.params)} parameters>")
 
-
-class NumericODE:
-    """Buffered numeric ``ode`` / Jacobian of a :class:`Circuit` at fixed parameters."""
-
-    def __init__(self, circuit: Circuit, params):
-        self.circuit = circuit
-        self.nx = circuit.nx
-        self._x = np.zeros(circuit.nx)
-        self._u = np.zeros(len(circuit.inputs))
-        self._p = np.array(params, dtype=float)
-        self._xdot = np.zeros(circuit.nx)
-        f = circuit.ode_expanded
-        jf = circuit.ode_jacobian
-        sp = jf.sparsity_out(0)
-        self._jnz = np.zeros(sp.nnz())
-        self._jrow = np.array(sp.row())
-        self._jcol = np.repeat(np.arange(sp.size2()), np.diff(sp.colind()))
-        self._fbuf, self._feval = f.buffer()
-        self._jbuf, self._jeval = jf.buffer()
-        for buf, out in ((self._fbuf, self._xdot), (self._jbuf, self._jnz)):
-            buf.set_arg(0, memoryview(self._x))
-            buf.set_arg(1, memoryview(self._u))
-            buf.set_arg(2, memoryview(self._p))
-            buf.set_res(0, memoryview(out))
-
-    def rhs(self, x, u) -> np.ndarray:
-        """xdot (nx,) for state ``x`` and input ``u``."""
-        self._x[:] = x
-        self._u[:] = u
-        self._feval()
-        return self._xdot.copy()
-
-    def jac(self, x, u) -> np.ndarray:
-        """Dense dxdot/dx (nx, nx)."""
-        self._x[:] = x
-        self._u[:] = u
-        self._jeval()
-        J = np.zeros((self.nx, self.nx))
-        J[self._jrow, self._jcol] = self._jnz
-        return J
-
-
-def _file_values(net: Netlist) -> dict[str, float]:
-    vals = {"circuit.p_static": net.p_static}
-    for comp in net.components.values():
-        for k, v in comp.values.items():
-            vals[f"{comp.name}.{k}"] = v
-    return vals
-
-
-def _spd_solve_function(n: int) -> ca.Function:
-    """``junction_solve(M, b) -> x`` solving ``M x = b`` for SPD ``M`` (n x n) by an unrolled
-    Cholesky factorisation (plain SX: expands and generates C; no pivoting needed for SPD)."""
-    M = ca.SX.sym("M", n, n)
-    b = ca.SX.sym("b", n)
-    Lc = [[None] * n for _ in range(n)]
-    for i in range(n):
-        for j in range(i + 1):
-            s = M[i, j] - sum((Lc[i][k] * Lc[j][k] for k in range(j)), ca.SX(0))
-            Lc[i][j] = ca.sqrt(s) if i == j else s / Lc[j][j]
-    y = [None] * n
-    for i in range(n):
-        y[i] = (b[i] - sum((Lc[i][k] * y[k] for k in range(i)), ca.SX(0))) / Lc[i][i]
-    xs = [None] * n
-    for i in reversed(range(n)):
-        xs[i] = (y[i] - sum((Lc[k][i] * xs[k] for k in range(i + 1, n)), ca.SX(0))) / Lc[i][i]
-    return ca.Function(f"junction_solve_{n}", [M, b], [ca.vertcat(*xs)], ["M", "b"], ["p_J"])
 
