@@ -461,3 +461,11 @@ def refused(inst, call, *args, status=None) -> str:
     msgs = inst.log.messages(min_status=status)
     assert msgs, "a refused call must log why"
     return msgs[-1]
+
+
+def rss_kib() -> int:
+    """Resident set size of this process [KiB] (Linux ``/proc/self/statm``)."""
+    import os
+
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ctypes
 import math
-import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -301,11 +300,6 @@ def test_directional_derivatives_equal_central_differences(fmus):
 
 # ---- memory ----------------------------------------------------------------------------------
 
-def _rss_kib() -> int:
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
-
-
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc")
 def test_thousand_instantiate_simulate_free_cycles_leave_memory_flat(fmus):
     inst = FmuInstance(fmus["quarter_car"].fmu)
@@ -328,10 +322,10 @@ def test_thousand_instantiate_simulate_free_cycles_leave_memory_flat(fmus):
 
     for _ in range(200):  # warm-up: allocator pools, ctypes caches
         cycle()
-    before = _rss_kib()
+    before = M.rss_kib()
     for _ in range(1000):
         cycle()
-    grown = _rss_kib() - before
+    grown = M.rss_kib() - before
     f.freeLibrary()
     assert grown < 512, f"RSS grew by {grown} KiB over 1000 cycles"
 

@@ -318,13 +318,6 @@ class Section:
             for i, v in enumerate(value)
         ]
 
-    def subsections(self) -> dict[str, Section]:
-        """All sub-tables of this section, by key (e.g. ``[components.X]`` tables)."""
-        out = {}
-        for key in self.keys():
-            out[key] = self.section(key)
-        return out
-
     def csv_table(self, name: str, columns: dict[str, str]) -> Table:
         """A CSV table named by field ``name`` (a file name relative to this file).
 

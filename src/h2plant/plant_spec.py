@@ -2,8 +2,9 @@
 the controllers and the reference solver.
 
 A :class:`PlantSpec` is everything the exporter needs: the named variables, three CasADi
-functions (``ode``, ``out``, ``init``) and the parameter relations (``checks``). The exporter derives the rest (value references, ModelStructure dependencies from the
-functions' sparsity, the exact Jacobian and directional derivatives by CasADi AD).
+functions (``ode``, ``out``, ``init``) and the parameter relations (``checks``). The exporter
+derives the rest (value references, ModelStructure dependencies from the functions' sparsity,
+the exact Jacobian and directional derivatives by CasADi AD).
 """
 
 from __future__ import annotations

@@ -78,8 +78,3 @@ def to_si(value: float, unit: str, dimension: str) -> float:
             + ", ".join(repr(u) for u in table)
         )
     return float(value) * table[unit]
-
-
-def from_si(value: float, unit: str, dimension: str) -> float:
-    """Inverse of :func:`to_si`."""
-    return float(value) / to_si(1.0, unit, dimension)

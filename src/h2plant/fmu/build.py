@@ -18,10 +18,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..plant_spec import PlantSpec
 from . import codegen
 from .glue import model_c
 from .model_description import dependencies, make_guid, model_description_xml
-from ..plant_spec import PlantSpec
 from .table import variable_table
 
 __all__ = [

@@ -16,8 +16,8 @@ import math
 import re
 from dataclasses import dataclass
 
-from ..variables import Var
 from ..plant_spec import PlantSpec
+from ..variables import Var
 
 __all__ = [
     "FmuVar",
