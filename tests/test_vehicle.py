@@ -482,6 +482,24 @@ def test_catalogue_refuses_a_value_without_source(vehicle_copy):
     assert "source" in err.expected
 
 
+def test_loader_refuses_a_violated_relation(vehicle_copy):
+    from h2plant.vehicle.forces import ROAD_BUMP_RELATION, TYRE_CURVATURE_RELATION
+
+    folder, edit = vehicle_copy
+    edit("tyre_205_60R15.toml", "value = -1.003\n", "value = 0.464\n")
+    err = _refused(folder)
+    assert err.file.endswith("tyre_205_60R15.toml") and err.field == "magic_formula.PEY1.value"
+    assert err.value == 0.464 and err.expected.startswith(TYRE_CURVATURE_RELATION.text)
+    edit("tyre_205_60R15.toml", "value = 0.464\n", "value = 0.462\n")  # 0.462 + 0.537 < 1
+    edit("road.toml", 'value = 1.0\nunit = "m"\nrange = { min = 0.005',
+         'value = 1.5000000000000002\nunit = "m"\nrange = { min = 0.005')
+    err = _refused(folder)
+    assert err.file.endswith("road.toml") and err.field == "bump.slope_length.value"
+    assert err.expected.startswith(ROAD_BUMP_RELATION.text)
+    edit("road.toml", "value = 1.5000000000000002\n", "value = 1.5\n")  # exactly half: holds
+    assert load_car_data(folder).road.bump_slope_length == 1.5
+
+
 def test_catalogue_holds_every_parameter_with_unit_range_reason_and_source(poster, road):
     cat = poster.data.catalogue
     for m in (poster, road):

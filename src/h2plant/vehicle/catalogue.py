@@ -80,6 +80,7 @@ class Entry:
     unit: str  # SI unit (the FMU's)
     dimension: str  # of h2plant.units
     written_unit: str  # as in the file
+    written_value: float | None  # as in the file (None: computed)
     value: float | None
     computed: str | None
     min: float
@@ -157,6 +158,17 @@ class Catalogue:
         if e.value is None:
             raise ModelDataError(e.file, e.field, e.computed, "a 'value' (it is used as data)")
         return e.value
+
+    def check_relations(self, relations) -> None:
+        """Refuse default values that violate one of ``relations``
+        (:class:`h2plant.variables.Relation`), blaming the relation's first parameter."""
+        for rel in relations:
+            values = {n: self[n].value for n in rel.names}
+            if rel.violated(values):
+                e = self[rel.names[0]]
+                raise ModelDataError(
+                    e.file, f"{e.field}.value", e.written_value, rel.expected(values)
+                )
 
     def finish(self) -> None:
         """Refuse entries the model did not ask for (:meth:`expect`): a misspelt or unknown
@@ -335,6 +347,7 @@ def read_entry(sec: Section, key: str, kind: str = "parameter") -> Entry:
         unit=si,
         dimension=dim,
         written_unit=e.data["unit"],
+        written_value=e.data.get("value"),
         value=value,
         computed=computed,
         min=lo,

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..modeldata import Document, ModelDataError, load_toml, model_dir
 from .catalogue import Catalogue, Entry, load_catalogue, load_inputs, parameter_keys
+from .forces import RELATIONS
 
 CORNERS = ("fl", "fr", "rl", "rr")
 _ROD_POINTS = (
@@ -205,8 +206,6 @@ def _tyre(doc: Document, cat: Catalogue) -> TyreData:
         "slip_speed_floor": "velocity",
     }
     t = TyreData(**{k: cat.value(f"tyre.{k}", dim) for k, dim in dims.items()})
-    if not t.PEY1 + abs(t.PEY2) < 1:
-        raise mf.error("PEY1", t.PEY1, "a curvature factor E < 1 over the load range")
     for s in (doc.section("structure"), mf):
         s.finish(allowed_extra=parameter_keys(s))
     doc.finish()
@@ -232,8 +231,6 @@ def _road(doc: Document, cat: Catalogue) -> RoadData:
         table_spacing=t.quantity("spacing", "length", positive=True),
         initial_speed=cat.value("v0", "velocity"),
     )
-    if 2 * road.bump_slope_length > road.bump_length:
-        raise b.error("slope_length", road.bump_slope_length, "at most half the bump length")
     r = doc.section("rig")
     for s in (b, t, r):
         s.finish(allowed_extra=parameter_keys(s))
@@ -378,6 +375,7 @@ def load_car_data(folder: str | Path | None = None) -> CarData:
         s.finish(allowed_extra=parameter_keys(s))
     doc.finish()
     cat.finish()
+    cat.check_relations(RELATIONS)
     corners = _corners(folder / "five_link.toml", base)
     base = CarData(**{**base.__dict__, "inputs": _inputs(folder)})
     return CarData(**{**base.__dict__, "corners": corners})

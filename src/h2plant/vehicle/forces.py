@@ -10,6 +10,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..variables import Relation
+
 
 def _pos(x):
     """max(x, 0), whose square is C1."""
@@ -95,6 +97,17 @@ def add_tyre_potential(V, P, pen):
     return V + 0.5 * P["vertical_stiffness"] * _pos(pen) ** 2
 
 
+#: The Magic Formula's curvature factor E = PEY1 + PEY2 dfz stays below 1 over the loads
+#: 0 .. 2 FNOMIN (dfz in [-1, 1]).
+TYRE_CURVATURE_RELATION = Relation(
+    ("tyre.PEY1", "tyre.PEY2"),
+    "tyre.PEY1 + |tyre.PEY2| < 1",
+    lambda e1, e2: e1 + abs(e2) < 1,
+    "the curvature factor E must stay below 1 for loads up to twice FNOMIN (Pacejka 2006, "
+    "sec. 4.3.2), or the lateral force falls back past its peak the wrong way",
+)
+
+
 def magic_formula_fy(alpha, Fz, P):
     """Pure-slip lateral force [N], Magic Formula (Pacejka 2006, eq. 4.E19-4.E30, zero camber).
 
@@ -117,6 +130,20 @@ def magic_formula_fy(alpha, Fz, P):
 # -- road ---------------------------------------------------------------------------------------
 #: Road-profile parameters before the height table (catalogue names ``road.<key>``).
 ROAD_PRM = ("bump_height", "bump_start", "bump_length", "bump_slope_length", "bump_corner_radius")
+
+
+#: The road bump's two slopes fit in its length.
+ROAD_BUMP_RELATION = Relation(
+    ("road.bump_slope_length", "road.bump_length"),
+    "road.bump_slope_length <= road.bump_length / 2",
+    lambda slope, length: slope <= length / 2,
+    "the rising and the falling slope of the bump must fit in its length",
+)
+
+#: Relations between the car's parameters that their ranges cannot express: checked by the
+#: loader (:func:`.data.load_car_data`) and, through ``h2plant.plant.plant_relations``, by the
+#: plant's checks function that the FMU evaluates before initialisation.
+RELATIONS = (TYRE_CURVATURE_RELATION, ROAD_BUMP_RELATION)
 
 
 def road_height(x, rp, table, table_fn=None):
