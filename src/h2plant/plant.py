@@ -33,6 +33,7 @@ from .hydraulics import load_circuit
 from .plant_spec import PlantSpec
 from .variables import Relation, Var
 from .vehicle import CORNERS, car
+from .vehicle.forces import RELATIONS as VEHICLE_RELATIONS
 
 #: Netlist of each suspension kind.
 SUSPENSIONS = {"h2": "kinetic_h2", "ref": "reference_dampers"}
@@ -311,24 +312,15 @@ def plant_relations(circuit) -> list[Relation]:
     The circuit's own (:meth:`Circuit.relations <h2plant.hydraulics.Circuit.relations>`: rod
     thinner than the bore, precharge between the vapour and the static pressure, valve-opening
     points beyond cracking, ...), the same expressions its loader and ``check_params`` evaluate,
-    then those of the coupling: the design stroke of each axle inside the cylinder stroke, and
-    the road bump's slopes within its length.
+    then those of the coupling (the design stroke of each axle inside the cylinder stroke) and
+    the car's (:data:`h2plant.vehicle.forces.RELATIONS`: tyre curvature, road bump).
     """
     rules = list(circuit.relations())
     cylinder = circuit.netlist.cylinders[0].component
     for axle in ("front", "rear"):
         rules += cylinder.design_stroke_relations(f"{axle}.stroke_design")
-    rules.append(ROAD_BUMP_RELATION)
+    rules += VEHICLE_RELATIONS  # the car's own (tyre curvature, road bump)
     return rules
-
-
-#: The road bump's two slopes fit in its length (also checked on ``model/vehicle`` files).
-ROAD_BUMP_RELATION = Relation(
-    ("road.bump_slope_length", "road.bump_length"),
-    "road.bump_slope_length <= road.bump_length / 2",
-    lambda slope, length: slope <= length / 2,
-    "the rising and the falling slope of the bump must fit in its length",
-)
 
 
 def _variant_relations(circuit, params) -> list[Relation]:
