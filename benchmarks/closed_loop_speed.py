@@ -28,7 +28,7 @@ from h2plant.control.manoeuvres import load_campaign
 def timed_run(fmu, ctrl, ex):
     """The closed loop of h2plant.control.closed_loop with the three parts timed apart."""
     from h2plant.control.closed_loop import _Raw
-    from h2plant.fmu.sim import FmuInstance, _parse_stats
+    from h2plant.fmu.sim import FmuInstance, parse_solver_stats
 
     inst = FmuInstance(fmu)
     inst.fmu.setDebugLogging(True, ["logSolver"])
@@ -62,7 +62,7 @@ def timed_run(fmu, ctrl, ex):
         t_fmu += c1 - c0
     total = pt() - tic
     inst.fmu.terminate()
-    stats = _parse_stats(inst.log)
+    stats = parse_solver_stats(inst.log)
     inst.fmu.freeInstance()
     return total, t_fmu, t_ctrl, stats
 

@@ -144,7 +144,7 @@ def scaled_error(y: np.ndarray, y_ref: np.ndarray, nominal=None) -> float:
 
 def fmu_coarse(fmu: Path, t_end: float, step: float, spec, inputs, values) -> tuple[float, dict]:
     """Time inside fmi2DoStep only, coarse communication step; (seconds, solver stats)."""
-    from h2plant.fmu.sim import FmuInstance, _parse_stats
+    from h2plant.fmu.sim import FmuInstance, parse_solver_stats
 
     t = np.arange(0.0, t_end + 0.5 * step, step)
     u = scenario_inputs(spec, t, inputs)
@@ -164,7 +164,7 @@ def fmu_coarse(fmu: Path, t_end: float, step: float, spec, inputs, values) -> tu
         do_step(comp, float(t[k]), float(t[k + 1] - t[k]), 1)
         inside += time.perf_counter() - tic
     inst.fmu.terminate()
-    stats = _parse_stats(inst.log)
+    stats = parse_solver_stats(inst.log)
     inst.fmu.freeInstance()
     return inside, stats
 

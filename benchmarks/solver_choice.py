@@ -52,7 +52,7 @@ def cases():
 
 
 def run_fmu(fmu, t, u, values):
-    from h2plant.fmu.sim import FmuInstance, _parse_stats
+    from h2plant.fmu.sim import FmuInstance, parse_solver_stats
 
     inst = FmuInstance(fmu)
     inst.fmu.setDebugLogging(True, ["logSolver"])
@@ -71,7 +71,7 @@ def run_fmu(fmu, t, u, values):
         inside += time.perf_counter() - tic
         y[k + 1] = inst.fmu.getReal(vr_out)
     inst.fmu.terminate()
-    stats = _parse_stats(inst.log)
+    stats = parse_solver_stats(inst.log)
     inst.fmu.freeInstance()
     return inside, y, stats
 

@@ -31,9 +31,9 @@ def _step_osc(path, rtol, solver=0, h=0.1, n=50, extra=None):
         inst.fmu.doStep(t[k], h)
         qv.append(inst.get(["q_out", "v_out"]))
     inst.fmu.terminate()
-    from h2plant.fmu.sim import _parse_stats
+    from h2plant.fmu.sim import parse_solver_stats
 
-    stats = _parse_stats(inst.log)
+    stats = parse_solver_stats(inst.log)
     inst.fmu.freeInstance()
     qv = np.array(qv)
     return t, qv[:, 0], qv[:, 1], stats

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["LogRecorder", "FmuInstance", "FmuError", "simulate_cs", "CsResult"]
+__all__ = ["LogRecorder", "FmuInstance", "FmuError", "simulate_cs", "CsResult",
+           "parse_solver_stats"]
 
 from fmpy.fmi1 import FMICallException
 
@@ -208,7 +209,9 @@ class CsResult:
     log: LogRecorder | None = None
 
 
-def _parse_stats(log: LogRecorder) -> dict:
+def parse_solver_stats(log: LogRecorder) -> dict:
+    """The FMU solver's counters (``steps``, ``rejected``, ``f``, ``J``, ``LU``) from its last
+    ``logSolver`` statistics message in ``log``; empty if there is none."""
     import re
 
     for msg in reversed(log.messages(category="logSolver")):
@@ -270,6 +273,6 @@ def simulate_cs(fmu, t, u=None, values: Mapping[str, float] | None = None, *,
         y[k + 1] = inst.fmu.getReal(out_vr)
     seconds = time.perf_counter() - tic
     inst.fmu.terminate()
-    stats = _parse_stats(inst.log)
+    stats = parse_solver_stats(inst.log)
     inst.fmu.freeInstance()
     return CsResult(t=t, y=y, outputs=names, seconds=seconds, stats=stats, log=inst.log)
