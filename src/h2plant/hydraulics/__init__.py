@@ -3,7 +3,11 @@
 Delannoy et al. (2005), sec. 3, generalised: component equations (:mod:`.volumes`,
 :mod:`.resistances`, :mod:`.fluid`, :mod:`.tables`), a validated netlist format
 (:mod:`.netlist`, data in ``model/hydraulics/``) and a generic assembler (:mod:`.circuit`) that
-turns any netlist into ``ode(x, u, p) -> xdot`` without virtual volumes.
+turns any netlist into ``ode(x, u, p) -> xdot`` without virtual volumes, with its algebraic
+solves in :mod:`.algebraic` and its numeric helpers (rest and steady states, fast ODE) in
+:mod:`.numeric`. Relations between parameters (:class:`h2plant.variables.Relation`) are owned
+by the component kinds and checked once, by the same expression, on files, on parameter
+vectors and in the FMU.
 
 >>> from h2plant.hydraulics import load_circuit
 >>> c = load_circuit("kinetic_h2")        # 22 states: 10 pressures, 12 flows

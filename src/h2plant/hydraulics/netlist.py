@@ -54,7 +54,8 @@ from .fluid import Ambient, Fluid, fluid_ambient_relation
 from .resistances import ResistiveComponent
 from .volumes import Accumulator, Cylinder, FixedVolume
 
-__all__ = ["Netlist", "CylinderDecl", "VolumeDecl", "ElementDecl", "BranchDecl", "load_netlist"]
+__all__ = ["Netlist", "CylinderDecl", "VolumeDecl", "ElementDecl", "BranchDecl", "load_netlist",
+           "cross_relations", "relations"]
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 P_STATIC_RANGE = (1e4, 1e8)  # [Pa] plausible absolute static circuit pressures.
