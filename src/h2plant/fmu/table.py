@@ -16,8 +16,8 @@ import math
 import re
 from dataclasses import dataclass
 
+from ..plant_spec import PlantSpec
 from ..variables import Var
-from .spec import PlantSpec
 
 __all__ = [
     "FmuVar",

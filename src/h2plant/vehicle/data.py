@@ -12,10 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..modeldata import Section, load_toml, model_dir
+from ..modeldata import Document, ModelDataError, load_toml, model_dir
+from .catalogue import Catalogue, Entry, load_catalogue, load_inputs, parameter_keys
+from .forces import RELATIONS
 
 CORNERS = ("fl", "fr", "rl", "rr")
-ROD_NAMES = ("upper_front", "upper_back", "lateral", "trailing", "tierod")
 _ROD_POINTS = (
     ("upper_front_chassis", "upper_carrier"),
     ("upper_back_chassis", "upper_carrier"),
@@ -142,10 +143,9 @@ class CarData:
     gravity: float  # [m/s2]
     tyre: TyreData
     road: RoadData
+    catalogue: Catalogue = None  # the parameter entries the values above come from
+    inputs: tuple[Entry, ...] = ()  # the input entries, in input-vector order
     corners: dict[str, CornerGeometry] = field(default_factory=dict)
-
-    def axle(self, corner: str) -> AxleData:
-        return self.front if corner[0] == "f" else self.rear
 
     @property
     def sprung_mass(self) -> float:
@@ -169,72 +169,72 @@ class CarData:
         return 0.5 * f * self.total_mass * self.gravity
 
 
-def _axle(sec: Section) -> AxleData:
-    q = sec.quantity
+def _axle(doc: Document, axle: str, cat: Catalogue) -> AxleData:
+    sec = doc.section(axle)
+
+    def v(key, dimension):
+        return cat.value(f"{axle}.{key}", dimension)
+
     a = AxleData(
-        track=q("track", "length", positive=True),
-        unsprung_mass=q("unsprung_mass", "mass", positive=True),
-        unsprung_inertia=np.array(
-            [q(f"unsprung_I{ax}", "inertia", positive=True) for ax in ("xx", "yy", "zz")]
-        ),
-        spring_rate=q("spring_rate", "stiffness", positive=True),
-        bump_clearance=q("bump_clearance", "length", positive=True),
-        bump_stiffness=q("bump_stiffness", "stiffness", nonnegative=True),
-        rebound_clearance=q("rebound_clearance", "length", positive=True),
-        rebound_stiffness=q("rebound_stiffness", "stiffness", nonnegative=True),
-        arb_rate=q("arb_rate", "stiffness", nonnegative=True),
+        track=sec.quantity("track", "length", positive=True),
+        unsprung_mass=v("unsprung_mass", "mass"),
+        unsprung_inertia=np.array([v(f"unsprung_I{ax}", "inertia") for ax in ("xx", "yy", "zz")]),
+        spring_rate=v("spring_rate", "stiffness"),
+        bump_clearance=v("bump_clearance", "length"),
+        bump_stiffness=v("bump_stiffness", "quadratic_stiffness"),
+        rebound_clearance=v("rebound_clearance", "length"),
+        rebound_stiffness=v("rebound_stiffness", "quadratic_stiffness"),
+        arb_rate=v("arb_rate", "stiffness"),
     )
-    sec.finish()
+    for key, dimension in (("spring_preload", "force"), ("stroke_design", "length")):
+        cat.expect(f"{axle}.{key}", dimension)  # computed when the car is built
+    sec.finish(allowed_extra=parameter_keys(sec))
     return a
 
 
-def _tyre(path: Path) -> TyreData:
-    doc = load_toml(path)
+def _tyre(doc: Document, cat: Catalogue) -> TyreData:
     mf = doc.section("magic_formula")
-    st = doc.section("structure")
-    coeffs = {
-        k: mf.quantity(k, "dimensionless")
-        for k in ("PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")
+
+    dims = {
+        "FNOMIN": "force",
+        **{k: "dimensionless" for k in ("PCY1", "PDY1", "PDY2", "PEY1", "PEY2", "PKY1", "PKY2")},
+        "unloaded_radius": "length",
+        "rolling_resistance": "dimensionless",
+        "vertical_stiffness": "stiffness",
+        "vertical_damping": "damping",
+        "relaxation_length": "length",
+        "slip_speed_floor": "velocity",
     }
-    t = TyreData(
-        FNOMIN=mf.quantity("FNOMIN", "force", positive=True),
-        **coeffs,
-        unloaded_radius=st.quantity("unloaded_radius", "length", positive=True),
-        rolling_resistance=st.quantity("rolling_resistance", "dimensionless", nonnegative=True),
-        vertical_stiffness=st.quantity("vertical_stiffness", "stiffness", positive=True),
-        vertical_damping=st.quantity("vertical_damping", "damping", nonnegative=True),
-        relaxation_length=st.quantity("relaxation_length", "length", positive=True),
-        slip_speed_floor=st.quantity("slip_speed_floor", "velocity", positive=True),
-    )
-    if not t.PCY1 > 0:
-        raise mf.error("PCY1", t.PCY1, "a positive shape factor")
-    if not t.PEY1 + abs(t.PEY2) < 1:
-        raise mf.error("PEY1", t.PEY1, "a curvature factor E < 1 over the load range")
-    for s in (mf, st, doc):
-        s.finish()
+    t = TyreData(**{k: cat.value(f"tyre.{k}", dim) for k, dim in dims.items()})
+    for s in (doc.section("structure"), mf):
+        s.finish(allowed_extra=parameter_keys(s))
+    doc.finish()
     return t
 
 
-def _road(path: Path) -> RoadData:
-    doc = load_toml(path)
+def _road(doc: Document, cat: Catalogue) -> RoadData:
     b = doc.section("bump")
     t = doc.section("table")
-    r = doc.section("rig")
+
+    def v(key):
+        return cat.value(f"road.{key}", "length")
+
+    cat.expect("road.table_h", "length")
     road = RoadData(
-        bump_height=b.quantity("height", "length"),
-        bump_start=b.quantity("start", "length"),
-        bump_length=b.quantity("length", "length", positive=True),
-        bump_slope_length=b.quantity("slope_length", "length", positive=True),
-        bump_corner_radius=b.quantity("corner_radius", "length", positive=True),
+        bump_height=v("bump_height"),
+        bump_start=v("bump_start"),
+        bump_length=v("bump_length"),
+        bump_slope_length=v("bump_slope_length"),
+        bump_corner_radius=v("bump_corner_radius"),
         table_points=t.integer("points", minimum=4),
         table_start=t.quantity("start", "length"),
         table_spacing=t.quantity("spacing", "length", positive=True),
-        initial_speed=r.quantity("initial_speed", "velocity", positive=True),
+        initial_speed=cat.value("v0", "velocity"),
     )
-    if 2 * road.bump_slope_length > road.bump_length:
-        raise b.error("slope_length", road.bump_slope_length, "at most half the bump length")
-    for s in (b, t, r, doc):
-        s.finish()
+    r = doc.section("rig")
+    for s in (b, t, r):
+        s.finish(allowed_extra=parameter_keys(s))
+    doc.finish()
     return road
 
 
@@ -302,37 +302,80 @@ def _corners(path: Path, data_no_corners: CarData) -> dict[str, CornerGeometry]:
     return out
 
 
+#: The car's inputs and the quantity each is used as.
+INPUT_DIMENSIONS = {
+    "F_susp_{c}": "force",
+    "z_road_{c}": "length",
+    "steer": "angle",
+    "F_drive": "force",
+}
+
+
+def _inputs(folder: Path) -> tuple[Entry, ...]:
+    doc, entries = load_inputs(folder)
+    found = set()
+    for e in entries:
+        if e.name not in INPUT_DIMENSIONS:
+            raise ModelDataError(
+                e.file,
+                f"{e.field}.input",
+                e.name,
+                "an input of the car model; known: " + ", ".join(INPUT_DIMENSIONS),
+            )
+        dim = INPUT_DIMENSIONS[e.name]
+        if e.dimension != dim:
+            raise ModelDataError(
+                e.file, f"{e.field}.unit", e.written_unit, f"a unit of {dim} ({e.name} is one)"
+            )
+        found.add(e.name)
+    missing = [n for n in INPUT_DIMENSIONS if n not in found]
+    if missing:
+        raise ModelDataError(doc.file, missing[0], "<missing>", "an entry with this input")
+    return tuple(entries)
+
+
 def load_car_data(folder: str | Path | None = None) -> CarData:
-    """Load the A6 data set from ``model/vehicle/`` (or ``folder``)."""
+    """Load the A6 data set from ``model/vehicle/`` (or ``folder``): the parameter catalogue
+    (:mod:`.catalogue`) and the build-time data around it."""
     folder = Path(folder) if folder is not None else model_dir() / "vehicle"
-    doc = load_toml(folder / "audi_a6.toml")
+    docs: dict[str, Document] = {}
+    cat = load_catalogue(folder, docs)
+    doc = docs["audi_a6.toml"]
     v = doc.section("vehicle")
-    ch = doc.section("chassis")
     st = doc.section("steering")
-    ae = doc.section("aero")
-    env = doc.section("environment")
+    total_mass = v.quantity("total_mass", "mass", positive=True)
+    front = _axle(doc, "front", cat)
+    rear = _axle(doc, "rear", cat)
     base = CarData(
-        total_mass=v.quantity("total_mass", "mass", positive=True),
+        total_mass=total_mass,
         wheelbase=v.quantity("wheelbase", "length", positive=True),
         front_load_fraction=v.quantity(
             "front_load_fraction", "dimensionless", minimum=0.3, maximum=0.7
         ),
         cog_height=v.quantity("cog_height", "length", positive=True),
         chassis_inertia=np.array(
-            [ch.quantity(k, "inertia", positive=True) for k in ("Ixx", "Iyy", "Izz")]
+            [cat.value(f"chassis.{k}", "inertia") for k in ("Ixx", "Iyy", "Izz")]
         ),
-        front=_axle(doc.section("front")),
-        rear=_axle(doc.section("rear")),
-        rack_wn=st.quantity("rack_wn", "angular_frequency", positive=True),
-        rack_zeta=st.quantity("rack_zeta", "dimensionless", positive=True),
+        front=front,
+        rear=rear,
+        rack_wn=cat.value("steering.rack_wn", "angular_frequency"),
+        rack_zeta=cat.value("steering.rack_zeta", "dimensionless"),
         max_rack_travel=st.quantity("max_rack_travel", "length", positive=True),
-        drag_area=ae.quantity("drag_area", "area", nonnegative=True),
-        air_density=ae.quantity("air_density", "density", positive=True),
-        gravity=env.quantity("gravity", "acceleration", positive=True),
-        tyre=_tyre(folder / "tyre_205_60R15.toml"),
-        road=_road(folder / "road.toml"),
+        drag_area=cat.value("aero.drag_area", "area"),
+        air_density=cat.value("aero.air_density", "density"),
+        gravity=cat.value("gravity", "acceleration"),
+        tyre=_tyre(docs["tyre_205_60R15.toml"], cat),
+        road=_road(docs["road.toml"], cat),
+        catalogue=cat,
     )
-    for s in (v, ch, st, ae, env, doc):
-        s.finish()
+    cat.expect("chassis.mass", "mass")  # computed: total mass minus the unsprung masses
+    if not base.sprung_mass > 0:
+        raise v.error("total_mass", v.data["total_mass"], "more than the four unsprung masses")
+    for s in (v, st, doc.section("chassis"), doc.section("environment"), doc.section("aero")):
+        s.finish(allowed_extra=parameter_keys(s))
+    doc.finish()
+    cat.finish()
+    cat.check_relations(RELATIONS)
     corners = _corners(folder / "five_link.toml", base)
+    base = CarData(**{**base.__dict__, "inputs": _inputs(folder)})
     return CarData(**{**base.__dict__, "corners": corners})
