@@ -1,14 +1,20 @@
 """Work against precision: the FMU's Co-Simulation solver vs its own Model Exchange under
-fmpy's CVODE, over a range of tolerances, on one scenario.
+fmpy's CVODE, over a range of tolerances, in one run on one scenario.
 
-Both run from the same built FMU with the same inputs; the reference is the FMU's own
-Co-Simulation at rtol = atol = 1e-9 (shown by tests/test_fmu_variants.py to agree with an
-independent CVODES solution of the CasADi model to 1e-6). Error: max over the key outputs
-(z_body, roll, pitch, az_body, the pressures) of max|y - y_ref| / max(max|y_ref|, nominal) on
-the output grid (``--dt``). Usage::
+Both run from the same built (and once extracted) FMU with the same held inputs, on the same
+output grid (``--dt``); the error of both is measured against the independent CVODES reference
+of ``benchmarks/accuracy.py`` (the CasADi model, rtol 1e-10, the same held inputs), with the
+metrics of that file: body outputs scaled by max(max|y_ref|, nominal), pressures and az_body by
+their swing; the error of a run is the larger of the two. Feedthrough samples are aligned: at an
+input change fmpy's ME result holds two samples at the same time, and the one before the event
+(with the input held over the step just ended, as the CS FMU reports it) is kept.
 
-    python benchmarks/work_precision.py --fmu build/fmu/H2Road.fmu --set road.bump_height=0.1 \\
-        --set road.bump_start=3.0 --t-end 1.5
+CPU: the CS run is the whole stepping loop (``fmi2SetReal`` + ``fmi2DoStep`` + ``fmi2GetReal``
+from Python); the ME run is ``fmpy.simulate_fmu`` on the extracted folder (instantiation
+included, a few ms). The ratio "CVODE / CS at equal error" interpolates CVODE's curve
+(log CPU against log error) at each CS point's error. Usage::
+
+    python benchmarks/work_precision.py --fmu-dir build/fmu --case bump --dt 0.01
 """
 
 from __future__ import annotations
@@ -16,74 +22,164 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-KEY = ("z_body", "roll", "pitch", "az_body", "p_reb_fl", "p_comp_fl", "p_acc_a")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import accuracy as A  # noqa: E402
+
+CS_RTOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)
+ME_RTOLS = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+
+
+@dataclass
+class Point:
+    method: str
+    rtol: float | None      # None: the FMU's default
+    seconds: float
+    body: float
+    swing: float
+    work: str = ""
+
+    @property
+    def error(self) -> float:
+        return max(self.body, self.swing)
+
+
+@dataclass
+class Curve:
+    case: A.Case
+    dt: float
+    cs: list[Point] = field(default_factory=list)
+    me: list[Point] = field(default_factory=list)
+    ref_seconds: float = 0.0
+
+    def cvode_cost_at(self, error: float) -> float:
+        """CVODE's CPU [s] at ``error``, log-log interpolated on its curve (nan outside it)."""
+        pts = sorted((p.error, p.seconds) for p in self.me if np.isfinite(p.error))
+        if len(pts) < 2:
+            return float("nan")
+        e, s = np.log10([q[0] for q in pts]), np.log10([q[1] for q in pts])
+        le = np.log10(error)
+        if le < e.min() or le > e.max():
+            return float("nan")
+        order = np.argsort(e)
+        return float(10 ** np.interp(le, e[order], s[order]))
+
+
+def _me_run(unzip_dir, names_in, t, u, values, rtol, outputs, dt):
+    """fmpy ME + CVODE on the held inputs (a jump table), outputs aligned to ``t``."""
+    import fmpy
+
+    uk = u[:-1]
+    rows = [(t[0], *uk[0])]
+    for k in range(1, uk.shape[0]):
+        if not np.array_equal(uk[k], uk[k - 1]):
+            rows += [(t[k], *uk[k - 1]), (t[k], *uk[k])]
+    rows.append((t[-1], *uk[-1]))
+    sig = np.array(rows, dtype=[("time", float)] + [(n, float) for n in names_in])
+    tic = time.perf_counter()
+    res = fmpy.simulate_fmu(str(unzip_dir), fmi_type="ModelExchange", start_values=dict(values),
+                            input=sig, output_interval=dt, stop_time=float(t[-1]),
+                            relative_tolerance=rtol, output=list(outputs), validate=False)
+    wall = time.perf_counter() - tic
+    keep = np.r_[True, np.diff(res["time"]) > 0]  # at an event keep the sample before it
+    res = res[keep]
+    y = np.column_stack([np.interp(t, res["time"], res[n]) for n in outputs])
+    return wall, y
+
+
+def work_precision(case: A.Case, fmu, dt: float = 0.01, cs_rtols=CS_RTOLS, me_rtols=ME_RTOLS,
+                   progress=None) -> Curve:
+    """Both curves of one case (see the module docstring)."""
+    from fmpy import extract
+
+    from h2plant.plant import VARIANTS
+
+    spec = VARIANTS[case.variant]()
+    n = int(round(case.duration / dt))
+    t = np.round(np.linspace(0.0, n * dt, n + 1), 12)
+    u = A.input_samples(case, spec, fmu, t)
+    pnames = [v.name for v in spec.params]
+    p = A.fmu_starts(fmu, pnames)
+    for k, v in case.values.items():
+        p[pnames.index(k)] = float(v)
+    ref = A.reference(spec, p, t, u, "hold")
+    body, swing = A.signal_groups(spec)
+    outs = body + swing
+    curve = Curve(case, dt, ref_seconds=ref.seconds)
+    unzip = Path(extract(str(fmu)))
+    names_in = [v.name for v in spec.inputs]
+    try:
+        for rtol in (None, *cs_rtols):
+            vals = dict(case.values) if rtol is None else {**case.values, "rtol": rtol,
+                                                           "atol": rtol}
+            tic = time.perf_counter()
+            r = A.run_fmu(fmu, spec, t, u, vals, "hold", outs, unzip_dir=unzip)
+            wall = time.perf_counter() - tic
+            e = A.errors(spec, r.y, outs, ref.y)
+            curve.cs.append(Point("FMU Co-Simulation", rtol, wall, e["body"][0], e["swing"][0],
+                                  A._stats_text(r.stats)))
+            if progress:
+                progress(f"  CS rtol {rtol or 'default'}: {wall:.3f} s")
+        for rtol in me_rtols:
+            try:
+                wall, y = _me_run(unzip, names_in, t, u, {**case.values}, rtol, outs, dt)
+            except Exception as exc:  # noqa: BLE001 - report the peer's failure, keep going
+                curve.me.append(Point("fmpy ME + CVODE", rtol, float("nan"), float("nan"),
+                                      float("nan"), f"failed: {str(exc)[:60]}"))
+                continue
+            e = A.errors(spec, y, outs, ref.y)
+            curve.me.append(Point("fmpy ME + CVODE", rtol, wall, e["body"][0], e["swing"][0]))
+            if progress:
+                progress(f"  ME rtol {rtol:g}: {wall:.3f} s")
+    finally:
+        import shutil
+
+        shutil.rmtree(unzip, ignore_errors=True)
+    return curve
+
+
+def curve_table(curve: Curve) -> str:
+    """Markdown table: both curves, and for each CS point CVODE's CPU at the same error."""
+    lines = ["| method | rtol | CPU [s] | x real time | body error | pressures/az error | "
+             "error | CVODE CPU at this error / CS CPU |", "|---|---|---|---|---|---|---|---|"]
+    for p in curve.cs + curve.me:
+        ratio = ""
+        if p in curve.cs:
+            c = curve.cvode_cost_at(p.error)
+            ratio = f"{c / p.seconds:.2f}" if np.isfinite(c) else "outside CVODE's range"
+        rt = "default" if p.rtol is None else f"{p.rtol:.0e}"
+        rtf = curve.case.duration / p.seconds if p.seconds > 0 else float("nan")
+        lines.append(f"| {p.method} | {rt} | {p.seconds:.3f} | {rtf:.1f} | {p.body:.2e} | "
+                     f"{p.swing:.2e} | {p.error:.2e} | {ratio} |")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    import fmpy
-    from fmpy import read_model_description
-
-    from h2plant.fmu.sim import simulate_cs
-
+    all_cases = A.cases()
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--fmu", required=True)
-    ap.add_argument("--t-end", type=float, default=1.5)
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
-    ap.add_argument("--dt", type=float, default=1e-3,
-                    help="communication / output interval [s] of every run (default 1 ms)")
-    ap.add_argument("--wrap", type=float, default=0.0, metavar="HZ",
-                    help="poster wrap excitation (0.02 m) at this frequency")
+    ap.add_argument("--fmu-dir", type=Path, required=True,
+                    help="folder with the built <variant>.fmu files")
+    ap.add_argument("--case", choices=list(all_cases), default="bump")
+    ap.add_argument("--duration", type=float, help="slice length [s] (default: the case's)")
+    ap.add_argument("--dt", type=float, default=0.01,
+                    help="communication / output interval [s] of every run (default 10 ms)")
     args = ap.parse_args(argv)
-    values = {k: float(v) for k, v in (s.split("=") for s in args.set)}
-    md = read_model_description(args.fmu)
-    names_in = [v.name for v in md.modelVariables if v.causality == "input"]
-    outs = [v for v in md.modelVariables if v.causality == "output" and v.name in KEY]
-    names = [v.name for v in outs]
-    nominal = np.array([float(v.nominal) if getattr(v, "nominal", None) else 1.0 for v in outs])
-    t = np.round(np.arange(0.0, args.t_end + 0.5 * args.dt, args.dt), 12)
-    u = np.array([[float(v.start) if v.start is not None else 0.0
-                   for v in md.modelVariables if v.causality == "input"]] * (t.size - 1))
-    sig = None
-    if args.wrap:
-        A = 0.02 * np.sin(2 * np.pi * args.wrap * t[:-1])
-        for n, g in (("z_road_fl", 1), ("z_road_fr", -1), ("z_road_rl", -1), ("z_road_rr", 1)):
-            u[:, names_in.index(n)] = g * A
-        rows = [(t[0], *u[0])]
-        for k in range(1, u.shape[0]):
-            rows += [(t[k], *u[k - 1]), (t[k], *u[k])]
-        rows.append((t[-1], *u[-1]))
-        sig = np.array(rows, dtype=[("time", float)] + [(n, float) for n in names_in])
-    ref = simulate_cs(args.fmu, t, u, {**values, "rtol": 1e-9, "atol": 1e-9}, outputs=names)
-    scale = np.maximum(np.abs(ref.y).max(0), nominal)
-
-    def err(y):
-        return float((np.abs(y - ref.y) / scale).max())
-
-    print(f"# {args.fmu}, {args.t_end} s, output every {args.dt * 1e3:g} ms; reference: FMU CS "
-          "rtol 1e-9")
-    print(f"{'method':<34} {'rtol':>7} {'wall [s]':>9} {'RTF':>7} {'error':>9}")
-    for rtol in (1e-3, 1e-4, 1e-5, 1e-6):
-        r = simulate_cs(args.fmu, t, u, {**values, "rtol": rtol, "atol": rtol}, outputs=names)
-        print(f"{'FMU Co-Simulation (ROS34PW2)':<34} {rtol:>7.0e} {r.seconds:>9.3f} "
-              f"{args.t_end / r.seconds:>7.1f} {err(r.y):>9.2e}")
-    for rtol in (1e-4, 1e-5, 1e-6, 1e-7):
-        tic = time.perf_counter()
-        try:
-            res = fmpy.simulate_fmu(args.fmu, fmi_type="ModelExchange", start_values=values,
-                                    input=sig, output_interval=args.dt, stop_time=args.t_end,
-                                    relative_tolerance=rtol, output=names, validate=False)
-        except Exception as exc:  # noqa: BLE001 - report the peer's failure, keep going
-            print(f"{'fmpy ME + CVODE':<34} {rtol:>7.0e}   failed: {str(exc)[:60]}")
-            continue
-        wall = time.perf_counter() - tic
-        keep = np.r_[np.diff(res["time"]) > 0, True]
-        res = res[keep]
-        y = np.column_stack([np.interp(t, res["time"], res[n]) for n in names])
-        print(f"{'fmpy ME + CVODE':<34} {rtol:>7.0e} {wall:>9.3f} {args.t_end / wall:>7.1f} "
-              f"{err(y):>9.2e}")
+    case = all_cases[args.case]
+    if args.duration:
+        case = case.sliced(args.duration)
+    fmu = args.fmu_dir / f"{case.variant}.fmu"
+    if not fmu.is_file():
+        ap.error(f"--fmu-dir {args.fmu_dir}: no {fmu.name}")
+    curve = work_precision(case, fmu, args.dt,
+                           progress=lambda m: print(m, file=sys.stderr, flush=True))
+    print(f"# {case.name} on {case.variant}, {case.duration:g} s, output every "
+          f"{args.dt * 1e3:g} ms; reference: CVODES on the CasADi model, rtol 1e-10")
+    print(curve_table(curve))
     return 0
 
 
