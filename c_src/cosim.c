@@ -1,8 +1,12 @@
 /*
  * cosim.c - Co-Simulation: one communication step with the internal Rosenbrock solver.
  *
- * Inputs are held constant over the step, so the ODE is autonomous on [t0, t0 + h]. On
- * failure the states and the solver memory are rolled back to t0 and fmi2Discard returned.
+ * Inputs are held constant over the step (the ODE is autonomous on [t0, t0 + h]) unless the
+ * master set input derivatives (fmi2SetRealInputDerivatives, first order): then each input is
+ * the ramp u + udot (tau - t0), the solver sees a non-autonomous ODE with df/dt = f_u udot, and
+ * at the end of the step the inputs are advanced to u + udot h (pulled onto their ranges). On
+ * failure the states, inputs and the solver memory are rolled back to t0 and fmi2Discard
+ * returned.
  */
 #include <string.h>
 
@@ -16,6 +20,66 @@ static int rhs_cb(void *ctx, const double *x, double *xdot)
 static int jac_cb(void *ctx, const double *x, double *J)
 {
     return h2_eval_jac((H2Instance *)ctx, x, J);
+}
+
+/* ramped inputs: f, J and df/dt at the inputs of the time set by ramp_time_cb */
+static void ramp_time_cb(void *ctx, double t)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    const double dt = t - S->t_ramp0;
+    int k;
+    for (k = 0; k < S->model->nu; ++k) S->u_ramp[k] = S->v.u[k] + S->v.udot[k] * dt;
+}
+
+static int ramp_rhs_cb(void *ctx, const double *x, double *xdot)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    return h2_eval_ode_u(S, x, S->u_ramp, xdot);
+}
+
+static int ramp_jac_cb(void *ctx, const double *x, double *J)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    return h2_eval_jac_u(S, x, S->u_ramp, J);
+}
+
+/* df/dt by a forward difference in time over H2_FT_DT_REL of the communication step: inputs
+   move by 1e-6 of their change over the step, far above rounding and far below the step's
+   curvature; a W-method needs only an approximation. */
+#define H2_FT_DT_REL 1e-6
+static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    const double dt = H2_FT_DT_REL * S->h_ramp;
+    int k, rc;
+    for (k = 0; k < S->model->nu; ++k) S->u_ramp[k] += S->v.udot[k] * dt;
+    rc = h2_eval_ode_u(S, x, S->u_ramp, ft);
+    if (rc) return rc;
+    for (k = 0; k < S->model->nx; ++k) ft[k] = (ft[k] - f[k]) / dt;
+    return 0;
+}
+
+/* 1 if any input has a nonzero derivative */
+static int ramps_on(const H2Instance *S)
+{
+    int k;
+    for (k = 0; k < S->model->nu; ++k)
+        if (S->v.udot[k] != 0.0) return 1;
+    return 0;
+}
+
+/* The inputs at t0 + h of their ramps, pulled onto their declared ranges. */
+static void advance_inputs(H2Instance *S, double h)
+{
+    const H2Model *m = S->model;
+    int k;
+    for (k = 0; k < m->nvars; ++k) {
+        const H2VarInfo *vi = &m->vars[k];
+        double v;
+        if (vi->kind != H2_KIND_INPUT || S->v.udot[vi->index] == 0.0) continue;
+        v = S->v.u[vi->index] + S->v.udot[vi->index] * h;
+        S->v.u[vi->index] = v < vi->min ? vi->min : (v > vi->max ? vi->max : v);
+    }
 }
 
 int h2_solver_prepare(H2Instance *S)
@@ -56,6 +120,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     const H2Model *m = S->model;
     const RosMemory mem_save = S->v.rmem;
     const RosStats st0 = S->v.stats;
+    const int ramp = ramps_on(S);
     RosOptions opt;
     RosStatus rs;
     char why[H2_MSG_LEN];
@@ -65,10 +130,15 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     opt.h_max = S->v.sp[H2_SP_MAX_STEP];
     opt.h_fixed = S->v.sp[H2_SP_FIXED_STEP];
     opt.jac_reuse = S->jac_reuse;
+    opt.set_time = ramp ? ramp_time_cb : NULL;
+    opt.ft = ramp ? ramp_ft_cb : NULL;
     memcpy(S->x_save, S->v.x, sizeof(double) * (size_t)m->nx);
+    S->t_ramp0 = t0;
+    S->h_ramp = h;
 
-    rs = ros_integrate(&S->coeffs, &S->rw, &S->v.rmem, &S->v.stats, &opt, rhs_cb, jac_cb, S, t0,
-                       t0 + h, S->v.x, why, sizeof(why));
+    rs = ros_integrate(&S->coeffs, &S->rw, &S->v.rmem, &S->v.stats, &opt,
+                       ramp ? ramp_rhs_cb : rhs_cb, ramp ? ramp_jac_cb : jac_cb, S, t0, t0 + h,
+                       S->v.x, why, sizeof(why));
     S->y_valid = 0;
     S->xdot_valid = 0;
     if (rs != ROS_OK) {
@@ -84,6 +154,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
                t0, h, ros_status_name(rs), why, S->v.t);
         return fmi2Discard;
     }
+    if (ramp) advance_inputs(S, h);
     S->v.t = t0 + h;
     S->v.mode = H2_MODE_STEP_COMPLETE;
     S->v.last_step_status = fmi2OK;

@@ -129,6 +129,7 @@ static void set_defaults(H2Instance *S, int reset_stats)
         const H2VarInfo *vi = &m->vars[k];
         if (vi->kind == H2_KIND_PARAM) S->v.p[vi->index] = vi->start;
         if (vi->kind == H2_KIND_INPUT) S->v.u[vi->index] = vi->start;
+        if (vi->kind == H2_KIND_INPUT) S->v.udot[vi->index] = 0.0;
         if (vi->kind == H2_KIND_SOLVER) S->v.sp[vi->index] = vi->start;
     }
     memset(&S->v.rmem, 0, sizeof(S->v.rmem));
@@ -427,6 +428,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     /* sizes + 1 so that empty vectors still get a valid pointer */
     S->v.x = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->v.u = (double *)calloc((size_t)m->nu + 1, sizeof(double));
+    S->v.udot = (double *)calloc((size_t)m->nu + 1, sizeof(double));
+    S->u_ramp = (double *)calloc((size_t)m->nu + 1, sizeof(double));
     S->v.p = (double *)calloc((size_t)m->np + 1, sizeof(double));
     S->v.ref = (double *)calloc((size_t)m->nref + 1, sizeof(double));
     S->y = (double *)calloc((size_t)m->ny + 1, sizeof(double));
@@ -435,7 +438,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->x_save = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->rw_d = (double *)calloc(ros_work_doubles(m->nx) + 1, sizeof(double));
     S->rw_i = (int *)calloc(ros_work_ints(m->nx) + 1, sizeof(int));
-    ok = S->name && S->v.x && S->v.u && S->v.p && S->v.ref && S->y && S->xdot && S->atol &&
+    ok = S->name && S->v.x && S->v.u && S->v.udot && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol &&
          S->x_save && S->rw_d && S->rw_i;
     if (ok) {
         ros_work_bind(&S->rw, m->nx, S->rw_d, S->rw_i);
@@ -474,6 +477,8 @@ void fmi2FreeInstance(fmi2Component c)
     h2_casadi_teardown(S);
     free(S->v.x);
     free(S->v.u);
+    free(S->v.udot);
+    free(S->u_ramp);
     free(S->v.p);
     free(S->v.ref);
     free(S->y);
@@ -1014,13 +1019,33 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                        size_t nvr, const fmi2Integer order[],
                                        const fmi2Real value[])
 {
-    ENTER_CS("fmi2SetRealInputDerivatives", H2_MODE_ANY);
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    REFUSE("fmi2SetRealInputDerivatives: not supported (canInterpolateInputs = false); inputs "
-           "are held constant over each communication step");
+    const H2Model *m;
+    size_t i;
+    ENTER_CS("fmi2SetRealInputDerivatives",
+             H2_MODE_INSTANTIATED | H2_MODE_INIT | H2_MODE_STEP_COMPLETE);
+    m = S->model;
+    NEED_ARRAY("fmi2SetRealInputDerivatives", vr, nvr);
+    NEED_ARRAY("fmi2SetRealInputDerivatives", order, nvr);
+    NEED_ARRAY("fmi2SetRealInputDerivatives", value, nvr);
+    for (i = 0; i < nvr; ++i) { /* check all first: a refused call changes nothing */
+        const H2VarInfo *vi;
+        if (vr[i] >= (fmi2ValueReference)m->nvars)
+            REFUSE("fmi2SetRealInputDerivatives: value reference %u does not exist (0..%d)",
+                   (unsigned)vr[i], m->nvars - 1);
+        vi = &m->vars[vr[i]];
+        if (vi->kind != H2_KIND_INPUT || vi->type != H2_TYPE_REAL)
+            REFUSE("fmi2SetRealInputDerivatives: %s (value reference %u) is not a Real input",
+                   vi->name, (unsigned)vr[i]);
+        if (order[i] != 1)
+            REFUSE("fmi2SetRealInputDerivatives: order %d for %s: this FMU interpolates inputs "
+                   "linearly, only order 1 (the first derivative) is accepted",
+                   (int)order[i], vi->name);
+        if (!isfinite(value[i]))
+            REFUSE("fmi2SetRealInputDerivatives: d%s/dt = %g: expected a finite number [%s/s]",
+                   vi->name, value[i], vi->unit);
+    }
+    for (i = 0; i < nvr; ++i) S->v.udot[m->vars[vr[i]].index] = value[i];
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],

@@ -11,7 +11,7 @@
  *   i32 mode, last_step_status, t_stop_defined, jac_valid, jac_age, reserved
  *   i64 steps, rejected, rhs, jac, lu
  *   f64 t, t_stop, init_res, h_next, h_acc, err_acc,
- *       x[nx], u[nu], p[np], ref[nref], sp[n_solver_params], J[nx*nx]
+ *       x[nx], u[nu], udot[nu], p[np], ref[nref], sp[n_solver_params], J[nx*nx]
  */
 #include <math.h>
 #include <stdint.h>
@@ -21,7 +21,7 @@
 #include "h2fmu_instance.h"
 
 #define H2_STATE_MAGIC "H2FMUST1"     /* 8 characters, no terminator stored */
-#define H2_STATE_VERSION 1u           /* bump when the layout changes */
+#define H2_STATE_VERSION 2u           /* bump when the layout changes (2: udot added) */
 #define H2_STATE_BOM 0x01020304u      /* reads differently on a machine of other byte order */
 #define H2_STATE_GUID_LEN 64          /* bytes reserved for the GUID string */
 #define H2_STATE_HEADER (8 + 4 + 4 + H2_STATE_GUID_LEN + 6 * 4 + 8 + 8)
@@ -44,7 +44,7 @@ static uint64_t fnv1a(const unsigned char *p, size_t n)
 
 static size_t n_doubles(const H2Model *m)
 {
-    return H2_STATE_N_F64 + (size_t)m->nx + m->nu + m->np + m->nref + H2_SP_COUNT +
+    return H2_STATE_N_F64 + (size_t)m->nx + 2 * (size_t)m->nu + m->np + m->nref + H2_SP_COUNT +
            (size_t)m->nx * m->nx;
 }
 
@@ -101,6 +101,7 @@ void h2_state_write(const H2Instance *S, unsigned char *buf)
     p = put(p, f64, sizeof(f64));
     p = put(p, v->x, sizeof(double) * (size_t)m->nx);
     p = put(p, v->u, sizeof(double) * (size_t)m->nu);
+    p = put(p, v->udot, sizeof(double) * (size_t)m->nu);
     p = put(p, v->p, sizeof(double) * (size_t)m->np);
     p = put(p, v->ref, sizeof(double) * (size_t)m->nref);
     p = put(p, v->sp, sizeof(double) * H2_SP_COUNT);
@@ -208,7 +209,7 @@ int h2_state_check(const H2Instance *S, const unsigned char *buf, size_t size, c
     vals = p + 4 * H2_STATE_N_I32 + 8 * H2_STATE_N_I64;
     {
         size_t nd = n_doubles(m), i;
-        const size_t off_u = H2_STATE_N_F64 + (size_t)m->nx, off_p = off_u + m->nu;
+        const size_t off_u = H2_STATE_N_F64 + (size_t)m->nx, off_p = off_u + 2 * (size_t)m->nu;
         const size_t off_sp = off_p + m->np + m->nref;
         for (i = 0; i < nd; ++i) {
             double d;
@@ -264,6 +265,7 @@ void h2_state_read(H2Instance *S, const unsigned char *buf)
     p = get(p, f64, sizeof(f64));
     p = get(p, v->x, sizeof(double) * (size_t)m->nx);
     p = get(p, v->u, sizeof(double) * (size_t)m->nu);
+    p = get(p, v->udot, sizeof(double) * (size_t)m->nu);
     p = get(p, v->p, sizeof(double) * (size_t)m->np);
     p = get(p, v->ref, sizeof(double) * (size_t)m->nref);
     p = get(p, v->sp, sizeof(double) * H2_SP_COUNT);

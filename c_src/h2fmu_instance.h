@@ -38,7 +38,10 @@ typedef struct H2Values {
     int t_stop_defined;        /* 1: fmi2DoStep refuses to go past t_stop */
     double init_res;           /* scaled residual of the last initialisation solve [1] */
     double *x;                 /* continuous states (nx) */
-    double *u;                 /* inputs (nu), held constant over a doStep */
+    double *u;                 /* inputs (nu) at time t */
+    double *udot;              /* their first derivatives (nu) [unit/s], from
+                                  fmi2SetRealInputDerivatives: over a doStep the inputs are
+                                  u + udot (tau - t); 0 = held constant */
     double *p;                 /* plant parameters (np) */
     double *ref;               /* reference values from initialisation (nref) */
     double sp[H2_SP_COUNT];    /* solver parameters (H2SolverParam) */
@@ -95,6 +98,9 @@ typedef struct H2Instance {
     int *rw_i;                      /* backing store of rw (ros_work_ints(nx)) */
     double *atol;                   /* absolute tolerances atol * x_nominal (nx) */
     double *x_save;                 /* states at the start of a doStep, for roll-back (nx) */
+    double *u_ramp;                 /* inputs at the solver's current time in a doStep (nu) */
+    double t_ramp0;                 /* communication point the ramps start from [s] */
+    double h_ramp;                  /* communication step of the ramps [s] */
 
     H2CasadiWork cw;                /* CasADi call memory */
     char msg[H2_MSG_LEN];           /* scratch for messages */
@@ -109,6 +115,9 @@ int h2_eval_out(H2Instance *S, double *y);                   /* at S->v.x */
 int h2_eval_init(H2Instance *S, double *x0, double *ref, double *res);
 int h2_eval_checks(H2Instance *S, double *g);                /* parameter relations at S->v.p */
 int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dxdot, double *dy);
+/* The same at explicit inputs u (nu) instead of S->v.u (ramped inputs inside a doStep). */
+int h2_eval_ode_u(H2Instance *S, const double *x, const double *u, double *xdot);
+int h2_eval_jac_u(H2Instance *S, const double *x, const double *u, double *J);
 
 /* ---- fmi2_functions.c: logging shared with the other files -------------------------------- */
 void h2_log(H2Instance *S, fmi2Status status, H2LogCategory cat, const char *fmt, ...)

@@ -164,8 +164,13 @@ void h2_casadi_teardown(H2Instance *S)
 
 int h2_eval_ode(H2Instance *S, const double *x, double *xdot)
 {
+    return h2_eval_ode_u(S, x, S->v.u, xdot);
+}
+
+int h2_eval_ode_u(H2Instance *S, const double *x, const double *u, double *xdot)
+{
     S->cw.arg[0] = x;
-    S->cw.arg[1] = S->v.u;
+    S->cw.arg[1] = u;
     S->cw.arg[2] = S->v.p;
     S->cw.res[0] = xdot;
     return S->model->ode.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_ode);
@@ -173,12 +178,17 @@ int h2_eval_ode(H2Instance *S, const double *x, double *xdot)
 
 int h2_eval_jac(H2Instance *S, const double *x, double *J)
 {
+    return h2_eval_jac_u(S, x, S->v.u, J);
+}
+
+int h2_eval_jac_u(H2Instance *S, const double *x, const double *u, double *J)
+{
     const casadi_int *sp = S->cw.jac_sp;
     const long n = S->model->nx, ncol = (long)sp[1];
     long c, k;
     int rc;
     S->cw.arg[0] = x;
-    S->cw.arg[1] = S->v.u;
+    S->cw.arg[1] = u;
     S->cw.arg[2] = S->v.p;
     S->cw.res[0] = S->cw.jac_nz;
     rc = S->model->jac.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_jac);

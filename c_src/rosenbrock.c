@@ -204,7 +204,7 @@ int ros_coeffs(const RosTableau *tab, RosCoeffs *co)
 
 size_t ros_work_doubles(int n)
 {
-    return (size_t)n * n * 2 + (size_t)n * ROS_MAX_STAGES + (size_t)n * 5;
+    return (size_t)n * n * 2 + (size_t)n * ROS_MAX_STAGES + (size_t)n * 6;
 }
 
 size_t ros_work_ints(int n) { return 2 * (size_t)n; }
@@ -227,10 +227,13 @@ void ros_work_bind(RosWork *w, int n, double *d, int *iv)
     w->xnew = d;
     d += n;
     w->f0 = d;
+    d += n;
+    w->ft = d;
     w->piv = iv;
     w->limit_count = iv + n;
     w->lu_h = 0.0;
     w->f0_valid = 0;
+    w->ft_valid = 0;
 }
 
 static int all_finite(int n, const double *v)
@@ -271,23 +274,37 @@ enum {
 
 /* One step attempt of size h from x; xnew and the scaled error err on STEP_DONE. */
 static int ros_step(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *st,
-                    const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx, const double *x,
-                    double h, double *err)
+                    const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx, double t,
+                    const double *x, double h, double *err)
 {
-    const int n = w->n, s = co->s;
+    const int n = w->n, s = co->s, nonauto = opt->set_time != NULL;
     int i, j, k;
     const double *fi = w->f0;
+    double Ut[ROS_MAX_STAGES]; /* time components of the stage increments (non-autonomous) */
+    if (nonauto) opt->set_time(ctx, t);
     if (!mem->jac_valid) {
         st->jac++;
         if (jac(ctx, x, w->J) != 0 || !all_finite(n * n, w->J)) return STEP_BASE_FAIL;
         mem->jac_valid = 1;
         mem->jac_age = 0;
         w->lu_h = 0.0;
+        w->ft_valid = 0;
     }
     if (!w->f0_valid) {
         st->rhs++;
         if (rhs(ctx, x, w->f0) != 0 || !all_finite(n, w->f0)) return STEP_BASE_FAIL;
         w->f0_valid = 1;
+    }
+    if (nonauto && !w->ft_valid) { /* the df/dt column of the Jacobian */
+        if (!opt->ft) {
+            memset(w->ft, 0, sizeof(double) * (size_t)n);
+        } else {
+            st->rhs++;
+            if (opt->ft(ctx, x, w->f0, w->ft) != 0 || !all_finite(n, w->ft))
+                return STEP_BASE_FAIL;
+            opt->set_time(ctx, t);
+        }
+        w->ft_valid = 1;
     }
     if (w->lu_h != h) {
         const double diag = 1.0 / (h * co->gamma);
@@ -302,11 +319,21 @@ static int ros_step(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *s
     }
     for (i = 0; i < s; ++i) {
         double *Ui = w->U + (size_t)i * n;
+        if (nonauto) { /* t' = 1 with a zero Jacobian row: (1/(h gamma)) Ut_i = 1 + sum c_ij/h Ut_j */
+            double v = 1.0;
+            for (j = 0; j < i; ++j) v += (co->c[i][j] / h) * Ut[j];
+            Ut[i] = h * co->gamma * v;
+        }
         if (i > 0 && co->new_f[i]) {
             for (k = 0; k < n; ++k) {
                 double v = x[k];
                 for (j = 0; j < i; ++j) v += co->a[i][j] * w->U[(size_t)j * n + k];
                 w->xs[k] = v;
+            }
+            if (nonauto) {
+                double ts = t;
+                for (j = 0; j < i; ++j) ts += co->a[i][j] * Ut[j];
+                opt->set_time(ctx, ts);
             }
             st->rhs++;
             if (rhs(ctx, w->xs, w->fs) != 0 || !all_finite(n, w->fs)) return STEP_STAGE_FAIL;
@@ -317,6 +344,8 @@ static int ros_step(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *s
             for (j = 0; j < i; ++j) v += (co->c[i][j] / h) * w->U[(size_t)j * n + k];
             Ui[k] = v;
         }
+        if (nonauto)
+            for (k = 0; k < n; ++k) Ui[k] += w->ft[k] * Ut[i];
         lu_solve(n, w->W, w->piv, Ui);
     }
     for (k = 0; k < n; ++k) {
@@ -347,12 +376,13 @@ static void jac_after_accept(const RosCoeffs *co, RosMemory *mem, const RosOptio
 
 /* Initial step from the scaled sizes of x, f(x) and the change of f. */
 static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
-                              const RosOptions *opt, RosRhs rhs, void *ctx, const double *x,
-                              double span, double *h_out)
+                              const RosOptions *opt, RosRhs rhs, void *ctx, double t,
+                              const double *x, double span, double *h_out)
 {
     const int n = w->n;
     double d0, d1, d2, h0, h1;
     int k;
+    if (opt->set_time) opt->set_time(ctx, t);
     if (!w->f0_valid) {
         st->rhs++;
         if (rhs(ctx, x, w->f0) != 0 || !all_finite(n, w->f0)) return ROS_FAIL_RHS;
@@ -364,6 +394,7 @@ static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
     if (h0 > span) h0 = span;
     if (h0 > opt->h_max) h0 = opt->h_max;
     for (k = 0; k < n; ++k) w->xs[k] = x[k] + h0 * w->f0[k];
+    if (opt->set_time) opt->set_time(ctx, t + h0);
     st->rhs++;
     if (rhs(ctx, w->xs, w->fs) != 0 || !all_finite(n, w->fs)) {
         *h_out = h0 * ROS_FAIL_SHRINK;
@@ -388,7 +419,7 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
     if (nsub < 1) nsub = 1;
     h = span / (double)nsub;
     for (k = 0; k < nsub; ++k) {
-        int code = ros_step(co, w, mem, st, opt, rhs, jac, ctx, x, h, &err);
+        int code = ros_step(co, w, mem, st, opt, rhs, jac, ctx, t0 + (double)k * h, x, h, &err);
         if (code != STEP_DONE) {
             st->rejected++;
             snprintf(msg, msg_len,
@@ -417,6 +448,7 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
     int nreject = 0, last_rejected = 0, first;
 
     w->f0_valid = 0; /* inputs may have changed since the last call */
+    w->ft_valid = 0;
     if (msg && msg_len) msg[0] = '\0';
     if (!(t1 > t0)) return ROS_OK;
     if (opt->h_fixed > 0.0)
@@ -425,7 +457,7 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
     first = !(mem->h_next > 0.0);
     if (!first) {
         h = mem->h_next;
-    } else if (initial_step(co, w, stats, opt, rhs, ctx, x, t1 - t0, &h) != ROS_OK) {
+    } else if (initial_step(co, w, stats, opt, rhs, ctx, t0, x, t1 - t0, &h) != ROS_OK) {
         snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t0);
         return ROS_FAIL_RHS;
     }
@@ -445,7 +477,7 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
                      h, h_min, t);
             return ROS_FAIL_HMIN;
         }
-        code = ros_step(co, w, mem, stats, opt, rhs, jac, ctx, x, h, &err);
+        code = ros_step(co, w, mem, stats, opt, rhs, jac, ctx, t, x, h, &err);
         if (code == STEP_BASE_FAIL) {
             snprintf(msg, msg_len, "right-hand side or Jacobian not finite at t = %.16g s", t);
             return ROS_FAIL_RHS;

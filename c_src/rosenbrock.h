@@ -2,7 +2,9 @@
  * rosenbrock.h - adaptive, error-controlled, L-stable Rosenbrock / W-methods for x' = f(x).
  *
  * One engine, several tableaus (named constant data in rosenbrock.c, each with its reference).
- * The system is autonomous: the FMU holds its inputs constant over a communication step.
+ * The system may be autonomous (inputs held over a communication step) or not (inputs ramped,
+ * FMI 2.0 input interpolation): then it is solved as the autonomous system (x, t)' = (f, 1),
+ * whose Jacobian has the extra column df/dt (exact, or any approximation for W-methods).
  *
  * Stage equations in the transformed form of Hairer & Wanner, Solving ODEs II, 2nd ed.,
  * Springer 1996, section IV.7, eq. (7.25):
@@ -75,6 +77,11 @@ int ros_coeffs(const RosTableau *tab, RosCoeffs *co);
 /* Right-hand side f(x) -> xdot and its Jacobian (dense, column-major n x n); 0 = success. */
 typedef int (*RosRhs)(void *ctx, const double *x, double *xdot);
 typedef int (*RosJac)(void *ctx, const double *x, double *J);
+/* Non-autonomous systems: the time of the next f, J or df/dt evaluation [s]. */
+typedef void (*RosSetTime)(void *ctx, double t);
+/* df/dt at (t, x) (t from the last RosSetTime) -> ft (n), given f = f(t, x); 0 = success.
+   Any approximation will do for W-methods (a finite difference in t costs one f). */
+typedef int (*RosFt)(void *ctx, const double *x, const double *f, double *ft);
 
 /* Tolerances and limits of one integration. */
 typedef struct RosOptions {
@@ -83,6 +90,9 @@ typedef struct RosOptions {
     double h_max;         /* largest step [s] */
     double h_fixed;       /* > 0: fixed-step mode with this step [s]; 0: adaptive */
     int jac_reuse;        /* W-methods: steps one Jacobian may serve (>= 1) */
+    RosSetTime set_time;  /* NULL: autonomous system (f does not depend on t) */
+    RosFt ft;             /* with set_time: df/dt, evaluated with each Jacobian and once per
+                             call; NULL: taken as 0 (keeps the order of W-methods only) */
 } RosOptions;
 
 /* Integrator memory that survives between calls (part of the FMU state). */
@@ -115,9 +125,11 @@ typedef struct RosWork {
     double *rhs;     /* right-hand side / solution of one stage solve (n) */
     double *xnew;    /* candidate solution (n) */
     double *f0;      /* f(x_n), reused after a rejected step (n) */
+    double *ft;      /* df/dt kept with J (non-autonomous systems), column-major extra column (n) */
     int *limit_count; /* steps in which each component had the largest scaled error (n);
                          a diagnostic of what limits the step size, not part of the state */
     double lu_h;     /* step h the LU was computed for; 0: LU invalid */
+    int ft_valid;    /* 1: ft holds df/dt for this call's input ramps */
     int f0_valid;    /* 1: f0 holds f(x_n) for the current x_n */
 } RosWork;
 

@@ -108,8 +108,8 @@ def test_bad_calls_are_refused_with_a_message_and_change_nothing(fmus, qc):
     assert "unknown log category logEverything" in msg
     msg = M.refused(qc, f.getRealOutputDerivatives, [vr["z_body"].valueReference], [1])
     assert "maxOutputDerivativeOrder = 0" in msg
-    msg = M.refused(qc, f.setRealInputDerivatives, [vr["z_road"].valueReference], [1], [0.0])
-    assert "canInterpolateInputs = false" in msg
+    msg = M.refused(qc, f.setRealInputDerivatives, [vr["z_road"].valueReference], [2], [0.0])
+    assert "order 2 for z_road" in msg and "only order 1" in msg
     msg = M.refused(qc, f.getDirectionalDerivative, [vr["z_body"].valueReference],
                   [vr["m_s"].valueReference], [1.0])
     assert "known m_s is not a state or an input" in msg

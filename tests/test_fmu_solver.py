@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import subprocess
 from pathlib import Path
 
@@ -20,11 +21,19 @@ HARNESS = r"""
 
 static double lam = -1.0;          /* y' = lam y, or the Prothero-Robinson problem below */
 static int prothero = 0;           /* y' = lam (y - cos t) - sin t with t as a state */
+static int nonauto = 0;            /* 1, 2: the same with t from RosSetTime (2: df/dt = 0) */
+static double t_now = 0.0;         /* time set by set_time */
 static long nf = 0;
+
+static void set_time(void *c, double t) { (void)c; t_now = t; }
+static int ft_exact(void *c, const double *x, const double *f, double *ft) {
+    (void)c; (void)x; (void)f; ft[0] = lam * sin(t_now) - cos(t_now); return 0;
+}
 
 static int rhs(void *c, const double *x, double *f) {
     (void)c; nf++;
     if (prothero) { f[0] = lam * (x[0] - cos(x[1])) - sin(x[1]); f[1] = 1.0; }
+    else if (nonauto) f[0] = lam * (x[0] - cos(t_now)) - sin(t_now);
     else f[0] = lam * x[0];
     return 0;
 }
@@ -80,6 +89,7 @@ int main(int argc, char **argv) {
         double *d; int *iv; char msg[256];
         lam = atof(argv[5]);
         prothero = !strcmp(what, "prothero");
+        nonauto = !strcmp(what, "nonauto") ? 1 : !strcmp(what, "nonauto0") ? 2 : 0;
         if (prothero) n = 2;
         if (ros_coeffs(ros_tableau(method), &co) != 0) return 3;
         d = calloc(ros_work_doubles(n), sizeof(double)); iv = calloc(ros_work_ints(n), sizeof(int));
@@ -87,6 +97,8 @@ int main(int argc, char **argv) {
         memset(&mem, 0, sizeof(mem)); memset(&st, 0, sizeof(st)); memset(&opt, 0, sizeof(opt));
         opt.rtol = 1e-6; opt.atol = atol; opt.h_max = 1e9; opt.h_fixed = h; opt.jac_reuse = 1;
         x[0] = 1.0; x[1] = 0.0;
+        if (nonauto) { opt.set_time = set_time; opt.ft = nonauto == 1 ? ft_exact : NULL; }
+        if (argc > 6) opt.rtol = atof(argv[6]);
         rc = ros_integrate(&co, &w, &mem, &st, &opt, rhs, jac, NULL, 0.0, t1, x, msg, sizeof msg);
         printf("rc=%d x=%.17g steps=%ld f=%ld J=%ld name=%s\n", rc, x[0], st.steps, st.rhs, st.jac,
                co.tab->name);
@@ -158,3 +170,137 @@ def test_adaptive_prothero_robinson_is_accurate_when_stiff(harness, method):
     assert int(r["rc"]) == 0
     assert abs(float(r["x"]) - np.cos(2.0)) < 1e-5
     assert int(r["steps"]) < 400
+
+
+@pytest.mark.parametrize("method", [1, 2, 3])
+def test_non_autonomous_path_equals_time_as_a_state(harness, method):
+    """RosSetTime + exact df/dt is the autonomised system (t as a state, exact Jacobian) to
+    rounding, on fixed steps where both take the same steps."""
+    for h in (0.1, 0.013):
+        a = harness("prothero", method, h, 1.0, -50.0)
+        b = harness("nonauto", method, h, 1.0, -50.0)
+        assert int(b["rc"]) == 0 and b["steps"] == a["steps"]
+        assert abs(float(a["x"]) - float(b["x"])) < 1e-13
+
+
+def test_w_method_keeps_order_three_with_df_dt_taken_as_zero(harness):
+    """ROS34PW2 is a W-method: dropping the df/dt column (a Jacobian approximation) keeps
+    order 3 on the non-stiff Prothero-Robinson problem (lam = -2)."""
+    errs = []
+    for n in (10, 20, 40):
+        r = harness("nonauto0", 1, 1.0 / n, 1.0, -2.0)
+        errs.append(abs(float(r["x"]) - np.cos(1.0)))
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(np.abs(rates - 3) < 0.3), rates
+
+
+@pytest.mark.parametrize("method", [1, 2, 3])
+def test_adaptive_non_autonomous_error_falls_with_rtol(harness, method):
+    """Stiff Prothero-Robinson (lam = -1e4) through the non-autonomous path, adaptive: the
+    error at t = 2 falls with rtol and stays within a small multiple of it."""
+    errs = []
+    for rtol in (1e-3, 1e-5, 1e-7):
+        r = harness("nonauto", method, 0.0, 2.0, -1e4, rtol)
+        assert int(r["rc"]) == 0
+        errs.append(abs(float(r["x"]) - np.cos(2.0)))
+        assert errs[-1] < 20 * rtol, (rtol, errs)
+    assert errs[0] > errs[1] > errs[2] or errs[2] < 1e-9, errs
+
+
+# ---- FMI 2.0 input interpolation (fmi2SetRealInputDerivatives), on the quarter-car FMU --------
+
+@pytest.fixture(scope="module")
+def qc_fmu():
+    import fmu_models as M
+
+    return M.built_fmus()["quarter_car"].fmu
+
+
+def _qc_reference(t_end, z_of_t, I_valve, rtol=1e-8):
+    """Independent truth: solve_ivp Radau on the CasADi ODE with the road z_of_t(t)."""
+    import casadi as ca
+    import fmu_models as M
+    from scipy.integrate import solve_ivp
+
+    from h2plant.reference import parameter_vector
+
+    spec = M.quarter_car_spec()
+    p = parameter_vector(spec, None)
+    u0 = np.array([z_of_t(0.0), I_valve])
+    x0 = np.asarray(spec.init(u0, p)[0]).ravel()
+    jac = ca.Function("j", [spec.ode.mx_in(0), spec.ode.mx_in(1), spec.ode.mx_in(2)],
+                      [ca.jacobian(spec.ode(*spec.ode.mx_in()), spec.ode.mx_in(0))])
+    u_of = lambda t: np.array([z_of_t(t), I_valve])  # noqa: E731
+    sol = solve_ivp(lambda t, x: np.asarray(spec.ode(x, u_of(t), p)).ravel(), (0.0, t_end), x0,
+                    method="Radau", rtol=rtol, atol=1e-12, dense_output=True,
+                    jac=lambda t, x: np.asarray(jac(x, u_of(t), p)))
+    return sol
+
+
+def test_ramped_inputs_match_an_independent_reference_and_held_ones_do_not(qc_fmu):
+    """A road ramp handed over with fmi2SetRealInputDerivatives is followed exactly (to the
+    solver tolerance); the same samples held as steps are not (what the ramps buy)."""
+    from h2plant.fmu.sim import simulate_cs
+
+    dt, t_end, slope = 0.01, 0.1, 0.2  # a 0.2 m/s road ramp [m/s]
+    t = np.round(np.arange(0.0, t_end + dt / 2, dt), 12)
+    z = slope * t
+    u = np.column_stack([z, np.full_like(t, 1.0)])
+    ref = _qc_reference(t_end, lambda tt: slope * tt, 1.0)
+    x_ref = ref.sol(t).T
+    # outputs 0 and 2 of the quarter car: body position and stroke, minus their references
+    runs = {}
+    for interp in (True, False):
+        r = simulate_cs(qc_fmu, t, u, {"rtol": 1e-8, "atol": 1e-8}, outputs=["z_body", "stroke"],
+                        interpolate=interp)
+        runs[interp] = r
+    y_ref = np.column_stack([x_ref[:, 0] - x_ref[0, 0],
+                             (x_ref[:, 0] - x_ref[:, 2]) - (x_ref[0, 0] - x_ref[0, 2])])
+    scale = np.abs(y_ref).max(0)
+    err_ramp = (np.abs(runs[True].y - y_ref) / scale).max()
+    err_hold = (np.abs(runs[False].y - y_ref) / scale).max()
+    print(f"scaled error: ramps {err_ramp:.2e}, held {err_hold:.2e}")
+    assert err_ramp < 1e-5, err_ramp
+    assert err_hold > 100 * err_ramp, (err_hold, err_ramp)
+
+
+def test_input_derivatives_advance_the_inputs_are_saved_and_bad_orders_are_refused(qc_fmu):
+    import fmu_models as M
+
+    from h2plant.fmu.sim import FmuInstance
+
+    inst = FmuInstance(qc_fmu)
+    try:
+        inst.initialize(values={"z_road": 0.0, "I_valve": 1.0})
+        f = inst.fmu
+        vr = inst.vr(["z_road"])
+        msg = M.refused(inst, f.setRealInputDerivatives, vr, [2], [0.0])
+        assert "order 2 for z_road" in msg and "only order 1" in msg
+        msg = M.refused(inst, f.setRealInputDerivatives, inst.vr(["m_s"]), [1], [0.0])
+        assert "m_s" in msg and "not a Real input" in msg
+        msg = M.refused(inst, f.setRealInputDerivatives, vr, [1], [float("nan")])
+        assert "dz_road/dt" in msg and "finite" in msg
+        f.setRealInputDerivatives(vr, [1], [0.5])
+        f.doStep(0.0, 0.01)
+        assert inst.get(["z_road"])[0] == pytest.approx(0.005, abs=1e-15)  # advanced on its ramp
+        state = f.getFMUstate()
+        f.doStep(0.01, 0.01)
+        y1 = inst.get(["z_body", "z_road"])
+        f.setRealInputDerivatives(vr, [1], [0.0])  # changed after the snapshot ...
+        f.setFMUstate(state)  # ... and restored with it
+        f.doStep(0.01, 0.01)
+        np.testing.assert_array_equal(inst.get(["z_body", "z_road"]), y1)
+        f.freeFMUstate(state)
+    finally:
+        inst.free()
+    me = FmuInstance(qc_fmu, interface="ModelExchange")
+    try:
+        lib = me.fmu.dll.fmi2SetRealInputDerivatives
+        lib.restype = ctypes.c_int
+        lib.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint), ctypes.c_size_t,
+                        ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)]
+        vr_c = (ctypes.c_uint * 1)(*me.vr(["z_road"]))
+        assert lib(me.fmu.component, vr_c, 1, (ctypes.c_int * 1)(1),
+                   (ctypes.c_double * 1)(0.1)) == 3  # fmi2Error: a Co-Simulation function
+    finally:
+        me.free()

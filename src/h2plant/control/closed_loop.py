@@ -70,10 +70,16 @@ class _Raw:
     def __init__(self, fmu, vrs_in, vrs_out):
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
+        from fmpy.fmi2 import fmi2Integer
+
         f = fmu._functions
         self._set, self._get, self._do = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
+        self._set_der = f["fmi2SetRealInputDerivatives"]
         self._c = fmu.component
         self._vr_in = (fmi2ValueReference * len(vrs_in))(*vrs_in)
+        self._order = (fmi2Integer * max(len(vrs_in), 1))(*([1] * len(vrs_in)))
+        self._der = (fmi2Real * max(len(vrs_in), 1))()
+        self.udot = np.ctypeslib.as_array(self._der)[: len(vrs_in)]  # slopes [unit/s]
         self._vr_out = (fmi2ValueReference * len(vrs_out))(*vrs_out)
         self._in = (fmi2Real * max(len(vrs_in), 1))()
         self._out = (fmi2Real * max(len(vrs_out), 1))()
@@ -83,6 +89,10 @@ class _Raw:
 
     def set(self) -> int:
         return self._set(self._c, self._vr_in, self._nin, self._in)
+
+    def set_derivatives(self) -> int:
+        """Hand ``udot`` over as the inputs' first derivatives (FMI 2.0 interpolation)."""
+        return self._set_der(self._c, self._vr_in, self._nin, self._order, self._der)
 
     def get(self) -> int:
         return self._get(self._c, self._vr_out, self._nout, self._out)
@@ -206,13 +216,14 @@ def closed_loop(fmu, controller, excitation, *, noise=None, delay: float = 0.0, 
             I = controller.step(t[k], y_ctrl)
             U[k] = I
             raw.u[:nc] = I
-            for j, col in enumerate(ex_cols):
+            for j, col in enumerate(ex_cols):  # sampled road / steer: handed over as ramps
                 raw.u[nc + j] = col[k]
+                raw.udot[nc + j] = (col[k + 1] - col[k]) / (t[k + 1] - t[k])
             if rig == "road":
                 err = target - Y[k, i_vx]
                 raw.u[-1] = f_hold + kp * err + ki * integral
                 integral += err * dt
-            if raw.set() > 1:
+            if raw.set() > 1 or (ex_cols and raw.set_derivatives() > 1):
                 raise RuntimeError(f"fmi2SetReal refused the inputs at t = {t[k]:.4f} s: "
                                    + "; ".join(inst.log.messages(2)))
             status = raw.step(t[k], t[k + 1] - t[k])  # as fmu.sim: ends exactly on t[k+1]

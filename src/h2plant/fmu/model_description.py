@@ -186,7 +186,7 @@ def model_description_xml(
     cs = ET.SubElement(root, "CoSimulation", {
         **common,
         "canHandleVariableCommunicationStepSize": "true",
-        "canInterpolateInputs": "false",
+        "canInterpolateInputs": "true",
         "maxOutputDerivativeOrder": "0",
         "canRunAsynchronuously": "false",
     })

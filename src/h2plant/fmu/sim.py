@@ -219,7 +219,7 @@ def _parse_stats(log: LogRecorder) -> dict:
 
 def simulate_cs(fmu, t, u=None, values: Mapping[str, float] | None = None, *,
                 outputs: Sequence[str] | None = None, solver_stats: bool = True,
-                unzip_dir=None) -> CsResult:
+                unzip_dir=None, interpolate: bool = False) -> CsResult:
     """Run the FMU's Co-Simulation interface on the grid ``t``.
 
     Parameters
@@ -229,13 +229,19 @@ def simulate_cs(fmu, t, u=None, values: Mapping[str, float] | None = None, *,
     t : array_like, shape (nt,)
         Communication points [s].
     u : array_like, shape (nu,), (nt - 1, nu) or (nt, nu), optional
-        Inputs in the FMU's input order; row ``k`` is held on ``[t_k, t_{k+1})``.
+        Inputs in the FMU's input order; row ``k`` is held on ``[t_k, t_{k+1})`` (or, with
+        ``interpolate``, the value at ``t_k``).
     values : mapping, optional
         Parameters (and solver parameters) set before initialisation.
     outputs : sequence of str, optional
         Variables to record (default: all outputs).
     solver_stats : bool
         Enable the ``logSolver`` category to collect work counters.
+    interpolate : bool
+        Hand the inputs over as ramps (FMI 2.0 input interpolation): before each step the slope
+        to the next row is set with ``fmi2SetRealInputDerivatives``, so the FMU sees the
+        piecewise-linear interpolant of the rows (zero slope on the last step of an
+        ``(nt - 1, nu)`` input). Default: held (zero-order hold).
 
     Returns
     -------
@@ -262,10 +268,17 @@ def simulate_cs(fmu, t, u=None, values: Mapping[str, float] | None = None, *,
     inst.initialize(start_time=float(t[0]), values=start)
     y = np.empty((t.size, len(names)))
     y[0] = inst.fmu.getReal(out_vr)
+    slopes = None
+    if interpolate and um is not None and nu:
+        nxt = np.vstack([um[1:], um[-1:]]) if um.shape[0] == t.size - 1 else um[1:]
+        slopes = (nxt[: t.size - 1] - um[: t.size - 1]) / np.diff(t)[:, None]
+    order = [1] * nu
     tic = time.perf_counter()
     for k in range(t.size - 1):
         if um is not None and nu:
             inst.fmu.setReal(in_vr, list(um[k]))
+            if slopes is not None:
+                inst.fmu.setRealInputDerivatives(in_vr, order, list(slopes[k]))
         inst.fmu.doStep(float(t[k]), float(t[k + 1] - t[k]))
         y[k + 1] = inst.fmu.getReal(out_vr)
     seconds = time.perf_counter() - tic

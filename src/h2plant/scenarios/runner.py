@@ -2,8 +2,11 @@
 
 Each run instantiates the case's FMU variant, sets the case's and the experiment's parameters,
 initialises (static or steady straight-line equilibrium), then steps on the output grid: before
-each ``fmi2DoStep`` the input signals are set to their values at the step's start and, on the
-road, the PI speed controller sets ``F_drive``. Every FMU output is recorded.
+each ``fmi2DoStep`` the input signals are set to their values at the step's start, with their
+slope to the step's end (``fmi2SetRealInputDerivatives``: the FMU follows the linear
+interpolant of the samples instead of a staircase, whose steps each set off a pressure
+transient) and, on the road, the PI speed controller sets ``F_drive`` (held: a sampled
+controller). Every FMU output is recorded.
 Results go to ``DIR/<experiment>/<case>.csv``: a header ``time,<output names>`` and one row per
 output time, SI units.
 """
@@ -194,6 +197,9 @@ def run_case(
         names = list(inst.outputs)
         out_vr = inst.vr(names)
         in_vr = inst.vr(sig_names)
+        if sig_names:
+            slopes = np.diff(sig_values, axis=0) / np.diff(t)[:, None]
+            order = [1] * len(sig_names)
         if controlled:
             f_hold = float(inst.get(["F_drive_eq"])[0])
             i_vx = names.index("vx")
@@ -205,6 +211,7 @@ def run_case(
         for k in range(t.size - 1):
             if sig_names:
                 inst.fmu.setReal(in_vr, list(sig_values[k]))
+                inst.fmu.setRealInputDerivatives(in_vr, order, list(slopes[k]))
             if controlled:
                 err = speed.target - y[k, i_vx]
                 inst.fmu.setReal(drive_vr, [f_hold + speed.kp * err + speed.ki * integral])
