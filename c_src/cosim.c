@@ -12,6 +12,8 @@
 
 #include "h2fmu_instance.h"
 
+#define H2_FD_MAX_COLOR_SHARE 0.75 /* see h2_solver_prepare */
+
 static int rhs_cb(void *ctx, const double *x, double *xdot)
 {
     return h2_eval_ode((H2Instance *)ctx, x, xdot);
@@ -19,7 +21,8 @@ static int rhs_cb(void *ctx, const double *x, double *xdot)
 
 static int jac_cb(void *ctx, const double *x, double *J)
 {
-    return h2_eval_jac((H2Instance *)ctx, x, J);
+    H2Instance *S = (H2Instance *)ctx;
+    return S->jac_fd ? h2_eval_jac_fd(S, x, S->v.u, J) : h2_eval_jac(S, x, J);
 }
 
 /* ramped inputs: f, J and df/dt at the inputs of the time set by ramp_time_cb */
@@ -40,7 +43,7 @@ static int ramp_rhs_cb(void *ctx, const double *x, double *xdot)
 static int ramp_jac_cb(void *ctx, const double *x, double *J)
 {
     H2Instance *S = (H2Instance *)ctx;
-    return h2_eval_jac_u(S, x, S->u_ramp, J);
+    return S->jac_fd ? h2_eval_jac_fd(S, x, S->u_ramp, J) : h2_eval_jac_u(S, x, S->u_ramp, J);
 }
 
 /* df/dt by a forward difference in time over H2_FT_DT_REL of the communication step: inputs
@@ -99,6 +102,17 @@ int h2_solver_prepare(H2Instance *S)
     S->jac_reuse = S->v.sp[H2_SP_JAC_REUSE] >= 1.0
                        ? (int)S->v.sp[H2_SP_JAC_REUSE]
                        : ros_default_jac_reuse(S->v.sp[H2_SP_FIXED_STEP] > 0.0);
+    /* W-methods take any Jacobian approximation: coloured forward differences cost ncolor + 1
+       evaluations of f. On the H2 variants (sparse: 22 colours of 44 columns, 33 of 56) that
+       is 1.6-2.3x cheaper than the AD Jacobian through the loop-closure Newton solves (about
+       37 and 77 f, fmu_build/README.md); on the reference cars (22 of 26, 33 of 38) the AD one
+       is as cheap or cheaper. Deterministic rule, so that results do not depend on timing:
+       differences when at most H2_FD_MAX_COLOR_SHARE of the columns need their own colour.
+       The other tableaus need the exact Jacobian. */
+    S->jac_fd = tab->w_method && (double)(S->cw.ncolor + 1) <= H2_FD_MAX_COLOR_SHARE * m->nx;
+    h2_log(S, fmi2OK, H2_LOG_SOLVER, "Jacobian: %s (%d colours of %d columns)",
+           S->jac_fd ? "coloured forward differences" : "exact (CasADi AD)", S->cw.ncolor,
+           m->nx);
     return 0;
 }
 

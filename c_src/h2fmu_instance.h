@@ -68,6 +68,11 @@ typedef struct H2CasadiWork {
     double *sens_x;            /* directional derivative results dxdot (nx) and dy (ny) */
     double *sens_y;
     double *checks_g;          /* results of the parameter checks (nchecks) */
+    int *color;                /* column colour of the Jacobian pattern, for differences (nx) */
+    int ncolor;                /* number of colours: f evaluations per differenced Jacobian */
+    double *fd_x;              /* perturbed state, f at x and at the perturbed state (nx each) */
+    double *fd_f0;
+    double *fd_f1;
 } H2CasadiWork;
 
 /* One FMU instance. */
@@ -93,6 +98,7 @@ typedef struct H2Instance {
     /* solver */
     RosCoeffs coeffs;               /* tableau of sp[H2_SP_METHOD], set at initialisation */
     int jac_reuse;                  /* steps one Jacobian may serve (W-methods), from sp */
+    int jac_fd;                     /* 1: Jacobian by coloured forward differences (W-methods) */
     RosWork rw;                     /* integrator work memory, including the kept Jacobian J */
     double *rw_d;                   /* backing store of rw (ros_work_doubles(nx)) */
     int *rw_i;                      /* backing store of rw (ros_work_ints(nx)) */
@@ -118,6 +124,9 @@ int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dx
 /* The same at explicit inputs u (nu) instead of S->v.u (ramped inputs inside a doStep). */
 int h2_eval_ode_u(H2Instance *S, const double *x, const double *u, double *xdot);
 int h2_eval_jac_u(H2Instance *S, const double *x, const double *u, double *J);
+/* The Jacobian by forward differences of f, one f per colour of its sparsity pattern plus one:
+   cw.ncolor + 1 evaluations of f instead of one evaluation of the AD Jacobian. */
+int h2_eval_jac_fd(H2Instance *S, const double *x, const double *u, double *J);
 
 /* ---- fmi2_functions.c: logging shared with the other files -------------------------------- */
 void h2_log(H2Instance *S, fmi2Status status, H2LogCategory cat, const char *fmt, ...)

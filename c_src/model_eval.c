@@ -69,6 +69,58 @@ static int check_dense_vectors(H2Instance *S, const H2CasadiFunction *f, int ski
     return 0;
 }
 
+/* Rows of column c of the Jacobian pattern: [*begin, *end) into *rows (NULL: all rows). */
+static void jac_column(const casadi_int *sp, long c, long *begin, long *end,
+                       const casadi_int **rows)
+{
+    if (sp_dense(sp)) {
+        *begin = 0;
+        *end = (long)sp[0];
+        *rows = NULL;
+    } else {
+        *begin = (long)sp[2 + c];
+        *end = (long)sp[3 + c];
+        *rows = sp + 3 + sp[1];
+    }
+}
+
+/*
+ * Greedy colouring of the Jacobian's columns: columns of one colour share no row, so one
+ * evaluation of f with all of them perturbed gives all their entries (Curtis, Powell & Reid,
+ * J. Inst. Math. Appl. 13 (1974) 117-119). Fills cw.color and cw.ncolor; 0 or -1 (memory).
+ */
+static int color_columns(H2Instance *S)
+{
+    const casadi_int *sp = S->cw.jac_sp;
+    const long n = S->model->nx;
+    unsigned char *pat = (unsigned char *)calloc((size_t)(n * n) + 1, 1); /* pat[c*n + r] */
+    long c, k, q, r;
+    if (!pat) return -1;
+    for (c = 0; c < n; ++c) {
+        long b, e;
+        const casadi_int *rows;
+        jac_column(sp, c, &b, &e, &rows);
+        for (k = b; k < e; ++k) pat[c * n + (rows ? (long)rows[k] : k)] = 1;
+    }
+    S->cw.ncolor = 0;
+    for (c = 0; c < n; ++c) {
+        int color = 0, clash = 1;
+        while (clash) {
+            clash = 0;
+            for (q = 0; q < c && !clash; ++q) {
+                if (S->cw.color[q] != color) continue;
+                for (r = 0; r < n; ++r)
+                    if (pat[c * n + r] && pat[q * n + r]) { clash = 1; break; }
+            }
+            if (clash) ++color;
+        }
+        S->cw.color[c] = color;
+        if (color + 1 > S->cw.ncolor) S->cw.ncolor = color + 1;
+    }
+    free(pat);
+    return 0;
+}
+
 int h2_casadi_setup(H2Instance *S)
 {
     const H2Model *m = S->model;
@@ -126,6 +178,12 @@ int h2_casadi_setup(H2Instance *S)
     S->cw.sens_x = (double *)calloc((size_t)nx + 1, sizeof(double));
     S->cw.sens_y = (double *)calloc((size_t)ny + 1, sizeof(double));
     S->cw.checks_g = (double *)calloc((size_t)m->nchecks + 1, sizeof(double));
+    S->cw.color = (int *)calloc((size_t)nx + 1, sizeof(int));
+    S->cw.fd_x = (double *)calloc((size_t)nx + 1, sizeof(double));
+    S->cw.fd_f0 = (double *)calloc((size_t)nx + 1, sizeof(double));
+    S->cw.fd_f1 = (double *)calloc((size_t)nx + 1, sizeof(double));
+    if (!S->cw.color || !S->cw.fd_x || !S->cw.fd_f0 || !S->cw.fd_f1 || color_columns(S) != 0)
+        return -1;
     if (!S->cw.arg || !S->cw.res || !S->cw.iw || !S->cw.w || !S->cw.jac_nz || !S->cw.seed_x ||
         !S->cw.seed_u || !S->cw.sens_x || !S->cw.sens_y || !S->cw.checks_g)
         return -1;
@@ -159,6 +217,10 @@ void h2_casadi_teardown(H2Instance *S)
     free(S->cw.sens_x);
     free(S->cw.sens_y);
     free(S->cw.checks_g);
+    free(S->cw.color);
+    free(S->cw.fd_x);
+    free(S->cw.fd_f0);
+    free(S->cw.fd_f1);
     memset(&S->cw, 0, sizeof(S->cw));
 }
 
@@ -244,4 +306,45 @@ int h2_eval_checks(H2Instance *S, double *g)
     S->cw.arg[0] = S->v.p;
     S->cw.res[0] = g;
     return S->model->checks.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_checks);
+}
+
+#define H2_FD_REL 1e-7 /* forward-difference increment, relative to max(|x_j|, nominal_j): the
+                          column-scaled error against the AD Jacobian is below 2e-6 on the four
+                          plant variants (1e-8: 9e-6, rounding; 1e-6: 1.3e-6, truncation) */
+
+int h2_eval_jac_fd(H2Instance *S, const double *x, const double *u, double *J)
+{
+    const casadi_int *sp = S->cw.jac_sp;
+    const H2Model *m = S->model;
+    const long n = m->nx;
+    long c, k;
+    int color, rc;
+    rc = h2_eval_ode_u(S, x, u, S->cw.fd_f0);
+    if (rc) return rc;
+    memset(J, 0, sizeof(double) * (size_t)(n * n));
+    for (color = 0; color < S->cw.ncolor; ++color) {
+        memcpy(S->cw.fd_x, x, sizeof(double) * (size_t)n);
+        for (c = 0; c < n; ++c) {
+            if (S->cw.color[c] != color) continue;
+            {
+                const double ax = x[c] < 0 ? -x[c] : x[c];
+                S->cw.fd_x[c] = x[c] + H2_FD_REL * (ax > m->x_nominal[c] ? ax : m->x_nominal[c]);
+            }
+        }
+        rc = h2_eval_ode_u(S, S->cw.fd_x, u, S->cw.fd_f1);
+        if (rc) return rc;
+        for (c = 0; c < n; ++c) {
+            long b, e;
+            const casadi_int *rows;
+            double inv;
+            if (S->cw.color[c] != color) continue;
+            inv = 1.0 / (S->cw.fd_x[c] - x[c]); /* the increment as represented */
+            jac_column(sp, c, &b, &e, &rows);
+            for (k = b; k < e; ++k) {
+                const long r = rows ? (long)rows[k] : k;
+                J[c * n + r] = (S->cw.fd_f1[r] - S->cw.fd_f0[r]) * inv;
+            }
+        }
+    }
+    return 0;
 }
