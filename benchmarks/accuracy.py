@@ -261,7 +261,7 @@ def reference(spec, p: np.ndarray, t: np.ndarray, u: np.ndarray, mode: str = "ho
     X[0] = x0
     integrators: dict = {}
     tic = time.perf_counter()
-    k, zk, restarts = 0, x0 / scale, 0
+    k, zk, restarts, nsteps = 0, x0 / scale, 0, 0
     while k < t.size - 1:
         end = k + 1
         if mode == "hold":
@@ -270,7 +270,9 @@ def reference(spec, p: np.ndarray, t: np.ndarray, u: np.ndarray, mode: str = "ho
         grid = tuple(np.round(t[k + 1:end + 1] - t[k], 12))
         if grid not in integrators:
             integrators[grid] = ca.integrator("F", "cvodes", dae, 0.0, list(grid), opts)
-        Z = np.asarray(integrators[grid](x0=zk, p=np.r_[uk[k], duk[k]])["xf"])
+        F = integrators[grid]
+        Z = np.asarray(F(x0=zk, p=np.r_[uk[k], duk[k]])["xf"])
+        nsteps += int(F.stats()["nsteps"])
         Z = Z.reshape(spec.nx, -1)
         X[k + 1:end + 1] = (Z * scale[:, None]).T
         zk = Z[:, -1]
@@ -280,7 +282,7 @@ def reference(spec, p: np.ndarray, t: np.ndarray, u: np.ndarray, mode: str = "ho
     # the input the FMU holds at t_j after the step from t_{j-1}: u_{j-1} (+ h du_{j-1})
     u_at = np.vstack([uk[:1], uk + duk * np.diff(t)[:, None]])
     Y = np.array(g.map(t.size)(X.T, u_at.T, p, ref)).T
-    return Reference(t, X, Y, seconds, {"restarts": restarts, "rtol": rtol})
+    return Reference(t, X, Y, seconds, {"restarts": restarts, "rtol": rtol, "steps": nsteps})
 
 
 # ---- FMU -------------------------------------------------------------------------------------
@@ -289,15 +291,18 @@ def reference(spec, p: np.ndarray, t: np.ndarray, u: np.ndarray, mode: str = "ho
 class FmuRun:
     y: np.ndarray
     outputs: list[str]
-    seconds: float  # inside fmi2DoStep [s]
+    seconds: float  # CPU time of this process inside fmi2DoStep [s]
     stats: dict
+    step_seconds: np.ndarray | None = None  # wall time of each doStep [s], if asked for
 
 
 def run_fmu(fmu, spec, t: np.ndarray, u: np.ndarray, values: Mapping[str, float],
             mode: str = "hold", outputs: Sequence[str] | None = None,
-            unzip_dir=None) -> FmuRun:
-    """The FMU's Co-Simulation on ``t`` with the inputs of :func:`reference`; time inside
-    ``fmi2DoStep`` only; solver counters from the ``logSolver`` message."""
+            unzip_dir=None, step_times: bool = False) -> FmuRun:
+    """The FMU's Co-Simulation on ``t`` with the inputs of :func:`reference`; CPU time
+    (``time.process_time``, robust to other load on the machine) inside ``fmi2DoStep`` only,
+    and with ``step_times`` the wall time of every doStep; solver counters from the
+    ``logSolver`` message."""
     from h2plant.fmu.sim import FmuInstance, _parse_stats
 
     inst = FmuInstance(fmu, unzip_dir=unzip_dir)
@@ -322,13 +327,17 @@ def run_fmu(fmu, spec, t: np.ndarray, u: np.ndarray, values: Mapping[str, float]
         y = np.empty((t.size, len(names)))
         y[0] = inst.fmu.getReal(vr_out)
         inside = 0.0
+        each = np.empty(t.size - 1) if step_times else None
         for k in range(t.size - 1):
             inst.fmu.setReal(vr_in, list(uk[k]))
             if mode == "ramp":
                 inst.fmu.setRealInputDerivatives(vr_in, order, list(duk[k]))
-            tic = time.perf_counter()
+            tic, cpu = time.perf_counter(), time.process_time()
             status = do_step(comp, float(t[k]), float(t[k + 1] - t[k]), 1)
-            inside += time.perf_counter() - tic
+            spent = time.perf_counter() - tic
+            inside += time.process_time() - cpu
+            if each is not None:
+                each[k] = spent
             if status not in (0, None):
                 raise RuntimeError(f"{fmu}: doStep at t = {t[k]:.4f} s returned {status}: "
                                    + "; ".join(inst.log.messages(2)))
@@ -337,7 +346,7 @@ def run_fmu(fmu, spec, t: np.ndarray, u: np.ndarray, values: Mapping[str, float]
         stats = _parse_stats(inst.log)
     finally:
         inst.fmu.freeInstance()
-    return FmuRun(y, names, inside, stats)
+    return FmuRun(y, names, inside, stats, each)
 
 
 # ---- metrics ---------------------------------------------------------------------------------
@@ -385,6 +394,7 @@ class CaseResult:
     ref_stats: dict
     sweep: list = field(default_factory=list)  # (rtol, body error, swing error, seconds, stats)
     slopes: dict = field(default_factory=dict)
+    reference: Reference | None = None
 
     @property
     def ok(self) -> bool:
@@ -397,14 +407,9 @@ def fit_slope(rtols, errs) -> float:
     return float(np.polyfit(x, yv, 1)[0])
 
 
-def check_case(case: Case, fmu, dt: float, *, mode: str = "hold",
-               values: Mapping[str, float] | None = None, ref_rtol: float = REF_RTOL,
-               sweep: Sequence[float] = (), ref: Reference | None = None,
-               unzip_dir=None) -> CaseResult:
-    """FMU against the reference on one case at communication step ``dt``.
-
-    ``values`` are extra FMU settings (e.g. ``rtol``); nothing set = the FMU's defaults.
-    ``sweep``: also run at these rtol = atol values. ``ref``: reuse a reference on the same grid.
+def setup(case: Case, fmu, dt: float):
+    """``(spec, t, u, p)`` of a case at communication step ``dt``: the variant, the grid, the
+    input samples on it and the parameters the FMU runs with (its start values and the case's).
     """
     from h2plant.plant import VARIANTS
 
@@ -421,6 +426,19 @@ def check_case(case: Case, fmu, dt: float, *, mode: str = "hold",
     p = fmu_starts(fmu, pnames)
     for k, v in case.values.items():
         p[pnames.index(k)] = float(v)
+    return spec, t, u, p
+
+
+def check_case(case: Case, fmu, dt: float, *, mode: str = "hold",
+               values: Mapping[str, float] | None = None, ref_rtol: float = REF_RTOL,
+               sweep: Sequence[float] = (), ref: Reference | None = None,
+               unzip_dir=None) -> CaseResult:
+    """FMU against the reference on one case at communication step ``dt``.
+
+    ``values`` are extra FMU settings (e.g. ``rtol``); nothing set = the FMU's defaults.
+    ``sweep``: also run at these rtol = atol values. ``ref``: reuse a reference on the same grid.
+    """
+    spec, t, u, p = setup(case, fmu, dt)
     if ref is None:
         ref = reference(spec, p, t, u, mode, ref_rtol)
     body, swing = signal_groups(spec)
@@ -429,7 +447,7 @@ def check_case(case: Case, fmu, dt: float, *, mode: str = "hold",
     run = run_fmu(fmu, spec, t, u, fmu_values, mode, outs, unzip_dir)
     e = errors(spec, run.y, outs, ref.y)
     res = CaseResult(case, dt, mode, dict(values or {}), e["body"], e["swing"], run.seconds,
-                     run.stats, ref.seconds, ref.stats)
+                     run.stats, ref.seconds, ref.stats, reference=ref)
     for rtol in sweep:
         r = run_fmu(fmu, spec, t, u, {**fmu_values, "rtol": rtol, "atol": rtol}, mode, outs,
                     unzip_dir)

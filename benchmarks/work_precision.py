@@ -97,16 +97,7 @@ def work_precision(case: A.Case, fmu, dt: float = 0.01, cs_rtols=CS_RTOLS, me_rt
     """Both curves of one case (see the module docstring)."""
     from fmpy import extract
 
-    from h2plant.plant import VARIANTS
-
-    spec = VARIANTS[case.variant]()
-    n = int(round(case.duration / dt))
-    t = np.round(np.linspace(0.0, n * dt, n + 1), 12)
-    u = A.input_samples(case, spec, fmu, t)
-    pnames = [v.name for v in spec.params]
-    p = A.fmu_starts(fmu, pnames)
-    for k, v in case.values.items():
-        p[pnames.index(k)] = float(v)
+    spec, t, u, p = A.setup(case, fmu, dt)
     ref = A.reference(spec, p, t, u, "hold")
     body, swing = A.signal_groups(spec)
     outs = body + swing
