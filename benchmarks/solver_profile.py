@@ -5,8 +5,9 @@ solver settings (or ``--set`` overrides) and reports, per simulated second, the 
 rejected internal steps, right-hand-side (f), Jacobian (J) and LU counts, the states that most
 often had the largest scaled error (the FMU's ``logSolver`` statistics at ``fmi2Terminate``),
 and the CPU time spent inside ``fmi2DoStep`` only (median, min and max of ``--repeat`` runs,
-``time.process_time`` around each call; the counts are from a separate logged run so that
-logging costs no timed CPU).
+``time.process_time`` around each call; "worst us" is the slowest single call of all timed
+runs, for the fixed-step real-time mode, ``--set fixed_step=0.001``); the counts are from a
+separate logged run so that logging costs no timed CPU.
 
 Input modes: ``hold`` sets each sampled input at the start of the communication step and holds
 it (zero-order hold, FMI without input derivatives); ``ramp`` also hands the slope to the next
@@ -100,7 +101,8 @@ def scenario(name: str, variant: str, duration: float):
 
 
 def run_once(fmu: Path, unzip_dir, variant, name, dt, mode, duration, overrides, logged):
-    """One run; returns (doStep CPU [s], statistics dict)."""
+    """One run; returns (doStep CPU [s], statistics dict with the worst single doStep
+    [s] as ``worst``)."""
     from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
 
     from h2plant.fmu.sim import FmuInstance, _parse_stats
@@ -131,7 +133,7 @@ def run_once(fmu: Path, unzip_dir, variant, name, dt, mode, duration, overrides,
             target = float(values.get("v0", SPEED))
             integral = 0.0
         slopes = np.diff(samples, axis=0) / np.diff(t)[:, None] if mode == "ramp" else None
-        cpu = 0.0
+        cpu = worst = 0.0
         for k in range(t.size - 1):
             for i in range(len(names_in)):
                 u[i] = samples[k, i]
@@ -150,12 +152,14 @@ def run_once(fmu: Path, unzip_dir, variant, name, dt, mode, duration, overrides,
                                    + "; ".join(inst.log.messages(2)))
             tic = time.process_time()
             st = do_step(c, ctypes.c_double(t[k]), ctypes.c_double(t[k + 1] - t[k]), 1)
-            cpu += time.process_time() - tic
+            one = time.process_time() - tic
+            cpu += one
+            worst = max(worst, one)
             if st > 1:
                 raise RuntimeError(f"fmi2DoStep at t = {t[k]:.4f} s: status {st}: "
                                    + "; ".join(inst.log.messages(2)))
         inst.fmu.terminate()
-        stats = {}
+        stats = {"worst": worst}
         if logged:
             stats = _parse_stats(inst.log)
             for msg in reversed(inst.log.messages(category="logSolver")):
@@ -203,8 +207,8 @@ def main(argv=None) -> int:
     print("# per simulated second: steps, rejected, f, J, LU; CPU inside fmi2DoStep "
           f"(median [min-max] of {args.repeat}); RTF = simulated / CPU time")
     hdr = (f"{'variant':<10}{'scenario':<9}{'dt[ms]':>7}{'mode':>5}{'steps/s':>9}{'rej/s':>7}"
-           f"{'f/s':>8}{'J/s':>6}{'LU/s':>7}{'ms CPU/s':>9}{'RTF':>7}{'RTF min-max':>14}  "
-           "largest error share")
+           f"{'f/s':>8}{'J/s':>6}{'LU/s':>7}{'ms CPU/s':>9}{'RTF':>7}{'RTF min-max':>14}"
+           f"{'worst us':>9}  largest error share")
     print(hdr)
     for variant in args.variant:
         fmu = Path(args.fmu_dir) / f"{variant}.fmu"
@@ -220,14 +224,16 @@ def main(argv=None) -> int:
             for dt in args.dt:
                 for mode in args.mode:
                     _, st = run_once(fmu, unzip, variant, name, dt, mode, dur, overrides, True)
-                    cpus = [run_once(fmu, unzip, variant, name, dt, mode, dur, overrides,
-                                     False)[0] for _ in range(args.repeat)]
+                    timed = [run_once(fmu, unzip, variant, name, dt, mode, dur, overrides,
+                                      False) for _ in range(args.repeat)]
+                    cpus = [c for c, _ in timed]
+                    worst = max(s["worst"] for _, s in timed)
                     med = statistics.median(cpus)
                     per = {k: st.get(k, 0) / dur for k in ("steps", "rejected", "f", "J", "LU")}
                     print(f"{variant:<10}{name:<9}{dt * 1e3:>7g}{mode:>5}{per['steps']:>9.0f}"
                           f"{per['rejected']:>7.0f}{per['f']:>8.0f}{per['J']:>6.0f}"
                           f"{per['LU']:>7.0f}{med / dur * 1e3:>9.2f}{dur / med:>7.1f}"
-                          f"{dur / max(cpus):>7.1f}-{dur / min(cpus):<6.1f}  "
+                          f"{dur / max(cpus):>7.1f}-{dur / min(cpus):<6.1f}{worst * 1e6:>9.0f}  "
                           f"{st.get('limits', '')}", flush=True)
     return 0
 

@@ -110,9 +110,6 @@ int h2_solver_prepare(H2Instance *S)
        differences when at most H2_FD_MAX_COLOR_SHARE of the columns need their own colour.
        The other tableaus need the exact Jacobian. */
     S->jac_fd = tab->w_method && (double)(S->cw.ncolor + 1) <= H2_FD_MAX_COLOR_SHARE * m->nx;
-    h2_log(S, fmi2OK, H2_LOG_SOLVER, "Jacobian: %s (%d colours of %d columns)",
-           S->jac_fd ? "coloured forward differences" : "exact (CasADi AD)", S->cw.ncolor,
-           m->nx);
     return 0;
 }
 

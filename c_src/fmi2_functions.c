@@ -570,10 +570,13 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     S->v.last_step_status = fmi2OK;
     h2_log(S, fmi2OK, H2_LOG_SOLVER,
            "initialised at t = %.16g s: equilibrium residual %.3g (init_tol %.3g); solver %s, "
-           "jacobian reuse %d, rtol %.3g, atol %.3g x nominal, max_step %.3g s, fixed_step %.3g s",
+           "jacobian reuse %d, rtol %.3g, atol %.3g x nominal, max_step %.3g s, fixed_step %.3g s; "
+           "Jacobian %s (%d colours of %d columns)",
            S->v.t, S->v.init_res, S->model->init_tol, S->coeffs.tab->name,
            S->coeffs.tab->w_method ? S->jac_reuse : 1, S->v.sp[H2_SP_RTOL],
-           S->v.sp[H2_SP_ATOL], S->v.sp[H2_SP_MAX_STEP], S->v.sp[H2_SP_FIXED_STEP]);
+           S->v.sp[H2_SP_ATOL], S->v.sp[H2_SP_MAX_STEP], S->v.sp[H2_SP_FIXED_STEP],
+           S->jac_fd ? "by coloured forward differences" : "exact (CasADi AD)", S->cw.ncolor,
+           S->model->nx);
     return fmi2OK;
 }
 
