@@ -205,15 +205,23 @@ def _compiled_functions(spec, p: np.ndarray):
         return _FUNCS[key], free
     x = ca.MX.sym("x", spec.nx)
     u = ca.MX.sym("u", spec.nu)
-    q = ca.MX.sym("q", len(free))
-    pp = [ca.MX(float(v)) for v in p]
-    for j, i in enumerate(free):
-        pp[i] = q[j]
-    pv = ca.vertcat(*pp)
-    tag = hashlib.sha1(np.delete(p, free).tobytes()).hexdigest()[:10]
-    f = compiled(ca.Function(f"accref_ode_{spec.identifier}_{tag}", [x, u, q],
-                             [ca.densify(spec.ode(x, u, pv))], ["x", "u", "q"], ["xdot"],
-                             {"max_num_dir": 1}))
+    if not free:
+        # the same function, name and code as tests/test_fmu_variants.py's reference, so that
+        # h2plant.jit's cache (keyed by the generated code) compiles it once for both
+        f0 = compiled(ca.Function(f"vref_{spec.identifier}", [x, u], [spec.ode(x, u, p)],
+                                  ["x", "u"], ["xdot"], {"max_num_dir": 1}))
+        q = ca.MX.sym("q", 0)
+        f = ca.Function(f"accref_ode_{spec.identifier}", [x, u, q], [f0(x, u)])
+    else:
+        q = ca.MX.sym("q", len(free))
+        pp = [ca.MX(float(v)) for v in p]
+        for j, i in enumerate(free):
+            pp[i] = q[j]
+        pv = ca.vertcat(*pp)
+        tag = hashlib.sha1(np.delete(p, free).tobytes()).hexdigest()[:10]
+        f = compiled(ca.Function(f"accref_ode_{spec.identifier}_{tag}", [x, u, q],
+                                 [ca.densify(spec.ode(x, u, pv))], ["x", "u", "q"], ["xdot"],
+                                 {"max_num_dir": 1}))
     pa = ca.MX.sym("p", spec.np)
     r = ca.MX.sym("ref", spec.nref)
     g = compiled(ca.Function(f"accref_out_{spec.identifier}", [x, u, pa, r],

@@ -63,6 +63,7 @@ class Config:
     repeats: int
     acc_cases: tuple
     acc_duration: dict          # dt -> slice length [s] (None: the case's own)
+    sweep_cases: tuple          # cases swept over rtol (at sweep_dt)
     sweep_dt: float
     speed_dts: tuple
     speed_variants: tuple
@@ -74,10 +75,12 @@ class Config:
 
 def config(quick: bool) -> Config:
     if quick:
-        return Config(True, 1, ("wrap_5Hz", "bump"), {1e-3: 0.05, 1e-2: 0.2}, 1e-2, (1e-2,),
+        return Config(True, 1, ("wrap_5Hz", "bump"), {1e-3: 0.05, 1e-2: 0.2}, ("wrap_5Hz",),
+                      1e-2, (1e-2,),
                       ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),), (1e-3,),
                       (("wrap_5Hz", 0.05),), (1e-4,))
-    return Config(False, 5, tuple(A.cases()), {1e-3: 0.5, 1e-2: None}, 1e-2, (1e-2, 1e-3),
+    return Config(False, 5, tuple(A.cases()), {1e-3: 0.5, 1e-2: None}, ("wrap_5Hz", "bump"),
+                  1e-2, (1e-2, 1e-3),
                   VARIANT_NAMES, (("bump", 1.5, 1e-2), ("wrap_1Hz", 2.0, 1e-2)),
                   (1e-3, 5e-4), (("wrap_5Hz", 0.5), ("bump", 0.5), ("iso_C_road", 0.5)),
                   (1e-4, 1e-6))
@@ -152,7 +155,8 @@ def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
             case = all_cases[name]
             if dur:
                 case = case.sliced(dur)
-            sweep = A.SWEEP_RTOLS if dt == cfg.sweep_dt else ()
+            sweep = (A.SWEEP_RTOLS if dt == cfg.sweep_dt and name in cfg.sweep_cases
+                     else ())
             log(f"accuracy: {name} on {case.variant}, {case.duration:g} s at {dt * 1e3:g} ms"
                 + (" with the rtol sweep" if sweep else ""))
             r = A.check_case(case, fmus[case.variant], dt, sweep=sweep)

@@ -27,8 +27,10 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import accuracy as A  # noqa: E402
 
-# The reference's own error, measured by rerunning it at rtol 1e-10 against 1e-9 on these
-# slices, is below 1e-6 of the same scales: a thousand times below the smallest bound.
+# The reference's rtol = atol. Measured on these slices: a reference at 1e-8 differs from this
+# one by at most 4e-7 on the body outputs and 3e-4 of the swing (az_body on curving at 10 ms),
+# and 1e-9 takes 1.3-1.5x the steps of 1e-8, so this one's own error is below those, 30x and
+# more inside the bounds. CPU of all the references here: about 30 s.
 REF_RTOL = 1e-9
 FRONT_AXLE = 1.17  # [m] front wheels ahead of the CoG (model/scenarios/bump.toml comment)
 
