@@ -136,6 +136,13 @@ def ensure_fmus(folder: Path, variants) -> dict[str, Path]:
     return paths
 
 
+def can_interpolate(fmu) -> bool:
+    from fmpy import read_model_description
+
+    cs = read_model_description(str(fmu)).coSimulation
+    return bool(cs is not None and getattr(cs, "canInterpolateInputs", False))
+
+
 def fmu_defaults(fmu) -> str:
     from fmpy import read_model_description
 
@@ -163,6 +170,22 @@ def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
             refs[(case.name, case.variant, case.duration, dt)] = r.reference
             r.reference = None
             results.append(r)
+    ramp_note = ("The FMUs do not declare `canInterpolateInputs`: no runs with input ramps.")
+    ramp_cases = [n for n in ("wrap_5Hz", "iso_C_poster", "iso_C_road") if n in cfg.acc_cases]
+    if all(can_interpolate(fmus[all_cases[n].variant]) for n in ramp_cases) and ramp_cases:
+        ramp_note = ("Rows with inputs `ramp`: the same samples handed over as ramps "
+                     "(`fmi2SetRealInputDerivatives`, first order), against a reference that "
+                     "integrates the same ramps.")
+        for name in ramp_cases:
+            for dt, dur in cfg.acc_duration.items():
+                case = all_cases[name]
+                if dur:
+                    case = case.sliced(dur)
+                log(f"accuracy: {name} on {case.variant}, {case.duration:g} s at "
+                    f"{dt * 1e3:g} ms, ramped inputs")
+                r = A.check_case(case, fmus[case.variant], dt, mode="ramp")
+                r.reference = None
+                results.append(r)
     met = sum(r.ok for r in results)
     lines = [
         "## 1. Accuracy at the defaults against an independent reference",
@@ -185,7 +208,7 @@ def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
         if r.case.name not in seen:
             seen.add(r.case.name)
             lines.append(f"- `{r.case.name}`: {r.case.source}")
-    lines += ["", A.table(results), "",
+    lines += ["", ramp_note, "", A.table(results), "",
               f"**{met} of {len(results)} runs meet both bounds.**", "",
               f"### rtol sweep (rtol = atol, {cfg.sweep_dt * 1e3:g} ms steps)", "",
               "Slope: least-squares fit of log10(error) against log10(rtol).", "",
