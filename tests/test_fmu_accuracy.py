@@ -101,3 +101,20 @@ def test_bad_arguments_are_refused_with_the_field_named(built_fmus):
     bad = dataclasses.replace(case, values={"no_such": 1.0})
     with pytest.raises(ValueError, match="no_such"):
         A.check_case(bad.sliced(0.01), built_fmus[case.variant], 1e-3)
+
+
+@pytest.mark.slow
+def test_ramped_inputs_meet_the_bounds_or_are_refused(built_fmus):
+    """With ``canInterpolateInputs`` the FMU takes the wrap as ramps and meets the bounds
+    against a reference integrating the same ramps; without it, ramps are refused by name."""
+    from fmpy import read_model_description
+
+    case = SLICES["wrap_5Hz"].sliced(0.2)
+    fmu = built_fmus[case.variant]
+    if not read_model_description(str(fmu)).coSimulation.canInterpolateInputs:
+        with pytest.raises(ValueError, match="canInterpolateInputs"):
+            A.check_case(case.sliced(0.02), fmu, 1e-2, mode="ramp", ref_rtol=1e-6)
+        return
+    res = A.check_case(case, fmu, 1e-2, mode="ramp", ref_rtol=REF_RTOL)
+    assert res.body[0] <= A.BODY_BOUND, (res.body, res.stats)
+    assert res.swing[0] <= A.SWING_BOUND, (res.swing, res.stats)
