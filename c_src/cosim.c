@@ -19,9 +19,17 @@ static int rhs_cb(void *ctx, const double *x, double *xdot)
     return h2_eval_ode((H2Instance *)ctx, x, xdot);
 }
 
+/* a new Jacobian: the input columns kept with the old one are dropped */
+static void drop_input_columns(H2Instance *S)
+{
+    int k;
+    for (k = 0; k < S->model->nu; ++k) S->v.Ju_ok[k] = 0.0;
+}
+
 static int jac_cb(void *ctx, const double *x, double *J)
 {
     H2Instance *S = (H2Instance *)ctx;
+    drop_input_columns(S);
     return S->jac_fd ? h2_eval_jac_fd(S, x, S->v.u, J) : h2_eval_jac(S, x, J);
 }
 
@@ -43,22 +51,43 @@ static int ramp_rhs_cb(void *ctx, const double *x, double *xdot)
 static int ramp_jac_cb(void *ctx, const double *x, double *J)
 {
     H2Instance *S = (H2Instance *)ctx;
+    drop_input_columns(S);
     return S->jac_fd ? h2_eval_jac_fd(S, x, S->u_ramp, J) : h2_eval_jac_u(S, x, S->u_ramp, J);
 }
 
-/* df/dt by a forward difference in time over H2_FT_DT_REL of the communication step: inputs
-   move by 1e-6 of their change over the step, far above rounding and far below the step's
-   curvature; a W-method needs only an approximation. */
+/*
+ * df/dt = (df/du) udot, with the columns df/du_k of the ramped inputs kept with the Jacobian:
+ * a column missing for the kept Jacobian costs one f (forward difference, the input moved by
+ * H2_FT_DT_REL of its change over the communication step: far above rounding, far below the
+ * step's curvature), then every doStep reuses it. A W-method needs only an approximation; the
+ * other tableaus take a fresh Jacobian, hence fresh columns, every step. The f evaluations
+ * are counted here (the engine does not count the calls of its df/dt callback).
+ */
 #define H2_FT_DT_REL 1e-6
 static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
 {
     H2Instance *S = (H2Instance *)ctx;
-    const double dt = H2_FT_DT_REL * S->h_ramp;
-    int k, rc;
-    for (k = 0; k < S->model->nu; ++k) S->u_ramp[k] += S->v.udot[k] * dt;
-    rc = h2_eval_ode_u(S, x, S->u_ramp, ft);
-    if (rc) return rc;
-    for (k = 0; k < S->model->nx; ++k) ft[k] = (ft[k] - f[k]) / dt;
+    const H2Model *m = S->model;
+    const int n = m->nx;
+    int k, i, rc;
+    memset(ft, 0, sizeof(double) * (size_t)n);
+    for (k = 0; k < m->nu; ++k) {
+        double *col = S->v.Ju + (size_t)k * n;
+        if (S->v.udot[k] == 0.0) continue;
+        if (S->v.Ju_ok[k] == 0.0) {
+            const double u0 = S->u_ramp[k];
+            double du;
+            S->u_ramp[k] = u0 + S->v.udot[k] * (H2_FT_DT_REL * S->h_ramp);
+            du = S->u_ramp[k] - u0; /* the increment as represented */
+            S->v.stats.rhs++;
+            rc = h2_eval_ode_u(S, x, S->u_ramp, col);
+            S->u_ramp[k] = u0;
+            if (rc) return rc;
+            for (i = 0; i < n; ++i) col[i] = (col[i] - f[i]) / du;
+            S->v.Ju_ok[k] = 1.0;
+        }
+        for (i = 0; i < n; ++i) ft[i] += col[i] * S->v.udot[k];
+    }
     return 0;
 }
 

@@ -129,7 +129,7 @@ static void set_defaults(H2Instance *S, int reset_stats)
         const H2VarInfo *vi = &m->vars[k];
         if (vi->kind == H2_KIND_PARAM) S->v.p[vi->index] = vi->start;
         if (vi->kind == H2_KIND_INPUT) S->v.u[vi->index] = vi->start;
-        if (vi->kind == H2_KIND_INPUT) S->v.udot[vi->index] = 0.0;
+        if (vi->kind == H2_KIND_INPUT) S->v.udot[vi->index] = S->v.Ju_ok[vi->index] = 0.0;
         if (vi->kind == H2_KIND_SOLVER) S->v.sp[vi->index] = vi->start;
     }
     memset(&S->v.rmem, 0, sizeof(S->v.rmem));
@@ -429,6 +429,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->v.x = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->v.u = (double *)calloc((size_t)m->nu + 1, sizeof(double));
     S->v.udot = (double *)calloc((size_t)m->nu + 1, sizeof(double));
+    S->v.Ju = (double *)calloc((size_t)m->nx * m->nu + 1, sizeof(double));
+    S->v.Ju_ok = (double *)calloc((size_t)m->nu + 1, sizeof(double));
     S->u_ramp = (double *)calloc((size_t)m->nu + 1, sizeof(double));
     S->v.p = (double *)calloc((size_t)m->np + 1, sizeof(double));
     S->v.ref = (double *)calloc((size_t)m->nref + 1, sizeof(double));
@@ -438,7 +440,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->x_save = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->rw_d = (double *)calloc(ros_work_doubles(m->nx) + 1, sizeof(double));
     S->rw_i = (int *)calloc(ros_work_ints(m->nx) + 1, sizeof(int));
-    ok = S->name && S->v.x && S->v.u && S->v.udot && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol &&
+    ok = S->name && S->v.x && S->v.u && S->v.udot && S->v.Ju && S->v.Ju_ok && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol &&
          S->x_save && S->rw_d && S->rw_i;
     if (ok) {
         ros_work_bind(&S->rw, m->nx, S->rw_d, S->rw_i);
@@ -478,6 +480,8 @@ void fmi2FreeInstance(fmi2Component c)
     free(S->v.x);
     free(S->v.u);
     free(S->v.udot);
+    free(S->v.Ju);
+    free(S->v.Ju_ok);
     free(S->u_ramp);
     free(S->v.p);
     free(S->v.ref);

@@ -11,7 +11,8 @@
  *   i32 mode, last_step_status, t_stop_defined, jac_valid, jac_age, reserved
  *   i64 steps, rejected, rhs, jac, lu
  *   f64 t, t_stop, init_res, h_next, h_acc, err_acc,
- *       x[nx], u[nu], udot[nu], p[np], ref[nref], sp[n_solver_params], J[nx*nx]
+ *       x[nx], u[nu], udot[nu], p[np], ref[nref], sp[n_solver_params], J[nx*nx],
+ *       Ju[nx*nu], Ju_ok[nu]
  */
 #include <math.h>
 #include <stdint.h>
@@ -21,7 +22,7 @@
 #include "h2fmu_instance.h"
 
 #define H2_STATE_MAGIC "H2FMUST1"     /* 8 characters, no terminator stored */
-#define H2_STATE_VERSION 2u           /* bump when the layout changes (2: udot added) */
+#define H2_STATE_VERSION 2u           /* bump when the layout changes (2: udot, Ju added) */
 #define H2_STATE_BOM 0x01020304u      /* reads differently on a machine of other byte order */
 #define H2_STATE_GUID_LEN 64          /* bytes reserved for the GUID string */
 #define H2_STATE_HEADER (8 + 4 + 4 + H2_STATE_GUID_LEN + 6 * 4 + 8 + 8)
@@ -45,7 +46,7 @@ static uint64_t fnv1a(const unsigned char *p, size_t n)
 static size_t n_doubles(const H2Model *m)
 {
     return H2_STATE_N_F64 + (size_t)m->nx + 2 * (size_t)m->nu + m->np + m->nref + H2_SP_COUNT +
-           (size_t)m->nx * m->nx;
+           (size_t)m->nx * m->nx + (size_t)m->nx * m->nu + m->nu;
 }
 
 static size_t payload_size(const H2Model *m)
@@ -106,6 +107,8 @@ void h2_state_write(const H2Instance *S, unsigned char *buf)
     p = put(p, v->ref, sizeof(double) * (size_t)m->nref);
     p = put(p, v->sp, sizeof(double) * H2_SP_COUNT);
     p = put(p, S->rw.J, sizeof(double) * (size_t)m->nx * m->nx);
+    p = put(p, v->Ju, sizeof(double) * (size_t)m->nx * m->nu);
+    p = put(p, v->Ju_ok, sizeof(double) * (size_t)m->nu);
 
     p = buf;
     p = put(p, H2_STATE_MAGIC, 8);
@@ -269,7 +272,9 @@ void h2_state_read(H2Instance *S, const unsigned char *buf)
     p = get(p, v->p, sizeof(double) * (size_t)m->np);
     p = get(p, v->ref, sizeof(double) * (size_t)m->nref);
     p = get(p, v->sp, sizeof(double) * H2_SP_COUNT);
-    get(p, S->rw.J, sizeof(double) * (size_t)m->nx * m->nx);
+    p = get(p, S->rw.J, sizeof(double) * (size_t)m->nx * m->nx);
+    p = get(p, v->Ju, sizeof(double) * (size_t)m->nx * m->nu);
+    get(p, v->Ju_ok, sizeof(double) * (size_t)m->nu);
     v->mode = i32[0];
     v->last_step_status = i32[1];
     v->t_stop_defined = i32[2];

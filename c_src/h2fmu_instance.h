@@ -46,6 +46,9 @@ typedef struct H2Values {
     double *ref;               /* reference values from initialisation (nref) */
     double sp[H2_SP_COUNT];    /* solver parameters (H2SolverParam) */
     RosMemory rmem;            /* step-size and Jacobian memory of the integrator */
+    double *Ju;                /* d f / d u columns kept with the Jacobian, column-major
+                                  (nx x nu), for df/dt = Ju udot of ramped inputs */
+    double *Ju_ok;             /* 1: column k of Ju is valid for the kept Jacobian (nu) */
     RosStats stats;            /* work counters since instantiation */
 } H2Values;
 

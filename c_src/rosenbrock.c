@@ -299,7 +299,6 @@ static int ros_step(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *s
         if (!opt->ft) {
             memset(w->ft, 0, sizeof(double) * (size_t)n);
         } else {
-            st->rhs++;
             if (opt->ft(ctx, x, w->f0, w->ft) != 0 || !all_finite(n, w->ft))
                 return STEP_BASE_FAIL;
             opt->set_time(ctx, t);

@@ -80,7 +80,8 @@ typedef int (*RosJac)(void *ctx, const double *x, double *J);
 /* Non-autonomous systems: the time of the next f, J or df/dt evaluation [s]. */
 typedef void (*RosSetTime)(void *ctx, double t);
 /* df/dt at (t, x) (t from the last RosSetTime) -> ft (n), given f = f(t, x); 0 = success.
-   Any approximation will do for W-methods (a finite difference in t costs one f). */
+   Any approximation will do for W-methods. Called after each Jacobian and once per call of
+   ros_integrate; it counts its own f evaluations, if any, in the stats. */
 typedef int (*RosFt)(void *ctx, const double *x, const double *f, double *ft);
 
 /* Tolerances and limits of one integration. */
