@@ -304,3 +304,28 @@ def test_input_derivatives_advance_the_inputs_are_saved_and_bad_orders_are_refus
                    (ctypes.c_double * 1)(0.1)) == 3  # fmi2Error: a Co-Simulation function
     finally:
         me.free()
+
+
+def test_differenced_jacobian_on_a_sparse_model_integrates_as_the_exact_one(tmp_path):
+    """Three coupled quarter cars (15 states, sparse Jacobian): the default ROS34PW2 takes its
+    Jacobian by coloured forward differences (named in the log) and agrees with RODAS4 on the
+    exact AD Jacobian at tight tolerances."""
+    import fmu_models as M
+
+    from h2plant.fmu.build import build_fmus
+    from h2plant.fmu.sim import FmuInstance, simulate_cs
+
+    (res,) = build_fmus([M.coupled_cars_spec(3)], tmp_path)
+    inst = FmuInstance(res.fmu, logging=True)
+    inst.initialize()
+    init_msg = inst.log.messages(category="logSolver")[0]
+    names_in = inst.inputs
+    inst.free()
+    assert "coloured forward differences" in init_msg, init_msg
+    t = np.round(np.arange(0.0, 0.25 + 0.005, 0.01), 12)
+    u = np.tile([inst.vars[n].start or 0.0 for n in names_in], (t.size, 1)).astype(float)
+    u[:, 0] = np.where(t > 0.1, 0.02, 0.0)  # a 20 mm road step under the first corner [m]
+    ref = simulate_cs(res.fmu, t, u, {"solver": 2, "rtol": 1e-10, "atol": 1e-10})
+    scale = np.maximum(np.abs(ref.y).max(0), 1e-3)
+    r = simulate_cs(res.fmu, t, u, {"rtol": 1e-8, "atol": 1e-8})
+    assert (np.abs(r.y - ref.y) / scale).max() < 1e-6
