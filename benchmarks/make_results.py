@@ -63,6 +63,7 @@ class Config:
     repeats: int
     acc_cases: tuple
     acc_duration: dict          # dt -> slice length [s] (None: the case's own)
+    acc_longer: dict            # case -> slice length at 1 ms where the default misses the event
     sweep_cases: tuple          # cases swept over rtol (at sweep_dt)
     sweep_dt: float
     speed_dts: tuple
@@ -75,11 +76,15 @@ class Config:
 
 def config(quick: bool) -> Config:
     if quick:
-        return Config(True, 1, ("wrap_5Hz", "bump"), {1e-3: 0.05, 1e-2: 0.2}, ("wrap_5Hz",),
+        return Config(True, 1, ("wrap_5Hz", "bump"), {1e-3: 0.05, 1e-2: 0.2}, {},
+                      ("wrap_5Hz",),
                       1e-2, (1e-2,),
                       ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),), (1e-3,),
                       (("wrap_5Hz", 0.05),), (1e-4,))
-    return Config(False, 5, tuple(A.cases()), {1e-3: 0.5, 1e-2: None}, ("wrap_5Hz", "bump"),
+    # at 1 ms: the first 0.5 s (500 held input steps), but 1.5 s of curving (the steer ramp
+    # starts at 1 s)
+    return Config(False, 5, tuple(A.cases()), {1e-3: 0.5, 1e-2: None}, {"curving_5deg": 1.5},
+                  ("wrap_5Hz", "bump"),
                   1e-2, (1e-2, 1e-3),
                   VARIANT_NAMES, (("bump", 1.5, 1e-2), ("wrap_1Hz", 2.0, 1e-2)),
                   (1e-3, 5e-4), (("wrap_5Hz", 0.5), ("bump", 0.5), ("iso_C_road", 0.5)),
@@ -161,7 +166,7 @@ def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
         for dt, dur in cfg.acc_duration.items():
             case = all_cases[name]
             if dur:
-                case = case.sliced(dur)
+                case = case.sliced(cfg.acc_longer.get(name, dur) if dt < 5e-3 else dur)
             sweep = (A.SWEEP_RTOLS if dt == cfg.sweep_dt and name in cfg.sweep_cases
                      else ())
             log(f"accuracy: {name} on {case.variant}, {case.duration:g} s at {dt * 1e3:g} ms"
@@ -200,6 +205,7 @@ def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
         "swing, bound 1e-2, each sample with the input the FMU holds at that instant. Slices: "
         + "; ".join(f"{dt * 1e3:g} ms: " + (f"first {d:g} s" if d else "each case's default "
                                               "slice") for dt, d in cfg.acc_duration.items())
+        + "".join(f" ({n}: {d:g} s at 1 ms)" for n, d in cfg.acc_longer.items())
         + ". Scenarios:",
         "",
     ]
