@@ -56,7 +56,8 @@ static int ramp_jac_cb(void *ctx, const double *x, double *J)
 }
 
 /*
- * df/dt = (df/du) udot, with the columns df/du_k of the ramped inputs kept with the Jacobian:
+ * df/dt = (df/du) udot, with the columns df/du_k of the ramped inputs kept with the Jacobian
+ * (when a Jacobian serves several steps; with a fresh one every step, one difference in time):
  * a column missing for the kept Jacobian costs one f (forward difference, the input moved by
  * H2_FT_DT_REL of its change over the communication step: far above rounding, far below the
  * step's curvature), then every doStep reuses it. A W-method needs only an approximation; the
@@ -70,6 +71,17 @@ static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
     const H2Model *m = S->model;
     const int n = m->nx;
     int k, i, rc;
+    if (!S->coeffs.tab->w_method || S->jac_reuse <= 1) {
+        /* a Jacobian every step: one difference in time (one f) beats one per ramped input */
+        const double dt = H2_FT_DT_REL * S->h_ramp;
+        for (k = 0; k < m->nu; ++k) S->u_ramp[k] += S->v.udot[k] * dt;
+        S->v.stats.rhs++;
+        rc = h2_eval_ode_u(S, x, S->u_ramp, ft);
+        /* u_ramp is reset by the engine (set_time) after this call */
+        if (rc) return rc;
+        for (i = 0; i < n; ++i) ft[i] = (ft[i] - f[i]) / dt;
+        return 0;
+    }
     memset(ft, 0, sizeof(double) * (size_t)n);
     for (k = 0; k < m->nu; ++k) {
         double *col = S->v.Ju + (size_t)k * n;
