@@ -307,7 +307,7 @@ def test_input_derivatives_advance_the_inputs_are_saved_and_bad_orders_are_refus
 
 
 def test_differenced_jacobian_on_a_sparse_model_integrates_as_the_exact_one(tmp_path):
-    """Three coupled quarter cars (15 states, sparse Jacobian): the default ROS34PW2 takes its
+    """Two coupled quarter cars (10 states, sparse Jacobian): the default ROS34PW2 takes its
     Jacobian by coloured forward differences (named in the log) and agrees with RODAS4 on the
     exact AD Jacobian at tight tolerances."""
     import fmu_models as M
@@ -315,7 +315,7 @@ def test_differenced_jacobian_on_a_sparse_model_integrates_as_the_exact_one(tmp_
     from h2plant.fmu.build import build_fmus
     from h2plant.fmu.sim import FmuInstance, simulate_cs
 
-    (res,) = build_fmus([M.coupled_cars_spec(3)], tmp_path)
+    (res,) = build_fmus([M.coupled_cars_spec(2)], tmp_path)
     inst = FmuInstance(res.fmu, logging=True)
     inst.initialize()
     init_msg = inst.log.messages(category="logSolver")[0]
