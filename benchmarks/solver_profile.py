@@ -223,9 +223,15 @@ def main(argv=None) -> int:
             dur = args.duration or SCENARIOS[name][1]
             for dt in args.dt:
                 for mode in args.mode:
-                    _, st = run_once(fmu, unzip, variant, name, dt, mode, dur, overrides, True)
-                    timed = [run_once(fmu, unzip, variant, name, dt, mode, dur, overrides,
-                                      False) for _ in range(args.repeat)]
+                    try:
+                        _, st = run_once(fmu, unzip, variant, name, dt, mode, dur, overrides,
+                                         True)
+                        timed = [run_once(fmu, unzip, variant, name, dt, mode, dur, overrides,
+                                          False) for _ in range(args.repeat)]
+                    except RuntimeError as exc:  # a discarded step: report it, go on
+                        print(f"{variant:<10}{name:<9}{dt * 1e3:>7g}{mode:>5}  failed: "
+                              f"{str(exc)[:160]}", flush=True)
+                        continue
                     cpus = [c for c, _ in timed]
                     worst = max(s["worst"] for _, s in timed)
                     med = statistics.median(cpus)
