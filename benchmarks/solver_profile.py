@@ -49,6 +49,8 @@ SCENARIOS = {  # name: (rigs it runs on, default duration [s])
 WRAP_AMPLITUDE = 0.02  # [m], paper section 6.1 (model/scenarios/wrap.toml)
 SPEED = 10.0  # [m/s], paper sections 6.2 and 6.3 (bump.toml, curving.toml)
 ISO_SPEED = 20.0  # [m/s], issue 9's ISO class C road
+ISO_TAPER = 1.0  # [s] fade-in from the flat start, as model/control/campaign.toml (at most a
+#                  quarter of the run, so that short profiling runs see the full road)
 BUMP = {"road.bump_height": 0.1, "road.bump_length": 3.0, "road.bump_slope_length": 1.0,
         "road.bump_start": 4.0}  # [m], model/scenarios/bump.toml
 WHEELBASE = 2.76  # [m], as h2plant.control.manoeuvres.IsoRoad
@@ -93,7 +95,7 @@ def scenario(name: str, variant: str, duration: float):
         from h2plant.control.manoeuvres import IsoRoad
 
         road = IsoRoad(name="iso_c", rig="any", duration=duration + 0.1, speed=ISO_SPEED,
-                       road_class="C", seed=0)
+                       road_class="C", seed=0, taper=min(ISO_TAPER, 0.25 * duration))
         start = {"v0": ISO_SPEED} if rig == "road" else {}
         return start, {k: (lambda t, k=k: road.inputs(np.atleast_1d(t))[k])
                        for k in ("z_road_fl", "z_road_fr", "z_road_rl", "z_road_rr")}
