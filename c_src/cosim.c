@@ -1,21 +1,129 @@
 /*
  * cosim.c - Co-Simulation: one communication step with the internal Rosenbrock solver.
  *
- * Inputs are held constant over the step, so the ODE is autonomous on [t0, t0 + h]. On
- * failure the states and the solver memory are rolled back to t0 and fmi2Discard returned.
+ * Inputs are held constant over the step (the ODE is autonomous on [t0, t0 + h]) unless the
+ * master set input derivatives (fmi2SetRealInputDerivatives, first order): then each input is
+ * the ramp u + udot (tau - t0), the solver sees a non-autonomous ODE with df/dt = f_u udot, and
+ * at the end of the step the inputs are advanced to u + udot h (pulled onto their ranges). On
+ * failure the states, inputs and the solver memory are rolled back to t0 and fmi2Discard
+ * returned.
  */
 #include <string.h>
 
 #include "h2fmu_instance.h"
+
+#define H2_FD_MAX_COLOR_SHARE 0.75 /* see h2_solver_prepare */
 
 static int rhs_cb(void *ctx, const double *x, double *xdot)
 {
     return h2_eval_ode((H2Instance *)ctx, x, xdot);
 }
 
+/* a new Jacobian: the input columns kept with the old one are dropped */
+static void drop_input_columns(H2Instance *S)
+{
+    int k;
+    for (k = 0; k < S->model->nu; ++k) S->v.Ju_ok[k] = 0.0;
+}
+
 static int jac_cb(void *ctx, const double *x, double *J)
 {
-    return h2_eval_jac((H2Instance *)ctx, x, J);
+    H2Instance *S = (H2Instance *)ctx;
+    drop_input_columns(S);
+    return S->jac_fd ? h2_eval_jac_fd(S, x, S->v.u, J) : h2_eval_jac(S, x, J);
+}
+
+/* ramped inputs: f, J and df/dt at the inputs of the time set by ramp_time_cb */
+static void ramp_time_cb(void *ctx, double t)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    const double dt = t - S->t_ramp0;
+    int k;
+    for (k = 0; k < S->model->nu; ++k) S->u_ramp[k] = S->v.u[k] + S->v.udot[k] * dt;
+}
+
+static int ramp_rhs_cb(void *ctx, const double *x, double *xdot)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    return h2_eval_ode_u(S, x, S->u_ramp, xdot);
+}
+
+static int ramp_jac_cb(void *ctx, const double *x, double *J)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    drop_input_columns(S);
+    return S->jac_fd ? h2_eval_jac_fd(S, x, S->u_ramp, J) : h2_eval_jac_u(S, x, S->u_ramp, J);
+}
+
+/*
+ * df/dt = (df/du) udot, with the columns df/du_k of the ramped inputs kept with the Jacobian
+ * (when a Jacobian serves several steps; with a fresh one every step, one difference in time):
+ * a column missing for the kept Jacobian costs one f (forward difference, the input moved by
+ * H2_FT_DT_REL of its change over the communication step: far above rounding, far below the
+ * step's curvature), then every doStep reuses it. A W-method needs only an approximation; the
+ * other tableaus take a fresh Jacobian, hence fresh columns, every step. The f evaluations
+ * are counted here (the engine does not count the calls of its df/dt callback).
+ */
+#define H2_FT_DT_REL 1e-6
+static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
+{
+    H2Instance *S = (H2Instance *)ctx;
+    const H2Model *m = S->model;
+    const int n = m->nx;
+    int k, i, rc;
+    if (!S->coeffs.tab->w_method || S->jac_reuse <= 1) {
+        /* a Jacobian every step: one difference in time (one f) beats one per ramped input */
+        const double dt = H2_FT_DT_REL * S->h_ramp;
+        for (k = 0; k < m->nu; ++k) S->u_ramp[k] += S->v.udot[k] * dt;
+        S->v.stats.rhs++;
+        rc = h2_eval_ode_u(S, x, S->u_ramp, ft);
+        /* u_ramp is reset by the engine (set_time) after this call */
+        if (rc) return rc;
+        for (i = 0; i < n; ++i) ft[i] = (ft[i] - f[i]) / dt;
+        return 0;
+    }
+    memset(ft, 0, sizeof(double) * (size_t)n);
+    for (k = 0; k < m->nu; ++k) {
+        double *col = S->v.Ju + (size_t)k * n;
+        if (S->v.udot[k] == 0.0) continue;
+        if (S->v.Ju_ok[k] == 0.0) {
+            const double u0 = S->u_ramp[k];
+            double du;
+            S->u_ramp[k] = u0 + S->v.udot[k] * (H2_FT_DT_REL * S->h_ramp);
+            du = S->u_ramp[k] - u0; /* the increment as represented */
+            S->v.stats.rhs++;
+            rc = h2_eval_ode_u(S, x, S->u_ramp, col);
+            S->u_ramp[k] = u0;
+            if (rc) return rc;
+            for (i = 0; i < n; ++i) col[i] = (col[i] - f[i]) / du;
+            S->v.Ju_ok[k] = 1.0;
+        }
+        for (i = 0; i < n; ++i) ft[i] += col[i] * S->v.udot[k];
+    }
+    return 0;
+}
+
+/* 1 if any input has a nonzero derivative */
+static int ramps_on(const H2Instance *S)
+{
+    int k;
+    for (k = 0; k < S->model->nu; ++k)
+        if (S->v.udot[k] != 0.0) return 1;
+    return 0;
+}
+
+/* The inputs at t0 + h of their ramps, pulled onto their declared ranges. */
+static void advance_inputs(H2Instance *S, double h)
+{
+    const H2Model *m = S->model;
+    int k;
+    for (k = 0; k < m->nvars; ++k) {
+        const H2VarInfo *vi = &m->vars[k];
+        double v;
+        if (vi->kind != H2_KIND_INPUT || S->v.udot[vi->index] == 0.0) continue;
+        v = S->v.u[vi->index] + S->v.udot[vi->index] * h;
+        S->v.u[vi->index] = v < vi->min ? vi->min : (v > vi->max ? vi->max : v);
+    }
 }
 
 int h2_solver_prepare(H2Instance *S)
@@ -35,6 +143,14 @@ int h2_solver_prepare(H2Instance *S)
     S->jac_reuse = S->v.sp[H2_SP_JAC_REUSE] >= 1.0
                        ? (int)S->v.sp[H2_SP_JAC_REUSE]
                        : ros_default_jac_reuse(S->v.sp[H2_SP_FIXED_STEP] > 0.0);
+    /* W-methods take any Jacobian approximation: coloured forward differences cost ncolor + 1
+       evaluations of f. On the H2 variants (sparse: 22 colours of 44 columns, 33 of 56) that
+       is 1.6-2.3x cheaper than the AD Jacobian through the loop-closure Newton solves (about
+       37 and 77 f, fmu_build/README.md); on the reference cars (22 of 26, 33 of 38) the AD one
+       is as cheap or cheaper. Deterministic rule, so that results do not depend on timing:
+       differences when at most H2_FD_MAX_COLOR_SHARE of the columns need their own colour.
+       The other tableaus need the exact Jacobian. */
+    S->jac_fd = tab->w_method && (double)(S->cw.ncolor + 1) <= H2_FD_MAX_COLOR_SHARE * m->nx;
     return 0;
 }
 
@@ -56,6 +172,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     const H2Model *m = S->model;
     const RosMemory mem_save = S->v.rmem;
     const RosStats st0 = S->v.stats;
+    const int ramp = ramps_on(S);
     RosOptions opt;
     RosStatus rs;
     char why[H2_MSG_LEN];
@@ -65,10 +182,15 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     opt.h_max = S->v.sp[H2_SP_MAX_STEP];
     opt.h_fixed = S->v.sp[H2_SP_FIXED_STEP];
     opt.jac_reuse = S->jac_reuse;
+    opt.set_time = ramp ? ramp_time_cb : NULL;
+    opt.ft = ramp ? ramp_ft_cb : NULL;
     memcpy(S->x_save, S->v.x, sizeof(double) * (size_t)m->nx);
+    S->t_ramp0 = t0;
+    S->h_ramp = h;
 
-    rs = ros_integrate(&S->coeffs, &S->rw, &S->v.rmem, &S->v.stats, &opt, rhs_cb, jac_cb, S, t0,
-                       t0 + h, S->v.x, why, sizeof(why));
+    rs = ros_integrate(&S->coeffs, &S->rw, &S->v.rmem, &S->v.stats, &opt,
+                       ramp ? ramp_rhs_cb : rhs_cb, ramp ? ramp_jac_cb : jac_cb, S, t0, t0 + h,
+                       S->v.x, why, sizeof(why));
     S->y_valid = 0;
     S->xdot_valid = 0;
     if (rs != ROS_OK) {
@@ -84,6 +206,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
                t0, h, ros_status_name(rs), why, S->v.t);
         return fmi2Discard;
     }
+    if (ramp) advance_inputs(S, h);
     S->v.t = t0 + h;
     S->v.mode = H2_MODE_STEP_COMPLETE;
     S->v.last_step_status = fmi2OK;
