@@ -311,7 +311,7 @@ def run_fmu(fmu, spec, t: np.ndarray, u: np.ndarray, values: Mapping[str, float]
     (``time.process_time``, robust to other load on the machine) inside ``fmi2DoStep`` only,
     and with ``step_times`` the wall time of every doStep; solver counters from the
     ``logSolver`` message."""
-    from h2plant.fmu.sim import FmuInstance, _parse_stats
+    from h2plant.fmu.sim import FmuInstance, parse_solver_stats
 
     inst = FmuInstance(fmu, unzip_dir=unzip_dir)
     try:
@@ -351,7 +351,7 @@ def run_fmu(fmu, spec, t: np.ndarray, u: np.ndarray, values: Mapping[str, float]
                                    + "; ".join(inst.log.messages(2)))
             y[k + 1] = inst.fmu.getReal(vr_out)
         inst.fmu.terminate()
-        stats = _parse_stats(inst.log)
+        stats = parse_solver_stats(inst.log)
     finally:
         inst.fmu.freeInstance()
     return FmuRun(y, names, inside, stats, each)

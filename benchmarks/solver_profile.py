@@ -107,7 +107,7 @@ def run_once(fmu: Path, unzip_dir, variant, name, dt, mode, duration, overrides,
     [s] as ``worst``)."""
     from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
 
-    from h2plant.fmu.sim import FmuInstance, _parse_stats
+    from h2plant.fmu.sim import FmuInstance, parse_solver_stats
 
     start, sig = scenario(name, variant, duration)
     t = np.round(np.arange(0.0, duration + 0.5 * dt, dt), 12)
@@ -163,7 +163,7 @@ def run_once(fmu: Path, unzip_dir, variant, name, dt, mode, duration, overrides,
         inst.fmu.terminate()
         stats = {"worst": worst}
         if logged:
-            stats = _parse_stats(inst.log)
+            stats = parse_solver_stats(inst.log)
             for msg in reversed(inst.log.messages(category="logSolver")):
                 m = re.search(r"largest error share: (.*)$", msg)
                 if m:

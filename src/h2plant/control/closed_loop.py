@@ -68,9 +68,7 @@ class _Raw:
     """Preallocated ctypes buffers around fmpy's loaded FMI functions."""
 
     def __init__(self, fmu, vrs_in, vrs_out):
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-
-        from fmpy.fmi2 import fmi2Integer
+        from fmpy.fmi2 import fmi2Integer, fmi2Real, fmi2ValueReference
 
         f = fmu._functions
         self._set, self._get, self._do = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
