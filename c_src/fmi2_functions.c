@@ -18,6 +18,12 @@
 
 /* Two communication points are the same if they differ by less than this times (1 + |t|). */
 #define H2_TIME_EPS_REL 1e-12
+/* What a non-finite derivative means in Model Exchange: the importer's integrator diverged. */
+#define H2_ME_BLOWUP_HINT                                                                      \
+    "Likely cause: the importer's integration step is too large for this stiff model (an "     \
+    "explicit method such as forward Euler diverges). Use the Co-Simulation interface (its "   \
+    "own implicit solver), an implicit/stiff solver (BDF, CVODE), or a much smaller step; "    \
+    "if none helps, check the parameters and inputs."
 /* A value this close to a range limit (relative to |limit|) is taken as the limit: masters
    that interpolate inputs produce 1.6000000000000003 for a 1.6 A limit. Relative only, so that
    a tiny limit (rtol >= 1e-12, atol >= 1e-14) still refuses 0. */
@@ -120,6 +126,7 @@ static void set_defaults(H2Instance *S, int reset_stats)
     S->v.mode = H2_MODE_INSTANTIATED;
     S->v.last_step_status = fmi2OK;
     S->v.t = 0.0;
+    S->t_floor = 0.0;
     S->v.t_stop = 0.0;
     S->v.t_stop_defined = 0;
     S->v.init_res = 0.0;
@@ -224,9 +231,10 @@ static int ensure_xdot(H2Instance *S, const char *fname)
     for (k = 0; k < S->model->nx; ++k) {
         if (!isfinite(S->xdot[k])) {
             h2_log(S, fmi2Error, H2_LOG_ERROR,
-                   "%s: der(%s) is %g at t = %.16g s: expected a finite number (check the "
-                   "parameters and inputs)",
-                   fname, kind_name(S->model, H2_KIND_STATE, k), S->xdot[k], S->v.t);
+                   "%s: der(%s) is %g at t = %.16g s: expected a finite number. %s",
+                   fname, kind_name(S->model, H2_KIND_STATE, k), S->xdot[k], S->v.t,
+                   S->type == fmi2ModelExchange ? H2_ME_BLOWUP_HINT
+                                                : "Check the parameters and inputs.");
             return -1;
         }
     }
@@ -541,6 +549,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
         set_value(S, vi, tolerance);
     }
     S->v.t = startTime;
+    S->t_floor = startTime;
     S->v.t_stop_defined = stopTimeDefined ? 1 : 0;
     S->v.t_stop = stopTimeDefined ? stopTime : 0.0;
     return fmi2OK;
@@ -785,6 +794,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     if (!st) REFUSE("fmi2SetFMUstate: argument FMUstate is NULL");
     if (accept_state(S, "fmi2SetFMUstate", st->data, st->size) != 0) return fmi2Error;
     h2_state_read(S, st->data);
+    S->t_floor = S->v.t;
     if (!(S->v.mode & (H2_MODE_INSTANTIATED | H2_MODE_INIT)) && h2_solver_prepare(S) != 0)
         return fmi2Error;
     return fmi2OK;
@@ -898,6 +908,7 @@ fmi2Status fmi2EnterEventMode(fmi2Component c)
 {
     ENTER_ME("fmi2EnterEventMode", H2_MODE_EVENT | H2_MODE_CONTINUOUS);
     S->v.mode = H2_MODE_EVENT;
+    S->t_floor = S->v.t;
     return fmi2OK;
 }
 
@@ -905,7 +916,10 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
 {
     ENTER_ME("fmi2NewDiscreteStates", H2_MODE_EVENT);
     if (!eventInfo) REFUSE("fmi2NewDiscreteStates: argument eventInfo is NULL");
-    eventInfo->newDiscreteStatesNeeded = fmi2False; /* no discrete states, no events */
+    /* The state events (event indicators at the road profile's breakpoints) only tell the
+     * importer to stop and restart its integrator there: the model has no discrete states,
+     * nothing jumps, and no event iteration is needed. */
+    eventInfo->newDiscreteStatesNeeded = fmi2False;
     eventInfo->terminateSimulation = fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
     eventInfo->valuesOfContinuousStatesChanged = fmi2False;
@@ -930,8 +944,9 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!enterEventMode || !terminateSimulation)
         REFUSE("fmi2CompletedIntegratorStep: NULL argument");
-    *enterEventMode = fmi2False;
+    *enterEventMode = fmi2False; /* no step events: state events come from the indicators */
     *terminateSimulation = fmi2False;
+    S->t_floor = S->v.t;
     return fmi2OK;
 }
 
@@ -939,6 +954,11 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
 {
     ENTER_ME("fmi2SetTime", H2_MODE_EVENT | H2_MODE_CONTINUOUS);
     if (!isfinite(time)) REFUSE("fmi2SetTime: time = %g: expected a finite time [s]", time);
+    if (time < S->t_floor - H2_TIME_EPS_REL * (1.0 + fabs(S->t_floor)))
+        REFUSE("fmi2SetTime: time = %.16g s is before %.16g s, the last accepted time (start, "
+               "event or completed integrator step): expected a time >= %.16g s; to go back, "
+               "restore an FMU state (fmi2SetFMUstate) or fmi2Reset",
+               time, S->t_floor, S->t_floor);
     S->v.t = time;
     return fmi2OK;
 }
@@ -953,8 +973,9 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     NEED_ARRAY("fmi2SetContinuousStates", x, nx);
     for (i = 0; i < nx; ++i)
         if (!isfinite(x[i]))
-            REFUSE("fmi2SetContinuousStates: x[%lu] = %g: expected a finite number",
-                   (unsigned long)i, x[i]);
+            REFUSE("fmi2SetContinuousStates: x[%lu] = %g (%s) at t = %.16g s: expected a "
+                   "finite number. %s", (unsigned long)i, x[i],
+                   kind_name(S->model, H2_KIND_STATE, (int)i), S->v.t, H2_ME_BLOWUP_HINT);
     memcpy(S->v.x, x, sizeof(double) * nx);
     S->y_valid = S->xdot_valid = 0;
     return fmi2OK;
@@ -975,11 +996,23 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
 {
+    size_t i;
     ENTER_ME("fmi2GetEventIndicators",
              H2_MODE_INIT | H2_MODE_EVENT | H2_MODE_CONTINUOUS | H2_MODE_TERMINATED);
-    (void)eventIndicators;
-    if (ni != 0) REFUSE("fmi2GetEventIndicators: ni = %lu, expected 0 (no event indicators)",
-                        (unsigned long)ni);
+    if (ni != (size_t)S->model->nz)
+        REFUSE("fmi2GetEventIndicators: ni = %lu, expected %d (numberOfEventIndicators)",
+               (unsigned long)ni, S->model->nz);
+    NEED_ARRAY("fmi2GetEventIndicators", eventIndicators, ni);
+    if (ni == 0) return fmi2OK;
+    if (S->v.mode == H2_MODE_INIT && ensure_init(S, "fmi2GetEventIndicators") != 0)
+        return fmi2Error;
+    if (h2_eval_events(S, eventIndicators) != 0)
+        REFUSE("fmi2GetEventIndicators: event indicator function %s failed",
+               S->model->events.name);
+    for (i = 0; i < ni; ++i)
+        if (!isfinite(eventIndicators[i]))
+            REFUSE("fmi2GetEventIndicators: indicator %lu is %g at t = %.16g s: expected a "
+                   "finite number", (unsigned long)i, eventIndicators[i], S->v.t);
     return fmi2OK;
 }
 

@@ -58,6 +58,7 @@ typedef struct H2CasadiWork {
     int mem_init;
     int mem_dirder;
     int mem_checks;
+    int mem_events;
     const casadi_int *jac_sp;  /* sparsity of the Jacobian result: [n, n, colind, row] */
     double *jac_nz;            /* Jacobian nonzeros as returned by CasADi (nnz) */
     double *seed_x;            /* directional derivative seeds dx (nx) and du (nu) */
@@ -86,6 +87,10 @@ typedef struct H2Instance {
     int y_valid;                    /* 1: y matches x, u, p, ref */
     int xdot_valid;                 /* 1: xdot matches x, u, p */
     int init_valid;                 /* 1: x, ref hold init(u, p) for the current u, p (init mode) */
+    /* Model Exchange: fmi2SetTime refuses a time before this one, the time of the last accepted
+     * point (start of the run, the last event, the last completed integrator step or a restored
+     * FMU state); the importer's trial and root-finding points lie after it (FMI 2.0, 3.2.2). */
+    double t_floor;
 
     /* solver */
     RosCoeffs coeffs;               /* tableau of sp[H2_SP_METHOD], set at initialisation */
@@ -108,6 +113,7 @@ int h2_eval_jac(H2Instance *S, const double *x, double *J);  /* dense column-maj
 int h2_eval_out(H2Instance *S, double *y);                   /* at S->v.x */
 int h2_eval_init(H2Instance *S, double *x0, double *ref, double *res);
 int h2_eval_checks(H2Instance *S, double *g);                /* parameter relations at S->v.p */
+int h2_eval_events(H2Instance *S, double *z);                /* event indicators at S->v.x */
 int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dxdot, double *dy);
 
 /* ---- fmi2_functions.c: logging shared with the other files -------------------------------- */

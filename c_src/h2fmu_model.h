@@ -127,6 +127,8 @@ typedef struct H2Model {
     int nchecks;                /* number of parameter relations */
     const char *const *check_texts; /* what each relation states (nchecks) */
     H2CasadiFunction checks;    /* (p) -> g[nchecks]; the parameters are valid iff all g > 0 */
+    int nz;                     /* number of event indicators (numberOfEventIndicators) */
+    H2CasadiFunction events;    /* (x, u, p) -> z[nz]: state events where a z_i changes sign */
 } H2Model;
 
 /* Defined by the generated <identifier>_model.c of the variant this library is built for. */

@@ -72,7 +72,7 @@ static int check_dense_vectors(H2Instance *S, const H2CasadiFunction *f, int ski
 int h2_casadi_setup(H2Instance *S)
 {
     const H2Model *m = S->model;
-    const H2CasadiFunction *fs[6];
+    const H2CasadiFunction *fs[7];
     casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
     long nx = m->nx, nu = m->nu, np = m->np, ny = m->ny, nref = m->nref;
     int k;
@@ -83,15 +83,18 @@ int h2_casadi_setup(H2Instance *S)
         const long in_init[2] = {nu, np}, out_init[3] = {nx, nref, 1};
         const long in_dd[6] = {nx, nu, np, nref, nx, nu}, out_dd[2] = {nx, ny};
         const long in_ck[1] = {np}, out_ck[1] = {m->nchecks};
+        const long in_ev[3] = {nx, nu, np}, out_ev[1] = {m->nz};
         if (check_function(S, &m->ode, 3, in_ode, 1, out_ode) ||
             check_function(S, &m->jac, 3, in_jac, 1, out_jac) ||
             check_function(S, &m->out, 4, in_out, 1, out_out) ||
             check_function(S, &m->init, 2, in_init, 3, out_init) ||
             check_function(S, &m->dirder, 6, in_dd, 2, out_dd) ||
             check_function(S, &m->checks, 1, in_ck, 1, out_ck) ||
+            check_function(S, &m->events, 3, in_ev, 1, out_ev) ||
             check_dense_vectors(S, &m->ode, 0) || check_dense_vectors(S, &m->jac, 1) ||
             check_dense_vectors(S, &m->out, 0) || check_dense_vectors(S, &m->init, 0) ||
-            check_dense_vectors(S, &m->dirder, 0) || check_dense_vectors(S, &m->checks, 0))
+            check_dense_vectors(S, &m->dirder, 0) || check_dense_vectors(S, &m->checks, 0) ||
+            check_dense_vectors(S, &m->events, 0))
             return -1;
     }
     fs[0] = &m->ode;
@@ -100,7 +103,8 @@ int h2_casadi_setup(H2Instance *S)
     fs[3] = &m->init;
     fs[4] = &m->dirder;
     fs[5] = &m->checks;
-    for (k = 0; k < 6; ++k) {
+    fs[6] = &m->events;
+    for (k = 0; k < 7; ++k) {
         casadi_int a = 0, r = 0, i = 0, w = 0;
         fs[k]->incref();
         if (fs[k]->work(&a, &r, &i, &w) != 0) return -1;
@@ -115,6 +119,7 @@ int h2_casadi_setup(H2Instance *S)
     S->cw.mem_init = m->init.checkout();
     S->cw.mem_dirder = m->dirder.checkout();
     S->cw.mem_checks = m->checks.checkout();
+    S->cw.mem_events = m->events.checkout();
     S->cw.jac_sp = m->jac.sparsity_out(0);
     S->cw.arg = (const casadi_real **)calloc((size_t)sz_arg + 1, sizeof(casadi_real *));
     S->cw.res = (casadi_real **)calloc((size_t)sz_res + 1, sizeof(casadi_real *));
@@ -142,12 +147,14 @@ void h2_casadi_teardown(H2Instance *S)
         m->init.release(S->cw.mem_init);
         m->dirder.release(S->cw.mem_dirder);
         m->checks.release(S->cw.mem_checks);
+        m->events.release(S->cw.mem_events);
         m->ode.decref();
         m->jac.decref();
         m->out.decref();
         m->init.decref();
         m->dirder.decref();
         m->checks.decref();
+        m->events.decref();
     }
     free((void *)S->cw.arg);
     free(S->cw.res);
@@ -234,4 +241,13 @@ int h2_eval_checks(H2Instance *S, double *g)
     S->cw.arg[0] = S->v.p;
     S->cw.res[0] = g;
     return S->model->checks.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_checks);
+}
+
+int h2_eval_events(H2Instance *S, double *z)
+{
+    S->cw.arg[0] = S->v.x;
+    S->cw.arg[1] = S->v.u;
+    S->cw.arg[2] = S->v.p;
+    S->cw.res[0] = z;
+    return S->model->events.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_events);
 }

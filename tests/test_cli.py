@@ -390,8 +390,9 @@ def test_progress_on_a_terminal_redraws_one_line():
 
 def test_guid_is_a_cheap_hash_of_the_inputs():
     from h2plant.fmu import build
+    from h2plant.resources import logical_name
 
-    files = {p.relative_to(build._ROOT).as_posix() for p in build.guid_inputs()}
+    files = {logical_name(p) for p in build.guid_inputs()}
     for f in ("model/vehicle/audi_a6.toml", "model/hydraulics/kinetic_h2.toml",
               "c_src/fmi2_functions.c", "fmu_build/exports.map", "src/h2plant/plant.py",
               "src/h2plant/fmu/build.py", "src/h2plant/codegen.py"):

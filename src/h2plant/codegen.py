@@ -16,6 +16,8 @@ C name         signature                                    what
 ``h2g_init``   ``(u, p) -> (x0, ref, res)``                 static equilibrium
 ``h2g_dirder`` ``(x, u, p, ref, dx, du) -> (dxdot, dy)``    forward-mode directional derivative
 ``h2g_checks`` ``(p) -> g``                                 parameter relations, all ``g > 0``
+``h2g_events`` ``(x, u, p) -> z``                           event indicators (``spec.extra``
+                                                            ``["events"]``: ``(x, p) -> z``)
 =============  ===========================================  ==================================
 """
 
@@ -32,7 +34,7 @@ from .fmu.spec import PlantSpec
 __all__ = ["PREFIX", "FUNCTION_KEYS", "plant_functions", "GeneratedCode", "generate_c"]
 
 PREFIX = "h2g_"  # prefix of every generated C entry point
-FUNCTION_KEYS = ("ode", "jac", "out", "init", "dirder", "checks")
+FUNCTION_KEYS = ("ode", "jac", "out", "init", "dirder", "checks", "events")
 # AD mode of the state Jacobian: CasADi's ad_weight (0 forward, 1 reverse) for the Jacobian of
 # the MX graph. Measured on the generated C: reverse is 28-34 % faster on the plant variants
 # (H2Road 1557 -> 1114 us, RefRoad 1628 -> 1180, H2Poster 520 -> 344), equal on RefPoster, 7 %
@@ -60,7 +62,7 @@ def plant_functions(
     Returns
     -------
     dict
-        ``{"ode", "jac", "out", "init", "dirder", "checks"} -> casadi.Function``; inputs are dense
+        ``{"ode", "jac", "out", "init", "dirder", "checks", "events"} -> casadi.Function``; inputs are dense
         column vectors ``x (nx), u (nu), p (np), ref (nref), dx (nx), du (nu)``.
     """
     spec.check()
@@ -87,6 +89,8 @@ def plant_functions(
     dy = ca.jtimes(y, x, dx) + (ca.jtimes(y, u, du) if spec.nu else 0)
     x0, ref0, res = spec.init(u, p)
     g = ca.densify(spec.checks(p)) if spec.checks is not None else ca.MX(0, 1)
+    ev = spec.extra.get("events") if isinstance(spec.extra, dict) else None
+    z = ca.densify(ev(x, p)) if ev is not None else ca.MX(0, 1)
 
     return {
         "ode": ca.Function(prefix + "ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
@@ -101,6 +105,7 @@ def plant_functions(
             ["x", "u", "p", "ref", "dx", "du"], ["dxdot", "dy"],
         ),
         "checks": ca.Function(prefix + "checks", [p], [g], ["p"], ["g"]),
+        "events": ca.Function(prefix + "events", [x, u, p], [z], ["x", "u", "p"], ["z"]),
     }
 
 

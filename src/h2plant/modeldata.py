@@ -35,6 +35,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
 from . import units as _units
+from .resources import checkout_root, data_dir
 
 __all__ = [
     "ModelDataError",
@@ -70,26 +71,18 @@ def _show(value) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
-def checkout_root() -> Path | None:
-    """The h2plant source checkout this package runs from (the folder with pyproject.toml and
-    model/), or None for an installation without it."""
-    for parent in Path(__file__).resolve().parents:
-        if (parent / "pyproject.toml").is_file() and (parent / "model").is_dir():
-            return parent
-    return None
-
-
 def model_dir() -> Path:
-    """The ``model/`` directory: ``$H2PLANT_MODEL_DIR`` if set, else the one of this checkout."""
+    """The ``model/`` directory: ``$H2PLANT_MODEL_DIR`` if set, else the one of this checkout,
+    else the copy installed with the package (:mod:`h2plant.resources`)."""
     env = os.environ.get("H2PLANT_MODEL_DIR")
     if env:
         return Path(env)
-    root = checkout_root()
-    if root is not None:
-        return root / "model"
+    d = data_dir("model")
+    if d.is_dir():
+        return d
     raise FileNotFoundError(
-        "cannot find the model/ directory of h2plant; install h2plant from its checkout "
-        "(pip install -e .) or set H2PLANT_MODEL_DIR"
+        f"cannot find the model/ directory of h2plant (looked in {d}); reinstall h2plant "
+        "(pip install .) or set H2PLANT_MODEL_DIR"
     )
 
 

@@ -276,6 +276,7 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         + (" and anti-roll bars" if arb else ", no anti-roll bars"),
     }[suspension] + (" on a 4-poster rig" if rig == "poster" else " on the road")
     checks, check_texts = _parameter_checks(params, p, ident)
+    events = _road_events(ident, vehicle, states, params) if rig == "road" else None
     spec = PlantSpec(
         identifier=ident,
         description=description,
@@ -293,7 +294,8 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         max_step=0.01,
         checks=checks,
         check_texts=tuple(check_texts),
-        extra={"suspension": suspension, "rig": rig, "arb": arb, "nx_car": ncx},
+        extra={"suspension": suspension, "rig": rig, "arb": arb, "nx_car": ncx,
+               **({"events": events} if events is not None else {})},
     )
     spec.check()
     return spec
@@ -376,6 +378,54 @@ def _parameter_checks(params, p, ident):
     texts = [t for t, _ in rules]
     g = ca.vertcat(*[e for _, e in rules]) if rules else ca.MX(0, 1)
     return ca.Function(f"{ident}_checks", [p], [g], ["p"], ["g"]), texts
+
+
+def road_breakpoints(rp, grid) -> list:
+    """The x [m] where the road profile is not smooth, as CasADi expressions of the road
+    parameters ``rp`` (``ROAD_PRM`` order) and the table's fixed ``grid = (lo, hi)``: the eight
+    ends of the bump's rounded corners (x0 -+ w, x0 + Ls -+ w, x0 + Lb - Ls -+ w, x0 + Lb -+ w:
+    the second derivative jumps there) and the two ends of the height table (the spline's slope
+    jumps to 0 where the end heights start to hold; inside the grid the spline is C2)."""
+    H, x0, Lb, Ls, w = rp
+    corners = [x0, x0 + Ls, x0 + Lb - Ls, x0 + Lb]
+    return [c + sgn * w for c in corners for sgn in (-1, 1)] + [grid[0], grid[1]]
+
+
+def _road_events(ident, vehicle, states, params) -> ca.Function:
+    """``(x, u, p) -> z``: FMI event indicators at the breakpoints of the road profile.
+
+    For each wheel (fl, fr, rl, rr) and each breakpoint ``b`` of :func:`road_breakpoints`,
+    ``z = x_wheel - b`` [m], which changes sign when the wheel crosses ``b``: a Model Exchange
+    importer then stops its integrator there and restarts it, so that a step-unbounded solver
+    cannot step over the bump (on a flat road the solution is steady and its steps grow to
+    seconds). ``x_wheel = x_body + cos(yaw) x_wc - sin(yaw) y_wc`` is the design wheel centre
+    (``x_wc``, ``y_wc`` in chassis axes), the point the road is looked up at on a flat road; on a
+    slope the contact point moves ahead of it by about R0 * slope (3 cm at the paper's bump),
+    so the indicators locate a breakpoint to that accuracy -- enough to restart the integrator
+    before the road changes. The bump's eight indicators are held at 1 (never cross) when the
+    bump height is 0, the table's two when all table heights are 0, so a flat road has no
+    events.
+    """
+    from .vehicle.corner import ROAD_PRM
+
+    x = ca.MX.sym("x", len(states))
+    p = ca.MX.sym("p", len(params))
+    si = {v.name: i for i, v in enumerate(states)}
+    pi = {v.name: i for i, v in enumerate(params)}
+    rp = [p[pi[f"road.{k}"]] for k in ROAD_PRM]
+    table = [p[i] for n, i in pi.items() if n.startswith("road.table_h[")]
+    r = vehicle.data.road
+    grid = (r.table_start, r.table_start + r.table_spacing * (r.table_points - 1))
+    bps = road_breakpoints(rp, grid)
+    bump_on = rp[0] != 0
+    table_on = ca.sum1(ca.fabs(ca.vertcat(*table))) > 0 if table else ca.MX(0)
+    X, psi = x[si["chassis_x"]], x[si["chassis_yaw"]]
+    z = []
+    for c in CORNERS:
+        wc = vehicle.data.corners[c].wheel_centre
+        xw = X + ca.cos(psi) * float(wc[0]) - ca.sin(psi) * float(wc[1])
+        z += [ca.if_else(bump_on if k < 8 else table_on, xw - b, 1.0) for k, b in enumerate(bps)]
+    return ca.Function(f"{ident}_events", [x, p], [ca.vertcat(*z)], ["x", "p"], ["z"])
 
 
 def _init_function(ident, rig, vehicle, circuit, inputs, n_car_p, npar) -> ca.Function:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .. import codegen
+from ..resources import data_dir, logical_name
 from .glue import model_c
 from .model_description import dependencies, make_guid, model_description_xml
 from .spec import PlantSpec
@@ -44,9 +45,8 @@ C_WARNINGS = ["-Wall", "-Wextra"]  # c_src and the glue are warning-free with th
 GENERATED_FLAGS = ["-O1", "-Wno-unused-parameter", "-Wno-unused-variable"]
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
-_ROOT = Path(__file__).resolve().parents[3]
-C_SRC = _ROOT / "c_src"
-RECIPE = _ROOT / "fmu_build"
+C_SRC = data_dir("c_src")  # the checkout's, or the copy installed with the package
+RECIPE = data_dir("fmu_build")
 
 
 def fmi_headers_dir() -> Path:
@@ -64,7 +64,8 @@ def _check_layout() -> None:
     for d in (C_SRC, RECIPE):
         if not d.is_dir():
             raise FileNotFoundError(
-                f"{d} not found: build_fmu needs the h2plant source checkout (c_src/, fmu_build/)"
+                f"{d} not found: building FMUs needs h2plant's c_src/ and fmu_build/ (a source "
+                "checkout, or an installed package that ships them: reinstall with pip install .)"
             )
 
 
@@ -218,13 +219,8 @@ def expected_guid(variant: str | PlantSpec, *, jac_dense: bool = False) -> str:
         "h2plant FMU inputs v1", name, f"jac_dense={bool(jac_dense)}",
         f"casadi {version('casadi')}",
     ]
-    root = _ROOT
-    for p in guid_inputs():
-        try:
-            rel = p.relative_to(root).as_posix()
-        except ValueError:
-            rel = p.as_posix()
-        parts += [rel, p.read_bytes()]
+    for p in guid_inputs():  # names as in the repository, so a wheel gives the same GUID
+        parts += [logical_name(p), p.read_bytes()]
     hdr = fmi_headers_dir()
     parts += [(hdr / h).read_bytes() for h in FMI_HEADERS]
     return make_guid(*parts)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 from .. import __version__
+from .model_description import spec_nz
 from .spec import PlantSpec
 from .table import LOG_CATEGORIES, SOLVER_PARAMS, FmuVar
 
@@ -64,7 +65,7 @@ def model_c(
         File name of the CasADi-generated header.
     names : dict
         Generated C function names (``"ode"``, ``"jac"``, ``"out"``, ``"init"``, ``"dirder"``,
-        ``"checks"``).
+        ``"checks"``, ``"events"``).
     default_step : float
         DefaultExperiment stepSize [s].
 
@@ -146,5 +147,7 @@ const H2Model h2fmu_model = {{
     {len(spec.check_texts)}, /* nchecks */
     check_texts,
 {fn("checks")}
+    {spec_nz(spec)}, /* nz: event indicators */
+{fn("events")}
 }};
 """

@@ -18,7 +18,7 @@ from .. import __version__
 from .spec import PlantSpec
 from .table import LOG_CATEGORIES, FmuVar
 
-__all__ = ["unit_base", "dependencies", "model_description_xml", "make_guid"]
+__all__ = ["unit_base", "dependencies", "model_description_xml", "make_guid", "spec_nz"]
 
 # exponents over (kg, m, s, A, K, mol, cd, rad) of the SI symbols a Var unit may use
 _BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
@@ -125,6 +125,12 @@ def _fmt(v: float) -> str:
     return repr(float(v))
 
 
+def spec_nz(spec: PlantSpec) -> int:
+    """Number of event indicators of the variant (``spec.extra["events"]``, ``(x, p) -> z``)."""
+    ev = spec.extra.get("events") if isinstance(spec.extra, dict) else None
+    return int(ev.size1_out(0)) if ev is not None else 0
+
+
 def make_guid(*parts: str | bytes) -> str:
     """Deterministic GUID: SHA-256 of the given content, formatted ``{8-4-4-4-12}``."""
     h = hashlib.sha256()
@@ -170,7 +176,7 @@ def model_description_xml(
         "description": spec.description,
         "generationTool": f"h2plant {__version__} (CasADi {ca.__version__})",
         "variableNamingConvention": "structured",
-        "numberOfEventIndicators": "0",
+        "numberOfEventIndicators": str(spec_nz(spec)),
     })
     common = {
         "modelIdentifier": spec.identifier,
