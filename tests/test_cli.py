@@ -307,7 +307,8 @@ def test_summary_with_the_reference_cars_only():
     assert judged["curving 5 deg: steady roll of the car without ARB in 0.015-0.035 rad"].ok
     assert skipped["curving 5 deg: steady roll ordered car without ARB > car with ARB > H2"] \
         == "not judged: needs an H2 case, which did not run"
-    assert "2 more H2 current(s)" in skipped["curving 5 deg: H2 currents differ in the transient"]
+    assert "2 more H2 current(s)" in skipped[
+        "curving 5 deg: H2 currents differ in the transient (by at least 5 % of the steady roll)"]
 
 
 def test_summary_with_other_currents():
@@ -324,7 +325,9 @@ def test_summary_with_other_currents():
     bump = [_result("bump", c, t, z_body=np.exp(-t) * np.sin(8 * t), az_body=np.sin(8 * t))
             for c in ("Ref_ARB", "H2_0.8A")]
     rows = analysis.check_bump(bump)
-    assert [r.ok for r in rows] == [None, None, None, True]
+    # the peak bands (Figs. 13-14) are two-sided: 1 m/s² and 0.8 m are outside them
+    assert [r.ok for r in rows] == [None, None, None, False, False]
+    assert all(r.why for r in rows[3:])
     assert "1 more H2 current(s)" in rows[0].measured
     text = analysis.summary_markdown(rows)
     assert text.count("not judged") == 3 + 3  # measured and verdict columns

@@ -5,7 +5,6 @@ from __future__ import annotations
 import ctypes
 import math
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2Error
+from required_tools import require_tool
 
 from h2plant.fmu.build import fmi_headers_dir
 from h2plant.fmu.sim import FmuInstance
@@ -336,8 +336,8 @@ def test_thousand_instantiate_simulate_free_cycles_leave_memory_flat(fmus):
     assert grown < 512, f"RSS grew by {grown} KiB over 1000 cycles"
 
 
-@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind not installed")
 def test_valgrind_memcheck_on_a_c_driver(fmus, tmp_path):
+    require_tool("valgrind")
     driver = tmp_path / "fmu_driver"
     subprocess.run(["gcc", "-std=c99", "-O1", "-g", "-Wall", "-Wextra", "-Werror",
                     "-I", str(fmi_headers_dir()), str(ROOT / "benchmarks" / "fmu_driver.c"),

@@ -16,6 +16,7 @@ import fmu_models as M
 import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
+from required_tools import require_tool
 
 from h2plant.fmu.build import build_fmus
 from h2plant.fmu.sim import simulate_cs
@@ -116,8 +117,9 @@ def _rebuild_and_compare(fmu: Path, unzip: Path, build_cmd, tmp_path: Path):
     np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
 def test_rebuild_from_fmu_sources_with_cmake(fmus, tmp_path):
+    require_tool("cmake")
+
     def build(unzip: Path):
         subprocess.run(["cmake", "-S", str(unzip / "sources"), "-B", str(tmp_path / "b"),
                         "-DCMAKE_BUILD_TYPE=Release"], check=True, capture_output=True)
@@ -129,8 +131,8 @@ def test_rebuild_from_fmu_sources_with_cmake(fmus, tmp_path):
     _rebuild_and_compare(fmus["quarter_car"].fmu, tmp_path / "u", build, tmp_path)
 
 
-@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
 def test_rebuild_from_fmu_sources_with_fmpy(fmus, tmp_path):
+    require_tool("cmake")
     from fmpy.build import build_platform_binary
 
     def build(unzip: Path):

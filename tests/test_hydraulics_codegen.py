@@ -6,16 +6,19 @@ rootfinder): the reference dampers' algebraic flows are unrolled Newton iteratio
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 
 import casadi as ca
 import numpy as np
 import pytest
+from required_tools import require_tool
 
 from h2plant.hydraulics import load_circuit
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+@pytest.fixture(autouse=True)
+def _gcc():
+    require_tool("gcc")
 
 
 @pytest.mark.parametrize("name", ["kinetic_h2", "reference_dampers"])

@@ -14,14 +14,12 @@ import math
 import xml.etree.ElementTree as ET
 import zipfile
 
+import fmpy.sundials
 import numpy as np
 import pytest
+from fmpy import simulate_fmu
 
-fmpy = pytest.importorskip("fmpy")
-import fmpy.sundials  # noqa: E402
-from fmpy import simulate_fmu  # noqa: E402
-
-from h2plant.plant import road_breakpoints  # noqa: E402
+from h2plant.plant import road_breakpoints
 
 BUMP = {"road.bump_height": 0.1}  # the paper's 0.1 m sleeping policeman (Fig. 13), at x = 30 m
 STOP = 4.0  # [s] the front wheels reach the bump at 2.9 s (10 m/s), the rear at 3.2 s

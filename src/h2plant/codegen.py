@@ -1,6 +1,6 @@
 """CasADi -> C: the generated functions of one FMU variant.
 
-From a :class:`~h2plant.fmu.spec.PlantSpec` this module builds five CasADi functions with named
+From a :class:`~h2plant.fmu.spec.PlantSpec` this module builds seven CasADi functions with named
 inputs and outputs and writes them, with ``casadi.CodeGenerator``, into one C file (plus its
 header) in a build folder. Generated code is build output: never committed, never edited, and
 called from ``c_src`` only through CasADi's documented entry points (``f``, ``f_work``,
@@ -45,7 +45,7 @@ JACOBIAN_AD_WEIGHT = {"forward": 0.0, "reverse": 1.0}
 def plant_functions(
     spec: PlantSpec, *, jac_dense: bool = False, jac_mode: str = "reverse", prefix: str = PREFIX
 ) -> dict[str, ca.Function]:
-    """The five CasADi functions that the FMU calls, built from a plant spec.
+    """The seven CasADi functions that the FMU calls, built from a plant spec.
 
     Parameters
     ----------
@@ -62,8 +62,9 @@ def plant_functions(
     Returns
     -------
     dict
-        ``{"ode", "jac", "out", "init", "dirder", "checks", "events"} -> casadi.Function``; inputs are dense
-        column vectors ``x (nx), u (nu), p (np), ref (nref), dx (nx), du (nu)``.
+        ``{"ode", "jac", "out", "init", "dirder", "checks", "events"} -> casadi.Function``;
+        inputs are dense column vectors ``x (nx), u (nu), p (np), ref (nref), dx (nx),
+        du (nu)``.
     """
     spec.check()
     x = ca.MX.sym("x", spec.nx)

@@ -10,6 +10,7 @@ copy, so every caller works the same in both layouts.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 __all__ = ["DATA_FOLDERS", "checkout_root", "data_dir", "installed_data_root", "logical_name"]
@@ -58,10 +59,12 @@ def logical_name(path: str | Path) -> str:
     them keeps its absolute path. Used for FMU GUIDs, so that a wheel and a checkout of the same
     sources give the same GUID."""
     p = Path(path).resolve()
-    for name in DATA_FOLDERS:
-        base = data_dir(name).resolve()
+    for name, base in _bases():
         if p.is_relative_to(base):
             return f"{name}/{p.relative_to(base).as_posix()}"
-    if p.is_relative_to(_PKG):
-        return f"src/h2plant/{p.relative_to(_PKG).as_posix()}"
     return p.as_posix()
+
+
+@functools.lru_cache(maxsize=1)
+def _bases() -> tuple[tuple[str, Path], ...]:
+    return (*((n, data_dir(n).resolve()) for n in DATA_FOLDERS), ("src/h2plant", _PKG))

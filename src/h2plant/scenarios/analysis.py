@@ -1,7 +1,11 @@
 """The numbers behind the paper's claims, measured on the experiment results.
 
-Each check returns rows ``(claim, measured, verdict)``; :func:`summary_markdown` writes them as
-the table that ``h2plant paper`` leaves in ``DIR/summary.md`` (and that README quotes).
+Two steps, so that a claims table can be recomputed from a few committed numbers:
+:func:`measures` reduces the results to the numbers the claims need (a JSON-able dict that
+``h2plant paper`` writes to ``DIR/measures.json``), and :func:`judge` turns them into rows
+``(claim, measured, verdict, why)``; :func:`summary_markdown` writes those as the table of
+``DIR/summary.md`` and of README. Every claim is checked as strongly as the paper states it; one
+the model misses is "no", with the reason (``why``), never a weaker claim that passes.
 """
 
 from __future__ import annotations
@@ -17,11 +21,13 @@ H2_CURRENTS = ("H2_0.3A", "H2_0.6A", "H2_1.0A", "H2_1.6A")  # the paper's cases
 
 @dataclass
 class Check:
-    """One claim: what was measured and whether it holds (None: not judged, cases missing)."""
+    """One claim: what was measured and whether it holds (None: not judged, cases missing);
+    ``why``: for a claim that fails, why the model misses it and what would change that."""
 
     claim: str
     measured: str
     ok: bool | None
+    why: str = ""
 
 
 def _by(results, experiment):
@@ -79,28 +85,48 @@ def wrap_amplitudes(results) -> dict[float, dict[str, float]]:
     return dict(sorted(out.items()))
 
 
-def check_wrap(results) -> list[Check]:
-    amps = wrap_amplitudes(results)
+#: Why the model misses a wrap claim, and what would change it.
+WHY_WRAP = (
+    "in wrap the ARB car's body rolls only by the front/rear imbalance of its roll stiffness "
+    "(bars 10/6 kN/m), which is small at every frequency; the H2 car's roll at higher "
+    "frequencies comes from the circuit's damping forces, which grow with the cylinder speeds "
+    "and are not balanced front to rear at the lower currents. A front/rear-balanced circuit "
+    "(cylinder areas and valve data, not published for the H2 system; assumed in "
+    "model/hydraulics/) or the paper's stiffer front-biased reference car would change it"
+)
+
+
+def _wrap_measures(results) -> dict:
+    return {f"{f:g}": a for f, a in wrap_amplitudes(results).items()}
+
+
+def _judge_wrap(m: dict) -> list[Check]:
     rows = []
-    for f in (1.0, 5.0):
-        if f not in amps:
-            continue
-        a = amps[f]
-        claim = f"wrap {f:g} Hz: H2 rolls less than the reference car with ARB at every current"
+    for key in sorted(m, key=float):
+        a = m[key]
+        claim = f"wrap {key} Hz: H2 rolls less than the reference car with ARB at every current"
         h2 = {c: a[c] for c in _h2(a)}
         if "Ref_ARB" not in a or not h2:
             rows.append(_missing(claim, _lacking(a, ["Ref_ARB"], 1)))
             continue
+        worse = [c[3:] for c, v in h2.items() if not v < a["Ref_ARB"]]
         rows.append(
             Check(
                 claim,
                 "roll amplitude "
-                + ", ".join(f"{c[3:]} {v * 1e3:.2f}" for c, v in h2.items())
-                + f" vs Ref ARB {a['Ref_ARB'] * 1e3:.2f} mrad",
-                max(h2.values()) < a["Ref_ARB"],
+                + ", ".join(f"{c[3:]} {v * 1e3:.3f}" for c, v in h2.items())
+                + f" vs Ref ARB {a['Ref_ARB'] * 1e3:.3f} mrad"
+                + (f"; H2 rolls more at {', '.join(worse)}" if worse else ""),
+                not worse,
+                WHY_WRAP if worse else "",
             )
         )
     return rows
+
+
+def check_wrap(results) -> list[Check]:
+    """One row per wrap frequency that ran (the paper: 1, 5, 10 and 20 Hz)."""
+    return _judge_wrap(_wrap_measures(results))
 
 
 def steady(r: RunResult, name: str, window: float = 1.0) -> float:
@@ -118,15 +144,49 @@ def path_radius(r: RunResult, window: float = 2.0) -> float:
     return float(np.sqrt(c0 + cx**2 + cy**2))
 
 
-def check_curving(results) -> list[Check]:
-    rows = []
+TRANSIENT_MIN = 0.05  # [1] "the currents differ in the transient": by >= 5 % of the steady roll
+WHY_TRANSIENT = (
+    "the 1 s steering ramp (our assumption, model/scenarios/curving.toml; the paper does not "
+    "give its ramp) moves the cylinders slowly (largest stroke speed {speed}), where the CES "
+    "valves' force changes little with the current, and the roll is held by the accumulator "
+    "gas rather than by damping. A faster steering input, or valve data with more authority "
+    "at low flow (not published), would make the currents differ more"
+)
+
+
+def _curving_measures(results) -> dict:
+    m: dict = {}
     R5 = _by(results, "curving_5deg")
     if R5:
-        roll = {c: steady(r, "roll") for c, r in R5.items()}
         names = _h2(R5)
+        c5: dict = {"roll": {c: steady(r, "roll") for c, r in R5.items()}}
+        if len(names) > 1:
+            stack = np.array([R5[c]["roll"] for c in names])
+            c5["transient_diff"] = float((stack.max(0) - stack.min(0)).max())
+            speeds = [float(np.abs(R5[c][f"stroke_vel_{k}"]).max()) for c in names
+                      for k in ("fl", "fr", "rl", "rr") if f"stroke_vel_{k}" in R5[c].names]
+            if speeds:
+                c5["stroke_speed"] = max(speeds)
+        c5["ay"] = {}
+        for c in [c for c in ("Ref_ARB", "H2_1.0A") if c in R5] or list(R5)[:1]:
+            r = R5[c]
+            c5["ay"][c] = [steady(r, "ay_body"), steady(r, "vx"), path_radius(r)]
+        m["curving_5deg"] = c5
+    R15 = _by(results, "curving_15deg")
+    if R15:
+        m["curving_15deg"] = {"understeer": {c: steady(r, "understeer") for c, r in R15.items()}}
+    return m
+
+
+def _judge_curving(m: dict) -> list[Check]:
+    rows = []
+    c5 = m.get("curving_5deg")
+    if c5:
+        roll = c5["roll"]
+        names = _h2(roll)
         h2 = [roll[c] for c in names]
         claim = "curving 5 deg: steady roll ordered car without ARB > car with ARB > H2"
-        if {"Ref_ARB", "Ref_noARB"} <= set(R5) and h2:
+        if {"Ref_ARB", "Ref_noARB"} <= set(roll) and h2:
             rows.append(
                 Check(
                     claim,
@@ -136,7 +196,7 @@ def check_curving(results) -> list[Check]:
                 )
             )
         else:
-            rows.append(_missing(claim, _lacking(R5, ["Ref_noARB", "Ref_ARB"], 1)))
+            rows.append(_missing(claim, _lacking(roll, ["Ref_noARB", "Ref_ARB"], 1)))
         if len(h2) > 1:
             spread = (max(h2) - min(h2)) / np.mean(h2)
             rows.append(
@@ -146,30 +206,34 @@ def check_curving(results) -> list[Check]:
                     spread < 0.05,
                 )
             )
-            # transient: largest difference of the H2 roll curves during the steering ramp
-            stack = np.array([R5[c]["roll"] for c in names])
-            diff = float((stack.max(0) - stack.min(0)).max())
+            # transient: largest difference of the H2 roll curves, against the steady roll
+            diff = c5["transient_diff"]
+            rel = diff / float(np.mean(h2))
+            ok = rel >= TRANSIENT_MIN
+            speed = c5.get("stroke_speed")
             rows.append(
                 Check(
-                    "curving 5 deg: H2 currents differ in the transient",
+                    f"curving 5 deg: H2 currents differ in the transient (by at least "
+                    f"{100 * TRANSIENT_MIN:.0f} % of the steady roll)",
                     f"largest roll difference between currents {diff * 1e3:.3f} mrad "
-                    f"({100 * diff / np.mean(h2):.1f} % of steady roll)",
-                    diff > 1.5 * (max(h2) - min(h2)),
+                    f"({100 * rel:.1f} % of steady roll)",
+                    ok,
+                    "" if ok else WHY_TRANSIENT.format(
+                        speed="not recorded" if speed is None else f"{speed * 1e3:.0f} mm/s"),
                 )
             )
         else:
             for claim in ("curving 5 deg: the H2 currents reach the same steady roll (5 %)",
-                          "curving 5 deg: H2 currents differ in the transient"):
-                rows.append(_missing(claim, _lacking(R5, (), 2)))
+                          "curving 5 deg: H2 currents differ in the transient (by at least "
+                          f"{100 * TRANSIENT_MIN:.0f} % of the steady roll)"):
+                rows.append(_missing(claim, _lacking(roll, (), 2)))
         claim = "curving 5 deg: steady roll of the car without ARB in 0.015-0.035 rad"
         if "Ref_noARB" in roll:
             rn = roll["Ref_noARB"]
             rows.append(Check(claim, f"{rn:.4f} rad", 0.015 <= rn <= 0.035))
         else:
             rows.append(_missing(claim, "Ref_noARB"))
-        for c in [c for c in ("Ref_ARB", "H2_1.0A") if c in R5] or list(R5)[:1]:
-            r = R5[c]
-            ay, v, R = steady(r, "ay_body"), steady(r, "vx"), path_radius(r)
+        for c, (ay, v, R) in c5["ay"].items():
             rows.append(
                 Check(
                     f"curving 5 deg ({c}): steady lateral acceleration = v^2/R",
@@ -177,11 +241,11 @@ def check_curving(results) -> list[Check]:
                     abs(ay - v * v / R) < 0.02 * abs(ay),
                 )
             )
-    R15 = _by(results, "curving_15deg")
-    if R15:
+    c15 = m.get("curving_15deg")
+    if c15:
         claim = ("curving 15 deg: understeer mean\\|alpha_F\\| - mean\\|alpha_R\\| "
                  "lower for H2 than the car with ARB")
-        us = {c: steady(r, "understeer") for c, r in R15.items()}
+        us = c15["understeer"]
         h2 = {c: us[c] for c in _h2(us)}
         if "Ref_ARB" in us and h2:
             rows.append(
@@ -198,6 +262,10 @@ def check_curving(results) -> list[Check]:
     return rows
 
 
+def check_curving(results) -> list[Check]:
+    return _judge_curving(_curving_measures(results))
+
+
 def settling_time(r: RunResult, name: str = "z_body", band: float = 0.05) -> float:
     """Last time [s] at which ``|name|`` exceeds ``band`` times its peak."""
     y = np.abs(r[name])
@@ -211,57 +279,120 @@ def residual_oscillation(r: RunResult, name: str = "z_body", after: float = 1.5)
     return 0.5 * float(y.max() - y.min())
 
 
-def check_bump(results) -> list[Check]:
+#: Bands of the bump peaks read off the paper's figures. The figures use MATLAB's automatic
+#: axis limits (round limits on the tick spacing that just contain the data): Fig. 14 spans
+#: -10..10 m/s² with ticks every 5, so its largest |acceleration| lies in (5, 10]; Fig. 13
+#: spans -0.1..0.15 m with ticks every 0.05, so its largest displacement lies in (0.10, 0.15].
+BUMP_AZ_BAND = (5.0, 10.0)  # [m/s²]
+BUMP_Z_BAND = (0.10, 0.15)  # [m]
+WHY_BUMP_Z = (
+    "the body rises less than the 0.1 m bump, so its heave is not resonating over the 0.3 s "
+    "the wheels take to cross it: the paper's overshoot needs a softer or less damped heave "
+    "(spring rates, cylinder areas and accumulator volumes of the real car are not published; "
+    "ours are assumed in model/vehicle/ and model/hydraulics/)"
+)
+WHY_BUMP_AZ = "the peak acceleration follows the heave stiffness and damping (see the row above)"
+
+
+def _bump_measures(results) -> dict:
     R = _by(results, "bump")
     if not R:
+        return {}
+    return {"bump": {
+        "peak_az": {c: float(np.abs(r["az_body"]).max()) for c, r in R.items()},
+        "peak_z": {c: float(r["z_body"].max()) for c, r in R.items()},
+        "residual": {c: residual_oscillation(r) for c, r in R.items()},
+        "settling": {c: settling_time(r) for c, r in R.items()},
+    }}
+
+
+def _judge_bump(m: dict) -> list[Check]:
+    b = m.get("bump")
+    if not b:
         return []
     rows = []
-    names = _h2(R)
+    pk, pz = b["peak_az"], b["peak_z"]
+    names = _h2(pk)
     claims = (
         "bump: at {lo} the displacement oscillates more than at {hi}",
         "bump: at {lo} the displacement settles later than at {hi}",
         "bump: peak vertical acceleration higher at {hi} than at {lo}",
     )
-    pk = {c: float(np.abs(r["az_body"]).max()) for c, r in R.items()}
     if len(names) >= 2:
         lo_c, hi_c = names[0], names[-1]
-        lo, hi = R[lo_c], R[hi_c]
-        a, b = lo_c[3:-1] + " A", hi_c[3:-1] + " A"
-        ro_lo, ro_hi = residual_oscillation(lo), residual_oscillation(hi)
-        st_lo, st_hi = settling_time(lo), settling_time(hi)
+        a, bb = lo_c[3:-1] + " A", hi_c[3:-1] + " A"
+        ro_lo, ro_hi = b["residual"][lo_c], b["residual"][hi_c]
+        st_lo, st_hi = b["settling"][lo_c], b["settling"][hi_c]
         rows += [
             Check(
-                claims[0].format(lo=a, hi=b),
+                claims[0].format(lo=a, hi=bb),
                 f"residual oscillation after 1.5 s: {a} {ro_lo * 1e3:.2f} mm, "
-                f"{b} {ro_hi * 1e3:.2f} mm",
+                f"{bb} {ro_hi * 1e3:.2f} mm",
                 ro_lo > ro_hi,
             ),
             Check(
-                claims[1].format(lo=a, hi=b),
-                f"5 % settling time {a} {st_lo:.2f} s, {b} {st_hi:.2f} s",
+                claims[1].format(lo=a, hi=bb),
+                f"5 % settling time {a} {st_lo:.2f} s, {bb} {st_hi:.2f} s",
                 st_lo > st_hi,
             ),
             Check(
-                claims[2].format(lo=a, hi=b),
-                f"{a} {pk[lo_c]:.2f}, {b} {pk[hi_c]:.2f} m/s²",
+                claims[2].format(lo=a, hi=bb),
+                f"{a} {pk[lo_c]:.2f}, {bb} {pk[hi_c]:.2f} m/s²",
                 pk[hi_c] > pk[lo_c],
             ),
         ]
     else:
-        need = _lacking(R, (), 2) + " (the paper: H2_0.3A and H2_1.6A)"
+        need = _lacking(pk, (), 2) + " (the paper: H2_0.3A and H2_1.6A)"
         rows += [_missing(c.format(lo="a low current", hi="a high one"), need) for c in claims]
+    lo, hi = BUMP_AZ_BAND
+    top = max(pk.values())
+    ok = lo < top <= hi
     rows.append(
         Check(
-            "bump: acceleration peaks within about +-10 m/s² (paper Fig. 14)",
+            f"bump: largest vertical acceleration peak in {lo:g}-{hi:g} m/s² (paper Fig. 14)",
             "peaks " + ", ".join(f"{c} {v:.1f}" for c, v in pk.items()),
-            max(pk.values()) <= 12.0,
+            ok,
+            "" if ok else WHY_BUMP_AZ,
+        )
+    )
+    lo, hi = BUMP_Z_BAND
+    top = max(pz.values())
+    ok = lo < top <= hi
+    rows.append(
+        Check(
+            f"bump: largest vertical displacement peak in {lo:g}-{hi:g} m (paper Fig. 13)",
+            "peaks " + ", ".join(f"{c} {v:.3f}" for c, v in pz.items()) + " m",
+            ok,
+            "" if ok else WHY_BUMP_Z,
         )
     )
     return rows
 
 
+def check_bump(results) -> list[Check]:
+    return _judge_bump(_bump_measures(results))
+
+
+def measures(results) -> dict:
+    """The numbers the claims are judged on (JSON-able): wrap roll amplitudes [rad] by
+    frequency [Hz] and case, curving steady values and the H2 transient difference, bump peaks,
+    residual oscillations and settling times."""
+    return {"wrap": _wrap_measures(results), **_curving_measures(results),
+            **_bump_measures(results)}
+
+
+def judge(m: dict) -> list[Check]:
+    """The claims' rows from :func:`measures`."""
+    return _judge_wrap(m.get("wrap", {})) + _judge_curving(m) + _judge_bump(m)
+
+
 def all_checks(results) -> list[Check]:
-    return check_wrap(results) + check_curving(results) + check_bump(results)
+    return judge(measures(results))
+
+
+def wrap_table(m: dict) -> dict[float, dict[str, float]]:
+    """The wrap amplitudes of :func:`measures` keyed by frequency [Hz] (for the table)."""
+    return {float(k): v for k, v in sorted(m.get("wrap", {}).items(), key=lambda kv: float(kv[0]))}
 
 
 def summary_markdown(checks: list[Check], amps: dict | None = None) -> str:
@@ -269,6 +400,10 @@ def summary_markdown(checks: list[Check], amps: dict | None = None) -> str:
     for c in checks:
         verdict = "not judged" if c.ok is None else ("yes" if c.ok else "**no**")
         lines.append(f"| {c.claim} | {c.measured} | {verdict} |")
+    failed = [c for c in checks if c.ok is False]
+    if failed:
+        lines += ["", "Claims the model misses, and why:", ""]
+        lines += [f"- {c.claim}: {c.why or 'reason not established'}." for c in failed]
     if amps:
         cases = sorted(
             {k for a in amps.values() for k in a}, key=lambda c: (c.startswith("Ref"), c)
@@ -287,3 +422,45 @@ def summary_markdown(checks: list[Check], amps: dict | None = None) -> str:
                 + " |"
             )
     return "\n".join(lines) + "\n"
+
+
+# -- README and docs/figures, written by `h2plant paper --update-docs` ------------------------
+
+README_BEGIN = "<!-- claims: begin (written by `h2plant paper --update-docs`; do not edit) -->"
+README_END = "<!-- claims: end -->"
+#: docs/figures/<name> <- <results>/<path>: the paper's figures README shows.
+PAPER_FIGURES = {
+    "wrap_1Hz_roll.png": "wrap_1Hz/roll.png",
+    "wrap_amplitude.png": "wrap_amplitude.png",
+    "curving_5deg_roll.png": "curving_5deg/roll.png",
+    "curving_15deg_understeer.png": "curving_15deg/understeer.png",
+    "bump_z_body.png": "bump/z_body.png",
+    "bump_az_body.png": "bump/az_body.png",
+}
+MEASURES_FILE = "measures.json"  # in the results folder, and in docs/figures/
+
+
+def readme_block(m: dict) -> str:
+    """The README section between :data:`README_BEGIN` and :data:`README_END`: the claims
+    table judged from the measures ``m``, the wrap amplitudes and the claims missed, why."""
+    return (
+        "Measured by `h2plant paper --out results --update-docs`, which writes this table "
+        f"from the numbers it also commits to `docs/figures/{MEASURES_FILE}`:\n\n"
+        + summary_markdown(judge(m), wrap_table(m))
+    )
+
+
+def replace_readme_block(readme: str, block: str) -> str:
+    """``readme`` with the text between the markers replaced by ``block``."""
+    i, j = readme.find(README_BEGIN), readme.find(README_END)
+    if i < 0 or j < i:
+        raise ValueError(f"README.md: expected the markers {README_BEGIN!r} ... {README_END!r}")
+    return readme[: i + len(README_BEGIN)] + "\n" + block + readme[j:]
+
+
+def readme_claims(readme: str) -> str:
+    """The text between the markers of ``readme`` (as :func:`readme_block` writes it)."""
+    i, j = readme.find(README_BEGIN), readme.find(README_END)
+    if i < 0 or j < i:
+        raise ValueError(f"README.md: expected the markers {README_BEGIN!r} ... {README_END!r}")
+    return readme[i + len(README_BEGIN) + 1 : j]
