@@ -104,5 +104,8 @@ def test_installed_wheel_builds_an_fmu_and_runs_from_any_folder(wheel, tmp_path)
 
     run("kinematics", "-o", "kin", "--points", "9")
     assert (work / "kin" / "kinematics.png").is_file()
-    out = run("scenario", "--list")
-    assert "bump" in out
+    run("plot-valves", "-o", "valves", "--points", "5", "--dpi", "20")
+    assert (work / "valves" / "force_velocity.png").is_file()
+    run("scenario", "wrap_20Hz", "--case", "H2_1.0A", "--fmu-dir", "fmu", "-o", "res", "-j", "1")
+    assert (work / "res" / "wrap_20Hz" / "H2_1.0A.csv").is_file()
+    assert "--update-docs" in run("paper", "--help")  # the whole paper run is CI's, not here

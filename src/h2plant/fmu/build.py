@@ -309,7 +309,8 @@ def build_fmus(
     _check_layout()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    work_root = Path(work_root) if work_root else out_dir / "_build"
+    # absolute: the compiler runs in each sources folder (a relative --out would not resolve)
+    work_root = (Path(work_root) if work_root else out_dir / "_build").resolve()
     ids = [s.identifier for s in specs]
     if len(set(ids)) != len(ids):
         raise ValueError(f"duplicate FMU identifiers in {ids}")

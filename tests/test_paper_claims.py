@@ -1,0 +1,130 @@
+"""The paper's claims: judged as strongly as the paper states them, and README's table is what
+the code computes.
+
+README's claims block and docs/figures/measures.json are written by
+``h2plant paper --out results --update-docs``. Here the table is recomputed from the committed
+numbers and compared with README (so a hand edit, or a change to a check, shows up), and a few
+committed numbers are re-measured on the FMUs (so numbers from an older model show up).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from h2plant.resources import checkout_root
+from h2plant.scenarios import analysis
+from h2plant.scenarios.cli import paper_status
+
+ROOT = checkout_root()
+needs_checkout = pytest.mark.skipif(ROOT is None, reason="README and docs/ live in the checkout")
+
+
+def _measures() -> dict:
+    return json.loads((ROOT / "docs" / "figures" / analysis.MEASURES_FILE).read_text())
+
+
+@needs_checkout
+def test_readme_claims_table_is_what_the_code_computes_from_the_committed_numbers():
+    readme = (ROOT / "README.md").read_text()
+    assert analysis.readme_claims(readme) == analysis.readme_block(_measures()), (
+        "README's claims block differs from the table judged from docs/figures/measures.json: "
+        "run `h2plant paper --out results --update-docs`"
+    )
+    for name in analysis.PAPER_FIGURES:
+        assert f"docs/figures/{name}" in readme
+        assert (ROOT / "docs" / "figures" / name).stat().st_size > 10_000
+
+
+@needs_checkout
+def test_committed_numbers_are_those_of_the_current_fmus(built_fmus, tmp_path):
+    """Re-run the cheapest experiment whose claim fails (wrap 10 Hz, H2 at 0.3 A and the ARB
+    car) and compare with the committed amplitudes."""
+    from h2plant.scenarios.runner import run_scenario
+    from h2plant.scenarios.spec import load_scenario, parse_case
+
+    sc = load_scenario("wrap")
+    cases = [parse_case("H2_0.3A"), parse_case("Ref_ARB")]
+    rs = run_scenario(sc, tmp_path, built_fmus, cases=cases, experiments=["wrap_10Hz"], jobs=2)
+    fresh = analysis.measures(rs)["wrap"]["10"]
+    committed = _measures()["wrap"]["10"]
+    for case in ("H2_0.3A", "Ref_ARB"):
+        assert fresh[case] == pytest.approx(committed[case], rel=1e-3), case
+
+
+class _Run:
+    def __init__(self, experiment, case, t, **signals):
+        self.experiment, self.case, self.t = experiment, case, t
+        self.names = list(signals)
+        self._s = signals
+
+    def __getitem__(self, name):
+        return self._s[name]
+
+
+def test_wrap_is_judged_at_every_frequency_and_a_miss_says_why():
+    t = np.linspace(0.0, 2.0, 8001)
+    rs = []
+    for f, h2, ref in ((1, 2e-4, 2e-3), (5, 3e-4, 5e-4), (10, 2.2e-4, 1.8e-4), (20, 1e-4, 2e-4)):
+        rs += [_Run(f"wrap_{f}Hz", "H2_0.3A", t, roll=h2 * np.sin(2 * np.pi * f * t)),
+               _Run(f"wrap_{f}Hz", "H2_1.6A", t, roll=0.5 * h2 * np.sin(2 * np.pi * f * t)),
+               _Run(f"wrap_{f}Hz", "Ref_ARB", t, roll=ref * np.sin(2 * np.pi * f * t))]
+    rows = analysis.check_wrap(rs)
+    assert [r.claim.split(":")[0] for r in rows] == ["wrap 1 Hz", "wrap 5 Hz", "wrap 10 Hz",
+                                                     "wrap 20 Hz"]
+    assert [r.ok for r in rows] == [True, True, False, True]
+    assert "H2 rolls more at 0.3A" in rows[2].measured and "1.6A" not in rows[2].measured[-10:]
+    assert rows[2].why and not rows[0].why
+    text = analysis.summary_markdown(rows)
+    assert "| **no** |" in text and "Claims the model misses, and why:" in text
+    assert paper_status(rows)[0] == 1 and paper_status([rows[0]]) == (0, [])
+
+
+def _curving(case, steady_roll, bump=0.0):
+    t = np.linspace(0.0, 6.0, 601)
+    ramp = np.clip(t - 1.0, 0.0, 1.0)
+    transient = bump * np.exp(-((t - 2.0) / 0.3) ** 2)
+    phi = 10.0 * t / 32.7
+    return _Run("curving_5deg", case, t, roll=steady_roll * ramp + transient,
+                vx=np.full_like(t, 10.0), ay_body=np.full_like(t, 100.0 / 32.7),
+                x_body=32.7 * np.sin(phi), y_body=32.7 * (1 - np.cos(phi)))
+
+
+@pytest.mark.parametrize("bump, ok", [(0.049 * 0.0126, False), (0.051 * 0.0126, True)])
+def test_transient_difference_must_reach_5_percent_of_the_steady_roll(bump, ok):
+    rs = [_curving("H2_0.3A", 0.0126, bump), _curving("H2_1.6A", 0.0126)]
+    (row,) = [c for c in analysis.check_curving(rs) if "transient" in c.claim]
+    assert row.ok is ok and "at least 5 %" in row.claim
+    assert bool(row.why) is (not ok)
+
+
+@pytest.mark.parametrize("az, z, ok_az, ok_z", [
+    (8.0, 0.12, True, True),
+    (4.9, 0.12, False, True),  # below the band: the paper's Fig. 14 reaches past 5 m/s²
+    (10.5, 0.12, False, True),  # above it
+    (8.0, 0.09, True, False),  # the body must rise above the 0.1 m bump, as in Fig. 13
+    (8.0, 0.16, True, False),
+])
+def test_bump_peak_bands_are_two_sided(az, z, ok_az, ok_z):
+    t = np.linspace(0.0, 3.0, 3001)
+    shape = np.exp(-((t - 0.5) / 0.1) ** 2)
+    rs = [_Run("bump", c, t, z_body=k * z * shape, az_body=k * az * shape)
+          for c, k in (("H2_0.3A", 0.9), ("H2_1.6A", 1.0), ("Ref_ARB", 0.95))]
+    rows = analysis.check_bump(rs)
+    (r_az,) = [r for r in rows if "acceleration peak in" in r.claim]
+    (r_z,) = [r for r in rows if "displacement peak in" in r.claim]
+    assert (r_az.ok, r_z.ok) == (ok_az, ok_z)
+    assert "5-10 m/s²" in r_az.claim and "0.1-0.15 m" in r_z.claim
+
+
+def test_readme_block_round_trip():
+    m = {"wrap": {"1": {"H2_0.3A": 2e-4, "Ref_ARB": 2e-3}}}
+    block = analysis.readme_block(m)
+    text = f"intro\n{analysis.README_BEGIN}\nold table\n{analysis.README_END}\noutro\n"
+    new = analysis.replace_readme_block(text, block)
+    assert new.startswith("intro\n") and new.endswith(f"{analysis.README_END}\noutro\n")
+    assert analysis.readme_claims(new) == block and "old table" not in new
+    with pytest.raises(ValueError, match="markers"):
+        analysis.replace_readme_block("no markers", block)
