@@ -21,8 +21,11 @@ from fmpy import simulate_fmu
 
 from h2plant.plant import road_breakpoints
 
-BUMP = {"road.bump_height": 0.1}  # the paper's 0.1 m sleeping policeman (Fig. 13), at x = 30 m
-STOP = 4.0  # [s] the front wheels reach the bump at 2.9 s (10 m/s), the rear at 3.2 s
+# the paper's 0.1 m sleeping policeman (Fig. 13), 3 m long, moved to x = 10 m: the front wheels
+# reach it at 0.88 s (10 m/s), the rear ones leave it at 1.46 s. Without event indicators
+# (the FMUs before issue 10) this very run gives z_body = 0 at all three output intervals.
+BUMP = {"road.bump_height": 0.1, "road.bump_start": 10.0}
+STOP = 2.2  # [s]
 
 
 class _UnboundedCVode(fmpy.sundials.CVodeSolver):
