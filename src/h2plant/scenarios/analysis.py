@@ -29,6 +29,10 @@ class Check:
     ok: bool | None
     why: str = ""
 
+    def __post_init__(self):
+        if self.ok is not None:  # a numpy bool is not ``True``
+            self.ok = bool(self.ok)
+
 
 def _by(results, experiment):
     return {r.case: r for r in results if r.experiment == experiment}
@@ -87,12 +91,13 @@ def wrap_amplitudes(results) -> dict[float, dict[str, float]]:
 
 #: Why the model misses a wrap claim, and what would change it.
 WHY_WRAP = (
-    "in wrap the ARB car's body rolls only by the front/rear imbalance of its roll stiffness "
-    "(bars 10/6 kN/m), which is small at every frequency; the H2 car's roll at higher "
-    "frequencies comes from the circuit's damping forces, which grow with the cylinder speeds "
-    "and are not balanced front to rear at the lower currents. A front/rear-balanced circuit "
-    "(cylinder areas and valve data, not published for the H2 system; assumed in "
-    "model/hydraulics/) or the paper's stiffer front-biased reference car would change it"
+    "likely (not established by a parameter study): in wrap the ARB car's body rolls only by "
+    "the front/rear imbalance of its roll stiffness (its bars' split, model/vehicle/), small at "
+    "every frequency, while the H2 car's roll at the higher frequencies comes from the "
+    "circuit's damping forces, which grow with the cylinder speeds and are not balanced front "
+    "to rear. A front/rear-balanced circuit (cylinder areas and valve data: not published for "
+    "the H2 system, assumed in model/hydraulics/) or the paper's more front-biased reference "
+    "car (see below) would change it"
 )
 
 
@@ -146,7 +151,7 @@ def path_radius(r: RunResult, window: float = 2.0) -> float:
 
 TRANSIENT_MIN = 0.05  # [1] "the currents differ in the transient": by >= 5 % of the steady roll
 WHY_TRANSIENT = (
-    "the 1 s steering ramp (our assumption, model/scenarios/curving.toml; the paper does not "
+    "likely: the steering ramp (our assumption, model/scenarios/curving.toml; the paper does not "
     "give its ramp) moves the cylinders slowly (largest stroke speed {speed}), where the CES "
     "valves' force changes little with the current, and the roll is held by the accumulator "
     "gas rather than by damping. A faster steering input, or valve data with more authority "
@@ -286,10 +291,10 @@ def residual_oscillation(r: RunResult, name: str = "z_body", after: float = 1.5)
 BUMP_AZ_BAND = (5.0, 10.0)  # [m/s²]
 BUMP_Z_BAND = (0.10, 0.15)  # [m]
 WHY_BUMP_Z = (
-    "the body rises less than the 0.1 m bump, so its heave is not resonating over the 0.3 s "
-    "the wheels take to cross it: the paper's overshoot needs a softer or less damped heave "
-    "(spring rates, cylinder areas and accumulator volumes of the real car are not published; "
-    "ours are assumed in model/vehicle/ and model/hydraulics/)"
+    "the body rises less than the bump is high, so it does not overshoot while the wheels "
+    "cross it; likely (not established by a parameter study) the paper's car has a softer or "
+    "less damped heave: its spring rates, cylinder areas and accumulator volumes are not "
+    "published, ours are assumed in model/vehicle/ and model/hydraulics/"
 )
 WHY_BUMP_AZ = "the peak acceleration follows the heave stiffness and damping (see the row above)"
 
