@@ -72,13 +72,17 @@ def test_breakpoints_are_the_profile_kinks():
     xs = ca.SX.sym("x")
     h = road_height(xs, ca.DM(rp), ca.DM(heights), table)
     d1 = ca.Function("d1", [xs], [ca.jacobian(h, xs)])
+    d2 = ca.Function("d2", [xs], [ca.jacobian(ca.jacobian(h, xs), xs)])
     bp = [float(b) for b in road_breakpoints(rp, table.grid)]
     assert len(ROAD_PRM) == 5 and len(bp) == 10
     assert bp[:8] == pytest.approx([29.95, 30.05, 30.95, 31.05, 31.95, 32.05, 32.95, 33.05])
     eps = 1e-7
     # bump corners: slope continuous (C1), curvature jumps from 0 to 1/(2w) * H/Ls
+    H, w, Ls = rp[0], rp[4], rp[3]
     for b in bp[:8]:
         assert float(d1(b + eps)) == pytest.approx(float(d1(b - eps)), abs=1e-5)
+        jump = abs(float(d2(b + 1e-4)) - float(d2(b - 1e-4)))
+        assert jump == pytest.approx(H / (Ls * 2 * w), rel=0.05)  # h'' = +-H/(2 w Ls) inside
     # table ends: the slope jumps to 0 outside the grid
     for b, inside in ((bp[8], +1), (bp[9], -1)):
         assert abs(float(d1(b + inside * 1e-3))) > 1e-2  # the spline's end slope
