@@ -97,7 +97,7 @@ WHY_WRAP = (
     "circuit's damping forces, which grow with the cylinder speeds and are not balanced front "
     "to rear. A front/rear-balanced circuit (cylinder areas and valve data: not published for "
     "the H2 system, assumed in model/hydraulics/) or the paper's more front-biased reference "
-    "car (see below) would change it"
+    "car would change it"
 )
 
 
