@@ -11,6 +11,7 @@ C source and build template must come from the wheel.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -33,10 +34,23 @@ def _clean_env() -> dict[str, str]:
     return env
 
 
+#: What the wheel is built from (copied, so that the build leaves nothing in the checkout and no
+#: stale build/lib file of an earlier build can slip into the wheel).
+SDIST_FILES = ("pyproject.toml", "setup.py", "README.md", "LICENSE", "src", *DATA_FOLDERS)
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    src = tmp_path_factory.mktemp("tree")
+    skip = shutil.ignore_patterns("__pycache__", "*.egg-info", "*.pyc")
+    for name in SDIST_FILES:
+        path = ROOT / name
+        if path.is_dir():
+            shutil.copytree(path, src / name, ignore=skip)
+        else:
+            shutil.copy2(path, src / name)
     out = tmp_path_factory.mktemp("wheel")
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps",
                         "--no-build-isolation", "-q", "-w", str(out)],
                        capture_output=True, text=True, env=_clean_env())
     assert r.returncode == 0, r.stdout + r.stderr
