@@ -16,6 +16,41 @@ invariant of the ODE (an integrator keeps it to its error tolerance). Lines are 
 (eq. 16 has no capacitance): their oil mass is a constant, counted as ``rho_ref`` times their
 volume.
 
+Cavitation (beyond the paper): a regularised discrete vapour cavity
+-------------------------------------------------------------------------
+The entrained air of :mod:`.fluid` is carried by the oil (its volume is per unit oil mass), so it
+vanishes with the oil of a node. An inertial line can however keep drawing oil out of a node
+after its oil is gone: a small accumulator port (10 cm3, gas at its stop) feeding a 1 m line at
+several L/s is emptied in milliseconds while the line needs tenths of a second to stop. The
+liquid column then separates and a vapour cavity opens at the node, at the vapour pressure,
+growing and collapsing with the flows (column separation: Wylie & Streeter, *Fluid Transients in
+Systems*, Prentice Hall 1993, ch. 3, "discrete vapour cavity model"; Bergant, Simpson &
+Tijsseling, "Water hammer with column separation: a historical review", J. Fluids Struct. 22,
+2006). Without it the ODE has no solution (the node's oil mass would have to go negative at
+``p > p_vap``): the pressure is pushed into the floor of :func:`.fluid.floor_pressure`, where the
+mixture is incompressible, and Radau/BDF stop ("step size less than spacing between numbers") or
+LSODA returns -5e9 Pa.
+
+Every volume node therefore holds, besides its oil, a cavity (vapour and the gas released with it)
+of volume ``V_cav(p)`` (:func:`cavity_volume`) that is counted at ``rho_ref`` against the node's
+oil:
+
+    m = rho(p) V - rho_ref V_cav(p),
+    dp/dt = (rho_ref Q_in - rho(p) dV/dt|_geometry) / (V drho/dp + rho dV/dp - rho_ref dV_cav/dp)  (1'')
+
+The discrete vapour cavity model holds ``p = p_vap`` while ``V_cav > 0``; here the pressure is a
+smooth, strictly decreasing function of the cavity instead (C2, needed by stiff solvers of
+order > 1): ``V_cav = CAVITY_VOLUME_SCALE (CAVITY_BAND/(p - p_vap) - 1)^3`` below
+``p_vap + CAVITY_BAND`` and exactly 0 above, so away from cavitation the model is bit for bit
+that of eq. (1'). The cavity compliance ``-dV_cav/dp`` grows without bound towards ``p_vap``: the
+effective stiffness of a cavitated node falls to 0 instead of rising to infinity, the pressure
+stays within ``CAVITY_BAND`` of ``p_vap`` while the cavity holds up to litres, and the
+pressure can only reach ``p_vap`` when the cavity is infinite. Below ``p_vap + CAVITY_S_MIN``
+(a cavity of 97 m3: only trial states of a solver get there) ``V_cav`` continues linearly, so
+the node's compliance is never 0 and its stiffness is bounded at any pressure. A negative node
+mass means a cavity larger than the node: it reaches into the line (lines keep their
+incompressible oil column in this lumped model). Oil mass stays exact: ``dm/dt = rho_ref Q_in``.
+
 Cylinder, eq. (2)-(8)
 ---------------------
 ``Z`` is the extension (``Z = Zmax`` fully rebounded, ``Z = 0`` fully compressed):
@@ -66,10 +101,19 @@ __all__ = [
     "volume_mass_function",
     "ACC_SHARPNESS",
     "V_FLOOR_SCALE",
+    "cavity_volume",
+    "CAVITY_BAND",
+    "CAVITY_S_MIN",
+    "CAVITY_VOLUME_SCALE",
 ]
 
 V_FLOOR_SCALE = 1e-9  # [m3] smooth positive floor of chamber volumes (1 mm3; exact above 40 mm3).
 ACC_SHARPNESS = 250.0  # softplus sharpness in ln(p/p0): p V_gas^gamma exact to 2e-13 at 1.1 p0.
+# Cavity law (module doc, "Cavitation"): numerical regularisation widths of the discrete vapour
+# cavity model, not fluid properties (the physical parameter is oil.vapour_pressure).
+CAVITY_BAND = 1000.0  # [Pa] a cavity exists only below p_vap + CAVITY_BAND (exactly none above).
+CAVITY_VOLUME_SCALE = 1e-4  # [m3] V_cav = 100 cm3 at p_vap + 500 Pa, 2.7 L at p_vap + 250 Pa.
+CAVITY_S_MIN = 10.0  # [Pa] linear below p_vap + 10 Pa, where V_cav is already 97 m3 (unreachable).
 
 
 @register
@@ -215,25 +259,48 @@ class FixedVolume(Component):
                            ["p", "theta"], ["V", "dV_dp"])
 
 
+def cavity_volume(p, fl):
+    """Cavity (vapour + released gas) volume ``V_cav(p)`` [m3] of a volume node, see
+    "Cavitation" in the module doc. ``fl`` is the fluid vector :data:`FLUID_NAMES`.
+
+    ``V_cav = CAVITY_VOLUME_SCALE * phi(s)``, ``s = p - p_vap``, with
+    ``phi = max(CAVITY_BAND/s - 1, 0)^3`` for ``s >= CAVITY_S_MIN`` (exactly 0 above
+    ``p_vap + CAVITY_BAND``, C2 there) continued linearly below ``CAVITY_S_MIN`` (C1), so that
+    ``dV_cav/dp`` is never 0 below the band and ``V_cav`` is finite at any trial pressure.
+    """
+    s = p - fl[FLUID_NAMES.index("p_vap")]
+    s_c = ca.fmax(s, CAVITY_S_MIN)
+    g = ca.fmax(CAVITY_BAND / s_c - 1.0, 0.0)
+    r = CAVITY_BAND / CAVITY_S_MIN
+    slope = -3.0 * (r - 1.0) ** 2 * r / CAVITY_S_MIN  # phi'(s_min) [1/Pa]
+    return CAVITY_VOLUME_SCALE * (g * g * g + slope * ca.fmin(s - CAVITY_S_MIN, 0.0))
+
+
 def volume_node_function() -> ca.Function:
-    """``volume_node(p, Q_in, V, dV_dp, dV_dt, fluid) -> dp_dt`` [Pa/s], eq. (1') above.
+    """``volume_node(p, Q_in, V, dV_dp, dV_dt, fluid) -> dp_dt`` [Pa/s], eq. (1'') above.
 
     Parameters (all scalars): pressure [Pa], net volume flow in at ``rho_ref`` [m3/s], volume
     [m3], its pressure derivative [m3/Pa] (accumulator) and geometric rate [m3/s] (cylinder).
-    One function serves every volume node of every kind (called once per node).
+    One function serves every volume node of every kind (called once per node). The node's oil
+    mass is ``m = rho(p) V - rho_ref V_cav(p)`` (:func:`volume_mass_function`) and
+    ``dm/dt = rho_ref Q_in`` exactly.
     """
     p, Q_in, V, dV_dp, dV_dt = (ca.SX.sym(n) for n in ("p", "Q_in", "V", "dV_dp", "dV_dt"))
     fl = ca.SX.sym("fluid", len(FLUID_NAMES))
     rho, drho = fluid_state_function()(p, fl)
     rho_ref = fl[FLUID_NAMES.index("rho_0")]
-    dp_dt = (rho_ref * Q_in - rho * dV_dt) / (V * drho + rho * dV_dp)
+    dVcav_dp = ca.jacobian(cavity_volume(p, fl), p)  # <= 0
+    dp_dt = (rho_ref * Q_in - rho * dV_dt) / (V * drho + rho * dV_dp - rho_ref * dVcav_dp)
     return ca.Function("volume_node", [p, Q_in, V, dV_dp, dV_dt, fl], [dp_dt],
                        ["p", "Q_in", "V", "dV_dp", "dV_dt", "fluid"], ["dp_dt"])
 
 
 def volume_mass_function() -> ca.Function:
-    """``volume_mass(p, V, fluid) -> m`` [kg]: oil mass rho(p) V of a volume node."""
+    """``volume_mass(p, V, fluid) -> m`` [kg]: oil mass ``rho(p) V - rho_ref V_cav(p)`` of a
+    volume node (negative when its cavity is larger than the node: column separation)."""
     p, V = ca.SX.sym("p"), ca.SX.sym("V")
     fl = ca.SX.sym("fluid", len(FLUID_NAMES))
     rho, _ = fluid_state_function()(p, fl)
-    return ca.Function("volume_mass", [p, V, fl], [rho * V], ["p", "V", "fluid"], ["m"])
+    rho_ref = fl[FLUID_NAMES.index("rho_0")]
+    m = rho * V - rho_ref * cavity_volume(p, fl)
+    return ca.Function("volume_mass", [p, V, fl], [m], ["p", "V", "fluid"], ["m"])
