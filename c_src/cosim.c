@@ -3,19 +3,60 @@
  *
  * Inputs are held constant over the step, so the ODE is autonomous on [t0, t0 + h]. On
  * failure the states and the solver memory are rolled back to t0 and fmi2Discard returned.
+ *
+ * Stall guard: the wall time of one doStep is bounded by the solver parameter
+ * max_step_wall_time. The callbacks read the clock; once past the deadline they fail (and keep
+ * failing), so ros_integrate returns within a few LU solves and the step is discarded with a
+ * message naming the limit.
  */
+#if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
+#endif
 #include <string.h>
+#include <time.h>
+#ifdef _WIN32
+#include <windows.h>
+#endif
 
 #include "h2fmu_instance.h"
 
+typedef struct StepCtx {
+    H2Instance *S;
+    double deadline; /* wall clock [s] after which the callbacks fail */
+    int stalled;     /* set once the deadline has passed */
+} StepCtx;
+
+static double wall_seconds(void)
+{
+#ifdef _WIN32
+    LARGE_INTEGER f, c;
+    if (!QueryPerformanceFrequency(&f) || !QueryPerformanceCounter(&c)) return 0.0;
+    return (double)c.QuadPart / (double)f.QuadPart;
+#else
+    struct timespec ts;
+    if (clock_gettime(CLOCK_MONOTONIC, &ts) != 0) return 0.0;
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+#endif
+}
+
+static int past_deadline(StepCtx *c)
+{
+    if (!c->stalled && wall_seconds() > c->deadline) c->stalled = 1;
+    return c->stalled;
+}
+
 static int rhs_cb(void *ctx, const double *x, double *xdot)
 {
-    return h2_eval_ode((H2Instance *)ctx, x, xdot);
+    StepCtx *c = (StepCtx *)ctx;
+    if (past_deadline(c)) return 1;
+    return h2_eval_ode(c->S, x, xdot);
 }
 
 static int jac_cb(void *ctx, const double *x, double *J)
 {
-    return h2_eval_jac((H2Instance *)ctx, x, J);
+    StepCtx *c = (StepCtx *)ctx;
+    if (past_deadline(c)) return 1;
+    return h2_eval_jac(c->S, x, J);
 }
 
 int h2_solver_prepare(H2Instance *S)
@@ -59,6 +100,11 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     RosOptions opt;
     RosStatus rs;
     char why[H2_MSG_LEN];
+    StepCtx ctx;
+
+    ctx.S = S;
+    ctx.stalled = 0;
+    ctx.deadline = wall_seconds() + S->v.sp[H2_SP_MAX_WALL_TIME];
 
     opt.rtol = S->v.sp[H2_SP_RTOL];
     opt.atol = S->atol;
@@ -67,7 +113,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     opt.jac_reuse = S->jac_reuse;
     memcpy(S->x_save, S->v.x, sizeof(double) * (size_t)m->nx);
 
-    rs = ros_integrate(&S->coeffs, &S->rw, &S->v.rmem, &S->v.stats, &opt, rhs_cb, jac_cb, S, t0,
+    rs = ros_integrate(&S->coeffs, &S->rw, &S->v.rmem, &S->v.stats, &opt, rhs_cb, jac_cb, &ctx, t0,
                        t0 + h, S->v.x, why, sizeof(why));
     S->y_valid = 0;
     S->xdot_valid = 0;
@@ -78,6 +124,14 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
         S->rw.lu_h = 0.0;
         S->v.mode = H2_MODE_STEP_FAILED;
         S->v.last_step_status = fmi2Discard;
+        if (ctx.stalled) {
+            h2_log(S, fmi2Discard, H2_LOG_DISCARD,
+                   "fmi2DoStep from t = %.16g s by %.6g s discarded: stall guard, wall time above "
+                   "max_step_wall_time = %.6g s. States rolled back to t = %.16g s; retry with "
+                   "a smaller communication step, or raise max_step_wall_time.",
+                   t0, h, S->v.sp[H2_SP_MAX_WALL_TIME], S->v.t);
+            return fmi2Discard;
+        }
         h2_log(S, fmi2Discard, H2_LOG_DISCARD,
                "fmi2DoStep from t = %.16g s by %.6g s discarded (%s): %s. States rolled back to "
                "t = %.16g s; retry with a smaller communication step or other tolerances.",

@@ -76,7 +76,8 @@ typedef enum H2SolverParam {
     H2_SP_FIXED_STEP = 3,  /* 0: adaptive; > 0: fixed internal step for real-time use [s] */
     H2_SP_METHOD = 4,      /* Rosenbrock tableau (RosMethod in rosenbrock.h), 0 = default */
     H2_SP_JAC_REUSE = 5,   /* W-methods: steps one Jacobian may serve, 1 = fresh every step */
-    H2_SP_COUNT = 6
+    H2_SP_MAX_WALL_TIME = 6, /* stall guard: wall-time limit of one fmi2DoStep [s] */
+    H2_SP_COUNT = 7
 } H2SolverParam;
 
 /*

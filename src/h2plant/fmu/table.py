@@ -85,6 +85,12 @@ SOLVER_PARAMS: tuple[SolverParam, ...] = (
         "0 = default (30 adaptive, refreshed after any rejection; 1 with fixed_step > 0)",
         0, 0, 1000,
     ),
+    SolverParam(
+        "max_step_wall_time", "H2_SP_MAX_WALL_TIME", "Real", "s",
+        "Co-Simulation solver: stall guard, the wall-clock time one fmi2DoStep may take; "
+        "beyond it the step is discarded (fmi2Discard, states rolled back)",
+        60.0, 1e-6, math.inf,
+    ),
 )
 
 # (XML name, C enumerator, description); order of H2LogCategory in c_src/h2fmu_model.h.
