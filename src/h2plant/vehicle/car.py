@@ -55,6 +55,7 @@ _COORD_UNITS = {
 }
 EQ_ABSTOL = 1e-11  # equilibrium Newton tolerance on accelerations [m/s2, rad/s2]
 EQ_MAX_ITER = 30
+EQ_CONTINUATION_STAGES = 8  # equilibrium solved at 1/8, 2/8, ... and all of the z_road inputs
 
 
 @dataclass
@@ -1101,8 +1102,16 @@ class _CarBuilder:
         else:
             opts = {"abstol": EQ_ABSTOL, "max_iter": EQ_MAX_ITER, "error_on_fail": False}
         rf = ca.rootfinder(f"{name}_newton", plugin, f_res, opts)
-        w0 = self._equilibrium_guess(p)
-        w_sol = rf(w0, ca.vertcat(u, p))
+        # Continuation in the post/road heights: from the design guess (level ground) plain
+        # Newton diverges for uneven posts (e.g. 0, -8, -21.5, 0 mm: the soft warp mode lets the
+        # first step pitch the body by 0.8 rad); solving for a fraction of the heights first
+        # and starting each stage from the previous root keeps every step small.
+        iz = [i for i, v in enumerate(self.inputs) if v.name.startswith("z_road_")]
+        w_sol = self._equilibrium_guess(p)
+        for k in range(1, EQ_CONTINUATION_STAGES + 1):
+            u_k = ca.vertcat(*[u[i] * (k / EQ_CONTINUATION_STAGES) if i in iz else u[i]
+                               for i in range(nu)])
+            w_sol = rf(w_sol, ca.vertcat(u_k, p))
         res_sol = ca.vertcat(f_res(w_sol, ca.vertcat(u, p)), f_unsolved(w_sol, ca.vertcat(u, p)))
         x_sol = ca.substitute(x, w, w_sol)
         F_eq = w_sol[-1] if self.rig == "road" else ca.MX(0)
