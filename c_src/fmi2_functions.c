@@ -22,6 +22,10 @@
    that interpolate inputs produce 1.6000000000000003 for a 1.6 A limit. Relative only, so that
    a tiny limit (rtol >= 1e-12, atol >= 1e-14) still refuses 0. */
 #define H2_RANGE_RTOL 1e-12
+/* Most fixed_step substeps one fmi2DoStep may take: the adaptive solver's own limit
+   (ROS_MAX_STEPS). Beyond, the call is refused before it starts: a 10 ms step at the smallest
+   accepted fixed_step would otherwise run for hours, and the substep count overflow a long. */
+#define H2_MAX_FIXED_SUBSTEPS 1e6
 
 /* An FMU state snapshot: the serialised layout of fmu_state.c, in memory. */
 typedef struct H2FmuState {
@@ -381,8 +385,10 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 
 static void log_raw(const fmi2CallbackFunctions *fn, fmi2String name, const char *msg)
 {
-    if (fn && fn->logger)
-        fn->logger(fn->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError", msg);
+    char esc[2 * H2_MSG_LEN]; /* msg may quote the caller's strings: escape their '%' */
+    if (!fn || !fn->logger) return;
+    escape_percent(msg, esc, sizeof(esc));
+    fn->logger(fn->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError", esc);
 }
 
 void fmi2FreeInstance(fmi2Component c);
@@ -1059,6 +1065,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         REFUSE("fmi2DoStep: step to t = %.16g s goes past stopTime = %.16g s of "
                "fmi2SetupExperiment", currentCommunicationPoint + communicationStepSize,
                S->v.t_stop);
+    if (!isfinite(currentCommunicationPoint + communicationStepSize))
+        REFUSE("fmi2DoStep: step from t = %.16g s by %.16g s ends past the largest time",
+               currentCommunicationPoint, communicationStepSize);
+    if (S->v.sp[H2_SP_FIXED_STEP] > 0.0 &&
+        !(communicationStepSize / S->v.sp[H2_SP_FIXED_STEP] <= H2_MAX_FIXED_SUBSTEPS))
+        REFUSE("fmi2DoStep: communicationStepSize = %.16g s needs %.3g substeps of fixed_step "
+               "= %.3g s: expected at most %.0f (raise fixed_step or shorten the step)",
+               communicationStepSize, communicationStepSize / S->v.sp[H2_SP_FIXED_STEP],
+               S->v.sp[H2_SP_FIXED_STEP], H2_MAX_FIXED_SUBSTEPS);
     return h2_do_step(S, currentCommunicationPoint, communicationStepSize);
 }
 

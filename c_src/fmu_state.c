@@ -143,7 +143,7 @@ int h2_state_check(const H2Instance *S, const unsigned char *buf, size_t size, c
 {
     const H2Model *m = S->model;
     const unsigned char *p = buf;
-    char guid[H2_STATE_GUID_LEN + 1];
+    char guid[H2_STATE_GUID_LEN + 1], want[H2_STATE_GUID_LEN];
     uint32_t version, bom, dims[6];
     uint64_t psize, sum;
     int32_t i32[H2_STATE_N_I32];
@@ -173,19 +173,25 @@ int h2_state_check(const H2Instance *S, const unsigned char *buf, size_t size, c
     }
     p = get(p, guid, H2_STATE_GUID_LEN);
     guid[H2_STATE_GUID_LEN] = '\0';
-    if (strncmp(guid, m->guid, H2_STATE_GUID_LEN - 1) != 0) {
-        snprintf(msg, msg_len, "serialised FMU state belongs to GUID %.64s, this FMU is %s",
-                 guid, m->guid);
+    memset(want, 0, sizeof(want)); /* the field as h2_state_write pads it: every byte counts */
+    strncpy(want, m->guid, H2_STATE_GUID_LEN - 1);
+    if (memcmp(guid, want, H2_STATE_GUID_LEN) != 0) {
+        if (strncmp(guid, want, H2_STATE_GUID_LEN) == 0)
+            snprintf(msg, msg_len, "serialised FMU state is corrupted (GUID field padding)");
+        else
+            snprintf(msg, msg_len, "serialised FMU state belongs to GUID %.64s, this FMU is %s",
+                     guid, m->guid);
         return -1;
     }
     for (k = 0; k < 6; ++k) p = get(p, &dims[k], 4);
     if (dims[0] != (uint32_t)m->nx || dims[1] != (uint32_t)m->nu || dims[2] != (uint32_t)m->np ||
-        dims[3] != (uint32_t)m->nref || dims[4] != (uint32_t)H2_SP_COUNT) {
+        dims[3] != (uint32_t)m->nref || dims[4] != (uint32_t)H2_SP_COUNT || dims[5] != 0u) {
         snprintf(msg, msg_len,
-                 "serialised FMU state has sizes nx=%u nu=%u np=%u nref=%u nsp=%u, expected "
-                 "%d %d %d %d %d",
+                 "serialised FMU state has sizes nx=%u nu=%u np=%u nref=%u nsp=%u reserved=%u, "
+                 "expected %d %d %d %d %d 0",
                  (unsigned)dims[0], (unsigned)dims[1], (unsigned)dims[2], (unsigned)dims[3],
-                 (unsigned)dims[4], m->nx, m->nu, m->np, m->nref, H2_SP_COUNT);
+                 (unsigned)dims[4], (unsigned)dims[5], m->nx, m->nu, m->np, m->nref,
+                 H2_SP_COUNT);
         return -1;
     }
     p = get(p, &psize, 8);
