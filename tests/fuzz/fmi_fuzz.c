@@ -1355,7 +1355,11 @@ static void bitflip_check(void)
     fmi2FMUstate st = NULL, back = NULL;
     unsigned char *buf, *bad;
     size_t size = h2_state_size(M), bit;
-    if (!instantiate_into(s, 0)) return;
+    for (;;) { /* a Co-Simulation instance */
+        if (!instantiate_into(s, 0)) return;
+        if (s->type == fmi2CoSimulation) break;
+        free_instance(s);
+    }
     if (fmi2SetupExperiment(s->c, fmi2False, 0.0, 0.0, fmi2False, 0.0) != fmi2OK ||
         fmi2EnterInitializationMode(s->c) != fmi2OK ||
         fmi2ExitInitializationMode(s->c) != fmi2OK || fmi2DoStep(s->c, 0.0, 0.01, 0) > fmi2Discard) {
