@@ -223,8 +223,36 @@ def fmu_cases(variant, md_vars, brief=False):
     return cases
 
 
+_CIRCUIT = []
+
+
+def _oil_mass_of(outs):
+    """``y -> oil mass per sub-circuit`` [kg] from an H2 FMU's outputs (all hydraulic states and
+    the strokes), with the circuit's own ``oil_mass``; None for the reference car."""
+    from h2plant.hydraulics import load_circuit
+
+    if not _CIRCUIT:
+        _CIRCUIT.append(load_circuit("kinetic_h2"))
+    c = _CIRCUIT[0]
+    if not all(n in outs for n in c.state_names):
+        return None
+    hyd = [outs.index(n) for n in c.state_names]
+    strokes = [outs.index(f"stroke_{k}") for k in CORNERS]
+    u = c.u0.copy()
+
+    def mass(y, params):
+        u[:len(CORNERS)] = y[strokes]
+        return np.asarray(c.oil_mass(y[hyd], u, params)).ravel()
+
+    return mass
+
+
 def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0):
-    """Run one case; returns (outcome, detail, figures)."""
+    """Run one case; returns (outcome, detail, figures).
+
+    Figures: ``t`` reached, ``p_min`` (lowest pressure output), ``mass_change`` (largest
+    relative change of a sub-circuit's oil mass between start and end, H2 with default
+    parameters only)."""
     from fmpy.fmi1 import FMICallException
 
     from h2plant.fmu.sim import FmuError, FmuInstance
@@ -236,15 +264,19 @@ def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0):
         first = case.inputs(0.0) if case.inputs else {}
         try:
             inst.initialize(values={**values, **first})
-        except FmuError as exc:
-            msgs = [m for m in exc.messages if m]
-            return ("refused", msgs[-1] if msgs else "", {}) if msgs else \
-                   ("FAILURE", "fmi2Error without a message", {})
+        except FmuError:
+            msgs = [m for m in inst.log.messages(3) if m]  # fmi2Error and worse
+            if msgs:
+                return "refused", msgs[-1], {}
+            return "FAILURE", "initialisation refused without a message", {}
         if "F_drive" in inst.inputs and "F_drive_eq" in inst.outputs:
             inst.set({"F_drive": float(inst.get(["F_drive_eq"])[0])})
         outs = list(inst.outputs)
         out_vr = inst.vr(outs)
         ip = [outs.index(p) for p in PRESSURES if p in outs]
+        mass = _oil_mass_of(outs) if not case.values else None
+        if mass is not None:
+            m0 = mass(np.array(inst.fmu.getReal(out_vr)), _CIRCUIT[0].p0)
         p_min = math.inf
         n = int(round(case.t_end / case.h))
         t = 0.0
@@ -270,7 +302,10 @@ def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0):
                 p_min = min(p_min, float(y[ip].min()))
         if ip and p_min < 0.0:
             return "FAILURE", f"negative pressure {p_min:.3g} Pa", {}
-        return "completed", "", {"t": t, "p_min": p_min}
+        fig = {"t": t, "p_min": p_min}
+        if mass is not None:
+            fig["mass_change"] = float(np.abs(mass(y, _CIRCUIT[0].p0) / m0 - 1.0).max())
+        return "completed", "", fig
     finally:
         inst.free()
 
@@ -306,8 +341,8 @@ def summarise(results, out=sys.stdout, detail_groups=None):
               f"{c['discarded']} | {c['refused']} | {c['FAILURE']} |", file=out)
     print("\nCases that did not complete, and every case outside the parameter sweep:\n",
           file=out)
-    print("| FMU | case | outcome | lowest pressure [Pa] | message |", file=out)
-    print("|---|---|---|---|---|", file=out)
+    print("| FMU | case | outcome | lowest pressure [Pa] | oil-mass change | message |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
     for variant, case, outcome, detail, fig, _ in results:
         if outcome == "completed" and case.group == "parameter at its limit":
             continue
@@ -315,8 +350,10 @@ def summarise(results, out=sys.stdout, detail_groups=None):
         if len(msg) > 240:
             msg = msg[:240] + " ..."
         pm = fig.get("p_min", math.nan) if fig else math.nan
+        dm = fig.get("mass_change") if fig else None
         print(f"| {variant} | {case.group}: {case.name} | {outcome} | "
-              f"{'' if not math.isfinite(pm) else f'{pm:.0f}'} | {msg} |", file=out)
+              f"{'' if not math.isfinite(pm) else f'{pm:.0f}'} | "
+              f"{'' if dm is None else f'{dm:.1e}'} | {msg} |", file=out)
 
 
 def paper_runs(fmu_dir, jobs=None):

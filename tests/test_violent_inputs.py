@@ -1,0 +1,164 @@
+"""Violent inputs on the H2 FMUs: every case completes or is refused/discarded with a message.
+
+The matrix is :func:`benchmarks/violent_inputs.fmu_cases` (``--brief``: one point per mode of the
+roll/bounce/warp grid, one road-table parameter): road/post steps, a 0.2 m bump at 30 m/s,
+valve-current steps between the limits every 10 ms, posts at 2 m/s into the stops, uneven posts
+at initialisation, roll/bounce/warp at 2 m/s, every parameter at its range limits (low and high,
+one at a time, from the FMU's own modelDescription). The outcome table is printed and written to
+``violent_inputs.md`` in the test's temporary folder. Also here: the stall guard
+(``max_step_wall_time``) and a shortened soak (``benchmarks/soak.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import soak as soak_bench  # noqa: E402
+import violent_inputs as vi  # noqa: E402
+
+H2_VARIANTS = ("H2Poster", "H2Road")
+
+
+@pytest.fixture(scope="module")
+def matrix(built_fmus, tmp_path_factory):
+    from fmpy import extract, read_model_description
+
+    results = []
+    for variant in H2_VARIANTS:
+        path = built_fmus[variant]
+        md = read_model_description(str(path))
+        unzip = extract(str(path))
+        for case in vi.fmu_cases(variant, md.modelVariables, brief=True):
+            outcome, detail, fig = vi.run_fmu_case(path, unzip, case, wall_limit=1.0)
+            results.append((variant, case, outcome, detail, fig, 0.0))
+    out = tmp_path_factory.mktemp("violent") / "violent_inputs.md"
+    with open(out, "w") as f:
+        vi.summarise(results, out=f)
+    print("\n" + out.read_text())
+    return results
+
+
+def test_no_case_fails(matrix):
+    bad = [(v, c.group, c.name, d) for v, c, o, d, *_ in matrix if o == "FAILURE"]
+    assert not bad, bad
+    # every non-completed case says why
+    for v, c, o, d, *_ in matrix:
+        if o != "completed":
+            assert len(d) > 20, (v, c.name, o, d)
+
+
+def test_the_matrix_covers_every_parameter_at_both_limits(matrix, built_fmus):
+    from fmpy import read_model_description
+
+    for variant in H2_VARIANTS:
+        md = read_model_description(str(built_fmus[variant]))
+        params = {v.name for v in md.modelVariables if v.causality == "parameter"
+                  and not ("table_h[" in v.name and not v.name.endswith("[0]"))}
+        swept = {c.name.split(" = ")[0] for v, c, *_ in matrix
+                 if v == variant and c.group == "parameter at its limit"}
+        assert params == swept
+
+
+def _outcome(matrix, variant, group, name_start=""):
+    return [(o, d, f) for v, c, o, d, f, _ in matrix
+            if v == variant and c.group == group and c.name.startswith(name_start)]
+
+
+@pytest.mark.parametrize("variant", H2_VARIANTS)
+def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant):
+    """Steps, the 30 m/s bump, current steps, 2 m/s into the stops and the 2 m/s
+    roll/bounce/warp grid all complete (none needs a discard) and keep every pressure >= 0."""
+    for group in ("road step", "bump 0.2 m at 30 m/s", "current steps every 10 ms",
+                  "posts at 2 m/s into the stops", "roll/bounce/warp grid"):
+        got = _outcome(matrix, variant, group)
+        assert got, group
+        for o, d, f in got:
+            assert o == "completed", (group, o, d)
+            assert f["p_min"] >= 0.0
+
+
+@pytest.mark.parametrize("variant", H2_VARIANTS)
+def test_uneven_posts_initialise(matrix, variant):
+    """The car equilibrium for uneven posts (0, -8, -21.5, 0 mm) used to diverge to NaN."""
+    got = _outcome(matrix, variant, "uneven posts at initialisation")
+    assert len(got) == 2 and all(o == "completed" for o, _, _ in got), got
+
+
+def test_uneven_posts_start_at_rest(built_fmus):
+    from h2plant.fmu.sim import FmuInstance
+
+    inst = FmuInstance(built_fmus["H2Poster"])
+    zr = {"z_road_fl": 0.0, "z_road_fr": -0.008, "z_road_rl": -0.0215, "z_road_rr": 0.0}
+    inst.initialize(values=zr)
+    names = ["z_body", "roll", "pitch", "az_body"] + [f"stroke_vel_{c}" for c in vi.CORNERS]
+    y0 = inst.get(names)
+    assert np.all(np.isfinite(y0))
+    assert np.all(np.abs(y0[3:]) < 1e-6)  # at rest: no acceleration, no stroke rate
+    for k in range(20):
+        inst.fmu.doStep(k * 0.005, 0.005)
+    y1 = inst.get(names)
+    inst.free()
+    assert np.abs(y1[:3] - y0[:3]).max() < 1e-6  # stays where it was put
+    assert abs(y0[1]) > 1e-3 or abs(y0[2]) > 1e-3  # and the posts did tilt the body
+
+
+# -- stall guard ----------------------------------------------------------------------------
+def test_stall_guard_discards_a_long_step_with_a_message(built_fmus):
+    from fmpy.fmi1 import FMICallException
+
+    from h2plant.fmu.sim import FmuInstance
+
+    inst = FmuInstance(built_fmus["H2Poster"])
+    inst.initialize(values={"max_step_wall_time": 1e-4, "rtol": 1e-10, "atol": 1e-10,
+                            "z_road_fl": 0.02})
+    y0 = inst.get(["z_body", "p_acc_a"])
+    with pytest.raises(FMICallException) as exc:
+        inst.fmu.doStep(0.0, 2.0)
+    assert exc.value.status == 2  # fmi2Discard
+    msgs = inst.log.messages(min_status=2)
+    assert any("stall guard" in m and "max_step_wall_time = 0.0001 s" in m
+               and "rolled back to t = 0 s" in m for m in msgs), msgs
+    assert np.array_equal(inst.get(["z_body", "p_acc_a"]), y0)
+    inst.free()
+    # the same step with the default limit completes
+    inst = FmuInstance(built_fmus["H2Poster"])
+    inst.initialize(values={"z_road_fl": 0.02})
+    assert inst.get(["max_step_wall_time"])[0] == 60.0
+    assert inst.fmu.doStep(0.0, 0.2) in (0, None)
+    inst.free()
+
+
+def test_stall_guard_limit_out_of_range_is_refused(built_fmus):
+    from h2plant.fmu.sim import FmuError, FmuInstance
+
+    inst = FmuInstance(built_fmus["H2Poster"])
+    with pytest.raises(FmuError) as exc:
+        inst.initialize(values={"max_step_wall_time": 0.0})
+    assert "max_step_wall_time" in str(exc.value)
+    inst.free()
+
+
+# -- shortened soak -------------------------------------------------------------------------
+def test_short_soak_conserves_oil_and_returns_to_equilibrium(built_fmus):
+    r = soak_bench.soak(built_fmus["H2Poster"], duration=30.0, dt=0.01, speed=20.0,
+                        road_class="C", seed=3, current_period=0.5, settle=8.0, window=10.0)
+    soak_bench.report(r)
+    assert r["discards"] == 0
+    assert np.all(r["mass_drift"] < 1e-5)  # FMU default rtol = atol = 1e-4
+    idx = {n: i for i, n in enumerate(r["names"])}
+    d = {n: r["y_end"][idx[n]] - r["y0"][idx[n]] for n in idx}
+    assert abs(d["z_body"]) < 1e-4  # [m]
+    assert abs(d["roll"]) < 1e-4 and abs(d["pitch"]) < 1e-4  # [rad]
+    for n in ("p_acc_a", "p_acc_b"):
+        assert abs(d[n]) < 1e-3 * r["y0"][idx[n]]
+    # the road did move the car
+    assert r["first_rms"][0] > 1e-3
+    assert math.isfinite(r["seconds"])
