@@ -7,6 +7,10 @@ warp of amplitude ``a`` per cylinder at stroke rate ``v`` (a ramp from the desig
 held), integrated by solve_ivp Radau and BDF with the exact Jacobian. Per case: status, lowest
 pressure, largest cavity, oil-mass drift per sub-circuit, f/J/LU counts.
 
+``--issue-case``: the case of issue 12 (50 mm of pure roll at 1 m/s, then held to 0.5 s) with
+Radau, BDF and LSODA at rtol 1e-6; run it on an older tree (``PYTHONPATH=<tree>/src``) to see
+the failure the cavity law removes.
+
 ``--fmu DIR``: the matrix of :func:`fmu_cases` on the FMUs in ``DIR`` (H2Poster, H2Road and,
 with ``--variants``, the reference car): road/post steps, a 0.2 m bump at 30 m/s, valve-current
 steps between their limits every 10 ms, posts at 2 m/s into the bump stops, uneven posts at
@@ -47,8 +51,6 @@ PRESSURES = tuple(f"p_{k}_{c}" for k in ("reb", "comp") for c in CORNERS) + ("p_
 def circuit_case(c, mode, amplitude, rate, method, t_hold=0.1, rtol=1e-5):
     """One stroke ramp + hold on the circuit; returns a dict of figures."""
     from scipy.integrate import solve_ivp
-
-    from h2plant.hydraulics.volumes import cavity_volume  # noqa: F401 - the law under test
 
     num = c.numeric()
     n = len(c.cylinders)
@@ -404,6 +406,8 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog=__doc__.split("\n\n", 1)[1])
     ap.add_argument("--circuit", action="store_true", help="run the circuit grid (solve_ivp)")
+    ap.add_argument("--issue-case", action="store_true",
+                    help="the roll of issue 12 with Radau, BDF and LSODA")
     ap.add_argument("--fmu", metavar="DIR", help="run the FMU matrix on the FMUs in DIR")
     ap.add_argument("--variants", nargs="+", default=["H2Poster", "H2Road"],
                     help="FMU variants of --fmu (default: H2Poster H2Road)")
@@ -415,11 +419,23 @@ def main(argv=None):
     ap.add_argument("--wall-limit", type=float, default=5.0,
                     help="max_step_wall_time set on every FMU case [s] (default 5)")
     args = ap.parse_args(argv)
-    if not (args.circuit or args.fmu or args.paper_diff):
+    if not (args.circuit or args.fmu or args.paper_diff or args.issue_case):
         ap.error("give --circuit, --fmu DIR and/or --paper-diff BEFORE AFTER")
     failed = 0
     if args.paper_diff:
         paper_diff(*args.paper_diff, jobs=args.jobs)
+    if args.issue_case:
+        from h2plant.hydraulics import load_circuit
+
+        c = load_circuit("kinetic_h2")
+        print("| method | solve_ivp status | reached t [s] | lowest p [Pa] | oil-mass drift | "
+              "f / J / LU |")
+        print("|---|---|---|---|---|---|")
+        for method in ("Radau", "BDF", "LSODA"):
+            r = circuit_case(c, "roll", 0.05, 1.0, method, t_hold=0.45, rtol=1e-6)
+            print(f"| {method} | {r['status']}: {r['message']} | {r['t']:.4f} | "
+                  f"{r['p_min']:.4g} | {r['drift']:.1e} | {r['nfev']} / {r['njev']} / "
+                  f"{r['nlu']} |", flush=True)
     if args.circuit:
         rows = circuit_grid(("roll", "bounce", "warp"), (0.04, 0.075), (1.0, 2.0),
                             ("Radau", "BDF"))
