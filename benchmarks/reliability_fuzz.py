@@ -1,0 +1,237 @@
+"""Reliability under hostile callers: FMI fuzzing, threads, leaks -> benchmarks/RESULTS_fuzz.md.
+
+Measures, with the committed harnesses of ``tests/fuzz/``:
+
+- **fuzz**: random FMI 2.0 call sequences (``tests/fuzz/fmi_fuzz.c``, checked against the FMI
+  2.0 state machine) against the test-fixture FMUs and the H2 plant FMUs, under AddressSanitizer
+  + UndefinedBehaviorSanitizer (+ LeakSanitizer), and a shorter run under valgrind memcheck;
+- **threads**: N instances stepped concurrently in threads against their solo runs (bitwise);
+- **leaks**: instantiate ... free cycles (also after fmi2Error and fmi2Discard) with the RSS
+  slope.
+
+Usage::
+
+    python benchmarks/reliability_fuzz.py                 # everything, writes RESULTS_fuzz.md
+    python benchmarks/reliability_fuzz.py --quick         # small counts, to try it out
+    python benchmarks/reliability_fuzz.py --fmu-dir /tmp/fmu  # reuse built plant FMUs
+
+The violent-input / cavitation / soak figures are another command's (RESULTS_reliability.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import platform
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "tests" / "fuzz"))
+
+import harness as H  # noqa: E402
+import lifecycle as L  # noqa: E402
+
+FIXTURES = ("oscillator", "robertson", "vanderpol", "quarter_car", "blowup")
+PLANT = ("H2Poster", "H2Road")
+
+
+def _version(cmd):
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True).stdout.splitlines()[0]
+    except (OSError, IndexError):
+        return "not found"
+
+
+def _plant_fmus(fmu_dir: Path | None, work: Path, variants):
+    """BuildResults of the plant variants (built here: the fuzzer needs their sources)."""
+    from h2plant.fmu.build import build_variants
+
+    return dict(zip(variants, build_variants(variants, fmu_dir or work / "plant")))
+
+
+def fuzz(results: dict, sequences: dict, vg_sequences: int, seed: int, work: Path):
+    rows = []
+    exes = H.build_sanitized(list(results.values()), work / "asan")
+    for key, r in results.items():
+        tic = time.perf_counter()
+        out = H.run(exes[r.identifier], seed=seed, sequences=sequences[key],
+                    nz=H.event_indicators(r.fmu), timeout=7200)
+        out["seconds"] = time.perf_counter() - tic
+        out["tool"] = "ASan+UBSan+LSan"
+        rows.append(out)
+        print(f"  fuzz {r.identifier}: {out.get('calls')} calls, {out['findings']} findings",
+              flush=True)
+    r = results["quarter_car"]
+    exe = H.build_plain(r, work)
+    tic = time.perf_counter()
+    out = H.run(exe, seed=seed + 1, sequences=vg_sequences, valgrind=True,
+                nz=H.event_indicators(r.fmu), timeout=7200)
+    out["seconds"] = time.perf_counter() - tic
+    out["tool"] = "valgrind memcheck"
+    rows.append(out)
+    print(f"  valgrind: {out.get('calls')} calls, exit {out['returncode']}", flush=True)
+    return rows
+
+
+def threads(fmus: dict, n: int, steps: int):
+    rows = []
+    for name in fmus:
+        fmu = fmus[name]
+        unzip = L.extract(fmu)
+        solo = {i: L.drive(fmu, unzip, i, steps, 0.01) for i in range(n)}
+        barrier = threading.Barrier(n)
+        times, conc = {}, {}
+
+        def work(i, fmu=fmu, unzip=unzip, barrier=barrier, times=times, conc=conc):
+            conc[i] = L.drive(fmu, unzip, i, steps, 0.01, barrier=barrier, times=times)
+
+        tic = time.perf_counter()
+        ts = [threading.Thread(target=work, args=(i,)) for i in range(n)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        wall = time.perf_counter() - tic
+        same = sum(conc[i][0].tobytes() == solo[i][0].tobytes()
+                   and conc[i][1].tobytes() == solo[i][1].tobytes() for i in range(n))
+        overlap = max(a for a, _ in times.values()) < min(b for _, b in times.values())
+        rows.append({"fmu": name, "n": n, "steps": steps, "bitwise_equal": same,
+                     "overlapped": overlap, "wall": wall})
+        print(f"  threads {name}: {same}/{n} bitwise equal", flush=True)
+    return rows
+
+
+def leaks(fmus: dict, n: int):
+    rows = []
+    for name, fmu in fmus.items():
+        tic = time.perf_counter()
+        counts, samples = L.cycles(fmu, L.extract(fmu), n, warmup=200, every=max(1, n // 50))
+        rows.append({"fmu": name, **counts, "rss0": samples[0][1], "rss1": samples[-1][1],
+                     "slope": L.slope_kib_per_1000(samples),
+                     "seconds": time.perf_counter() - tic})
+        print(f"  leaks {name}: slope {rows[-1]['slope']:.2f} KiB/1000 cycles", flush=True)
+    return rows
+
+
+def write(path: Path, cmd: str, fz, th, lk, seed: int):
+    L_ = []
+    add = L_.append
+    add("# Reliability under hostile callers: FMI fuzzing, threads, leaks")
+    add("")
+    add(f"Generated by `{cmd}` on {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC "
+        f"({platform.machine()}, {_version(['gcc', '--version'])}, "
+        f"{_version(['valgrind', '--version'])}). Do not edit by hand.")
+    add("")
+    add("## Fuzzed FMI call sequences")
+    add("")
+    add("`tests/fuzz/fmi_fuzz.c` linked with each FMU's C sources; every return status "
+        "checked against the FMI 2.0 state machine (see the file's header), every refused "
+        "call checked to change nothing and to log why, every serialised state corrupted "
+        f"bit by bit. Seed {seed}.")
+    add("")
+    add("| FMU | tool | sequences | calls | NULL-instance calls | ok | refused (Error) | "
+        "Discard | discarded steps | state bit flips (accepted) | findings | exit | "
+        "time [s] |")
+    add("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    tot = {"sequences": 0, "calls": 0, "findings": 0}
+    for r in fz:
+        add(f"| {r.get('fmu', '?')} | {r['tool']} | {r.get('sequences', '?')} | "
+            f"{r.get('calls', '?')} | {r.get('null_component_calls', '?')} | {r.get('ok', '?')} "
+            f"| {r.get('error', '?')} | {r.get('discard', '?')} | {r.get('do_step_discard', '?')}"
+            f" | {r.get('state_bitflips', '?')} ({r.get('state_bitflips_accepted', '?')}) | "
+            f"{r['findings']} | {r['returncode']} | {r['seconds']:.1f} |")
+        for k in tot:
+            tot[k] += max(0, r.get(k, 0))
+    crashes = sum(r["returncode"] not in (0, 1) for r in fz)
+    add("")
+    add(f"Total: {tot['sequences']} sequences, {tot['calls']} calls, {tot['findings']} "
+        f"oracle findings, {crashes} runs stopped by a crash or a sanitizer / valgrind report "
+        "(exit status: 0 clean, 1 oracle finding, anything else a crash or a report).")
+    add("")
+    add("## Instances in threads")
+    add("")
+    add("| FMU | instances | steps of 10 ms | bitwise equal to solo | ran overlapped | "
+        "wall [s] |")
+    add("|---|---|---|---|---|---|")
+    for r in th:
+        add(f"| {r['fmu']} | {r['n']} | {r['steps']} | {r['bitwise_equal']}/{r['n']} | "
+            f"{'yes' if r['overlapped'] else 'no'} | {r['wall']:.1f} |")
+    add("")
+    add("## Instantiate / free cycles")
+    add("")
+    add("Five cycle kinds in turn (`tests/fuzz/lifecycle.py`): a full CS run with FMU states, "
+        "free after fmi2Error before initialisation, free after fmi2Error in initialisation "
+        "mode, free after a discarded step, a Model Exchange run. RSS of the process sampled "
+        "50 times after 200 warm-up cycles; slope by least squares.")
+    add("")
+    add("| FMU | cycles | freed after Error | freed after Discard | RSS start [KiB] | "
+        "RSS end [KiB] | slope [KiB / 1000 cycles] | time [s] |")
+    add("|---|---|---|---|---|---|---|---|")
+    for r in lk:
+        add(f"| {r['fmu']} | {r['cycles']} | {r['error']} | {r['discard']} | {r['rss0']} | "
+            f"{r['rss1']} | {abs(r['slope']) if abs(r['slope']) < 0.005 else r['slope']:.2f} | "
+            f"{r['seconds']:.1f} |")
+    add("")
+    path.write_text("\n".join(L_) + "\n")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Writes benchmarks/RESULTS_fuzz.md (or --out).")
+    ap.add_argument("--quick", action="store_true", help="small counts (minutes)")
+    ap.add_argument("--sequences", type=int, default=5000,
+                    help="fuzzed sequences per fixture FMU (default 5000)")
+    ap.add_argument("--plant-sequences", type=int, default=1000,
+                    help="fuzzed sequences per plant FMU (default 1000)")
+    ap.add_argument("--cycles", type=int, default=10000,
+                    help="instantiate/free cycles per FMU (default 10000)")
+    ap.add_argument("--no-plant", action="store_true",
+                    help="fuzz the fixtures only (the plant's generated C takes minutes to "
+                         "compile with sanitizers)")
+    ap.add_argument("--fmu-dir", type=Path, help="folder for (or of) the plant FMUs")
+    ap.add_argument("--seed", type=int, default=20261216)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS_fuzz.md")
+    a = ap.parse_args(argv)
+    if a.quick:
+        a.sequences, a.plant_sequences, a.cycles = 300, 50, 1000
+    for tool in (H.CC, "valgrind"):
+        H.require(tool)
+    import fmu_models as M
+
+    work = Path(tempfile.mkdtemp(prefix="h2plant_reliability_"))
+    print("building the fixture FMUs", flush=True)
+    fx = M.built_fmus()
+    results = {k: fx[k] for k in FIXTURES}
+    seqs = {k: a.sequences for k in FIXTURES}
+    plant = {}
+    if not a.no_plant:
+        print("building the plant FMUs", flush=True)
+        plant = _plant_fmus(a.fmu_dir, work, PLANT)
+        results.update(plant)
+        seqs.update({k: a.plant_sequences for k in plant})
+    elif a.fmu_dir is None:
+        raise SystemExit("--no-plant needs --fmu-dir with built H2Road.fmu, RefRoad.fmu "
+                         "for the thread and leak runs")
+    fz = fuzz(results, seqs, max(20, a.sequences // 20), a.seed, work)
+    road = {}
+    if "H2Road" in plant:
+        road["H2Road"] = plant["H2Road"].fmu
+    else:
+        road["H2Road"] = a.fmu_dir / "H2Road.fmu"
+    th = threads({"H2Road": road["H2Road"]}, 4, 50 if not a.quick else 10)
+    lk = leaks({"TestQuarterCar": fx["quarter_car"].fmu, "H2Road": road["H2Road"]}, a.cycles)
+    args = list(sys.argv[1:] if argv is None else argv)
+    cmd = " ".join(["python benchmarks/reliability_fuzz.py", *args])
+    write(a.out, cmd, fz, th, lk, a.seed)
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()
