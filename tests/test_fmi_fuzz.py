@@ -167,3 +167,16 @@ def test_a_state_with_its_guid_padding_corrupted_is_refused(fmus):
     assert "reserved=4" in msg
     inst.fmu.freeFMUstate(st)
     inst.free()
+
+
+@pytest.mark.xfail(strict=True, reason="found by the fuzzer, not fixed here (c_src/rosenbrock.c): "
+                   "the step-size memory keeps the size of a truncated last step, so after a "
+                   "1e-300 s communication step every later step is discarded")
+def test_a_tiny_communication_step_does_not_leave_the_solver_stuck(fmus):
+    inst = FmuInstance(fmus["oscillator"].fmu)
+    inst.initialize()
+    inst.fmu.doStep(0.0, 1e-300)
+    try:
+        inst.fmu.doStep(1e-300, 1e-3)  # discarded: "step size 6e-300 s below the minimum"
+    finally:
+        inst.free()
