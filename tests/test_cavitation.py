@@ -62,7 +62,7 @@ def test_cavity_law_is_zero_above_the_band_and_c2_at_its_edge(h2):
     edge = p_vap + CAVITY_BAND
     assert np.all(_vcav(h2, [edge, edge + 1.0, 2e5, 3e7]) == 0.0)
     # analytic inside the band
-    s = CAVITY_BAND * np.array([0.05, 0.25, 0.5, 0.9])
+    s = np.array([50.0, 250.0, 500.0, 900.0])
     exact = CAVITY_VOLUME_SCALE * (CAVITY_BAND / s - 1.0) ** 3
     assert np.allclose(_vcav(h2, p_vap + s), exact, rtol=1e-12)
     # C2 at the edge: value, slope and curvature from just inside tend to 0
@@ -177,6 +177,6 @@ def test_oil_mass_is_conserved_through_the_cavity(h2, roll):
     assert cav.max() > 1e-6  # a cavity of more than 1 cm3 opened and the mass still balances
     assert np.all(sol.y[i_acc] > p_vap)
     assert np.all(drift < 20 * RTOL)
-    # a mass law without the cavity would miss rho_ref V_cav (9 g here): the balance holds to 2 %
+    # a mass law without the cavity would miss rho_ref V_cav (7 g here): the balance holds to 2 %
     # of that (the integrator's tolerance)
     assert err < 0.02 * rho_ref * cav.max()

@@ -111,12 +111,12 @@ V_FLOOR_SCALE = 1e-9  # [m3] smooth positive floor of chamber volumes (1 mm3; ex
 ACC_SHARPNESS = 250.0  # softplus sharpness in ln(p/p0): p V_gas^gamma exact to 2e-13 at 1.1 p0.
 # Cavity law (module doc, "Cavitation"): numerical regularisation widths of the discrete vapour
 # cavity model, not fluid properties (the physical parameter is oil.vapour_pressure).
-# CAVITY_BAND is 200 times the FMU's default absolute pressure tolerance (atol 1e-4 x nominal
-# 1e6 Pa = 100 Pa), so that the solver resolves the law: with a 1 kPa band the FMU's W-method
-# (Jacobian reused over steps) accepted steps deep into the linear tail (-69 kPa reported).
-CAVITY_BAND = 2e4  # [Pa] a cavity exists only below p_vap + CAVITY_BAND (exactly none above).
-CAVITY_VOLUME_SCALE = 1e-4  # [m3] V_cav = 100 cm3 at p_vap + 10 kPa, 2.7 L at p_vap + 5 kPa.
-CAVITY_S_MIN = 200.0  # [Pa] linear below p_vap + 200 Pa, where V_cav is already 97 m3 (unreachable).
+# A 20 kPa band (200 x the FMU's default pressure atol of 100 Pa) was tried: it does not stop the
+# FMU's W-method (Jacobian reused over steps) from accepting steps into the linear tail, so the
+# band stays narrow (the least change to the pressures above the vapour pressure).
+CAVITY_BAND = 1000.0  # [Pa] a cavity exists only below p_vap + CAVITY_BAND (exactly none above).
+CAVITY_VOLUME_SCALE = 1e-4  # [m3] V_cav = 100 cm3 at p_vap + 500 Pa, 2.7 L at p_vap + 250 Pa.
+CAVITY_S_MIN = 10.0  # [Pa] linear below p_vap + 10 Pa, where V_cav is already 97 m3 (unreachable).
 
 
 @register
