@@ -178,8 +178,8 @@ def fmu_cases(variant, md_vars, brief=False):
 
         def currents(t, pattern=pattern, alternate=False):
             k = min(int(t / 0.01), 199)
-            out = {f"z_road_{c}": 0.03 * math.sin(2 * math.pi * 6 * t + i)
-                   for i, c in enumerate(CORNERS)}
+            out = {f"z_road_{c}": 0.03 * math.sin(2 * math.pi * (5 + i) * t)
+                   for i, c in enumerate(CORNERS)}  # level at t = 0
             for j in range(8):
                 bit = (k % 2) if alternate else pattern[k, j]
                 out[f"I_valve_{j + 1}"] = 1.6 if bit else 0.3
@@ -262,7 +262,8 @@ def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0):
     inst = FmuInstance(fmu_path, unzip_dir=unzip_dir, name=case.name)
     try:
         values = dict(case.values)
-        values.setdefault("max_step_wall_time", wall_limit)
+        if wall_limit is not None:
+            values.setdefault("max_step_wall_time", wall_limit)
         first = case.inputs(0.0) if case.inputs else {}
         try:
             inst.initialize(values={**values, **first})
