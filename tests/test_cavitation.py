@@ -23,7 +23,11 @@ from scipy.integrate import solve_ivp
 from h2plant.hydraulics import load_circuit
 from h2plant.hydraulics.fluid import FLUID_NAMES
 from h2plant.hydraulics.volumes import (
-    CAVITY_BAND, CAVITY_S_MIN, CAVITY_VOLUME_SCALE, cavity_volume, volume_mass_function,
+    CAVITY_BAND,
+    CAVITY_S_MIN,
+    CAVITY_VOLUME_SCALE,
+    cavity_volume,
+    volume_mass_function,
 )
 
 RTOL = 1e-5

@@ -19,8 +19,8 @@ Near ``p_vap`` the compliance ``1/K_eff -> 1/(p - p_vap)`` blows up and ``rho ->
 closed volume only brings ``p`` asymptotically to ``p_vap``, and reaching it would take removing
 *all* the oil mass of a volume. An inertial line can do just that (it keeps drawing oil from a
 small node after the node's oil is gone): the cavity that then opens is a property of the volume
-node, not of the fluid, and is modelled in :mod:`.volumes` ("Cavitation"). At 20 bar with 0.3 % air, ``K_eff`` is about 0.90 ``K_oil``; at 1 bar
-about 0.02 ``K_oil``.
+node, not of the fluid, and is modelled in :mod:`.volumes` ("Cavitation"). At 20 bar with
+0.3 % air, ``K_eff`` is about 0.90 ``K_oil``; at 1 bar about 0.02 ``K_oil``.
 
 ``(p - p_vap)`` enters through :func:`smooth_floor` with a 1 Pa scale (``P_FLOOR_SCALE``) and a
 least value of 1 Pa (``P_FLOOR_MIN``), so that trial pressures a solver may try below ``p_vap``

@@ -35,8 +35,8 @@ Every volume node therefore holds, besides its oil, a cavity (vapour and the gas
 of volume ``V_cav(p)`` (:func:`cavity_volume`) that is counted at ``rho_ref`` against the node's
 oil:
 
-    m = rho(p) V - rho_ref V_cav(p),
-    dp/dt = (rho_ref Q_in - rho(p) dV/dt|_geometry) / (V drho/dp + rho dV/dp - rho_ref dV_cav/dp)  (1'')
+    m = rho(p) V - rho_ref V_cav(p),                                                      (1'')
+    dp/dt = (rho_ref Q_in - rho dV/dt|_geometry) / (V drho/dp + rho dV/dp - rho_ref dV_cav/dp)
 
 The discrete vapour cavity model holds ``p = p_vap`` while ``V_cav > 0``; here the pressure is a
 smooth, strictly decreasing function of the cavity instead (C2, needed by stiff solvers of
