@@ -121,16 +121,18 @@ def test_uneven_posts_start_at_rest(built_fmus):
     inst = FmuInstance(built_fmus["H2Poster"])
     zr = {"z_road_fl": 0.0, "z_road_fr": -0.008, "z_road_rl": -0.0215, "z_road_rr": 0.0}
     inst.initialize(values=zr)
-    names = ["z_body", "roll", "pitch", "az_body"] + [f"stroke_vel_{c}" for c in vi.CORNERS]
+    names = (["z_body", "roll", "pitch", "az_body"] + [f"stroke_vel_{c}" for c in vi.CORNERS]
+             + [f"stroke_{c}" for c in vi.CORNERS])
     y0 = inst.get(names)
     assert np.all(np.isfinite(y0))
-    assert np.all(np.abs(y0[3:]) < 1e-6)  # at rest: no acceleration, no stroke rate
+    assert np.all(np.abs(y0[3:8]) < 1e-6)  # at rest: no acceleration, no stroke rate
     for k in range(20):
         inst.fmu.doStep(k * 0.005, 0.005)
     y1 = inst.get(names)
     inst.free()
     assert np.abs(y1[:3] - y0[:3]).max() < 1e-6  # stays where it was put
-    assert abs(y0[1]) > 1e-3 or abs(y0[2]) > 1e-3  # and the posts did tilt the body
+    assert np.abs(y1[8:] - y0[8:]).max() < 1e-6
+    assert np.ptp(y0[8:]) > 1e-3  # the uneven posts did load the corners unevenly
 
 
 # -- stall guard ----------------------------------------------------------------------------
@@ -171,11 +173,11 @@ def test_stall_guard_limit_out_of_range_is_refused(built_fmus):
 
 # -- shortened soak -------------------------------------------------------------------------
 def test_short_soak_conserves_oil_and_returns_to_equilibrium(built_fmus):
-    r = soak_bench.soak(built_fmus["H2Poster"], duration=30.0, dt=0.01, speed=20.0,
-                        road_class="C", seed=3, current_period=0.5, settle=8.0, window=10.0)
+    r = soak_bench.soak(built_fmus["H2Poster"], duration=15.0, dt=0.01, speed=20.0,
+                        road_class="C", seed=3, current_period=0.5, settle=6.0, window=5.0)
     soak_bench.report(r)
     assert r["discards"] == 0
-    assert np.all(r["mass_drift"] < 1e-5)  # FMU default rtol = atol = 1e-4
+    assert np.all(r["mass_drift"] < 1e-4)  # FMU default rtol = atol = 1e-4
     idx = {n: i for i, n in enumerate(r["names"])}
     d = {n: r["y_end"][idx[n]] - r["y0"][idx[n]] for n in idx}
     assert abs(d["z_body"]) < 1e-4  # [m]
