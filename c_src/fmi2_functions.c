@@ -155,6 +155,15 @@ static const char *kind_name(const H2Model *m, H2VarKind kind, int i)
     return "?";
 }
 
+/* A failed initialisation leaves no partial (possibly non-finite) states behind: they would
+   be saved into FMU states that no instance could load back. */
+static int init_failed(H2Instance *S)
+{
+    memset(S->v.x, 0, sizeof(double) * (size_t)S->model->nx);
+    memset(S->v.ref, 0, sizeof(double) * (size_t)S->model->nref);
+    return -1;
+}
+
 static int ensure_init(H2Instance *S, const char *fname)
 {
     const H2Model *m = S->model;
@@ -184,7 +193,7 @@ static int ensure_init(H2Instance *S, const char *fname)
     if (rc != 0) {
         h2_log(S, fmi2Error, H2_LOG_ERROR, "%s: initialisation function %s failed (code %d)",
                fname, m->init.name, rc);
-        return -1;
+        return init_failed(S);
     }
     for (k = 0; k < m->nvars; ++k) {
         const H2VarInfo *vi = &m->vars[k];
@@ -192,7 +201,7 @@ static int ensure_init(H2Instance *S, const char *fname)
             h2_log(S, fmi2Error, H2_LOG_ERROR,
                    "%s: initialisation gave %s = %g: expected a finite number", fname, vi->name,
                    S->v.x[vi->index]);
-            return -1;
+            return init_failed(S);
         }
     }
     for (k = 0; k < m->nref; ++k) {
@@ -200,7 +209,7 @@ static int ensure_init(H2Instance *S, const char *fname)
             h2_log(S, fmi2Error, H2_LOG_ERROR,
                    "%s: initialisation gave reference value %d = %g: expected a finite number",
                    fname, k, S->v.ref[k]);
-            return -1;
+            return init_failed(S);
         }
     }
     S->v.init_res = res;
@@ -210,7 +219,7 @@ static int ensure_init(H2Instance *S, const char *fname)
                "residual %.3g exceeds init_tol = %.3g (on the road rig, a steer command or a "
                "left-right road height difference admits no steady straight-line start)",
                fname, res, m->init_tol);
-        return -1;
+        return init_failed(S);
     }
     S->init_valid = 1;
     return 0;

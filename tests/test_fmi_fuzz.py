@@ -180,3 +180,22 @@ def test_a_tiny_communication_step_does_not_leave_the_solver_stuck(fmus):
         inst.fmu.doStep(1e-300, 1e-3)  # discarded: "step size 6e-300 s below the minimum"
     finally:
         inst.free()
+
+
+def test_a_failed_initialisation_leaves_no_state_that_cannot_be_restored(built_fmus):
+    """Found by fuzzing H2Poster: a 1 m post drop with -20 kN on the opposite corner gave a
+    non-finite equilibrium; the failed initialisation left -inf in the states, so the FMU
+    state saved next could not be loaded back by any instance."""
+    inst = FmuInstance(built_fmus["H2Poster"])
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.set({"z_road_fr": -1.0, "F_act_rr": -20000.0})
+    inst.fmu.enterInitializationMode()
+    msg = M.refused(inst, inst.fmu.getReal, inst.vr(inst.states[:1]))
+    assert "initialisation gave" in msg or "equilibrium" in msg
+    st = inst.fmu.getFMUstate()
+    inst.fmu.setFMUstate(st)  # refused before: "holds a non-finite value"
+    inst.fmu.freeFMUstate(st)
+    inst.set({"z_road_fr": 0.0, "F_act_rr": 0.0})  # and the instance still initialises
+    inst.fmu.exitInitializationMode()
+    assert all(math.isfinite(v) for v in inst.get(inst.states))
+    inst.free()

@@ -659,6 +659,9 @@ static void do_set(Shadow *s, int integer)
     st = integer ? fmi2SetInteger(s->c, null_vr ? NULL : vr, n, null_val ? NULL : vi_)
                  : fmi2SetReal(s->c, null_vr ? NULL : vr, n, null_val ? NULL : vd);
     check(s, f, st, ok ? S_OK : S_ERR, &z, 1);
+    if (trace && st == fmi2OK)
+        for (i = 0; i < n; ++i)
+            fprintf(stderr, "    set %s = %.17g\n", var_of(vr[i])->name, vd[i]);
     if (st == fmi2OK && changes) s->v.perturbed = 1;
     snap_free(&z);
     free(vr);
