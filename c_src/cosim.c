@@ -7,16 +7,55 @@
  * at the end of the step the inputs are advanced to u + udot h (pulled onto their ranges). On
  * failure the states, inputs and the solver memory are rolled back to t0 and fmi2Discard
  * returned.
+ *
+ * Stall guard: the wall time of one doStep is bounded by the solver parameter
+ * max_step_wall_time. The callbacks read the clock; once past the deadline they fail (and keep
+ * failing), so ros_integrate returns within a few LU solves and the step is discarded with a
+ * message naming the limit.
  */
+#if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
+#endif
 #include <string.h>
+#include <time.h>
+#ifdef _WIN32
+#include <windows.h>
+#endif
 
 #include "h2fmu_instance.h"
 
 #define H2_FD_MAX_COLOR_SHARE 0.75 /* see h2_solver_prepare */
 
+typedef struct StepCtx {
+    H2Instance *S;
+    double deadline; /* wall clock [s] after which the callbacks fail */
+    int stalled;     /* set once the deadline has passed */
+} StepCtx;
+
+static double wall_seconds(void)
+{
+#ifdef _WIN32
+    LARGE_INTEGER f, c;
+    if (!QueryPerformanceFrequency(&f) || !QueryPerformanceCounter(&c)) return 0.0;
+    return (double)c.QuadPart / (double)f.QuadPart;
+#else
+    struct timespec ts;
+    if (clock_gettime(CLOCK_MONOTONIC, &ts) != 0) return 0.0;
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+#endif
+}
+
+static int past_deadline(StepCtx *c)
+{
+    if (!c->stalled && wall_seconds() > c->deadline) c->stalled = 1;
+    return c->stalled;
+}
+
 static int rhs_cb(void *ctx, const double *x, double *xdot)
 {
-    return h2_eval_ode((H2Instance *)ctx, x, xdot);
+    StepCtx *c = (StepCtx *)ctx;
+    if (past_deadline(c)) return 1;
+    return h2_eval_ode(c->S, x, xdot);
 }
 
 /* a new Jacobian: the input columns kept with the old one are dropped */
@@ -28,7 +67,9 @@ static void drop_input_columns(H2Instance *S)
 
 static int jac_cb(void *ctx, const double *x, double *J)
 {
-    H2Instance *S = (H2Instance *)ctx;
+    StepCtx *c = (StepCtx *)ctx;
+    H2Instance *S = c->S;
+    if (past_deadline(c)) return 1;
     drop_input_columns(S);
     return S->jac_fd ? h2_eval_jac_fd(S, x, S->v.u, J) : h2_eval_jac(S, x, J);
 }
@@ -36,7 +77,7 @@ static int jac_cb(void *ctx, const double *x, double *J)
 /* ramped inputs: f, J and df/dt at the inputs of the time set by ramp_time_cb */
 static void ramp_time_cb(void *ctx, double t)
 {
-    H2Instance *S = (H2Instance *)ctx;
+    H2Instance *S = ((StepCtx *)ctx)->S;
     const double dt = t - S->t_ramp0;
     int k;
     for (k = 0; k < S->model->nu; ++k) S->u_ramp[k] = S->v.u[k] + S->v.udot[k] * dt;
@@ -44,13 +85,17 @@ static void ramp_time_cb(void *ctx, double t)
 
 static int ramp_rhs_cb(void *ctx, const double *x, double *xdot)
 {
-    H2Instance *S = (H2Instance *)ctx;
+    StepCtx *c = (StepCtx *)ctx;
+    H2Instance *S = c->S;
+    if (past_deadline(c)) return 1;
     return h2_eval_ode_u(S, x, S->u_ramp, xdot);
 }
 
 static int ramp_jac_cb(void *ctx, const double *x, double *J)
 {
-    H2Instance *S = (H2Instance *)ctx;
+    StepCtx *c = (StepCtx *)ctx;
+    H2Instance *S = c->S;
+    if (past_deadline(c)) return 1;
     drop_input_columns(S);
     return S->jac_fd ? h2_eval_jac_fd(S, x, S->u_ramp, J) : h2_eval_jac_u(S, x, S->u_ramp, J);
 }
@@ -67,7 +112,7 @@ static int ramp_jac_cb(void *ctx, const double *x, double *J)
 #define H2_FT_DT_REL 1e-6
 static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
 {
-    H2Instance *S = (H2Instance *)ctx;
+    H2Instance *S = ((StepCtx *)ctx)->S;
     const H2Model *m = S->model;
     const int n = m->nx;
     int k, i, rc;
@@ -176,6 +221,11 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     RosOptions opt;
     RosStatus rs;
     char why[H2_MSG_LEN];
+    StepCtx ctx;
+
+    ctx.S = S;
+    ctx.stalled = 0;
+    ctx.deadline = wall_seconds() + S->v.sp[H2_SP_MAX_WALL_TIME];
 
     opt.rtol = S->v.sp[H2_SP_RTOL];
     opt.atol = S->atol;
@@ -189,7 +239,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     S->h_ramp = h;
 
     rs = ros_integrate(&S->coeffs, &S->rw, &S->v.rmem, &S->v.stats, &opt,
-                       ramp ? ramp_rhs_cb : rhs_cb, ramp ? ramp_jac_cb : jac_cb, S, t0, t0 + h,
+                       ramp ? ramp_rhs_cb : rhs_cb, ramp ? ramp_jac_cb : jac_cb, &ctx, t0, t0 + h,
                        S->v.x, why, sizeof(why));
     S->y_valid = 0;
     S->xdot_valid = 0;
@@ -200,6 +250,14 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
         S->rw.lu_h = 0.0;
         S->v.mode = H2_MODE_STEP_FAILED;
         S->v.last_step_status = fmi2Discard;
+        if (ctx.stalled) {
+            h2_log(S, fmi2Discard, H2_LOG_DISCARD,
+                   "fmi2DoStep from t = %.16g s by %.6g s discarded: stall guard, wall time above "
+                   "max_step_wall_time = %.6g s. States rolled back to t = %.16g s; retry with "
+                   "a smaller communication step, or raise max_step_wall_time.",
+                   t0, h, S->v.sp[H2_SP_MAX_WALL_TIME], S->v.t);
+            return fmi2Discard;
+        }
         h2_log(S, fmi2Discard, H2_LOG_DISCARD,
                "fmi2DoStep from t = %.16g s by %.6g s discarded (%s): %s. States rolled back to "
                "t = %.16g s; retry with a smaller communication step or other tolerances.",

@@ -28,6 +28,10 @@
    that interpolate inputs produce 1.6000000000000003 for a 1.6 A limit. Relative only, so that
    a tiny limit (rtol >= 1e-12, atol >= 1e-14) still refuses 0. */
 #define H2_RANGE_RTOL 1e-12
+/* Most fixed_step substeps one fmi2DoStep may take: the adaptive solver's own limit
+   (ROS_MAX_STEPS). Beyond, the call is refused before it starts: a 10 ms step at the smallest
+   accepted fixed_step would otherwise run for hours, and the substep count overflow a long. */
+#define H2_MAX_FIXED_SUBSTEPS 1e6
 
 /* An FMU state snapshot: the serialised layout of fmu_state.c, in memory. */
 typedef struct H2FmuState {
@@ -159,6 +163,15 @@ static const char *kind_name(const H2Model *m, H2VarKind kind, int i)
     return "?";
 }
 
+/* A failed initialisation leaves no partial (possibly non-finite) states behind: they would
+   be saved into FMU states that no instance could load back. */
+static int init_failed(H2Instance *S)
+{
+    memset(S->v.x, 0, sizeof(double) * (size_t)S->model->nx);
+    memset(S->v.ref, 0, sizeof(double) * (size_t)S->model->nref);
+    return -1;
+}
+
 static int ensure_init(H2Instance *S, const char *fname)
 {
     const H2Model *m = S->model;
@@ -188,7 +201,7 @@ static int ensure_init(H2Instance *S, const char *fname)
     if (rc != 0) {
         h2_log(S, fmi2Error, H2_LOG_ERROR, "%s: initialisation function %s failed (code %d)",
                fname, m->init.name, rc);
-        return -1;
+        return init_failed(S);
     }
     for (k = 0; k < m->nvars; ++k) {
         const H2VarInfo *vi = &m->vars[k];
@@ -196,7 +209,7 @@ static int ensure_init(H2Instance *S, const char *fname)
             h2_log(S, fmi2Error, H2_LOG_ERROR,
                    "%s: initialisation gave %s = %g: expected a finite number", fname, vi->name,
                    S->v.x[vi->index]);
-            return -1;
+            return init_failed(S);
         }
     }
     for (k = 0; k < m->nref; ++k) {
@@ -204,7 +217,7 @@ static int ensure_init(H2Instance *S, const char *fname)
             h2_log(S, fmi2Error, H2_LOG_ERROR,
                    "%s: initialisation gave reference value %d = %g: expected a finite number",
                    fname, k, S->v.ref[k]);
-            return -1;
+            return init_failed(S);
         }
     }
     S->v.init_res = res;
@@ -214,7 +227,7 @@ static int ensure_init(H2Instance *S, const char *fname)
                "residual %.3g exceeds init_tol = %.3g (on the road rig, a steer command or a "
                "left-right road height difference admits no steady straight-line start)",
                fname, res, m->init_tol);
-        return -1;
+        return init_failed(S);
     }
     S->init_valid = 1;
     return 0;
@@ -390,8 +403,10 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 
 static void log_raw(const fmi2CallbackFunctions *fn, fmi2String name, const char *msg)
 {
-    if (fn && fn->logger)
-        fn->logger(fn->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError", msg);
+    char esc[2 * H2_MSG_LEN]; /* msg may quote the caller's strings: escape their '%' */
+    if (!fn || !fn->logger) return;
+    escape_percent(msg, esc, sizeof(esc));
+    fn->logger(fn->componentEnvironment, name ? name : "?", fmi2Error, "logStatusError", esc);
 }
 
 void fmi2FreeInstance(fmi2Component c);
@@ -1124,6 +1139,15 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         REFUSE("fmi2DoStep: step to t = %.16g s goes past stopTime = %.16g s of "
                "fmi2SetupExperiment", currentCommunicationPoint + communicationStepSize,
                S->v.t_stop);
+    if (!isfinite(currentCommunicationPoint + communicationStepSize))
+        REFUSE("fmi2DoStep: step from t = %.16g s by %.16g s ends past the largest time",
+               currentCommunicationPoint, communicationStepSize);
+    if (S->v.sp[H2_SP_FIXED_STEP] > 0.0 &&
+        !(communicationStepSize / S->v.sp[H2_SP_FIXED_STEP] <= H2_MAX_FIXED_SUBSTEPS))
+        REFUSE("fmi2DoStep: communicationStepSize = %.16g s needs %.3g substeps of fixed_step "
+               "= %.3g s: expected at most %.0f (raise fixed_step or shorten the step)",
+               communicationStepSize, communicationStepSize / S->v.sp[H2_SP_FIXED_STEP],
+               S->v.sp[H2_SP_FIXED_STEP], H2_MAX_FIXED_SUBSTEPS);
     return h2_do_step(S, currentCommunicationPoint, communicationStepSize);
 }
 
