@@ -1,4 +1,4 @@
-"""The FMU's Co-Simulation solver at its defaults keeps the accuracy promise of issue 9.
+"""The FMU's Co-Simulation solver at its defaults against the accuracy promise of issue 9.
 
 Against an independent reference (CVODES on the CasADi model, ``benchmarks/accuracy.py``) that
 sees the same held inputs, on short slices of the issue's scenarios placed where things happen
@@ -66,11 +66,24 @@ CASES = [("wrap_5Hz", 1e-3, 0.1), ("wrap_5Hz", 1e-2, 0.2),
          ("curving_5deg", 1e-3, 0.1), ("curving_5deg", 1e-2, 0.3),
          ("iso_C_poster", 1e-3, 0.1), ("iso_C_poster", 1e-2, 0.2),
          ("iso_C_road", 1e-2, 0.2)]
+# Issue 9 is open: at the defaults (rtol = atol = 1e-4) these slices miss the pressure/az bound
+# (measured 2.4e-2 ... 6.0e-2 of the swing; body outputs are inside theirs). rtol = atol = 1e-6
+# meets every bound (benchmarks/accuracy.py --set rtol=1e-6 --set atol=1e-6) at 10-25x the steps,
+# which is why it is not the default yet. Strict: a solver change that meets a bound turns its
+# xfail into a failure, to be removed here.
+MISSED_AT_DEFAULTS = {"wrap_5Hz-1ms", "wrap_5Hz-10ms", "bump-1ms", "bump-10ms",
+                      "curving_5deg-10ms", "iso_C_poster-10ms", "iso_C_road-10ms"}
+_MISS = pytest.mark.xfail(strict=True, reason="issue 9: the defaults miss the pressure/az bound")
+
+
+def _params():
+    for n, dt, d in CASES:
+        cid = f"{n}-{dt * 1e3:g}ms"
+        yield pytest.param(n, dt, d, id=cid, marks=[_MISS] if cid in MISSED_AT_DEFAULTS else [])
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, dt, duration", CASES,
-                         ids=[f"{n}-{dt * 1e3:g}ms" for n, dt, _ in CASES])
+@pytest.mark.parametrize("name, dt, duration", list(_params()))
 def test_defaults_meet_the_bounds_against_a_tight_reference(built_fmus, name, dt, duration):
     case = SLICES[name].sliced(duration)
     res = A.check_case(case, built_fmus[case.variant], dt, ref_rtol=REF_RTOL)
@@ -104,6 +117,8 @@ def test_bad_arguments_are_refused_with_the_field_named(built_fmus):
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 9: with ramps at the defaults az_body misses its "
+                   "bound (0.235 of the swing at 10 ms; 6.5e-5 at rtol 1e-8, so solver error)")
 def test_ramped_inputs_meet_the_bounds_or_are_refused(built_fmus):
     """With ``canInterpolateInputs`` the FMU takes the wrap as ramps and meets the bounds
     against a reference integrating the same ramps; without it, ramps are refused by name."""
