@@ -206,7 +206,8 @@ def poster_fmu(built_fmus):
 
 
 def test_closed_loop_constant_equals_the_open_loop_driver(poster_fmu):
-    """The closed-loop plumbing (raw ctypes buffers, ZOH) against fmu.sim.simulate_cs."""
+    """The closed-loop plumbing (raw ctypes buffers, road ramps, held currents) against
+    fmu.sim.simulate_cs."""
     from h2plant.fmu.sim import simulate_cs
 
     ex = IsoRoad(name="r", rig="any", duration=0.5, speed=20.0, road_class="C", seed=2,
@@ -220,7 +221,8 @@ def test_closed_loop_constant_equals_the_open_loop_driver(poster_fmu):
     inputs = FmuInstance(poster_fmu).inputs
     u = np.array([[z[n][k] if n in z else (0.8 if n.startswith("I_valve") else 0.0)
                    for n in inputs] for k in range(t.size)])
-    ref = simulate_cs(poster_fmu, t, u, outputs=r.names, solver_stats=False)
+    # the loop hands the sampled road over as ramps (FMI 2.0 input interpolation), as here
+    ref = simulate_cs(poster_fmu, t, u, outputs=r.names, solver_stats=False, interpolate=True)
     np.testing.assert_array_equal(r.y, ref.y)
     assert np.all(r.u == 0.8)
 

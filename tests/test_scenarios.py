@@ -63,11 +63,27 @@ def curving_results(built_fmus, tmp_path_factory):
     return run_scenario(sc, tmp_path_factory.mktemp("curving"), built_fmus, jobs=2)
 
 
+# Claims the model misses today, each with its reason in the claim row (README's claims table):
+# asserted as misses, so that a model change that makes one hold shows up here.
+KNOWN_MISSES = (
+    "H2 currents differ in the transient (by at least 5 % of the steady roll)",
+    "largest vertical displacement peak in 0.1-0.15 m",
+)
+
+
+def _assert_judged(checks):
+    for c in checks:
+        missed = any(k in c.claim for k in KNOWN_MISSES)
+        if missed:
+            assert c.ok is False and c.why, (c.claim, c.measured)
+        else:
+            assert c.ok, (c.claim, c.measured)
+
+
 def test_entry_curving_claims(curving_results):
     checks = {c.claim: c for c in analysis.check_curving(curving_results)}
     assert len(checks) >= 7
-    for c in checks.values():
-        assert c.ok, (c.claim, c.measured)
+    _assert_judged(checks.values())
 
 
 @pytest.fixture(scope="module")
@@ -78,9 +94,8 @@ def bump_results(built_fmus, tmp_path_factory):
 
 def test_sleeping_policeman_claims(bump_results):
     checks = analysis.check_bump(bump_results)
-    assert len(checks) == 4
-    for c in checks:
-        assert c.ok, (c.claim, c.measured)
+    assert len(checks) == 5
+    _assert_judged(checks)
 
 
 def test_speed_controller_holds_10_m_per_s(bump_results):
@@ -110,7 +125,7 @@ def test_claims_are_judged_on_the_cases_that_ran(wrap_results, bump_results):
     (row,) = analysis.check_wrap(only_ref)
     assert row.ok is None and "an H2 case" in row.measured
     rows = analysis.check_bump([r for r in bump_results if r.case != "H2_1.6A"])
-    assert [r.ok for r in rows] == [None, None, None, True]
+    assert [r.ok for r in rows] == [None, None, None, True, False]
     assert "1 more H2 current(s)" in rows[0].measured
 
 

@@ -423,7 +423,7 @@ static int modes_of(int f)
     case F_SetTime: return M_E | M_C;
     case F_GetDerivatives: case F_GetEventIndicators: case F_GetContinuousStates:
         return M_N | M_E | M_C | M_T;
-    case F_SetRealInputDerivatives: return 0;  /* canInterpolateInputs = false */
+    case F_SetRealInputDerivatives: return M_I | M_N | M_SC; /* canInterpolateInputs, order 1 */
     case F_GetRealOutputDerivatives: return 0; /* maxOutputDerivativeOrder = 0 */
     case F_DoStep: return M_SC | M_SF;         /* M_SF: extension, see the file comment */
     case F_CancelStep: return 0;               /* no step is ever in progress */
@@ -1294,7 +1294,11 @@ static void one_call(void)
             snap_take(&z, s);
             s->sink.errors = 0;
             st = fmi2SetTime(s->c, t);
-            check(s, f, st, (ok && isfinite(t)) ? S_OK : S_ERR, &z, 1);
+            /* forward (or the same time): accepted; backwards: refused below the last accepted
+               time (start, event, completed integrator step, restored state), which this model
+               does not track, so either answer is legal there */
+            check(s, f, st,
+                  (ok && isfinite(t)) ? (t >= s->v.t ? S_OK : (S_OK | S_ERR)) : S_ERR, &z, 1);
             if (st == fmi2OK) s->v.t = t;
             snap_free(&z);
             break;
@@ -1304,15 +1308,25 @@ static void one_call(void)
             do_me_vector(s, f);
             break;
         case F_SetRealInputDerivatives: case F_GetRealOutputDerivatives: {
-            fmi2ValueReference vr[2] = {pick_vr(), pick_vr()};
+            fmi2ValueReference vr[2] = {rnd(2) ? pick_vr_kind(H2_KIND_INPUT) : pick_vr(),
+                                        rnd(2) ? pick_vr_kind(H2_KIND_INPUT) : pick_vr()};
             fmi2Integer order[2] = {1, rnd(3)};
-            double val[2] = {hostile_double(), 1.0};
+            double val[2] = {rnd(2) ? 0.1 * unif() : hostile_double(), 1.0};
+            const size_t nvr = (size_t)rnd(3);
+            int valid = ok && f == F_SetRealInputDerivatives;
+            size_t i;
+            /* order-1 derivatives of Real inputs, finite: accepted (Co-Simulation only) */
+            for (i = 0; i < nvr && valid; ++i) {
+                const H2VarInfo *vi = vr[i] < (fmi2ValueReference)M->nvars ? &M->vars[vr[i]] : NULL;
+                valid = vi && vi->kind == H2_KIND_INPUT && vi->type == H2_TYPE_REAL &&
+                        order[i] == 1 && isfinite(val[i]);
+            }
             snap_take(&z, s);
             s->sink.errors = 0;
             st = f == F_SetRealInputDerivatives
-                     ? fmi2SetRealInputDerivatives(s->c, vr, (size_t)rnd(3), order, val)
-                     : fmi2GetRealOutputDerivatives(s->c, vr, (size_t)rnd(3), order, val);
-            check(s, f, st, S_ERR, &z, 1);
+                     ? fmi2SetRealInputDerivatives(s->c, vr, nvr, order, val)
+                     : fmi2GetRealOutputDerivatives(s->c, vr, nvr, order, val);
+            check(s, f, st, valid ? S_OK : S_ERR, &z, 1);
             snap_free(&z);
             break;
         }
