@@ -261,9 +261,12 @@ def update_docs(root: Path, out: Path, m: dict) -> list[Path]:
             raise UserError(f"--update-docs: {src} was not drawn; expected the paper's figure")
         shutil.copyfile(src, docs / name)
         written.append(docs / name)
-    (docs / MEASURES_FILE).write_text(json.dumps(m, indent=1, sort_keys=True) + "\n")
+    text = json.dumps(m, indent=1, sort_keys=True) + "\n"
+    (docs / MEASURES_FILE).write_text(text)
     readme = root / "README.md"
-    readme.write_text(replace_readme_block(readme.read_text(), readme_block(m)))
+    # judged from the numbers as written (keys sorted), as tests/test_paper_claims.py reads them,
+    # so that the rows come in the same order whatever order the runs finished in
+    readme.write_text(replace_readme_block(readme.read_text(), readme_block(json.loads(text))))
     return [*written, docs / MEASURES_FILE, readme]
 
 
