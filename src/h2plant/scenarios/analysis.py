@@ -349,29 +349,25 @@ def _judge_bump(m: dict) -> list[Check]:
     else:
         need = _lacking(pk, (), 2) + " (the paper: H2_0.3A and H2_1.6A)"
         rows += [_missing(c.format(lo="a low current", hi="a high one"), need) for c in claims]
-    lo, hi = BUMP_AZ_BAND
-    top = max(pk.values())
-    ok = lo < top <= hi
-    rows.append(
-        Check(
-            f"bump: largest vertical acceleration peak in {lo:g}-{hi:g} m/s² (paper Fig. 14)",
-            "peaks " + ", ".join(f"{c} {v:.1f}" for c, v in pk.items()),
-            ok,
-            "" if ok else WHY_BUMP_AZ,
-        )
-    )
-    lo, hi = BUMP_Z_BAND
-    top = max(pz.values())
-    ok = lo < top <= hi
-    rows.append(
-        Check(
-            f"bump: largest vertical displacement peak in {lo:g}-{hi:g} m (paper Fig. 13)",
-            "peaks " + ", ".join(f"{c} {v:.3f}" for c, v in pz.items()) + " m",
-            ok,
-            "" if ok else WHY_BUMP_Z,
-        )
-    )
+    rows.append(_band_check("vertical acceleration", "m/s²", "Fig. 14", pk, BUMP_AZ_BAND, ".1f",
+                            WHY_BUMP_AZ))
+    rows.append(_band_check("vertical displacement", "m", "Fig. 13", pz, BUMP_Z_BAND, ".3f",
+                            WHY_BUMP_Z))
     return rows
+
+
+def _band_check(what, unit, fig, peaks, band, fmt, why) -> Check:
+    """The paper's two-sided band on the largest peak over the cases: ``lo < max <= hi``."""
+    lo, hi = band
+    ok = lo < max(peaks.values()) <= hi
+    # the displacement row names its unit once at the end, the acceleration row in the claim
+    tail = " m" if unit == "m" else ""
+    return Check(
+        f"bump: largest {what} peak in {lo:g}-{hi:g} {unit} (paper {fig})",
+        "peaks " + ", ".join(f"{c} {v:{fmt}}" for c, v in peaks.items()) + tail,
+        ok,
+        "" if ok else why,
+    )
 
 
 def check_bump(results) -> list[Check]:
