@@ -42,11 +42,17 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import hashlib
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+# CPU inside fmi2DoStep is measured with time.process_time, which counts every thread of this
+# process: NumPy's OpenBLAS worker threads spin after each BLAS call (4.7 % of the samples
+# of a perf profile of solver_profile.py on 2 cores), so they are kept to the main thread.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
@@ -293,6 +299,44 @@ def reference(spec, p: np.ndarray, t: np.ndarray, u: np.ndarray, mode: str = "ho
     return Reference(t, X, Y, seconds, {"restarts": restarts, "rtol": rtol, "steps": nsteps})
 
 
+def _model_key(spec) -> str:
+    """Hash of what the reference depends on: the variant's ODE, output and initialisation
+    functions (CasADi's serialisation, deterministic) and its state nominal values -- not the
+    FMU's own solver or its defaults."""
+    from h2plant.variables import nominals
+
+    h = hashlib.sha256(f"accuracy reference v2 {spec.identifier}".encode())
+    for f in (spec.ode, spec.out, spec.init):
+        h.update(f.serialize().encode())
+    h.update(np.asarray(nominals(spec.states), dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def cached_reference(spec, p: np.ndarray, t: np.ndarray, u: np.ndarray, mode: str,
+                     rtol: float, cache_dir: Path | None) -> Reference:
+    """:func:`reference`, read from ``cache_dir`` if an identical one (same model functions,
+    parameters, grid, inputs, mode and rtol) was computed before; ``None``: no cache."""
+    if cache_dir is None:
+        return reference(spec, p, t, u, mode, rtol)
+    h = hashlib.sha256(_model_key(spec).encode())
+    for a in (p, t, u):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    h.update(f"{mode} {rtol!r}".encode())
+    path = Path(cache_dir) / f"{spec.identifier}_{h.hexdigest()[:24]}.npz"
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as z:
+            stats = {"restarts": int(z["restarts"]), "rtol": float(z["rtol"]),
+                     "steps": int(z["steps"]), "cached": True}
+            return Reference(z["t"], z["x"], z["y"], float(z["seconds"]), stats)
+    ref = reference(spec, p, t, u, mode, rtol)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, t=ref.t, x=ref.x, y=ref.y, seconds=ref.seconds,
+             restarts=ref.stats["restarts"], rtol=ref.stats["rtol"], steps=ref.stats["steps"])
+    tmp.replace(path)
+    return ref
+
+
 # ---- FMU -------------------------------------------------------------------------------------
 
 @dataclass
@@ -440,15 +484,16 @@ def setup(case: Case, fmu, dt: float):
 def check_case(case: Case, fmu, dt: float, *, mode: str = "hold",
                values: Mapping[str, float] | None = None, ref_rtol: float = REF_RTOL,
                sweep: Sequence[float] = (), ref: Reference | None = None,
-               unzip_dir=None) -> CaseResult:
+               unzip_dir=None, ref_cache: Path | None = None) -> CaseResult:
     """FMU against the reference on one case at communication step ``dt``.
 
     ``values`` are extra FMU settings (e.g. ``rtol``); nothing set = the FMU's defaults.
     ``sweep``: also run at these rtol = atol values. ``ref``: reuse a reference on the same grid.
+    ``ref_cache``: folder of cached references (see :func:`cached_reference`).
     """
     spec, t, u, p = setup(case, fmu, dt)
     if ref is None:
-        ref = reference(spec, p, t, u, mode, ref_rtol)
+        ref = cached_reference(spec, p, t, u, mode, ref_rtol, ref_cache)
     body, swing = signal_groups(spec)
     outs = body + swing
     fmu_values = {**case.values, **(values or {})}
@@ -527,6 +572,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sweep", action="store_true",
                     help="also sweep rtol = atol over " + ", ".join(f"{r:g}" for r in SWEEP_RTOLS)
                     + " and fit the slope")
+    ap.add_argument("--ref-cache", type=Path, metavar="DIR",
+                    help="keep the references in DIR and reuse them while the model sources, "
+                         "parameters, grid, inputs and rtol are the same (default: no cache)")
     args = ap.parse_args(argv)
     values = {}
     for s in args.set:
@@ -550,7 +598,7 @@ def main(argv=None) -> int:
             print(f"# {name} on {case.variant}, {case.duration:g} s, dt {dt * 1e3:g} ms ...",
                   file=sys.stderr, flush=True)
             results.append(check_case(case, fmu, dt, mode=args.inputs, values=values,
-                                      ref_rtol=args.ref_rtol,
+                                      ref_rtol=args.ref_rtol, ref_cache=args.ref_cache,
                                       sweep=SWEEP_RTOLS if args.sweep else ()))
     print(table(results))
     if args.sweep:

@@ -35,6 +35,11 @@ import sys
 import time
 from pathlib import Path
 
+# CPU inside fmi2DoStep is measured with time.process_time, which counts every thread of this
+# process: NumPy's OpenBLAS worker threads spin after each BLAS call (4.7 % of the samples
+# of a perf profile of solver_profile.py on 2 cores), so they are kept to the main thread.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
@@ -159,7 +164,7 @@ def fmu_defaults(fmu) -> str:
 
 # ---- sections --------------------------------------------------------------------------------
 
-def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
+def section_accuracy(cfg: Config, fmus, refs: dict, ref_cache=None) -> tuple[list[str], list]:
     all_cases = A.cases()
     results = []
     for name in cfg.acc_cases:
@@ -171,7 +176,7 @@ def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
                      else ())
             log(f"accuracy: {name} on {case.variant}, {case.duration:g} s at {dt * 1e3:g} ms"
                 + (" with the rtol sweep" if sweep else ""))
-            r = A.check_case(case, fmus[case.variant], dt, sweep=sweep)
+            r = A.check_case(case, fmus[case.variant], dt, sweep=sweep, ref_cache=ref_cache)
             refs[(case.name, case.variant, case.duration, dt)] = r.reference
             r.reference = None
             results.append(r)
@@ -188,7 +193,8 @@ def section_accuracy(cfg: Config, fmus, refs: dict) -> tuple[list[str], list]:
                     case = case.sliced(dur)
                 log(f"accuracy: {name} on {case.variant}, {case.duration:g} s at "
                     f"{dt * 1e3:g} ms, ramped inputs")
-                r = A.check_case(case, fmus[case.variant], dt, mode="ramp")
+                r = A.check_case(case, fmus[case.variant], dt, mode="ramp",
+                                 ref_cache=ref_cache)
                 r.reference = None
                 results.append(r)
     met = sum(r.ok for r in results)
@@ -474,13 +480,17 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true",
                     help="smoke run: two scenarios, short slices, one repetition (about a "
                          "minute; the figures are not the results)")
+    ap.add_argument("--ref-cache", type=Path, metavar="DIR",
+                    help="keep the accuracy references in DIR and reuse them while the model, "
+                         "parameters, grid and inputs are the same (benchmarks/accuracy.py "
+                         "--ref-cache); default: computed afresh")
     args = ap.parse_args(argv)
     cfg = config(args.quick)
     tic = time.perf_counter()
     head = machine()
     fmus = ensure_fmus(args.fmu_dir, VARIANT_NAMES if not args.quick else cfg.speed_variants)
     refs: dict = {}
-    acc, acc_rows = section_accuracy(cfg, fmus, refs)
+    acc, acc_rows = section_accuracy(cfg, fmus, refs, args.ref_cache)
     speed, speed_rows = section_speed(cfg, fmus)
     wp, curves = section_work_precision(cfg, fmus)
     fixed, worst = section_fixed_step(cfg, fmus, refs)

@@ -29,11 +29,17 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import os
 import re
 import statistics
 import sys
 import time
 from pathlib import Path
+
+# CPU inside fmi2DoStep is measured with time.process_time, which counts every thread of this
+# process: NumPy's OpenBLAS worker threads spin after each BLAS call (4.7 % of the samples
+# of a perf profile of solver_profile.py on 2 cores), so they are kept to the main thread.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 

@@ -20,10 +20,16 @@ included, a few ms). The ratio "CVODE / CS at equal error" interpolates CVODE's 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+# CPU inside fmi2DoStep is measured with time.process_time, which counts every thread of this
+# process: NumPy's OpenBLAS worker threads spin after each BLAS call (4.7 % of the samples
+# of a perf profile of solver_profile.py on 2 cores), so they are kept to the main thread.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 

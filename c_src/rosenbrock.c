@@ -25,6 +25,10 @@
                                         reduction) and the h^(q+1) model shrinks far too slowly
                                         (KPP's RejectMoreH, Sandu et al. 1997) */
 #define ROS_ERRACC_MIN 1e-2         /* floor of the stored error, predictive controller (rodas.f) */
+#define ROS_KEEP_H_MAX 1.2          /* W-methods with a kept Jacobian: a proposed growth of the step
+                                       below this ratio keeps the step, so that the LU of
+                                       I/(h gamma) - J serves the next step too (radau5.f: QUOT1 =
+                                       1, QUOT2 = 1.2) */
 #define ROS_MAX_REJECT 10           /* consecutive rejections before the call fails */
 #define ROS_STALE_JAC_REJECTS 2     /* W-methods: a reused Jacobian is refreshed at this many
                                        rejections in a row (one is usually the error estimate,
@@ -515,6 +519,10 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             mem->h_acc = h;
             mem->err_acc = fmax(ROS_ERRACC_MIN, err);
             if (last_rejected && h_new > h) h_new = h;
+            /* keep the LU (decided on the FMU state only, not on whether the LU is at hand,
+               so that a run restored by fmi2SetFMUstate steps exactly as the original) */
+            if (co->tab->w_method && mem->jac_valid && h_new > h && h_new < ROS_KEEP_H_MAX * h)
+                h_new = h;
             last_rejected = 0;
             mem->h_next = h_new;
             if (last) return ROS_OK;

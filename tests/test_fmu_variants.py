@@ -40,7 +40,7 @@ from fmpy.validation import validate_fmu
 from fmu_models import refused, rss_kib
 
 from h2plant.fmu.sim import FmuInstance, simulate_cs
-from h2plant.plant import VARIANTS
+from h2plant.plant import SOLVER_TOL, VARIANTS
 from h2plant.reference import simulate_reference
 from h2plant.scenarios.signals import Signal
 from h2plant.scenarios.spec import load_scenario
@@ -57,11 +57,12 @@ REF_PRESSURES = [f"p_reb_{c}" for c in CORNERS] + [f"p_comp_{c}" for c in CORNER
 # the 1e-3 being checked. Cost: about 10 s (wrap, 1000 restarts) and 4 s (curving).
 REF_TOL = 1e-9
 PEAK_TOL = 1e-3  # acceptance: max |y - y_ref| / max |y_ref - y_ref(0)|, per signal
-# Tolerances of the CS runs compared with the reference. The FMU's defaults (rtol = atol = 1e-4,
-# atol x nominal) are not enough for the 1e-3 target on the chamber pressures, whose peak
-# deviation (0.1-1 MPa) is small against the 2 MPa static pressure that rtol scales; measured
-# at the defaults: wrap worst 7.2e-3 (p_reb_rl), z_body 5.5e-3, roll 4.8e-4; curving worst
-# 4.0e-3 (p_reb_fl), z_body 1.3e-3, roll 9.4e-5. Tightened (CS 0.46 s and 0.76 s of doStep):
+# Tolerances of the CS runs compared with the reference. The FMU's former defaults (rtol = atol =
+# 1e-4, atol x nominal; 3e-6 since issue 9) were not enough for the 1e-3 target on the chamber
+# pressures, whose peak deviation (0.1-1 MPa) is small against the 2 MPa static pressure that
+# rtol scales; measured at 1e-4: wrap worst 7.2e-3 (p_reb_rl), z_body 5.5e-3, roll 4.8e-4;
+# curving worst 4.0e-3 (p_reb_fl), z_body 1.3e-3, roll 9.4e-5. Tightened (CS 0.46 s and 0.76 s
+# of doStep):
 WRAP_TOL = 1e-6  # measured worst 2.0e-4 (p_reb_rl); roll 5.5e-6, z_body 4.0e-5, p_acc 9e-6
 CURVING_TOL = 1e-7  # measured worst 1.9e-4 (p_reb_fr); roll 7e-7, z_body 1.7e-5, yaw 3e-9
 
@@ -490,7 +491,7 @@ def test_bad_calls_on_h2road_are_refused_with_a_message_and_change_nothing(built
     # nothing changed: the same values, and it runs on exactly as the clean instance
     np.testing.assert_array_equal(inst.get(inst.outputs + inst.states), kept)
     np.testing.assert_array_equal(inst.get(["steer", "I_valve_3", "chassis.mass", "rtol"]),
-                                  [steer(0.99), 0.6, defaults[0], 1e-4])
+                                  [steer(0.99), 0.6, defaults[0], SOLVER_TOL])
     np.testing.assert_array_equal(_run(inst, 1.0, 50, 0.01, inputs),
                                   _run(clean, 1.0, 50, 0.01, inputs))
     clean.free(unload=False)

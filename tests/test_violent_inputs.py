@@ -25,16 +25,18 @@ import soak as soak_bench  # noqa: E402
 import violent_inputs as vi  # noqa: E402
 
 H2_VARIANTS = ("H2Poster", "H2Road")
-# Known solver defect (strict: a fix makes test_no_case_fails fail until this set is emptied).
-# With the FMU's default solver (ROS34PW2 W-method reusing one Jacobian for up to 30 steps,
-# rtol = atol = 1e-4) these cases accept steps that put a pressure deep below the vapour pressure
-# (-15 to -69 kPa); with jacobian_reuse = 1, RODAS4 or rtol = atol = 1e-6 they complete with every
-# pressure >= 0. The Jacobian-reuse policy is in c_src/rosenbrock.c (another branch).
-KNOWN_SOLVER_DEFECTS = {
-    ("H2Poster", "posts follow the bump"),
-    ("H2Poster", "warp 0.15 m"),
-    ("H2Road", "warp 0.15 m"),
-}
+# Known solver defects (strict: a fix makes the tests below fail until these sets are emptied).
+# At the former default rtol = atol = 1e-4, ROS34PW2 reusing one Jacobian for up to 30 steps
+# accepted steps that put a pressure deep below the vapour pressure (-21 to -29 kPa measured on
+# 2026-12-20) in three cases: ("H2Poster", "posts follow the bump"), ("H2Poster", "warp 0.15 m"),
+# ("H2Road", "warp 0.15 m"). They still do when a user sets rtol = 1e-4; at the default 3e-6
+# (issue 9) no case does, so no negative-pressure case is expected here.
+KNOWN_SOLVER_DEFECTS: set = set()
+# At the default 3e-6 one case ends discarded instead of completed: the posts at 2 m/s drive the
+# front-left compression chamber to 1.8 kPa (a cavity forming) and a state accepted inside the
+# step at t = 0.1057 s has a non-finite right-hand side or Jacobian; fmi2Discard with that
+# message, states rolled back (issue 12's minimum). With jacobian_reuse = 1 it completes.
+KNOWN_DISCARDS = {("H2Poster", "warp 0.15 m")}
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +90,7 @@ def _outcome(matrix, variant, group, name_start=""):
 def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant):
     """Steps, the 30 m/s bump, current steps, 2 m/s into the stops and the 2 m/s
     roll/bounce/warp grid all complete (none needs a discard) and keep every pressure >= 0,
-    except the KNOWN_SOLVER_DEFECTS."""
+    except the KNOWN_SOLVER_DEFECTS and the KNOWN_DISCARDS (discarded with a message)."""
     for group in ("road step", "bump 0.2 m at 30 m/s", "current steps every 10 ms",
                   "posts at 2 m/s into the stops", "roll/bounce/warp grid"):
         got = _outcome(matrix, variant, group)
@@ -96,6 +98,9 @@ def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant
         for (o, d, f), name in zip(got, [c.name for v, c, *_ in matrix
                                          if v == variant and c.group == group]):
             if (variant, name) in KNOWN_SOLVER_DEFECTS:
+                continue
+            if (variant, name) in KNOWN_DISCARDS:
+                assert o == "discarded" and "not finite" in d, (group, name, o, d)
                 continue
             assert o == "completed", (group, name, o, d)
             assert f["p_min"] >= 0.0

@@ -39,6 +39,15 @@ from .vehicle.forces import RELATIONS as VEHICLE_RELATIONS
 SUSPENSIONS = {"h2": "kinetic_h2", "ref": "reference_dampers"}
 EQ_TOL = 1e-8  # [m/s2] largest residual acceleration accepted at initialisation
 #: Design-only force actuators in parallel with the cylinders (0 on the real car).
+# Default tolerance of the FMU's Co-Simulation solver, rtol = atol (atol relative to each state's
+# nominal), chosen by measurement (issue 9): the loosest of 1e-4, 1e-5, 3e-6 at which the issue's
+# scenarios with held inputs (wrap 1 and 5 Hz, bump, ISO 8608 class C on both rigs; 1 and 10 ms
+# communication steps) meet the accuracy bounds against a CVODES reference, `python
+# benchmarks/accuracy.py --fmu-dir build/fmu --set rtol=3e-6 --set atol=3e-6`. 1e-4 met 4 of
+# those 12 runs (pressure and az_body errors of 1-22 % of the swing: the line/chamber mode that
+# every input step sets ringing), 1e-5 met 9, 3e-6 meets 11 (not entry curving at 10 ms, whose
+# az_body error does not follow the tolerance). It costs 2.5-3.5x the steps of 1e-4.
+SOLVER_TOL = 3e-6
 F_ACT_MAX = 2e4  # [N] range of F_act_*: twice the largest cylinder force of a 1 m/s stroke
 
 
@@ -296,8 +305,8 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         out=out,
         init=init,
         init_tol=EQ_TOL,
-        rtol=1e-4,
-        atol=1e-4,
+        rtol=SOLVER_TOL,
+        atol=SOLVER_TOL,
         max_step=0.01,
         checks=checks,
         check_texts=tuple(check_texts),
