@@ -380,7 +380,7 @@ static void jac_after_accept(const RosCoeffs *co, RosMemory *mem, const RosOptio
 /* Initial step from the scaled sizes of x, f(x) and the change of f. */
 static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
                               const RosOptions *opt, RosRhs rhs, void *ctx, double t,
-                              const double *x, double span, double *h_out)
+                              const double *x, double *h_out)
 {
     const int n = w->n;
     double d0, d1, d2, h0, h1;
@@ -394,7 +394,8 @@ static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
     d0 = scaled_norm(n, x, x, NULL, opt, NULL);
     d1 = scaled_norm(n, w->f0, x, NULL, opt, NULL);
     h0 = (d0 < ROS_H0_NORM_TINY || d1 < ROS_H0_NORM_TINY) ? ROS_H0_SMALL : 0.01 * d0 / d1;
-    if (h0 > span) h0 = span;
+    /* not capped at the span of the call: a first call of 1e-300 s must not set the scale of
+       the steps after it (the step itself is cut to the span by ros_integrate) */
     if (h0 > opt->h_max) h0 = opt->h_max;
     for (k = 0; k < n; ++k) w->xs[k] = x[k] + h0 * w->f0[k];
     if (opt->set_time) opt->set_time(ctx, t + h0);
@@ -460,15 +461,16 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
     first = !(mem->h_next > 0.0);
     if (!first) {
         h = mem->h_next;
-    } else if (initial_step(co, w, stats, opt, rhs, ctx, t0, x, t1 - t0, &h) != ROS_OK) {
+    } else if (initial_step(co, w, stats, opt, rhs, ctx, t0, x, &h) != ROS_OK) {
         snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t0);
         return ROS_FAIL_RHS;
     }
 
     for (;;) {
-        double remaining = t1 - t, fac, h_new;
+        double remaining = t1 - t, fac, h_new, h_prop;
         int last = 0, code;
         if (h > opt->h_max) h = opt->h_max;
+        h_prop = h; /* the controller's step, before it is cut to end on t1 */
         if (h >= remaining * (1.0 - ROS_LAST_STEP_RTOL)) {
             h = remaining;
             last = 1;
@@ -510,6 +512,18 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             stats->steps++;
             jac_after_accept(co, mem, opt);
             nreject = 0;
+            if (last && h < h_prop) {
+                /* A step cut short to end on t1 (down to a 1e-300 s communication step) must
+                   not shrink the next one through the growth limit ROS_FAC_MAX (found by
+                   tests/fuzz: after a tiny step every later step fell below the minimum).
+                   The next step is the controller's own, unless this step's error asks for
+                   less: max(h_new, min(h_prop, h_opt)) with h_opt the unclipped optimum. Not
+                   recorded for the predictive controller. */
+                const double h_opt = err > 0.0 ? h * ROS_SAFETY * pow(err, -expo) : h_prop;
+                if (last_rejected && h_new > h) h_new = h;
+                mem->h_next = fmax(h_new, fmin(h_prop, h_opt));
+                return ROS_OK;
+            }
             if (mem->h_acc > 0.0) { /* Gustafsson's predictive controller (rodas.f, PRED) */
                 double facgus = (mem->h_acc / h) * pow(err * err / mem->err_acc, expo) / ROS_SAFETY;
                 facgus = fmax(1.0 / ROS_FAC_MAX, fmin(1.0 / ROS_FAC_MIN, facgus));

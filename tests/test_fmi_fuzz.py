@@ -20,7 +20,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fuzz"))
 import harness as H  # noqa: E402
 
-from h2plant.fmu.sim import FmuInstance  # noqa: E402
+from h2plant.fmu.sim import FmuInstance, parse_solver_stats  # noqa: E402
 
 # three fixtures with different shapes: inputs with ranges and a Newton initialisation
 # (quarter car), no inputs and no reference values (Robertson), discarded steps (blow-up)
@@ -169,17 +169,31 @@ def test_a_state_with_its_guid_padding_corrupted_is_refused(fmus):
     inst.free()
 
 
-@pytest.mark.xfail(strict=True, reason="found by the fuzzer, not fixed here (c_src/rosenbrock.c): "
-                   "the step-size memory keeps the size of a truncated last step, so after a "
-                   "1e-300 s communication step every later step is discarded")
 def test_a_tiny_communication_step_does_not_leave_the_solver_stuck(fmus):
-    inst = FmuInstance(fmus["oscillator"].fmu)
-    inst.initialize()
-    inst.fmu.doStep(0.0, 1e-300)
-    try:
-        inst.fmu.doStep(1e-300, 1e-3)  # discarded: "step size 6e-300 s below the minimum"
-    finally:
+    """Found by the fuzzer: the step-size memory kept the size of a step cut short to end on
+    the communication point, so after a 1e-300 s step every later step was discarded ("step
+    size 6e-300 s below the minimum"). Now the next steps are those of a run without it."""
+    def run(tiny):
+        inst = FmuInstance(fmus["oscillator"].fmu)
+        inst.fmu.setDebugLogging(True, ["logSolver"])
+        inst.initialize()
+        t = 0.0
+        if tiny:
+            inst.fmu.doStep(0.0, 1e-300)
+            t = 1e-300
+        for k in range(20):
+            inst.fmu.doStep(t, 1e-3)
+            t = (k + 1) * 1e-3
+        y = inst.get(inst.states)
+        inst.fmu.terminate()
+        stats = parse_solver_stats(inst.log)
         inst.free()
+        return y, stats
+
+    (y0, s0), (y1, s1) = run(False), run(True)
+    for a, b in zip(y1, y0):
+        assert a == pytest.approx(b, rel=1e-6, abs=1e-9)
+    assert s1["steps"] <= s0["steps"] + 2, (s0, s1)
 
 
 def test_a_failed_initialisation_leaves_no_state_that_cannot_be_restored(built_fmus):

@@ -32,11 +32,13 @@ H2_VARIANTS = ("H2Poster", "H2Road")
 # ("H2Road", "warp 0.15 m"). They still do when a user sets rtol = 1e-4; at the default 3e-6
 # (issue 9) no case does, so no negative-pressure case is expected here.
 KNOWN_SOLVER_DEFECTS: set = set()
-# At the default 3e-6 one case ends discarded instead of completed: the posts at 2 m/s drive the
-# front-left compression chamber to 1.8 kPa (a cavity forming) and a state accepted inside the
-# step at t = 0.1057 s has a non-finite right-hand side or Jacobian; fmi2Discard with that
-# message, states rolled back (issue 12's minimum). With jacobian_reuse = 1 it completes.
-KNOWN_DISCARDS = {("H2Poster", "warp 0.15 m")}
+# Cases expected to end discarded (with the message asserted below) instead of completed. None:
+# at the default 3e-6, before the step cut short to end on a communication point stopped
+# setting the next step (c_src/rosenbrock.c), ("H2Poster", "warp 0.15 m") was discarded at
+# t = 0.1057 s with a non-finite right-hand side or Jacobian at a forming cavity (1.8 kPa); it
+# completes now, but only because the steps fall elsewhere (it also completed with
+# jacobian_reuse = 1): the fragility at a forming cavity is not understood (issue 12).
+KNOWN_DISCARDS: set = set()
 
 
 @pytest.fixture(scope="module")
@@ -182,7 +184,7 @@ def test_short_soak_conserves_oil_and_returns_to_equilibrium(built_fmus):
                         road_class="C", seed=3, current_period=0.5, settle=6.0, window=5.0)
     soak_bench.report(r)
     assert r["discards"] == 0
-    assert np.all(r["mass_drift"] < 1e-4)  # FMU default rtol = atol = 1e-4
+    assert np.all(r["mass_drift"] < 1e-4)  # 8.8e-6 at rtol 1e-4; 2e-6 in 120 s at the default
     idx = {n: i for i, n in enumerate(r["names"])}
     d = {n: r["y_end"][idx[n]] - r["y0"][idx[n]] for n in idx}
     assert abs(d["z_body"]) < 1e-4  # [m]
