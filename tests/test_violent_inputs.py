@@ -27,7 +27,7 @@ import violent_inputs as vi  # noqa: E402
 H2_VARIANTS = ("H2Poster", "H2Road")
 # Known solver defects (strict: a fix makes the tests below fail until these sets are emptied).
 # At the former default rtol = atol = 1e-4, ROS34PW2 reusing one Jacobian for up to 30 steps
-# accepted steps that put a pressure deep below the vapour pressure (-21 to -29 kPa measured on
+# accepted steps that put a pressure deep below the vapour pressure (-11 to -103 kPa measured on
 # 2026-12-20) in three cases: ("H2Poster", "posts follow the bump"), ("H2Poster", "warp 0.15 m"),
 # ("H2Road", "warp 0.15 m"). They still do when a user sets rtol = 1e-4; at the default 3e-6
 # (issue 9) no case does, so no negative-pressure case is expected here.
