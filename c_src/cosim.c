@@ -16,6 +16,7 @@
 #if !defined(_WIN32) && !defined(_POSIX_C_SOURCE)
 #define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
 #endif
+#include <math.h>
 #include <string.h>
 #include <time.h>
 #ifdef _WIN32
@@ -119,6 +120,10 @@ static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
     if (!S->coeffs.tab->w_method || S->jac_reuse <= 1) {
         /* a Jacobian every step: one difference in time (one f) beats one per ramped input */
         const double dt = H2_FT_DT_REL * S->h_ramp;
+        if (!(dt > 0.0)) { /* a communication step too short to difference over: df/dt ~ 0 */
+            memset(ft, 0, sizeof(double) * (size_t)n);
+            return 0;
+        }
         for (k = 0; k < m->nu; ++k) S->u_ramp[k] += S->v.udot[k] * dt;
         S->v.stats.rhs++;
         rc = h2_eval_ode_u(S, x, S->u_ramp, ft);
@@ -136,11 +141,23 @@ static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
             double du;
             S->u_ramp[k] = u0 + S->v.udot[k] * (H2_FT_DT_REL * S->h_ramp);
             du = S->u_ramp[k] - u0; /* the increment as represented */
+            if (!(fabs(du) > 0.0) || !isfinite(du)) {
+                /* too short a step to move the input (found by tests/fuzz: a 1e-300 s step
+                   gave 0/0 here, kept in the FMU state): a relative increment instead */
+                const double inc = 1.4901161193847656e-08 * (fabs(u0) > 1.0 ? fabs(u0) : 1.0);
+                S->u_ramp[k] = u0 + (S->v.udot[k] >= 0.0 ? inc : -inc);
+                du = S->u_ramp[k] - u0;
+            }
             S->v.stats.rhs++;
             rc = h2_eval_ode_u(S, x, S->u_ramp, col);
             S->u_ramp[k] = u0;
             if (rc) return rc;
             for (i = 0; i < n; ++i) col[i] = (col[i] - f[i]) / du;
+            for (i = 0; i < n; ++i)
+                if (!isfinite(col[i])) { /* not kept (the column is FMU state): the step fails */
+                    memset(col, 0, sizeof(double) * (size_t)n);
+                    return 1;
+                }
             S->v.Ju_ok[k] = 1.0;
         }
         for (i = 0; i < n; ++i) ft[i] += col[i] * S->v.udot[k];

@@ -395,8 +395,10 @@ static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
     d1 = scaled_norm(n, w->f0, x, NULL, opt, NULL);
     h0 = (d0 < ROS_H0_NORM_TINY || d1 < ROS_H0_NORM_TINY) ? ROS_H0_SMALL : 0.01 * d0 / d1;
     /* not capped at the span of the call: a first call of 1e-300 s must not set the scale of
-       the steps after it (the step itself is cut to the span by ros_integrate) */
-    if (h0 > opt->h_max) h0 = opt->h_max;
+       the steps after it (the step itself is cut to the span by ros_integrate); but finite,
+       whatever the tolerances and max_step (an infinite step would end up in the FMU state) */
+    if (!(h0 <= opt->h_max)) h0 = opt->h_max;
+    if (!isfinite(h0) || !(h0 > 0.0)) h0 = ROS_H0_SMALL;
     for (k = 0; k < n; ++k) w->xs[k] = x[k] + h0 * w->f0[k];
     if (opt->set_time) opt->set_time(ctx, t + h0);
     st->rhs++;
@@ -409,6 +411,7 @@ static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
     if (d1 > d2) d2 = d1;
     h1 = (d2 <= 1e-15) ? fmax(ROS_H0_SMALL, h0 * 1e-3) : pow(0.01 / d2, 1.0 / (co->q + 1));
     *h_out = fmin(ROS_H0_GROWTH * h0, h1);
+    if (!isfinite(*h_out) || !(*h_out > 0.0)) *h_out = h0;
     return ROS_OK;
 }
 
@@ -520,8 +523,10 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
                    less: max(h_new, min(h_prop, h_opt)) with h_opt the unclipped optimum. Not
                    recorded for the predictive controller. */
                 const double h_opt = err > 0.0 ? h * ROS_SAFETY * pow(err, -expo) : h_prop;
+                double h_keep;
                 if (last_rejected && h_new > h) h_new = h;
-                mem->h_next = fmax(h_new, fmin(h_prop, h_opt));
+                h_keep = fmax(h_new, fmin(h_prop, h_opt));
+                mem->h_next = isfinite(h_keep) && h_keep > 0.0 ? h_keep : h; /* FMU state: finite */
                 return ROS_OK;
             }
             if (mem->h_acc > 0.0) { /* Gustafsson's predictive controller (rodas.f, PRED) */
