@@ -329,11 +329,15 @@ def cached_reference(spec, p: np.ndarray, t: np.ndarray, u: np.ndarray, mode: st
                      "steps": int(z["steps"]), "cached": True}
             return Reference(z["t"], z["x"], z["y"], float(z["seconds"]), stats)
     ref = reference(spec, p, t, u, mode, rtol)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, t=ref.t, x=ref.x, y=ref.y, seconds=ref.seconds,
-             restarts=ref.stats["restarts"], rtol=ref.stats["rtol"], steps=ref.stats["steps"])
-    tmp.replace(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(tmp, t=ref.t, x=ref.x, y=ref.y, seconds=ref.seconds,
+                 restarts=ref.stats["restarts"], rtol=ref.stats["rtol"], steps=ref.stats["steps"])
+        tmp.replace(path)
+    except OSError as e:  # a read-only or full folder: the reference is still good, just not kept
+        print(f"accuracy: --ref-cache {cache_dir}: cannot keep the reference ({e}); going on "
+              "without the cache", file=sys.stderr)
     return ref
 
 
