@@ -249,8 +249,9 @@ def _oil_mass_of(outs):
     return mass
 
 
-def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0):
-    """Run one case; returns (outcome, detail, figures).
+def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0, settings=None):
+    """Run one case; returns (outcome, detail, figures). ``settings``: start values (e.g.
+    ``{"rtol": 1e-4}``) under the case's own, which win.
 
     Figures: ``t`` reached, ``p_min`` (lowest pressure output), ``mass_change`` (largest
     relative change of a sub-circuit's oil mass between start and end, H2 with default
@@ -261,7 +262,7 @@ def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0):
 
     inst = FmuInstance(fmu_path, unzip_dir=unzip_dir, name=case.name)
     try:
-        values = dict(case.values)
+        values = {**(settings or {}), **case.values}
         if wall_limit is not None:
             values.setdefault("max_step_wall_time", wall_limit)
         first = case.inputs(0.0) if case.inputs else {}
@@ -313,7 +314,10 @@ def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0):
         inst.free()
 
 
-def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout):
+def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout, settings=None,
+               only=None):
+    """Every case of :func:`fmu_cases` on each variant (``only``: names containing one of
+    these strings), with ``settings`` under each case's start values."""
     from pathlib import Path
 
     from fmpy import extract, read_model_description
@@ -324,8 +328,10 @@ def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout):
         md = read_model_description(str(path))
         unzip = extract(str(path))
         for case in fmu_cases(variant, md.modelVariables, brief=brief):
+            if only and not any(o in case.name for o in only):
+                continue
             tic = time.perf_counter()
-            outcome, detail, fig = run_fmu_case(path, unzip, case, wall_limit)
+            outcome, detail, fig = run_fmu_case(path, unzip, case, wall_limit, settings)
             results.append((variant, case, outcome, detail, fig, time.perf_counter() - tic))
     return results
 
@@ -419,7 +425,21 @@ def main(argv=None):
                     help="fewer cases: one grid point per mode, one road-table parameter")
     ap.add_argument("--wall-limit", type=float, default=5.0,
                     help="max_step_wall_time set on every FMU case [s] (default 5)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a start value for every FMU case, under the case's own (repeatable; "
+                         "e.g. --set rtol=1e-4 --set atol=1e-4)")
+    ap.add_argument("--only", nargs="+", metavar="TEXT",
+                    help="FMU cases whose name contains one of these (e.g. 'warp 0.15 m')")
     args = ap.parse_args(argv)
+    settings = {}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name:
+                raise ValueError
+            settings[name] = float(value)
+        except ValueError:
+            ap.error(f"--set {item!r}: expected NAME=NUMBER, e.g. rtol=1e-4")
     if not (args.circuit or args.fmu or args.paper_diff or args.issue_case):
         ap.error("give --circuit, --fmu DIR and/or --paper-diff BEFORE AFTER")
     failed = 0
@@ -443,7 +463,11 @@ def main(argv=None):
         failed += sum(not ok for _, ok in rows)
     if args.fmu:
         tic = time.perf_counter()
-        res = fmu_matrix(args.fmu, args.variants, brief=args.brief, wall_limit=args.wall_limit)
+        res = fmu_matrix(args.fmu, args.variants, brief=args.brief, wall_limit=args.wall_limit,
+                         settings=settings, only=args.only)
+        if settings:
+            print("settings under every case: "
+                  + ", ".join(f"{k} = {v:g}" for k, v in settings.items()))
         summarise(res)
         failed += sum(r[2] == "FAILURE" for r in res)
         print(f"\n{len(res)} cases in {time.perf_counter() - tic:.0f} s, {failed} failures")

@@ -201,7 +201,12 @@ int h2_solver_prepare(H2Instance *S)
         h2_log(S, fmi2Error, H2_LOG_ERROR, "method = %d: no such Rosenbrock tableau", method);
         return -1;
     }
-    for (i = 0; i < m->nx; ++i) S->atol[i] = S->v.sp[H2_SP_ATOL] * m->x_nominal[i];
+    for (i = 0; i < m->nx; ++i) {
+        const int k = m->x_floor_param[i];
+        const double lo = k >= 0 ? S->v.p[k] + m->x_floor_offset[i] : -INFINITY;
+        S->atol[i] = S->v.sp[H2_SP_ATOL] * m->x_nominal[i];
+        S->x_lo[i] = lo > m->x_min[i] ? lo : m->x_min[i];
+    }
     S->jac_reuse = S->v.sp[H2_SP_JAC_REUSE] >= 1.0
                        ? (int)S->v.sp[H2_SP_JAC_REUSE]
                        : ros_default_jac_reuse(S->v.sp[H2_SP_FIXED_STEP] > 0.0);
@@ -225,8 +230,18 @@ static const char *ros_status_name(RosStatus s)
     case ROS_FAIL_HMIN: return "step size too small";
     case ROS_FAIL_MAXSTEPS: return "too many steps";
     case ROS_FAIL_SINGULAR: return "singular iteration matrix";
+    case ROS_FAIL_BOUND: return "state below its physical bound";
     }
     return "unknown failure";
+}
+
+/* The variable table row of continuous state i, or NULL. */
+static const H2VarInfo *state_row(const H2Model *m, int i)
+{
+    int k;
+    for (k = 0; k < m->nvars; ++k)
+        if (m->vars[k].kind == H2_KIND_STATE && m->vars[k].index == i) return &m->vars[k];
+    return NULL;
 }
 
 fmi2Status h2_do_step(H2Instance *S, double t0, double h)
@@ -249,6 +264,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     opt.h_max = S->v.sp[H2_SP_MAX_STEP];
     opt.h_fixed = S->v.sp[H2_SP_FIXED_STEP];
     opt.jac_reuse = S->jac_reuse;
+    opt.x_min = S->x_lo;
     opt.set_time = ramp ? ramp_time_cb : NULL;
     opt.ft = ramp ? ramp_ft_cb : NULL;
     memcpy(S->x_save, S->v.x, sizeof(double) * (size_t)m->nx);
@@ -273,6 +289,17 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
                    "max_step_wall_time = %.6g s. States rolled back to t = %.16g s; retry with "
                    "a smaller communication step, or raise max_step_wall_time.",
                    t0, h, S->v.sp[H2_SP_MAX_WALL_TIME], S->v.t);
+            return fmi2Discard;
+        }
+        if (rs == ROS_FAIL_BOUND && S->rw.bound_state >= 0) {
+            const int i = S->rw.bound_state;
+            const H2VarInfo *row = state_row(m, i);
+            h2_log(S, fmi2Discard, H2_LOG_DISCARD,
+                   "fmi2DoStep from t = %.16g s by %.6g s discarded (%s): %s; state %d is %s, "
+                   "whose minimum is %.6g %s. States rolled back to t = %.16g s; retry with a "
+                   "smaller communication step or a tighter rtol.",
+                   t0, h, ros_status_name(rs), why, i, row ? row->name : "?", S->x_lo[i],
+                   row ? row->unit : "", S->v.t);
             return fmi2Discard;
         }
         h2_log(S, fmi2Discard, H2_LOG_DISCARD,

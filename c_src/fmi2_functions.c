@@ -460,10 +460,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->y = (double *)calloc((size_t)m->ny + 1, sizeof(double));
     S->xdot = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->atol = (double *)calloc((size_t)m->nx + 1, sizeof(double));
+    S->x_lo = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->x_save = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->rw_d = (double *)calloc(ros_work_doubles(m->nx) + 1, sizeof(double));
     S->rw_i = (int *)calloc(ros_work_ints(m->nx) + 1, sizeof(int));
-    ok = S->name && S->v.x && S->v.u && S->v.udot && S->v.Ju && S->v.Ju_ok && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol &&
+    ok = S->name && S->v.x && S->v.u && S->v.udot && S->v.Ju && S->v.Ju_ok && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol && S->x_lo &&
          S->x_save && S->rw_d && S->rw_i;
     if (ok) {
         ros_work_bind(&S->rw, m->nx, S->rw_d, S->rw_i);
@@ -511,6 +512,7 @@ void fmi2FreeInstance(fmi2Component c)
     free(S->y);
     free(S->xdot);
     free(S->atol);
+    free(S->x_lo);
     free(S->x_save);
     free(S->rw_d);
     free(S->rw_i);

@@ -117,6 +117,9 @@ typedef struct H2Model {
     int nvars;                  /* rows of vars */
     const H2VarInfo *vars;      /* variable table (nvars), indexed by value reference */
     const double *x_nominal;    /* typical magnitude of each state (nx), > 0 */
+    const double *x_min;        /* physical lower bound of each state (nx), -INFINITY if none */
+    const int *x_floor_param;   /* per state: parameter p[k] of a further bound, or -1 (nx) */
+    const double *x_floor_offset; /* ... x_i >= p[k] + offset_i, for the solver only (nx) */
     const char *const *log_categories; /* category names (H2_LOG_COUNT), by H2LogCategory */
     double init_tol;            /* largest accepted residual of the initialisation solve */
     double default_step;        /* DefaultExperiment stepSize, for messages [s] */

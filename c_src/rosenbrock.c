@@ -20,6 +20,7 @@
 #define ROS_FAC_MAX 6.0             /* largest step ratio after one step (rodas.f: 1/FAC2) */
 #define ROS_FIRST_REJECT_SHRINK 0.1 /* ratio when the very first step is rejected (rodas.f) */
 #define ROS_FAIL_SHRINK 0.25        /* ratio after a non-finite stage or a singular matrix */
+#define ROS_BOUND_SHRINK 0.5        /* ratio after a step that ended below a state's bound */
 #define ROS_REPEAT_REJECT_SHRINK 0.2 /* largest ratio after a second rejection in a row: in the
                                         stiff regime the estimate can be nearly flat in h (order
                                         reduction) and the h^(q+1) model shrinks far too slowly
@@ -250,6 +251,16 @@ static int all_finite(int n, const double *v)
 
 /* Scaled RMS norm of v with weights atol_i + rtol * max(|x_i|, |y_i|); *worst (if given)
    receives the component with the largest scaled entry. */
+/* First component of x below its bound lo (NULL: none), or -1. NaN is not "below". */
+static int below_bound(int n, const double *x, const double *lo)
+{
+    int i;
+    if (!lo) return -1;
+    for (i = 0; i < n; ++i)
+        if (x[i] < lo[i]) return i;
+    return -1;
+}
+
 static double scaled_norm(int n, const double *v, const double *x, const double *y,
                           const RosOptions *opt, int *worst)
 {
@@ -452,9 +463,10 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
     const double h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
     double t = t0, h, err = 0.0;
     long nsteps = 0;
-    int nreject = 0, last_rejected = 0, first;
+    int nreject = 0, last_rejected = 0, first, ib;
 
     w->f0_valid = 0; /* inputs may have changed since the last call */
+    w->bound_state = -1;
     w->ft_valid = 0;
     if (msg && msg_len) msg[0] = '\0';
     if (!(t1 > t0)) return ROS_OK;
@@ -481,6 +493,13 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             h = 0.5 * remaining; /* balance the last two steps instead of leaving a sliver */
         }
         if (h < h_min && !last) {
+            if (w->bound_state >= 0) { /* steps shrank onto a bound the solution reaches */
+                snprintf(msg, msg_len,
+                         "step size %.3g s below the minimum %.3g s at t = %.16g s: steps keep "
+                         "ending with state %d below its bound %.6g",
+                         h, h_min, t, w->bound_state, opt->x_min[w->bound_state]);
+                return ROS_FAIL_BOUND;
+            }
             snprintf(msg, msg_len, "step size %.3g s below the minimum %.3g s at t = %.16g s",
                      h, h_min, t);
             return ROS_FAIL_HMIN;
@@ -502,6 +521,25 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             }
             if (mem->jac_age > 0) mem->jac_valid = 0;
             h *= ROS_FAIL_SHRINK;
+            last_rejected = 1;
+            continue;
+        }
+        if (err <= 1.0 && (ib = below_bound(n, w->xnew, opt->x_min)) >= 0) {
+            /* Within the tolerance but below a physical bound (an absolute pressure below 0):
+               rejected, as CVODE's inequality constraints do. The usual cause is a W-method
+               step with a reused Jacobian (measured: -11 to -103 kPa at rtol 1e-4 into the bump
+               stops, issue 12), so a reused Jacobian is refreshed as well. */
+            w->bound_state = ib;
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len,
+                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): state %d "
+                         "below its bound %.6g (ends at %.6g)",
+                         nreject, t, h, ib, opt->x_min[ib], w->xnew[ib]);
+                return ROS_FAIL_BOUND;
+            }
+            if (co->tab->w_method && mem->jac_age > 0) mem->jac_valid = 0;
+            h *= ROS_BOUND_SHRINK;
             last_rejected = 1;
             continue;
         }

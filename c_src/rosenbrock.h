@@ -91,6 +91,9 @@ typedef struct RosOptions {
     double h_max;         /* largest step [s] */
     double h_fixed;       /* > 0: fixed-step mode with this step [s]; 0: adaptive */
     int jac_reuse;        /* W-methods: steps one Jacobian may serve (>= 1) */
+    const double *x_min;  /* NULL, or a lower bound per state (n; -INFINITY: none): an adaptive
+                             step that ends below one is rejected like a step with too large an
+                             error (CVODE's inequality constraints); fixed steps do not check */
     RosSetTime set_time;  /* NULL: autonomous system (f does not depend on t) */
     RosFt ft;             /* with set_time: df/dt, evaluated with each Jacobian and once per
                              call; NULL: taken as 0 (keeps the order of W-methods only) */
@@ -132,6 +135,8 @@ typedef struct RosWork {
     double lu_h;     /* step h the LU was computed for; 0: LU invalid */
     int ft_valid;    /* 1: ft holds df/dt for this call's input ramps */
     int f0_valid;    /* 1: f0 holds f(x_n) for the current x_n */
+    int bound_state; /* the state of the last step rejected for ending below its bound, or -1;
+                        a diagnostic, not part of the state */
 } RosWork;
 
 /* Doubles and ints ros_work_bind needs for n states. */
@@ -147,7 +152,8 @@ typedef enum RosStatus {
     ROS_FAIL_REJECTS = 2,    /* too many rejections in a row */
     ROS_FAIL_HMIN = 3,       /* step fell below the smallest allowed */
     ROS_FAIL_MAXSTEPS = 4,   /* too many steps in one call */
-    ROS_FAIL_SINGULAR = 5    /* I/(h gamma) - J singular even for tiny h */
+    ROS_FAIL_SINGULAR = 5,   /* I/(h gamma) - J singular even for tiny h */
+    ROS_FAIL_BOUND = 6       /* every retry ended with a state below its bound (opt->x_min) */
 } RosStatus;
 
 /*

@@ -84,7 +84,7 @@ int main(int argc, char **argv) {
         int method = atoi(argv[2]);
         double h = atof(argv[3]), t1 = atof(argv[4]);
         RosCoeffs co; RosWork w; RosMemory mem; RosStats st; RosOptions opt;
-        double atol[2] = {1e-10, 1e-10}, x[2];
+        double atol[2] = {1e-10, 1e-10}, x[2], xmin[2] = {-INFINITY, -INFINITY};
         int n = 1, rc;
         double *d; int *iv; char msg[256];
         lam = atof(argv[5]);
@@ -99,9 +99,11 @@ int main(int argc, char **argv) {
         x[0] = 1.0; x[1] = 0.0;
         if (nonauto) { opt.set_time = set_time; opt.ft = nonauto == 1 ? ft_exact : NULL; }
         if (argc > 6) opt.rtol = atof(argv[6]);
+        if (argc > 7) { xmin[0] = atof(argv[7]); opt.x_min = xmin; }
         rc = ros_integrate(&co, &w, &mem, &st, &opt, rhs, jac, NULL, 0.0, t1, x, msg, sizeof msg);
-        printf("rc=%d x=%.17g steps=%ld f=%ld J=%ld name=%s\n", rc, x[0], st.steps, st.rhs, st.jac,
-               co.tab->name);
+        printf("rc=%d x=%.17g steps=%ld f=%ld J=%ld rejected=%ld bound_state=%d name=%s\n", rc,
+               x[0], st.steps, st.rhs, st.jac, st.rejected, w.bound_state, co.tab->name);
+        if (rc) printf("message: %s\n", msg);
         free(d); free(iv);
         return 0;
     }
@@ -123,7 +125,7 @@ def harness(tmp_path_factory):
     def run(*args) -> dict:
         out = subprocess.run([str(exe), *map(str, args)], check=True, capture_output=True,
                              text=True).stdout
-        vals = {}
+        vals = {"stdout": out}
         for tok in out.split():
             if "=" in tok:
                 k, v = tok.split("=", 1)
@@ -329,3 +331,28 @@ def test_differenced_jacobian_on_a_sparse_model_integrates_as_the_exact_one(tmp_
     scale = np.maximum(np.abs(ref.y).max(0), 1e-3)
     r = simulate_cs(res.fmu, t, u, {"rtol": 1e-8, "atol": 1e-8})
     assert (np.abs(r.y - ref.y) / scale).max() < 1e-6
+
+
+@pytest.mark.parametrize("method", [1, 2, 3])
+def test_a_bound_the_solution_keeps_changes_nothing(harness, method):
+    """y' = -y from 1 to t = 2 (exact e^-t > 0.13): a lower bound of 0 on y never binds, so
+    the run is bitwise the run without it (same steps, same result)."""
+    a = harness("linear", method, 0.0, 2.0, -1.0, 1e-6)
+    b = harness("linear", method, 0.0, 2.0, -1.0, 1e-6, 0.0)
+    assert int(b["rc"]) == 0 and int(b["rejected"]) == int(a["rejected"])
+    assert b["x"] == a["x"] and b["steps"] == a["steps"] and int(b["bound_state"]) == -1
+    assert abs(float(b["x"]) - np.exp(-2.0)) < 1e-5
+
+
+@pytest.mark.parametrize("method", [1, 2, 3])
+def test_a_bound_the_solution_crosses_fails_with_a_message(harness, method):
+    """y' = -y from 1 with the bound y >= 0.5, which the exact solution crosses at t = ln 2:
+    integrating to 0.6 succeeds; to 1.0 the solver refuses every step that ends below the bound
+    (the steps shrink onto it) and fails with ROS_FAIL_BOUND (6), naming the state and the
+    bound, instead of returning y < 0.5."""
+    ok = harness("linear", method, 0.0, 0.6, -1.0, 1e-6, 0.5)
+    assert int(ok["rc"]) == 0 and abs(float(ok["x"]) - np.exp(-0.6)) < 1e-6
+    r = harness("linear", method, 0.0, 1.0, -1.0, 1e-6, 0.5)
+    assert int(r["rc"]) == 6 and int(r["bound_state"]) == 0
+    assert "state 0 below its bound 0.5" in r["stdout"]
+    assert abs(float(r["x"]) - 0.5) < 1e-6  # x: the last accepted state, just above the bound

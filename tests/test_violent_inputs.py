@@ -32,12 +32,17 @@ H2_VARIANTS = ("H2Poster", "H2Road")
 # ("H2Road", "warp 0.15 m"). They still do when a user sets rtol = 1e-4; at the default 3e-6
 # (issue 9) no case does, so no negative-pressure case is expected here.
 KNOWN_SOLVER_DEFECTS: set = set()
-# Cases expected to end discarded (with the message asserted below) instead of completed. None:
-# at the default 3e-6, before the step cut short to end on a communication point stopped
-# setting the next step (c_src/rosenbrock.c), ("H2Poster", "warp 0.15 m") was discarded at
-# t = 0.1057 s with a non-finite right-hand side or Jacobian at a forming cavity (1.8 kPa); it
-# completes now, but only because the steps fall elsewhere (it also completed with
-# jacobian_reuse = 1): the fragility at a forming cavity is not understood (issue 12).
+# Cases expected to end discarded (with a message) instead of completed. Posts at 2 m/s into
+# the stops with 0.15 m of warp drive the rr cylinder 17 mm past full compression (stroke
+# -0.017 m at t = 0.105 s): outside the cylinder's stroke, where the issue asks for nothing but a
+# discard with a message. There the chamber volume is at its floor, a cavity opens in it at the
+# edge of the cavity band, and dp/dt of that node has no useful bound. Before the chamber floor
+# (V_FLOOR_MIN, src/h2plant/hydraulics/volumes.py) the volume underflowed to exactly 0 and the
+# discard said "right-hand side or Jacobian not finite" (diagnosed 2026-12-21); now the steps
+# shrink below the minimum. Whether a run gets through depends on where its steps fall: with the
+# old loop closure it completed, with the unrolled one (the same coordinates to 4e-14 m) the
+# poster run does not, the road run does. So the test accepts either outcome for this case.
+EITHER_OUTCOME: set = {("H2Poster", "warp 0.15 m"), ("H2Road", "warp 0.15 m")}
 KNOWN_DISCARDS: set = set()
 
 
@@ -101,11 +106,46 @@ def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant
                                          if v == variant and c.group == group]):
             if (variant, name) in KNOWN_SOLVER_DEFECTS:
                 continue
-            if (variant, name) in KNOWN_DISCARDS:
-                assert o == "discarded" and "not finite" in d, (group, name, o, d)
+            if (variant, name) in KNOWN_DISCARDS or (
+                (variant, name) in EITHER_OUTCOME and o == "discarded"
+            ):
+                assert o == "discarded" and "discarded" in d and len(d) > 40, (group, name, d)
                 continue
             assert o == "completed", (group, name, o, d)
             assert f["p_min"] >= 0.0
+
+
+# The three cases whose pressures went 11-103 kPa below zero at a user's rtol = atol = 1e-4
+# (a W-method step with a reused Jacobian; measured 2026-12-20, issue 12)
+LOOSE_TOLERANCE_CASES = [
+    ("H2Poster", "posts follow the bump"),
+    ("H2Poster", "warp 0.15 m"),
+    ("H2Road", "warp 0.15 m"),
+]
+
+
+@pytest.mark.parametrize("variant, name", LOOSE_TOLERANCE_CASES)
+def test_pressures_stay_above_the_cavity_floor_at_a_loose_tolerance(built_fmus, variant, name):
+    """At rtol = atol = 1e-4 the solver rejects any step that ends with a pressure below
+    oil.vapour_pressure + CAVITY_S_MIN (the pressure states' solver_floor): every pressure
+    output stays at or above that floor (1010 Pa at the defaults), where they went to -11 to
+    -103 kPa before."""
+    from fmpy import extract, read_model_description
+
+    from h2plant.hydraulics.volumes import CAVITY_S_MIN
+
+    path = built_fmus[variant]
+    md = read_model_description(str(path))
+    p_vap = next(float(v.start) for v in md.modelVariables if v.name == "oil.vapour_pressure")
+    case = next(c for c in vi.fmu_cases(variant, md.modelVariables, brief=True)
+                if name in c.name)
+    outcome, detail, fig = vi.run_fmu_case(path, extract(str(path)), case, wall_limit=5.0,
+                                           settings={"rtol": 1e-4, "atol": 1e-4})
+    # the warp drives a cylinder past its end: a discard with a message is allowed there
+    assert outcome == "completed" or (
+        (variant, name) in EITHER_OUTCOME and outcome == "discarded" and len(detail) > 40
+    ), (outcome, detail)
+    assert fig["p_min"] >= p_vap + CAVITY_S_MIN, fig
 
 
 @pytest.mark.parametrize("variant", H2_VARIANTS)

@@ -40,6 +40,11 @@ class Var:
         are refused.
     nominal : float
         Typical magnitude, > 0; scales absolute solver tolerances.
+    solver_floor : (str, float) or None
+        States only: ``(parameter, offset)``. The FMU's Co-Simulation solver rejects a step that
+        ends with this state below ``max(min, value of parameter + offset)``, a bound that
+        depends on a parameter (a pressure just above the vapour pressure); ``min`` alone is
+        the bound when None.
     """
 
     name: str
@@ -49,6 +54,7 @@ class Var:
     min: float = -math.inf
     max: float = math.inf
     nominal: float = 1.0
+    solver_floor: tuple[str, float] | None = None
 
     def __post_init__(self):
         if not self.name or any(c.isspace() for c in self.name):

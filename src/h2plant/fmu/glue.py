@@ -84,6 +84,20 @@ def model_c(
             f"{_c_double(hi)}}},"
         )
     nominals = ", ".join(_c_double(v.nominal) for v in spec.states)
+    minima = ", ".join(_c_double(v.min) for v in spec.states)
+    p_index = {v.name: i for i, v in enumerate(spec.params)}
+    floor_param, floor_offset = [], []
+    for v in spec.states:
+        if v.solver_floor is None:
+            floor_param.append("-1")
+            floor_offset.append("0.0")
+            continue
+        name, offset = v.solver_floor
+        if name not in p_index:
+            raise ValueError(f"{spec.identifier}: state {v.name}: solver_floor names parameter "
+                             f"{name!r}, which the plant does not have")
+        floor_param.append(str(p_index[name]))
+        floor_offset.append(_c_double(offset))
     cats = "\n".join(f"    [{c}] = {_c_string(n)}," for n, c, _ in LOG_CATEGORIES)
     texts = ",\n".join(f"    {_c_string(t)}" for t in spec.check_texts) or "    0"
 
@@ -116,6 +130,15 @@ static const H2VarInfo vars[{len(table)}] = {{
 /* nominal value of each state (nx = {spec.nx}) */
 static const double x_nominal[{max(spec.nx, 1)}] = {{{nominals or "1.0"}}};
 
+/* physical lower bound of each state (-INFINITY: unbounded); the Co-Simulation solver rejects
+   a step that ends below one */
+static const double x_min[{max(spec.nx, 1)}] = {{{minima or "-INFINITY"}}};
+
+/* parameter-dependent lower bounds: x_i >= p[x_floor_param[i]] + x_floor_offset[i] as well
+   (-1: none) */
+static const int x_floor_param[{max(spec.nx, 1)}] = {{{", ".join(floor_param) or "-1"}}};
+static const double x_floor_offset[{max(spec.nx, 1)}] = {{{", ".join(floor_offset) or "0.0"}}};
+
 static const char *const log_categories[H2_LOG_COUNT] = {{
 {cats}
 }};
@@ -136,6 +159,9 @@ const H2Model h2fmu_model = {{
     {len(table)}, /* nvars */
     vars,
     x_nominal,
+    x_min,
+    x_floor_param,
+    x_floor_offset,
     log_categories,
     {_c_double(spec.init_tol)}, /* init_tol */
     {_c_double(default_step)}, /* default_step [s] */

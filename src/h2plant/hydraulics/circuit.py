@@ -55,7 +55,7 @@ from .netlist import BranchDecl, Netlist, load_netlist
 from .netlist import relations as netlist_relations
 from .numeric import CircuitNumerics, NumericODE
 from .resistances import CES_CURRENT_RANGE, Line
-from .volumes import Accumulator, volume_mass_function, volume_node_function
+from .volumes import CAVITY_S_MIN, Accumulator, volume_mass_function, volume_node_function
 
 __all__ = ["Circuit", "load_circuit", "CylinderPorts", "NumericODE"]
 
@@ -188,8 +188,12 @@ class Circuit(CircuitNumerics, VariableSets):
             descr[c.comp_node] = f"compression chamber of cylinder {c.name}"
         for v in net.volumes:
             descr[v.name] = f"{v.component.kind.replace('_', ' ')} {v.name}"
+        # below p_vap + CAVITY_S_MIN the cavity law is its linear tail (a cavity of 97 m3 and
+        # more, volumes.py "Cavitation"): no solution gets there, so the FMU's solver rejects
+        # steps that do (a W-method step with a reused Jacobian did, issue 12)
+        floor = (f"{net.fluid.name}.vapour_pressure", CAVITY_S_MIN)
         states = [Var(f"p_{n}", "Pa", f"absolute pressure in the {descr[n]}", net.p_static, 0.0,
-                      math.inf, PRESSURE_NOMINAL) for n in self.volume_nodes]
+                      math.inf, PRESSURE_NOMINAL, solver_floor=floor) for n in self.volume_nodes]
         states += [Var(f"Q_{b.name}", "m3/s",
                        f"volume flow (mass flow / rho_ref) in branch {b.name}, "
                        f"> 0 from {b.a} to {b.c}",

@@ -30,8 +30,10 @@ def softplus(y, k: float = 1.0):
 def smooth_floor(x, scale: float):
     """A smooth positive floor: ``scale * softplus(x / scale)``.
 
-    Equal to ``x`` to round-off once ``x > 40 scale``, always ``> 0``; used so that no volume,
-    area or absolute pressure ever enters a division or a logarithm as ``<= 0``.
+    Equal to ``x`` to round-off once ``x > 40 scale``, and ``> 0`` in exact arithmetic; in
+    floating point it underflows to exactly 0 once ``x < -745 scale``, so a quantity that divides
+    (a volume, a pressure) adds a least value: ``lo + smooth_floor(x - lo, scale)``
+    (:func:`.fluid.floor_pressure`, :func:`.volumes.chamber_floor`).
     """
     return scale * softplus(x / scale)
 

@@ -101,6 +101,8 @@ __all__ = [
     "volume_mass_function",
     "ACC_SHARPNESS",
     "V_FLOOR_SCALE",
+    "V_FLOOR_MIN",
+    "chamber_floor",
     "cavity_volume",
     "CAVITY_BAND",
     "CAVITY_S_MIN",
@@ -108,6 +110,12 @@ __all__ = [
 ]
 
 V_FLOOR_SCALE = 1e-9  # [m3] smooth positive floor of chamber volumes (1 mm3; exact above 40 mm3).
+# [m3] least chamber volume (1e-3 mm3), assumed because it only has to be positive: the softplus
+# floor alone underflows to exactly 0 once the raw volume is below about -745 V_FLOOR_SCALE (a
+# stroke about 0.6 mm past an end of the cylinder), and a cavity opening in such a chamber then
+# gave dp/dt = Q/0 (the violent-input matrix, issue 12: posts at 2 m/s, warp 0.15 m, drove a
+# cylinder 17 mm past full compression). Above the floor the volume is unchanged to round-off.
+V_FLOOR_MIN = 1e-12
 ACC_SHARPNESS = 250.0  # softplus sharpness in ln(p/p0): p V_gas^gamma exact to 2e-13 at 1.1 p0.
 # Cavity law (module doc, "Cavitation"): numerical regularisation widths of the discrete vapour
 # cavity model, not fluid properties (the physical parameter is oil.vapour_pressure).
@@ -117,6 +125,12 @@ ACC_SHARPNESS = 250.0  # softplus sharpness in ln(p/p0): p V_gas^gamma exact to 
 CAVITY_BAND = 1000.0  # [Pa] a cavity exists only below p_vap + CAVITY_BAND (exactly none above).
 CAVITY_VOLUME_SCALE = 1e-4  # [m3] V_cav = 100 cm3 at p_vap + 500 Pa, 2.7 L at p_vap + 250 Pa.
 CAVITY_S_MIN = 10.0  # [Pa] linear below p_vap + 10 Pa, where V_cav is already 97 m3 (unreachable).
+
+
+def chamber_floor(V):
+    """Smooth positive floor of a chamber volume [m3]: ``V`` to round-off above 40 mm3, never
+    below ``V_FLOOR_MIN`` (finite quotients at any stroke, even one past the cylinder's ends)."""
+    return V_FLOOR_MIN + smooth_floor(V - V_FLOOR_MIN, V_FLOOR_SCALE)
 
 
 @register
@@ -202,9 +216,8 @@ class Cylinder(Component):
         t = self.unpack(theta)
         A_comp, A_reb, _ = self.areas(t)
         Zmax = t["stroke"]
-        V_reb = smooth_floor((t["l_reb0"] + Zmax - Z) * A_reb + t["dead_volume_reb"], V_FLOOR_SCALE)
-        V_comp = smooth_floor((t["l_comp0"] - (Zmax - Z)) * A_comp + t["dead_volume_comp"],
-                              V_FLOOR_SCALE)
+        V_reb = chamber_floor((t["l_reb0"] + Zmax - Z) * A_reb + t["dead_volume_reb"])
+        V_comp = chamber_floor((t["l_comp0"] - (Zmax - Z)) * A_comp + t["dead_volume_comp"])
         dV_reb = ca.jacobian(V_reb, Z) * Zdot  # eq. (4): -Zdot A_reb (above the floor)
         dV_comp = ca.jacobian(V_comp, Z) * Zdot  # eq. (5): +Zdot A_comp
         return ca.Function(
