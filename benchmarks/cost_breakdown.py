@@ -7,7 +7,8 @@ generated source inside the FMU (``sources/<id>_casadi.c``, a comment ``/* name:
 each definition) maps each ``f<N>`` back to the model function it implements (``corner_h_jac``,
 ``valve_group_valve_group_drop``, ...). Those are then grouped:
 
-* loop-closure Newton: ``corner_h_jac``, ``corner_newton``, ``corner_guess`` and CasADi's QR
+* loop-closure Newton: ``corner_closure`` and ``corner_hJ`` (the unrolled Newton), or
+  ``corner_h_jac``, ``corner_newton``, ``corner_guess`` and CasADi's QR
   and Newton helpers (``qr``, ``house``, ``qr_trs``, ``qr_mv``, ``qr_solve``, ``newton``, ...);
 * corner dynamics (mass matrix, forces; ``corner_poster`` / ``corner_road``) and the chassis
   equations (``car_eom``);
@@ -42,7 +43,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-NEWTON = ("corner_h_jac", "corner_newton", "corner_guess")
+NEWTON = ("corner_h_jac", "corner_newton", "corner_guess", "corner_hJ", "corner_closure")
 CASADI_HELPERS_NEWTON = ("qr", "house", "qr_trs", "qr_mv", "qr_solve", "qr_colcomb", "qr_sparsities",
                          "newton", "norm_inf", "sq", "copy", "axpy", "fill", "clear", "dot")
 CORNER = ("corner_poster", "corner_road", "car_eom", "corner_accel_poster", "corner_accel_road",

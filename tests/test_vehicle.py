@@ -6,11 +6,20 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+import scipy.linalg
 
 from h2plant.jit import compiled
+from h2plant.multibody.loop import static_pivot_order
 from h2plant.multibody.rotations import bryant, vee
 from h2plant.vehicle import CORNERS, car, load_car_data
-from h2plant.vehicle.corner import chassis_pose, unpack_geom
+from h2plant.vehicle.corner import (
+    FIT_TRAVEL,
+    GUESS_TERMS,
+    NEWTON_JACOBIANS,
+    NEWTON_STEPS,
+    chassis_pose,
+    unpack_geom,
+)
 
 
 @pytest.fixture(scope="module")
@@ -39,6 +48,60 @@ def test_loop_closure_residual_over_travel_and_steering(poster):
                 res = np.array(kin.loop.residual(v, np.r_[geom[2] + t, s, geom])).ravel()
                 worst = max(worst, np.abs(res).max())
     assert worst < 1e-10, f"loop-closure residual {worst:.2e} m"
+
+
+def test_unrolled_loop_closure_matches_the_rootfinder(road):
+    """The model's loop closure (NEWTON_STEPS unrolled Newton updates from the fitted guess,
+    NEWTON_JACOBIANS of them with a fresh Jacobian) against CasADi's fast_newton rootfinder
+    iterated to its 1e-14 m tolerance: the same dependent coordinates over +-0.2 m of travel
+    (beyond the +-0.14 m fit, past any stop) and the whole rack travel, on a steered and an
+    unsteered corner. One update fewer still converges over the fitted range, which is the
+    margin the constants claim."""
+    kin = road.kinematics
+    max_rack = road.data.max_rack_travel
+    t, s = ca.SX.sym("t"), ca.SX.sym("s")
+    C = ca.SX.sym("C", 5, GUESS_TERMS)
+    worst, worst_res, worst_fewer = 0.0, 0.0, 0.0
+    for c in ("fl", "rr"):
+        geom, guess, rows = road.geometry[c], road.loop_guess[c], road.loop_pivots[c]
+        v3 = kin.loop.newton_unrolled(
+            C @ kin._mono(t, s),
+            kin.geom[2] + t,
+            s,
+            kin.geom,
+            rows,
+            NEWTON_STEPS - 1,
+            NEWTON_JACOBIANS,
+        )
+        fewer = ca.Function("fewer", [t, s, kin.geom, C], [v3])
+        racks = np.linspace(-max_rack, max_rack, 7) if c[0] == "f" else [0.0]
+        for rack in racks:
+            for travel in np.linspace(-0.2, 0.2, 17):
+                v_ref = np.array(kin.solve(travel, rack, geom, guess)).ravel()
+                args = np.r_[geom[2] + travel, rack, geom]
+                assert np.abs(np.array(kin.loop.residual(v_ref, args))).max() < 1e-13
+                v = np.array(kin.solve_unrolled(travel, rack, geom, guess, rows)).ravel()
+                worst = max(worst, np.abs(v - v_ref).max())
+                worst_res = max(worst_res, np.abs(np.array(kin.loop.residual(v, args))).max())
+                if abs(travel) <= FIT_TRAVEL:
+                    v3 = np.array(fewer(travel, rack, geom, guess)).ravel()
+                    worst_fewer = max(worst_fewer, np.abs(v3 - v_ref).max())
+    # m and rad; the rootfinder stops at a 1e-14 m residual, so it differs by about that
+    assert worst < 1e-11, f"unrolled vs rootfinder: {worst:.2e}"
+    assert worst_res < 1e-12, f"unrolled residual {worst_res:.2e} m"
+    assert worst_fewer < 1e-12, f"{NEWTON_STEPS - 1} updates: {worst_fewer:.2e}"
+
+
+def test_static_pivot_order_is_partial_pivoting():
+    """static_pivot_order against scipy's LU with partial pivoting on random matrices, and a
+    clear error for a singular one."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        A = rng.normal(size=(5, 5))
+        P, _, _ = scipy.linalg.lu(A)  # A = P L U: row k of L U is row argmax(P[:, k]) of A
+        assert static_pivot_order(A) == tuple(int(i) for i in np.argmax(P, axis=0))
+    with pytest.raises(ValueError, match="singular"):
+        static_pivot_order(np.zeros((3, 3)))
 
 
 def test_steering_turns_the_front_wheels_only(road):
@@ -491,8 +554,11 @@ def test_loader_refuses_a_violated_relation(vehicle_copy):
     assert err.file.endswith("tyre_205_60R15.toml") and err.field == "magic_formula.PEY1.value"
     assert err.value == 0.464 and err.expected.startswith(TYRE_CURVATURE_RELATION.text)
     edit("tyre_205_60R15.toml", "value = 0.464\n", "value = 0.462\n")  # 0.462 + 0.537 < 1
-    edit("road.toml", 'value = 1.0\nunit = "m"\nrange = { min = 0.005',
-         'value = 1.5000000000000002\nunit = "m"\nrange = { min = 0.005')
+    edit(
+        "road.toml",
+        'value = 1.0\nunit = "m"\nrange = { min = 0.005',
+        'value = 1.5000000000000002\nunit = "m"\nrange = { min = 0.005',
+    )
     err = _refused(folder)
     assert err.file.endswith("road.toml") and err.field == "bump.slope_length.value"
     assert err.expected.startswith(ROAD_BUMP_RELATION.text)

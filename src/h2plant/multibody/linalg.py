@@ -59,30 +59,49 @@ def cholesky_solve(M, b):
     return ca.horzcat(*cols)
 
 
-def gauss_solve(A, B):
-    """Solve ``A X = B`` by unrolled Gaussian elimination *without* pivoting (SX).
+def lu_unpivoted(A):
+    """LU factors of ``A`` (SX, n x n) by unrolled Gaussian elimination *without* pivoting.
 
     Only for matrices known to have safely non-zero pivots in their natural order, e.g. a
     Jacobian preconditioned by the inverse of its value at a nearby reference point
     (``A ~ I``): the loop-closure Jacobians of the suspension stay close to their design value
-    over the whole travel. Cheap and branch-free: ``n^3/3`` multiply-adds for ``n x n``.
+    over the whole travel. Returns ``(a, inv)``: ``a`` holds the multipliers of ``L`` below the
+    diagonal and ``U`` on and above it (nested lists of SX), ``inv`` the reciprocal pivots.
+    ``n^3/3`` multiply-adds, once; each :func:`lu_solve` is then ``n^2``.
     """
     n = A.shape[0]
     a = [[A[i, j] for j in range(n)] for i in range(n)]
-    b = [[B[i, j] for j in range(B.shape[1])] for i in range(n)]
+    inv = [None] * n
     for k in range(n):
-        inv = 1.0 / a[k][k]
+        inv[k] = 1.0 / a[k][k]
         for i in range(k + 1, n):
-            f = a[i][k] * inv
+            a[i][k] = a[i][k] * inv[k]
             for j in range(k + 1, n):
-                a[i][j] = a[i][j] - f * a[k][j]
-            for j in range(len(b[i])):
-                b[i][j] = b[i][j] - f * b[k][j]
-    x = [[None] * len(b[0]) for _ in range(n)]
-    for i in reversed(range(n)):
-        for j in range(len(b[0])):
-            s = b[i][j]
+                a[i][j] = a[i][j] - a[i][k] * a[k][j]
+    return a, inv
+
+
+def lu_solve(lu, B):
+    """Solve ``A X = B`` (``B``: n x m SX) with the factors of :func:`lu_unpivoted`."""
+    a, inv = lu
+    n = len(a)
+    cols = []
+    for c in range(B.shape[1]):
+        y = [B[i, c] for i in range(n)]
+        for i in range(n):
+            for k in range(i):
+                y[i] = y[i] - a[i][k] * y[k]
+        x = [None] * n
+        for i in reversed(range(n)):
+            s = y[i]
             for k in range(i + 1, n):
-                s = s - a[i][k] * x[k][j]
-            x[i][j] = s / a[i][i]
-    return ca.vertcat(*[ca.horzcat(*row) for row in x])
+                s = s - a[i][k] * x[k]
+            x[i] = s * inv[i]
+        cols.append(ca.vertcat(*x))
+    return ca.horzcat(*cols)
+
+
+def gauss_solve(A, B):
+    """Solve ``A X = B`` by unrolled Gaussian elimination *without* pivoting (SX); see
+    :func:`lu_unpivoted` for when that is safe."""
+    return lu_solve(lu_unpivoted(A), B)

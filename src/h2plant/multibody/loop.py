@@ -18,11 +18,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
-from .linalg import gauss_solve
+from .linalg import gauss_solve, lu_solve, lu_unpivoted
 
 NEWTON_ABSTOL = 1e-14  # residual tolerance [m]: constraints are scaled to length errors
 NEWTON_MAX_ITER = 12  # iterations; from the fitted starting guess 2-3 suffice
+
+
+def static_pivot_order(J) -> tuple[int, ...]:
+    """Row order chosen by partial pivoting of the numeric square matrix ``J``: eliminating in
+    that order without pivoting is Gaussian elimination with partial pivoting at ``J``."""
+    a = np.array(J, dtype=float)
+    n = a.shape[0]
+    order = list(range(n))
+    for k in range(n):
+        p = k + int(np.argmax(np.abs(a[k:, k])))
+        if a[p, k] == 0.0:
+            raise ValueError(f"static_pivot_order: singular matrix (column {k})")
+        a[[k, p]] = a[[p, k]]
+        order[k], order[p] = order[p], order[k]
+        a[k + 1 :, k:] -= np.outer(a[k + 1 :, k] / a[k, k], a[k, k:])
+    return tuple(order)
 
 
 @dataclass
@@ -54,6 +71,10 @@ class LoopClosure:
             raise ValueError(f"{name}: {h.numel()} constraints for {self.nv} dependent coordinates")
         args = ca.vertcat(u, s, prm)
         self.residual = ca.Function(f"{name}_h", [v, args], [h], ["v", "args"], ["h"])
+        Jv = ca.jacobian(h, v)
+        self.residual_jacobian = ca.Function(
+            f"{name}_hJ", [v, args], [h, Jv], ["v", "args"], ["h", "Jv"]
+        )
         self.solver = ca.rootfinder(
             f"{name}_newton",
             "fast_newton",
@@ -64,6 +85,40 @@ class LoopClosure:
     def solve(self, guess, u, s, prm):
         """Dependent coordinates (MX or numeric) from a starting guess."""
         return self.solver(guess, ca.vertcat(u, s, prm))
+
+    def newton_unrolled(self, guess, u, s, prm, rows, steps: int, jacobians: int = 1):
+        """Newton's method from ``guess``, unrolled into one SX expression.
+
+        The first ``jacobians`` updates evaluate ``J_v`` afresh and factor it; the remaining
+        ``steps - jacobians`` reuse the last factors (simplified Newton: one residual and one
+        triangular solve each). The factors are by :func:`lu_unpivoted` of ``J_v`` with its
+        rows taken in the order ``rows``, a static pivot order (partial pivoting of ``J_v`` at a
+        reference configuration, :func:`static_pivot_order`): the loop Jacobians stay close to
+        their reference over the working range, so the pivots do too. A fixed number of updates,
+        no convergence test: branch-free generated C, smooth in the inputs, where the
+        ``fast_newton`` rootfinder takes a fresh Jacobian and CasADi's generic sparse QR every
+        iteration. The caller chooses ``steps`` and ``jacobians`` from a measured convergence
+        over the whole working range, and checks them against :meth:`solve` (the rootfinder)
+        as a second formulation.
+        """
+        if not 1 <= jacobians <= steps:
+            raise ValueError(
+                f"{self.name}: newton_unrolled needs 1 <= jacobians <= steps, "
+                f"got jacobians={jacobians}, steps={steps}"
+            )
+        if sorted(rows) != list(range(self.nv)):
+            raise ValueError(f"{self.name}: rows must order 0..{self.nv - 1}, got {rows}")
+        rows = list(rows)
+        args = ca.vertcat(u, s, prm)
+        v = guess
+        for k in range(steps):
+            if k < jacobians:
+                h, Jv = self.residual_jacobian(v, args)
+                lu = lu_unpivoted(Jv[rows, :])
+            else:
+                h = self.residual(v, args)
+            v = v - lu_solve(lu, h[rows])
+        return v
 
     def velocity_maps(self, ud, sd, precond=None) -> VelocityMaps:
         """Velocity/acceleration maps as SX of (v, u, s, prm, ud, sd).

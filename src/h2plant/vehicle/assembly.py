@@ -233,6 +233,7 @@ class CarAssembly:
         self.accel = build_corner_accelerations(rig, self.kin)
         self.geoms = {c: data.corners[c].flat() for c in CORNERS}
         self.pre = {c: self.kin.preconditioner(data.corners[c]) for c in CORNERS}
+        self.pivots = {c: self.kin.pivot_order(data.corners[c]) for c in CORNERS}
         max_rack = data.max_rack_travel
         self.guess_C = {c: self.kin.fit_guess(data.corners[c], max_rack) for c in CORNERS}
         self.steer_gain = self._steer_gain() if rig == "road" else 0.0
@@ -356,7 +357,7 @@ class CarAssembly:
         blocks, cys, alpha_dots, vs = [], [], [], []
         for i, c in enumerate(CORNERS):
             geom = ca.DM(self.geoms[c])
-            v = self.kin.solve(travels[i], s, geom, ca.DM(self.guess_C[c]))
+            v = self.kin.solve_unrolled(travels[i], s, geom, ca.DM(self.guess_C[c]), self.pivots[c])
             vs.append(v)
             inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], F_long if c[0] == "f" else 0)
             M_b, Q_b, ad, yc = self.cf.dyn(
@@ -499,7 +500,7 @@ class CarAssembly:
         sd = x[2 * n + 5] if self.rig == "road" else 0
         for i, c in enumerate(CORNERS):
             geom = ca.DM(self.geoms[c])
-            v = self.kin.solve(q[nc + i], s, geom, ca.DM(self.guess_C[c]))
+            v = self.kin.solve_unrolled(q[nc + i], s, geom, ca.DM(self.guess_C[c]), self.pivots[c])
             inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], 0)
             Ti, Vi = self.cf.energy(
                 q[:nc],

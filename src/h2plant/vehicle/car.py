@@ -69,6 +69,7 @@ class CarModel(VariableSets):
     kinematics: CornerKinematics = field(default=None, repr=False)
     geometry: dict = field(default=None, repr=False)  # corner -> geometry vector (length 45)
     loop_guess: dict = field(default=None, repr=False)  # corner -> loop-closure guess (5 x 16)
+    loop_pivots: dict = field(default=None, repr=False)  # corner -> static pivot order of dh/dv
     _assembly: CarAssembly = field(default=None, repr=False)
 
     # -- names (x_names, u_names, p_names, p0, u0 from VariableSets) --------------------------
@@ -180,6 +181,7 @@ def car(
         kinematics=a.kin,
         geometry=a.geoms,
         loop_guess=a.guess_C,
+        loop_pivots=a.pivots,
         _assembly=a,
         **a.functions(),
     )

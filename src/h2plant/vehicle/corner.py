@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ..multibody.kane import Kinematics
-from ..multibody.loop import LoopClosure
+from ..multibody.loop import LoopClosure, static_pivot_order
 from ..multibody.rotations import bryant, rot_x, rot_y, yaw_pitch_roll
 from .data import GEOM_SIZE, TIEROD, CornerGeometry
 from .forces import (
@@ -90,6 +90,13 @@ GUESS_DEG_TRAVEL = 3  # polynomial degree of the Newton starting guess in travel
 GUESS_DEG_RACK = 3  # ... and in rack travel (front corners)
 GUESS_TERMS = (GUESS_DEG_TRAVEL + 1) * (GUESS_DEG_RACK + 1)
 FIT_TRAVEL = 0.14  # [m] half-range of travel over which the guess is fitted
+#: Newton updates of the model's loop closure from the fitted guess, and how many of them take a
+#: fresh Jacobian (the rest reuse its factors). Measured against the rootfinder over the whole
+#: rack travel (tests/test_vehicle.py::test_unrolled_loop_closure_matches_the_rootfinder): 2 + 1
+#: reach it to rounding (4e-14 m) over +-FIT_TRAVEL of travel, 2 + 2 also over +-0.2 m (2e-12),
+#: beyond any stop. 2 + 2 cost 2/3 of four full Newton updates in generated instructions.
+NEWTON_STEPS = 4
+NEWTON_JACOBIANS = 2
 #: Options of the generated functions: derivatives are built one direction at a time, so the
 #: exact Jacobian of the ODE calls one small forward-derivative function per column instead of
 #: inlining dozens of directions (generated C stays small and compiles in seconds).
@@ -137,7 +144,7 @@ class CornerKinematics:
                 A = A + ca.vertcat(0, G["steered"] * s, 0)
             d = rho + R @ G["rod_w"][i] - A
             Li = G["L"][i]
-            h.append((ca.dot(d, d) - Li**2) / (2 * Li))
+            h.append((ca.dot(d, d) - Li**2) * (0.5 / Li))
         self.v, self.z, self.s, self.geom = v, z, s, geom
         self.R_rel = R
         self.rho = rho
@@ -150,12 +157,45 @@ class CornerKinematics:
         )
         self.guess = ca.Function("corner_guess", [t, s, C], [C @ mono], ["t", "s", "C"], ["v0"])
         self._mono = ca.Function("mono", [t, s], [mono])
+        self._closures = {}
 
     def solve(self, travel, rack, geom, C):
         """Dependent coordinates for a travel [m] and rack travel [m] (MX or numeric)."""
         wc_z = geom[2]
         guess = self.guess(travel, rack, C)
         return self.loop.solve(guess, wc_z + travel, rack, geom)
+
+    def closure(self, rows) -> ca.Function:
+        """``(t, s, geom, C) -> v``: the model's loop closure, :data:`NEWTON_STEPS` unrolled
+        Newton updates (:data:`NEWTON_JACOBIANS` of them with a fresh Jacobian) from the fitted
+        guess ``C``, the Jacobian's rows eliminated in the static order ``rows``
+        (:meth:`pivot_order`). One function per pivot order (all four corners share one)."""
+        rows = tuple(int(r) for r in rows)
+        if rows not in self._closures:
+            t, s = ca.SX.sym("t"), ca.SX.sym("s")
+            C = ca.SX.sym("C", 5, GUESS_TERMS)
+            v = self.loop.newton_unrolled(
+                C @ self._mono(t, s),
+                self.geom[2] + t,
+                s,
+                self.geom,
+                rows,
+                NEWTON_STEPS,
+                NEWTON_JACOBIANS,
+            )
+            name = "corner_closure" + ("" if not self._closures else f"_{len(self._closures)}")
+            self._closures[rows] = ca.Function(
+                name, [t, s, self.geom, C], [v], ["t", "s", "geom", "C"], ["v"]
+            )
+        return self._closures[rows]
+
+    def solve_unrolled(self, travel, rack, geom, C, rows):
+        """The same as :meth:`solve` by :meth:`closure` (what the model uses)."""
+        return self.closure(rows)(travel, rack, geom, C)
+
+    def pivot_order(self, corner: CornerGeometry) -> tuple[int, ...]:
+        """Static pivot order of the loop Jacobian ``dh/dv`` at the design pose."""
+        return static_pivot_order(np.linalg.inv(self.preconditioner(corner)))
 
     def preconditioner(self, corner: CornerGeometry) -> np.ndarray:
         """Inverse of the loop Jacobian ``dh/dv`` at the design pose (5 x 5)."""
