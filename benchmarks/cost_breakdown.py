@@ -73,7 +73,7 @@ def function_names(source: str, prefix: str) -> dict[str, str]:
 def group_of(symbol: str, model_fn: str | None, prefix: str) -> str:
     """The group of one sampled symbol (see the module docstring)."""
     if model_fn is not None:
-        if model_fn in NEWTON:
+        if model_fn.startswith(NEWTON):  # corner_closure_1, ... for other pivot orders
             return "loop-closure Newton"
         if model_fn in CORNER or model_fn.startswith(("corner_", "car_")):
             return "corner dynamics and chassis (mass matrix, forces)"

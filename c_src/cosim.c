@@ -202,10 +202,13 @@ int h2_solver_prepare(H2Instance *S)
         return -1;
     }
     for (i = 0; i < m->nx; ++i) {
+        /* only states whose spec asks for a solver bound (Var.solver_floor) are bounded: a
+           state's min alone is not enforced (the valve lags sit at their 0.3 A minimum, and
+           ROS34PW2 undershoots a decaying lag on long steps, a harmless error) */
         const int k = m->x_floor_param[i];
         const double lo = k >= 0 ? S->v.p[k] + m->x_floor_offset[i] : -INFINITY;
         S->atol[i] = S->v.sp[H2_SP_ATOL] * m->x_nominal[i];
-        S->x_lo[i] = lo > m->x_min[i] ? lo : m->x_min[i];
+        S->x_lo[i] = k >= 0 && m->x_min[i] > lo ? m->x_min[i] : lo;
     }
     S->jac_reuse = S->v.sp[H2_SP_JAC_REUSE] >= 1.0
                        ? (int)S->v.sp[H2_SP_JAC_REUSE]

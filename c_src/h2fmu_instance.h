@@ -111,8 +111,9 @@ typedef struct H2Instance {
     double *rw_d;                   /* backing store of rw (ros_work_doubles(nx)) */
     int *rw_i;                      /* backing store of rw (ros_work_ints(nx)) */
     double *atol;                   /* absolute tolerances atol * x_nominal (nx) */
-    double *x_lo;                   /* the solver's lower bound of each state (nx): x_min, or
-                                       p[x_floor_param] + x_floor_offset if higher */
+    double *x_lo;                   /* the solver's lower bound of each state (nx): for a
+                                       state with x_floor_param >= 0, max(x_min,
+                                       p[x_floor_param] + x_floor_offset); else -INFINITY */
     double *x_save;                 /* states at the start of a doStep, for roll-back (nx) */
     double *u_ramp;                 /* inputs at the solver's current time in a doStep (nu) */
     double t_ramp0;                 /* communication point the ramps start from [s] */

@@ -249,8 +249,6 @@ static int all_finite(int n, const double *v)
     return 1;
 }
 
-/* Scaled RMS norm of v with weights atol_i + rtol * max(|x_i|, |y_i|); *worst (if given)
-   receives the component with the largest scaled entry. */
 /* First component of x below its bound lo (NULL: none), or -1. NaN is not "below". */
 static int below_bound(int n, const double *x, const double *lo)
 {
@@ -260,6 +258,9 @@ static int below_bound(int n, const double *x, const double *lo)
         if (x[i] < lo[i]) return i;
     return -1;
 }
+
+/* Scaled RMS norm of v with weights atol_i + rtol * max(|x_i|, |y_i|); *worst (if given)
+   receives the component with the largest scaled entry. */
 
 static double scaled_norm(int n, const double *v, const double *x, const double *y,
                           const RosOptions *opt, int *worst)
@@ -464,6 +465,7 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
     double t = t0, h, err = 0.0;
     long nsteps = 0;
     int nreject = 0, last_rejected = 0, first, ib;
+    int bound_last = 0; /* 1: the last attempted step was rejected for a bound */
 
     w->f0_valid = 0; /* inputs may have changed since the last call */
     w->bound_state = -1;
@@ -493,7 +495,7 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             h = 0.5 * remaining; /* balance the last two steps instead of leaving a sliver */
         }
         if (h < h_min && !last) {
-            if (w->bound_state >= 0) { /* steps shrank onto a bound the solution reaches */
+            if (bound_last) { /* steps shrank onto a bound the solution reaches */
                 snprintf(msg, msg_len,
                          "step size %.3g s below the minimum %.3g s at t = %.16g s: steps keep "
                          "ending with state %d below its bound %.6g",
@@ -505,6 +507,7 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             return ROS_FAIL_HMIN;
         }
         code = ros_step(co, w, mem, stats, opt, rhs, jac, ctx, t, x, h, &err);
+        bound_last = 0; /* set again below if this step ends below a bound */
         if (code == STEP_BASE_FAIL) {
             snprintf(msg, msg_len, "right-hand side or Jacobian not finite at t = %.16g s", t);
             return ROS_FAIL_RHS;
@@ -530,6 +533,7 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
                step with a reused Jacobian (measured: -11 to -103 kPa at rtol 1e-4 into the bump
                stops, issue 12), so a reused Jacobian is refreshed as well. */
             w->bound_state = ib;
+            bound_last = 1;
             stats->rejected++;
             if (++nreject > ROS_MAX_REJECT) {
                 snprintf(msg, msg_len,

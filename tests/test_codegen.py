@@ -156,3 +156,27 @@ def test_dependencies_follow_the_sparsity():
     assert 0 in d["init_x_u"][0]
     assert 5 not in d["init_x_p"][0] and 6 not in d["init_x_p"][0]
     assert all(math.isfinite(i) for row in d["init_y_p"] for i in row)
+
+
+def test_solver_floor_becomes_the_bound_tables_and_names_its_parameter():
+    """Var.solver_floor reaches the generated model table as (parameter index, offset); a
+    floor naming a parameter the plant lacks is refused, naming the state and the parameter."""
+    from dataclasses import replace
+
+    from h2plant.fmu.glue import model_c
+
+    spec = M.oscillator_spec()
+    names = {k: f"h2g_{k}" for k in FUNCTION_KEYS}
+    k = 2
+    floored = replace(spec, states=[replace(spec.states[0],
+                                            solver_floor=(spec.params[k].name, -0.5)),
+                                    *spec.states[1:]])
+    c = model_c(floored, variable_table(floored), "guid", "x.h", names, 0.01)
+    assert f"x_floor_param[{spec.nx}] = {{{k}, -1}}" in c
+    assert f"x_floor_offset[{spec.nx}] = {{-0.5, 0.0}}" in c
+    plain = model_c(spec, variable_table(spec), "guid", "x.h", names, 0.01)
+    assert f"x_floor_param[{spec.nx}] = {{-1, -1}}" in plain
+    bad = replace(spec, states=[replace(spec.states[0], solver_floor=("no.such", 0.0)),
+                                *spec.states[1:]])
+    with pytest.raises(ValueError, match=rf"state {spec.states[0].name}: .*'no.such'"):
+        model_c(bad, variable_table(bad), "guid", "x.h", names, 0.01)

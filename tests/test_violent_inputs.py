@@ -46,6 +46,15 @@ EITHER_OUTCOME: set = {("H2Poster", "warp 0.15 m"), ("H2Road", "warp 0.15 m")}
 KNOWN_DISCARDS: set = set()
 
 
+def _cylinder_past_its_end(detail, fig):
+    """The discard of the EITHER_OUTCOME cases as diagnosed: not before 0.1 s (the cylinder
+    reaches its end at about 0.1 s), for the step size or the pressure floor, not the stall
+    guard or anything else."""
+    return fig.get("t", 0.0) >= 0.1 and (
+        "below the minimum" in detail or "below its physical bound" in detail
+    )
+
+
 @pytest.fixture(scope="module")
 def matrix(built_fmus, tmp_path_factory):
     from fmpy import extract, read_model_description
@@ -109,7 +118,7 @@ def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant
             if (variant, name) in KNOWN_DISCARDS or (
                 (variant, name) in EITHER_OUTCOME and o == "discarded"
             ):
-                assert o == "discarded" and "discarded" in d and len(d) > 40, (group, name, d)
+                assert o == "discarded" and _cylinder_past_its_end(d, f), (group, name, d)
                 continue
             assert o == "completed", (group, name, o, d)
             assert f["p_min"] >= 0.0
@@ -143,9 +152,10 @@ def test_pressures_stay_above_the_cavity_floor_at_a_loose_tolerance(built_fmus, 
                                            settings={"rtol": 1e-4, "atol": 1e-4})
     # the warp drives a cylinder past its end: a discard with a message is allowed there
     assert outcome == "completed" or (
-        (variant, name) in EITHER_OUTCOME and outcome == "discarded" and len(detail) > 40
+        (variant, name) in EITHER_OUTCOME and outcome == "discarded"
+        and _cylinder_past_its_end(detail, fig)
     ), (outcome, detail)
-    assert fig["p_min"] >= p_vap + CAVITY_S_MIN, fig
+    assert math.isfinite(fig["p_min"]) and fig["p_min"] >= p_vap + CAVITY_S_MIN, fig
 
 
 @pytest.mark.parametrize("variant", H2_VARIANTS)

@@ -41,10 +41,10 @@ class Var:
     nominal : float
         Typical magnitude, > 0; scales absolute solver tolerances.
     solver_floor : (str, float) or None
-        States only: ``(parameter, offset)``. The FMU's Co-Simulation solver rejects a step that
-        ends with this state below ``max(min, value of parameter + offset)``, a bound that
-        depends on a parameter (a pressure just above the vapour pressure); ``min`` alone is
-        the bound when None.
+        States only: ``(parameter, offset)``. The FMU's Co-Simulation solver rejects an
+        adaptive step that ends with this state below ``max(min, value of parameter +
+        offset)``, a bound that depends on a parameter (a pressure just above the vapour
+        pressure). None: no bound is enforced (``min`` alone is not).
     """
 
     name: str

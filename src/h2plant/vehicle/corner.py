@@ -94,7 +94,8 @@ FIT_TRAVEL = 0.14  # [m] half-range of travel over which the guess is fitted
 #: fresh Jacobian (the rest reuse its factors). Measured against the rootfinder over the whole
 #: rack travel (tests/test_vehicle.py::test_unrolled_loop_closure_matches_the_rootfinder): 2 + 1
 #: reach it to rounding (4e-14 m) over +-FIT_TRAVEL of travel, 2 + 2 also over +-0.2 m (2e-12),
-#: beyond any stop. 2 + 2 cost 2/3 of four full Newton updates in generated instructions.
+#: beyond any stop. 2 + 2 are 1898 SX instructions per corner against 3750 for four full
+#: Newton updates.
 NEWTON_STEPS = 4
 NEWTON_JACOBIANS = 2
 #: Options of the generated functions: derivatives are built one direction at a time, so the
