@@ -326,10 +326,20 @@ def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout, s
     for variant in variants:
         path = Path(fmu_dir) / f"{variant}.fmu"
         md = read_model_description(str(path))
+        known = {v.name for v in md.modelVariables}
+        unknown = sorted(set(settings or {}) - known)
+        if unknown:
+            from h2plant.fmu.table import SOLVER_PARAMS
+
+            raise ValueError(f"{variant}: --set {', '.join(unknown)}: not a variable of the FMU "
+                             f"(solver parameters: {', '.join(p.name for p in SOLVER_PARAMS)})")
+        cases = [c for c in fmu_cases(variant, md.modelVariables, brief=brief)
+                 if not only or any(o in c.name for o in only)]
+        if not cases:
+            raise ValueError(f"{variant}: --only {' '.join(map(repr, only))} matches no case "
+                             "name (e.g. 'warp 0.15 m', 'posts follow the bump', '50 mm fl')")
         unzip = extract(str(path))
-        for case in fmu_cases(variant, md.modelVariables, brief=brief):
-            if only and not any(o in case.name for o in only):
-                continue
+        for case in cases:
             tic = time.perf_counter()
             outcome, detail, fig = run_fmu_case(path, unzip, case, wall_limit, settings)
             results.append((variant, case, outcome, detail, fig, time.perf_counter() - tic))
@@ -463,8 +473,11 @@ def main(argv=None):
         failed += sum(not ok for _, ok in rows)
     if args.fmu:
         tic = time.perf_counter()
-        res = fmu_matrix(args.fmu, args.variants, brief=args.brief, wall_limit=args.wall_limit,
-                         settings=settings, only=args.only)
+        try:
+            res = fmu_matrix(args.fmu, args.variants, brief=args.brief,
+                             wall_limit=args.wall_limit, settings=settings, only=args.only)
+        except ValueError as exc:
+            ap.error(str(exc))
         if settings:
             print("settings under every case: "
                   + ", ".join(f"{k} = {v:g}" for k, v in settings.items()))
