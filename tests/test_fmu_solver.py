@@ -355,4 +355,7 @@ def test_a_bound_the_solution_crosses_fails_with_a_message(harness, method):
     r = harness("linear", method, 0.0, 1.0, -1.0, 1e-6, 0.5)
     assert int(r["rc"]) == 6 and int(r["bound_state"]) == 0
     assert "state 0 below its bound 0.5" in r["stdout"]
-    assert abs(float(r["x"]) - 0.5) < 1e-6  # x: the last accepted state, just above the bound
+    # the time it stopped at: where the exact solution reaches the bound (x itself is
+    # unspecified after a failure, rosenbrock.h)
+    t_stop = float(r["stdout"].split("at t = ")[1].split(" s")[0])
+    assert abs(t_stop - np.log(2.0)) < 1e-4
