@@ -2,7 +2,8 @@
 
 Single benchmark runs on this project's 2-core VM differ by up to 1.5x between two quiet runs
 with identical step counts (benchmarks/RESULTS.md), which hides a 10-20 % change. This runs
-the FMUs of two folders *alternately* (A, B, A, B, ...) on the same scenario, so that slow
+the FMUs of two folders *alternately* (A, B, A, B, ...) on the same scenario (inputs held over
+each communication step), so that slow
 phases of the machine hit both, and reports the CPU inside ``fmi2DoStep`` per run (the same
 measurement as ``benchmarks/solver_profile.py``, whose ``run_once`` it uses), the median of
 each, the median of the paired ratios B/A with its min and max, and the solver's step counts
@@ -65,6 +66,11 @@ def main(argv=None) -> int:
         ap.error(f"--pairs {args.pairs}: expected at least 1")
     from fmpy import extract
 
+    for variant, name, *_ in args.case:
+        rigs = SP.SCENARIOS[name][0]
+        if SP.rig_of(variant) not in rigs:
+            ap.error(f"--case {variant}:{name}: {name} runs on the {' and '.join(rigs)} rig, "
+                     f"{variant} is a {SP.rig_of(variant)} variant")
     for folder in (args.a, args.b):
         for variant, *_ in args.case:
             if not (folder / f"{variant}.fmu").is_file():
