@@ -23,6 +23,7 @@
 #include <windows.h>
 #endif
 
+#include "dense_lu.h"
 #include "h2fmu_instance.h"
 
 #define H2_FD_MAX_COLOR_SHARE 0.75 /* see h2_solver_prepare */
@@ -165,6 +166,118 @@ static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
     return 0;
 }
 
+/*
+ * Projection onto the invariants (the oil mass of each sub-circuit), at the end of the doStep
+ * (project_invariants = 1, the default) or after every accepted internal step (2, through the
+ * engine's RosOptions.project; it costs an evaluation of the strokes, about a quarter of an f,
+ * per step). Either keeps the mass at the communication points exactly; with 1 it drifts by
+ * the solver's error within a doStep only. The least change of x in
+ * the solver's error norm, min sum_i ((dx_i)/sc_i)^2 with sc_i = atol_i + rtol |x_i|, subject to
+ * g(x + dx) = g0, by Newton on the Lagrange conditions with the gradient G at each iterate:
+ * dx = -D G^T (G D G^T)^-1 (g(x) - g0), D = diag(sc^2). G is 0 outside the circuit's pressure
+ * states, so only pressures move, mostly where a Pa holds the most oil (a node with a vapour
+ * cavity takes nearly all of a correction, a liquid node almost none). Converged when every
+ * |g_k - g0_k| <= H2_PROJ_RTOL |g0_k|; Newton converges in 1-2 iterations from a step that
+ * passed the error test (the residual is within the tolerance); damped (step halved until the
+ * residual falls) where a cavity makes the mass strongly nonlinear in the pressure.
+ */
+#define H2_PROJ_RTOL 1e-13
+#define H2_PROJ_MAX_ITER 40
+#define H2_PROJ_MIN_DAMPING 1e-12
+
+/* Record why a projection failed (for the discard message); returns 1. */
+static int proj_fail(H2Instance *S, const char *what, int it, int k, double value)
+{
+    snprintf(S->proj_why, sizeof(S->proj_why), "%s (iteration %d, index %d, value %.6g)", what,
+             it, k, value);
+    return 1;
+}
+
+/* max_k |g_k - g0_k| / |g0_k| at the invariants in S->inv_g; residuals into r (ninv) */
+static double proj_residual(const H2Instance *S, double *r)
+{
+    double worst = 0.0;
+    int k;
+    for (k = 0; k < S->model->ninv; ++k) {
+        const double rel = fabs(S->inv_g[k] - S->inv_g0[k]) / fabs(S->inv_g0[k]);
+        r[k] = S->inv_g[k] - S->inv_g0[k];
+        if (!(rel <= worst)) worst = rel; /* NaN propagates */
+    }
+    return worst;
+}
+
+static int project_cb(void *ctx, double t, double *x)
+{
+    StepCtx *c = (StepCtx *)ctx;
+    H2Instance *S = c->S;
+    const H2Model *m = S->model;
+    const int n = m->nx, q = m->ninv;
+    const double rtol = S->v.sp[H2_SP_RTOL];
+    const double *G = S->inv_G;
+    double *M = S->inv_M, *lam = S->inv_lam, *dx = S->inv_dx, *xt = S->inv_xt, sum = 0.0, res;
+    int it, i, j, k, ncorr = 0;
+    (void)t; /* the invariants do not depend on time or inputs (checked by the exporter) */
+    if (past_deadline(c)) return 1;
+    memcpy(S->inv_x, x, sizeof(double) * (size_t)n);
+    if (h2_eval_inv_w(S, x, S->inv_w) != 0) /* fixed: only G's states move */
+        return proj_fail(S, "invariant geometry not evaluable", 0, -1, 0.0);
+    if (h2_eval_inv(S, x, S->inv_w, S->inv_g, S->inv_G) != 0)
+        return proj_fail(S, "invariants not evaluable", 0, -1, 0.0);
+    res = proj_residual(S, lam);
+    if (!isfinite(res)) return proj_fail(S, "invariants not finite", 0, -1, res);
+    for (it = 0; res > H2_PROJ_RTOL; ++it) {
+        double alpha = 1.0, res_t = res;
+        if (it == H2_PROJ_MAX_ITER) return proj_fail(S, "no convergence", it, -1, res);
+        for (j = 0; j < q; ++j)
+            for (k = 0; k < q; ++k) {
+                double v = 0.0;
+                for (i = 0; i < n; ++i) {
+                    const double sc = S->atol[i] + rtol * fabs(x[i]);
+                    v += G[j + (size_t)i * q] * G[k + (size_t)i * q] * sc * sc;
+                }
+                M[j + (size_t)k * q] = v;
+            }
+        if (lu_factor(q, M, S->inv_piv) != 0)
+            return proj_fail(S, "gradients singular", it, -1, 0.0);
+        lu_solve(q, M, S->inv_piv, lam);
+        for (i = 0; i < n; ++i) {
+            const double sc = S->atol[i] + rtol * fabs(x[i]);
+            double gl = 0.0;
+            for (k = 0; k < q; ++k) gl += G[k + (size_t)i * q] * lam[k];
+            dx[i] = -sc * sc * gl;
+        }
+        /* damped: the full Newton step, halved until the residual falls (a cavity's volume is
+           cubic in the pressure, and a full step can overshoot) and no state leaves its bound */
+        for (;;) {
+            int ok = 1;
+            for (i = 0; i < n; ++i) {
+                xt[i] = x[i] + alpha * dx[i];
+                if (!(xt[i] >= S->x_lo[i]) || !isfinite(xt[i])) ok = 0;
+            }
+            if (ok && h2_eval_inv(S, xt, S->inv_w, S->inv_g, S->inv_G) == 0) {
+                res_t = proj_residual(S, lam);
+                if (res_t < res) break;
+            }
+            alpha *= 0.5;
+            if (alpha < H2_PROJ_MIN_DAMPING)
+                return proj_fail(S, "no descent", it, -1, res);
+        }
+        memcpy(x, xt, sizeof(double) * (size_t)n);
+        res = res_t;
+    }
+    for (i = 0; i < n; ++i) { /* the correction in units of the tolerance, RMS over the
+                                 corrected states (a diagnostic, logged per doStep) */
+        const double d = x[i] - S->inv_x[i];
+        if (d != 0.0) {
+            const double sc = S->atol[i] + rtol * fabs(S->inv_x[i]);
+            sum += (d / sc) * (d / sc);
+            ++ncorr;
+        }
+    }
+    if (ncorr > 0 && sqrt(sum / ncorr) > S->proj_max) S->proj_max = sqrt(sum / ncorr);
+    return 0;
+}
+
 /* 1 if any input has a nonzero derivative */
 static int ramps_on(const H2Instance *S)
 {
@@ -234,6 +347,7 @@ static const char *ros_status_name(RosStatus s)
     case ROS_FAIL_MAXSTEPS: return "too many steps";
     case ROS_FAIL_SINGULAR: return "singular iteration matrix";
     case ROS_FAIL_BOUND: return "state below its physical bound";
+    case ROS_FAIL_PROJECT: return "projection onto the invariants failed";
     }
     return "unknown failure";
 }
@@ -257,6 +371,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     RosStatus rs;
     char why[H2_MSG_LEN];
     StepCtx ctx;
+    int project; /* H2_SP_PROJECT in effect for this step: 0 off, 1 at t0 + h, 2 every step */
 
     ctx.S = S;
     ctx.stalled = 0;
@@ -270,6 +385,18 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     opt.x_min = S->x_lo;
     opt.set_time = ramp ? ramp_time_cb : NULL;
     opt.ft = ramp ? ramp_ft_cb : NULL;
+    opt.project = NULL;
+    S->proj_max = 0.0;
+    project = 0;
+    if (m->ninv > 0 && S->v.sp[H2_SP_PROJECT] != 0.0 &&
+        h2_eval_inv_w(S, S->v.x, S->inv_w) == 0 &&
+        h2_eval_inv(S, S->v.x, S->inv_w, S->inv_g0, S->inv_G) == 0) {
+        int k, ok = 1;
+        for (k = 0; k < m->ninv; ++k) ok = ok && isfinite(S->inv_g0[k]);
+        /* held to their values at t0: at t0 + h (1) or after every internal step (2) */
+        if (ok) project = (int)S->v.sp[H2_SP_PROJECT];
+        if (project == 2) opt.project = project_cb;
+    }
     memcpy(S->x_save, S->v.x, sizeof(double) * (size_t)m->nx);
     S->t_ramp0 = t0;
     S->h_ramp = h;
@@ -279,6 +406,11 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
                        S->v.x, why, sizeof(why));
     S->y_valid = 0;
     S->xdot_valid = 0;
+    if (rs == ROS_OK && project == 1 && project_cb(&ctx, t0 + h, S->v.x) != 0) {
+        rs = ROS_FAIL_PROJECT;
+        snprintf(why, sizeof(why), "projection onto the invariants failed at t = %.16g s: %s",
+                 t0 + h, S->proj_why);
+    }
     if (rs != ROS_OK) {
         memcpy(S->v.x, S->x_save, sizeof(double) * (size_t)m->nx);
         S->v.rmem = mem_save;
@@ -315,10 +447,15 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     S->v.t = t0 + h;
     S->v.mode = H2_MODE_STEP_COMPLETE;
     S->v.last_step_status = fmi2OK;
+    why[0] = '\0';
+    if (project)
+        snprintf(why, sizeof(why), "; invariants held %s, largest correction %.3g tolerances "
+                 "(RMS)", project == 2 ? "at every step" : "at t", S->proj_max);
     h2_log(S, fmi2OK, H2_LOG_SOLVER,
-           "%s step to t = %.16g s: %ld steps, %ld rejected, %ld f, %ld J, %ld LU (next h %.3g s)",
+           "%s step to t = %.16g s: %ld steps, %ld rejected, %ld f, %ld J, %ld LU (next h %.3g s)"
+           "%s",
            S->coeffs.tab->name, S->v.t, S->v.stats.steps - st0.steps,
            S->v.stats.rejected - st0.rejected, S->v.stats.rhs - st0.rhs,
-           S->v.stats.jac - st0.jac, S->v.stats.lu - st0.lu, S->v.rmem.h_next);
+           S->v.stats.jac - st0.jac, S->v.stats.lu - st0.lu, S->v.rmem.h_next, why);
     return fmi2OK;
 }

@@ -65,6 +65,8 @@ typedef struct H2CasadiWork {
     int mem_dirder;
     int mem_checks;
     int mem_events;
+    int mem_inv_w;
+    int mem_inv;
     const casadi_int *jac_sp;  /* sparsity of the Jacobian result: [n, n, colind, row] */
     double *jac_nz;            /* Jacobian nonzeros as returned by CasADi (nnz) */
     double *seed_x;            /* directional derivative seeds dx (nx) and du (nu) */
@@ -118,6 +120,21 @@ typedef struct H2Instance {
     double *u_ramp;                 /* inputs at the solver's current time in a doStep (nu) */
     double t_ramp0;                 /* communication point the ramps start from [s] */
     double h_ramp;                  /* communication step of the ramps [s] */
+    /* invariant projection (cosim.c): the oil mass per sub-circuit held to its value at the
+       start of each doStep */
+    double *inv_g0;                 /* invariants at the start of the doStep (ninv) */
+    double *inv_g;                  /* invariants at the state being projected (ninv) */
+    double *inv_G;                  /* their gradient, dense column-major (ninv x nx) */
+    double *inv_M;                  /* G D G^T and its LU (ninv x ninv) */
+    double *inv_lam;                /* multipliers (ninv) */
+    int *inv_piv;                   /* pivots of the LU of inv_M (ninv) */
+    double *inv_x;                  /* the state before the projection (nx) */
+    double *inv_w;                  /* inv_w at the state being projected (ninv_w) */
+    double *inv_dx;                 /* Newton step of the projection (nx) */
+    double *inv_xt;                 /* trial state of its damping (nx) */
+    char proj_why[160];             /* why the last projection failed */
+    double proj_max;                /* largest correction of this doStep, in units of the
+                                       error tolerance (RMS over the corrected states) */
 
     H2CasadiWork cw;                /* CasADi call memory */
     char msg[H2_MSG_LEN];           /* scratch for messages */
@@ -132,6 +149,10 @@ int h2_eval_out(H2Instance *S, double *y);                   /* at S->v.x */
 int h2_eval_init(H2Instance *S, double *x0, double *ref, double *res);
 int h2_eval_checks(H2Instance *S, double *g);                /* parameter relations at S->v.p */
 int h2_eval_events(H2Instance *S, double *z);                /* event indicators at S->v.x */
+/* What the invariants take from the uncorrected states of x (ninv_w), then the invariants g
+   (ninv) at x with those and their gradient G (ninv x nx, dense column-major). */
+int h2_eval_inv_w(H2Instance *S, const double *x, double *w);
+int h2_eval_inv(H2Instance *S, const double *x, const double *w, double *g, double *G);
 int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dxdot, double *dy);
 /* The same at explicit inputs u (nu) instead of S->v.u (ramped inputs inside a doStep). */
 int h2_eval_ode_u(H2Instance *S, const double *x, const double *u, double *xdot);

@@ -77,7 +77,9 @@ typedef enum H2SolverParam {
     H2_SP_METHOD = 4,      /* Rosenbrock tableau (RosMethod in rosenbrock.h), 0 = default */
     H2_SP_JAC_REUSE = 5,   /* W-methods: steps one Jacobian may serve, 1 = fresh every step */
     H2_SP_MAX_WALL_TIME = 6, /* stall guard: wall-time limit of one fmi2DoStep [s] */
-    H2_SP_COUNT = 7
+    H2_SP_PROJECT = 7,     /* hold the invariants (H2Model.inv) by projection: 0 never, 1 at
+                              the end of each doStep, 2 after every internal step */
+    H2_SP_COUNT = 8
 } H2SolverParam;
 
 /*
@@ -133,6 +135,13 @@ typedef struct H2Model {
     H2CasadiFunction checks;    /* (p) -> g[nchecks]; the parameters are valid iff all g > 0 */
     int nz;                     /* number of event indicators (numberOfEventIndicators) */
     H2CasadiFunction events;    /* (x, u, p) -> z[nz]: state events where a z_i changes sign */
+    int ninv;                   /* number of invariants of the ODE (oil mass per sub-circuit) */
+    int ninv_w;                 /* size of w below */
+    H2CasadiFunction inv_w;     /* (x, p, ref) -> w[ninv_w]: what the invariants take from the
+                                   states the solver does not correct (the strokes) */
+    H2CasadiFunction inv;       /* (x, w, p, ref) -> (g[ninv], G[ninv x nx] dense column-major):
+                                   the invariants and their gradient, 0 in the columns of
+                                   states the Co-Simulation solver must not correct */
 } H2Model;
 
 /* Defined by the generated <identifier>_model.c of the variant this library is built for. */

@@ -124,7 +124,7 @@ static int color_columns(H2Instance *S)
 int h2_casadi_setup(H2Instance *S)
 {
     const H2Model *m = S->model;
-    const H2CasadiFunction *fs[7];
+    const H2CasadiFunction *fs[9];
     casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
     long nx = m->nx, nu = m->nu, np = m->np, ny = m->ny, nref = m->nref;
     int k;
@@ -136,6 +136,9 @@ int h2_casadi_setup(H2Instance *S)
         const long in_dd[6] = {nx, nu, np, nref, nx, nu}, out_dd[2] = {nx, ny};
         const long in_ck[1] = {np}, out_ck[1] = {m->nchecks};
         const long in_ev[3] = {nx, nu, np}, out_ev[1] = {m->nz};
+        const long in_iw[3] = {nx, np, nref}, out_iw[1] = {m->ninv_w};
+        const long in_inv[4] = {nx, m->ninv_w, np, nref};
+        const long out_inv[2] = {m->ninv, (long)m->ninv * nx};
         if (check_function(S, &m->ode, 3, in_ode, 1, out_ode) ||
             check_function(S, &m->jac, 3, in_jac, 1, out_jac) ||
             check_function(S, &m->out, 4, in_out, 1, out_out) ||
@@ -143,10 +146,13 @@ int h2_casadi_setup(H2Instance *S)
             check_function(S, &m->dirder, 6, in_dd, 2, out_dd) ||
             check_function(S, &m->checks, 1, in_ck, 1, out_ck) ||
             check_function(S, &m->events, 3, in_ev, 1, out_ev) ||
+            check_function(S, &m->inv_w, 3, in_iw, 1, out_iw) ||
+            check_function(S, &m->inv, 4, in_inv, 2, out_inv) ||
             check_dense_vectors(S, &m->ode, 0) || check_dense_vectors(S, &m->jac, 1) ||
             check_dense_vectors(S, &m->out, 0) || check_dense_vectors(S, &m->init, 0) ||
             check_dense_vectors(S, &m->dirder, 0) || check_dense_vectors(S, &m->checks, 0) ||
-            check_dense_vectors(S, &m->events, 0))
+            check_dense_vectors(S, &m->events, 0) || check_dense_vectors(S, &m->inv_w, 0) ||
+            check_dense_vectors(S, &m->inv, 0))
             return -1;
     }
     fs[0] = &m->ode;
@@ -156,7 +162,9 @@ int h2_casadi_setup(H2Instance *S)
     fs[4] = &m->dirder;
     fs[5] = &m->checks;
     fs[6] = &m->events;
-    for (k = 0; k < 7; ++k) {
+    fs[7] = &m->inv_w;
+    fs[8] = &m->inv;
+    for (k = 0; k < 9; ++k) {
         casadi_int a = 0, r = 0, i = 0, w = 0;
         fs[k]->incref();
         if (fs[k]->work(&a, &r, &i, &w) != 0) return -1;
@@ -172,6 +180,8 @@ int h2_casadi_setup(H2Instance *S)
     S->cw.mem_dirder = m->dirder.checkout();
     S->cw.mem_checks = m->checks.checkout();
     S->cw.mem_events = m->events.checkout();
+    S->cw.mem_inv_w = m->inv_w.checkout();
+    S->cw.mem_inv = m->inv.checkout();
     S->cw.jac_sp = m->jac.sparsity_out(0);
     S->cw.arg = (const casadi_real **)calloc((size_t)sz_arg + 1, sizeof(casadi_real *));
     S->cw.res = (casadi_real **)calloc((size_t)sz_res + 1, sizeof(casadi_real *));
@@ -206,6 +216,8 @@ void h2_casadi_teardown(H2Instance *S)
         m->dirder.release(S->cw.mem_dirder);
         m->checks.release(S->cw.mem_checks);
         m->events.release(S->cw.mem_events);
+        m->inv_w.release(S->cw.mem_inv_w);
+        m->inv.release(S->cw.mem_inv);
         m->ode.decref();
         m->jac.decref();
         m->out.decref();
@@ -213,6 +225,8 @@ void h2_casadi_teardown(H2Instance *S)
         m->dirder.decref();
         m->checks.decref();
         m->events.decref();
+        m->inv_w.decref();
+        m->inv.decref();
     }
     free((void *)S->cw.arg);
     free(S->cw.res);
@@ -363,4 +377,24 @@ int h2_eval_events(H2Instance *S, double *z)
     S->cw.arg[2] = S->v.p;
     S->cw.res[0] = z;
     return S->model->events.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_events);
+}
+
+int h2_eval_inv_w(H2Instance *S, const double *x, double *w)
+{
+    S->cw.arg[0] = x;
+    S->cw.arg[1] = S->v.p;
+    S->cw.arg[2] = S->v.ref;
+    S->cw.res[0] = w;
+    return S->model->inv_w.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_inv_w);
+}
+
+int h2_eval_inv(H2Instance *S, const double *x, const double *w, double *g, double *G)
+{
+    S->cw.arg[0] = x;
+    S->cw.arg[1] = w;
+    S->cw.arg[2] = S->v.p;
+    S->cw.arg[3] = S->v.ref;
+    S->cw.res[0] = g;
+    S->cw.res[1] = G;
+    return S->model->inv.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_inv);
 }

@@ -447,6 +447,12 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
                                            : "right-hand side or Jacobian not finite");
             return code == STEP_SINGULAR ? ROS_FAIL_SINGULAR : ROS_FAIL_RHS;
         }
+        if (opt->project && opt->project(ctx, t0 + (double)(k + 1) * h, w->xnew) != 0) {
+            st->rejected++;
+            snprintf(msg, msg_len, "fixed step h = %.6g s at t = %.16g s: projection onto the "
+                     "invariants failed", h, t0 + (double)k * h);
+            return ROS_FAIL_PROJECT;
+        }
         memcpy(x, w->xnew, sizeof(double) * (size_t)n);
         w->f0_valid = 0;
         st->steps++;
@@ -521,6 +527,21 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
                          code == STEP_SINGULAR ? "iteration matrix singular"
                                                : "stage evaluation not finite");
                 return code == STEP_SINGULAR ? ROS_FAIL_SINGULAR : ROS_FAIL_RHS;
+            }
+            if (mem->jac_age > 0) mem->jac_valid = 0;
+            h *= ROS_FAIL_SHRINK;
+            last_rejected = 1;
+            continue;
+        }
+        if (err <= 1.0 && opt->project && opt->project(ctx, last ? t1 : t + h, w->xnew) != 0) {
+            /* the invariants could not be restored (not finite, no convergence): rejected
+               like a failed stage */
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len,
+                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): projection "
+                         "onto the invariants failed", nreject, t, h);
+                return ROS_FAIL_PROJECT;
             }
             if (mem->jac_age > 0) mem->jac_valid = 0;
             h *= ROS_FAIL_SHRINK;

@@ -84,6 +84,13 @@ typedef void (*RosSetTime)(void *ctx, double t);
    ros_integrate; it counts its own f evaluations, if any, in the stats. */
 typedef int (*RosFt)(void *ctx, const double *x, const double *f, double *ft);
 
+/* Projection onto invariants of the ODE (a conserved mass): called with the solution x (n) of
+   each step that passed the error test, at its end time t; corrects x in place. 0 = success;
+   nonzero rejects the step like a failed stage evaluation (smaller step, then ROS_FAIL_PROJECT).
+   Hairer, Lubich & Wanner, Geometric Numerical Integration, 2nd ed., Springer 2006, IV.4
+   ("standard projection method"): the order of the method is kept. */
+typedef int (*RosProject)(void *ctx, double t, double *x);
+
 /* Tolerances and limits of one integration. */
 typedef struct RosOptions {
     double rtol;          /* relative tolerance [1] */
@@ -97,6 +104,8 @@ typedef struct RosOptions {
     RosSetTime set_time;  /* NULL: autonomous system (f does not depend on t) */
     RosFt ft;             /* with set_time: df/dt, evaluated with each Jacobian and once per
                              call; NULL: taken as 0 (keeps the order of W-methods only) */
+    RosProject project;   /* NULL, or the projection of every accepted solution (before the
+                             bounds x_min are checked) */
 } RosOptions;
 
 /* Integrator memory that survives between calls (part of the FMU state). */
@@ -153,7 +162,8 @@ typedef enum RosStatus {
     ROS_FAIL_HMIN = 3,       /* step fell below the smallest allowed */
     ROS_FAIL_MAXSTEPS = 4,   /* too many steps in one call */
     ROS_FAIL_SINGULAR = 5,   /* I/(h gamma) - J singular even for tiny h */
-    ROS_FAIL_BOUND = 6       /* every retry ended with a state below its bound (opt->x_min) */
+    ROS_FAIL_BOUND = 6,      /* every retry ended with a state below its bound (opt->x_min) */
+    ROS_FAIL_PROJECT = 7     /* the projection (opt->project) failed at every retry */
 } RosStatus;
 
 /*

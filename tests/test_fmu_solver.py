@@ -30,8 +30,20 @@ static int ft_exact(void *c, const double *x, const double *f, double *ft) {
     (void)c; (void)x; (void)f; ft[0] = lam * sin(t_now) - cos(t_now); return 0;
 }
 
+static int rotation = 0;           /* x' = -y, y' = x: the radius is an invariant */
+static int proj_mode = 0;          /* 1: project onto the unit circle, 2: a failing projection */
+static long nproj = 0;
+static int project(void *c, double t, double *x) {
+    double r = hypot(x[0], x[1]);
+    (void)c; (void)t; nproj++;
+    if (proj_mode == 2) return 1;
+    x[0] /= r; x[1] /= r;
+    return 0;
+}
+
 static int rhs(void *c, const double *x, double *f) {
     (void)c; nf++;
+    if (rotation) { f[0] = -x[1]; f[1] = x[0]; return 0; }
     if (prothero) { f[0] = lam * (x[0] - cos(x[1])) - sin(x[1]); f[1] = 1.0; }
     else if (nonauto) f[0] = lam * (x[0] - cos(t_now)) - sin(t_now);
     else f[0] = lam * x[0];
@@ -39,6 +51,7 @@ static int rhs(void *c, const double *x, double *f) {
 }
 static int jac(void *c, const double *x, double *J) {
     (void)c;
+    if (rotation) { J[0] = 0.0; J[1] = 1.0; J[2] = -1.0; J[3] = 0.0; return 0; }
     if (prothero) { /* column-major: J = [[lam, lam sin t - cos t], [0, 0]] */
         J[0] = lam; J[1] = 0.0; J[2] = lam * sin(x[1]) - cos(x[1]); J[3] = 0.0;
     } else {
@@ -78,6 +91,26 @@ int main(int argc, char **argv) {
             printf("pivot_err=%.3g\n", fabs(b[0] - 1) + fabs(b[1] - 2) + fabs(b[2] - 3));
         }
         printf("lu_worst=%.3g\n", worst);
+        return 0;
+    }
+    if (!strcmp(what, "rotation")) {  /* rotation <method> <h_fixed> <t1> <project 0/1/2> */
+        RosCoeffs co; RosWork w; RosMemory mem; RosStats st; RosOptions opt;
+        double atol[2] = {1e-8, 1e-8}, x[2] = {1.0, 0.0};
+        double *d; int *iv, rc; char msg[256];
+        rotation = 1; proj_mode = atoi(argv[5]);
+        if (ros_coeffs(ros_tableau(atoi(argv[2])), &co) != 0) return 3;
+        d = calloc(ros_work_doubles(2), sizeof(double)); iv = calloc(ros_work_ints(2), sizeof(int));
+        ros_work_bind(&w, 2, d, iv);
+        memset(&mem, 0, sizeof(mem)); memset(&st, 0, sizeof(st)); memset(&opt, 0, sizeof(opt));
+        opt.rtol = 1e-4; opt.atol = atol; opt.h_max = 1e9; opt.h_fixed = atof(argv[3]);
+        opt.jac_reuse = 1;
+        if (proj_mode) opt.project = project;
+        rc = ros_integrate(&co, &w, &mem, &st, &opt, rhs, jac, NULL, 0.0, atof(argv[4]), x, msg,
+                           sizeof msg);
+        printf("rc=%d x=%.17g y=%.17g r=%.17g steps=%ld projections=%ld rejected=%ld\n", rc,
+               x[0], x[1], hypot(x[0], x[1]), st.steps, nproj, st.rejected);
+        if (rc) printf("message: %s\n", msg);
+        free(d); free(iv);
         return 0;
     }
     {
@@ -359,3 +392,27 @@ def test_a_bound_the_solution_crosses_fails_with_a_message(harness, method):
     # unspecified after a failure, rosenbrock.h)
     t_stop = float(r["stdout"].split("at t = ")[1].split(" s")[0])
     assert abs(t_stop - np.log(2.0)) < 1e-4
+
+
+@pytest.mark.parametrize("fixed", [0.0, 0.05])
+def test_projection_holds_the_invariant_of_every_accepted_step(harness, fixed):
+    """x' = -y, y' = x over 20 periods at rtol 1e-4: without projection the radius drifts by
+    the method's error (ROS34PW2 is dissipative), with it every accepted step ends on the
+    circle, and the phase still follows cos t (the projection keeps the order)."""
+    t1 = 40 * np.pi
+    free = harness("rotation", 1, fixed, t1, 0)
+    held = harness("rotation", 1, fixed, t1, 1)
+    assert int(free["rc"]) == 0 and int(held["rc"]) == 0
+    assert abs(float(free["r"]) - 1.0) > 1e-6  # drift that the projection has to remove
+    assert abs(float(held["r"]) - 1.0) < 1e-14
+    assert int(held["projections"]) == int(held["steps"])  # every accepted step, nothing else
+    x, y = float(held["x"]), float(held["y"])
+    assert abs(np.arctan2(y, x)) < (1e-3 if fixed == 0.0 else 1e-4)  # back at angle 0 (mod 2 pi)
+
+
+@pytest.mark.parametrize("fixed", [0.0, 0.05])
+def test_a_failing_projection_fails_the_integration_with_its_own_code(harness, fixed):
+    r = harness("rotation", 1, fixed, 1.0, 2)
+    assert int(r["rc"]) == 7  # ROS_FAIL_PROJECT
+    assert int(r["steps"]) == 0
+    assert "projection onto the invariants failed" in r["stdout"]

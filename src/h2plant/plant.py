@@ -267,6 +267,8 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
     g = vehicle.symbolic(xc, car_inputs(F), pc, ref[:3])
     Z, Zdot = g["corner_y"][:, 0], g["corner_y"][:, 1]
     xdot_h = circuit.ode(xh, hyd_inputs(Z, Zdot), ph)
+    invariants = _oil_mass_invariants(ident, vehicle, circuit, x, p, ref, xc, pc, xh, ph,
+                                      ncx)
     xdot = ca.vertcat(g["xdot"], xdot_h, *xdot_a)
     # outputs by name: the car's (with F_susp_* the cylinder force alone, not F_act), the
     # hydraulic states, the holding drive force, the effective currents
@@ -311,10 +313,47 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         checks=checks,
         check_texts=tuple(check_texts),
         extra={"suspension": suspension, "rig": rig, "arb": arb, "nx_car": ncx,
-               **({"events": events} if events is not None else {})},
+               **({"events": events} if events is not None else {}), **invariants},
     )
     spec.check()
     return spec
+
+
+def _oil_mass_invariants(ident, vehicle, circuit, x, p, ref, xc, pc, xh, ph, ncx) -> dict:
+    """The circuit's oil mass per sub-circuit as invariants of the plant's ODE, for the FMU's
+    solver (``spec.extra``, see :class:`~h2plant.plant_spec.PlantSpec`):
+
+    - ``invariant_geometry`` ``(x, p, ref) -> w``: the four strokes [m], from the car's
+      kinematics alone (:meth:`~h2plant.vehicle.car.CarModel.strokes`);
+    - ``invariants`` ``(x, w, p, ref) -> m`` [kg], the circuit's ``oil_mass`` at those strokes;
+    - ``invariant_states``: the circuit's pressure states, the only states a projection may
+      correct (``w`` does not depend on them, so it is evaluated once per projection);
+    - ``invariant_names``.
+
+    The mass depends on the states only, never on the inputs or the stroke rates (checked), so
+    it is constant along every solution whatever the inputs do: the circuit has no pump, no
+    tank and no external leak, ``dm/dt = rho_ref Q_in`` sums to 0 over each sub-circuit
+    (:mod:`h2plant.hydraulics.volumes`)."""
+    w = vehicle.strokes(xc, pc)
+    ws = ca.MX.sym("w", 4)
+    uh = []
+    for v in circuit.inputs:  # the strokes from w; rates and currents do not enter the mass
+        uh.append(ws[CORNERS.index(v.name[2:])] if v.name.startswith("Z_") else ca.MX(0))
+    m = circuit.oil_mass(xh, ca.vertcat(*uh), ph)
+    us = ca.MX.sym("u", len(circuit.inputs))
+    m_u = circuit.oil_mass(xh, us, ph)
+    rates = [i for i, v in enumerate(circuit.inputs) if not v.name.startswith("Z_")]
+    if any(c in rates for c in ca.jacobian_sparsity(m_u, us).get_col()):
+        raise ValueError(f"{ident}: the circuit's oil mass depends on stroke rates or currents, "
+                         "so it is no invariant")
+    return {
+        "invariant_geometry": ca.Function(f"{ident}_invariant_geometry", [x, p, ref], [w],
+                                          ["x", "p", "ref"], ["w"]),
+        "invariants": ca.Function(f"{ident}_invariants", [x, ws, p, ref], [m],
+                                  ["x", "w", "p", "ref"], ["m"]),
+        "invariant_states": tuple(ncx + i for i in range(circuit.nv)),
+        "invariant_names": tuple(f"oil mass of sub-circuit {c} [kg]" for c in circuit.circuits),
+    }
 
 
 def plant_relations(circuit) -> list[Relation]:

@@ -18,6 +18,14 @@ C name         signature                                    what
 ``h2g_checks`` ``(p) -> g``                                 parameter relations, all ``g > 0``
 ``h2g_events`` ``(x, u, p) -> z``                           event indicators (``spec.extra``
                                                             ``["events"]``: ``(x, p) -> z``)
+``h2g_inv_w``  ``(x, p, ref) -> w``                        what the invariants take from the
+                                                            states a projection leaves alone
+                                                            (the strokes)
+``h2g_inv``    ``(x, w, p, ref) -> (g, G)``                 invariants of the ODE (oil mass per
+                                                            sub-circuit, ``spec.extra
+                                                            ["invariants"]``), their gradient,
+                                                            dense, 0 outside the states a
+                                                            projection may correct
 =============  ===========================================  ==================================
 """
 
@@ -34,7 +42,7 @@ from ..plant_spec import PlantSpec
 __all__ = ["PREFIX", "FUNCTION_KEYS", "plant_functions", "GeneratedCode", "generate_c"]
 
 PREFIX = "h2g_"  # prefix of every generated C entry point
-FUNCTION_KEYS = ("ode", "jac", "out", "init", "dirder", "checks", "events")
+FUNCTION_KEYS = ("ode", "jac", "out", "init", "dirder", "checks", "events", "inv_w", "inv")
 # AD mode of the state Jacobian: CasADi's ad_weight (0 forward, 1 reverse) for the Jacobian of
 # the MX graph. Measured on the generated C: reverse is 28-34 % faster on the plant variants
 # (H2Road 1557 -> 1114 us, RefRoad 1628 -> 1180, H2Poster 520 -> 344), equal on RefPoster, 7 %
@@ -62,7 +70,7 @@ def plant_functions(
     Returns
     -------
     dict
-        ``{"ode", "jac", "out", "init", "dirder", "checks", "events"} -> casadi.Function``;
+        ``FUNCTION_KEYS`` -> casadi.Function;
         inputs are dense column vectors ``x (nx), u (nu), p (np), ref (nref), dx (nx),
         du (nu)``.
     """
@@ -92,6 +100,7 @@ def plant_functions(
     g = ca.densify(spec.checks(p)) if spec.checks is not None else ca.MX(0, 1)
     ev = spec.extra.get("events") if isinstance(spec.extra, dict) else None
     z = ca.densify(ev(x, p)) if ev is not None else ca.MX(0, 1)
+    w_inv, ws_inv, g_inv, G_inv = invariant_expressions(spec, x, p, ref)
 
     return {
         "ode": ca.Function(prefix + "ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
@@ -107,7 +116,54 @@ def plant_functions(
         ),
         "checks": ca.Function(prefix + "checks", [p], [g], ["p"], ["g"]),
         "events": ca.Function(prefix + "events", [x, u, p], [z], ["x", "u", "p"], ["z"]),
+        "inv_w": ca.Function(prefix + "inv_w", [x, p, ref], [w_inv], ["x", "p", "ref"], ["w"]),
+        "inv": ca.Function(prefix + "inv", [x, ws_inv, p, ref], [g_inv, G_inv],
+                           ["x", "w", "p", "ref"], ["g", "G"]),
     }
+
+
+def invariant_expressions(spec: PlantSpec, x, p, ref):
+    """``(w, g, G)`` of the FMU's invariant projection, from ``spec.extra``:
+
+    - ``w = invariant_geometry(x, p, ref)``: what the invariants need from the states that the
+      projection leaves alone (the strokes), evaluated once per projection;
+    - ``g = invariants(x, w, p, ref)`` and its gradient ``G = dg/dx`` (dense), whose columns
+      are 0 outside ``invariant_states`` (the FMU's solver corrects those states only),
+      returned as expressions of a separate symbol ``w`` (the third result).
+
+    A spec without invariants gives empty results. Raises ``ValueError`` naming the variant if
+    the functions' shapes or the state indices do not fit the spec, or if ``w`` depends on the
+    corrected states."""
+    extra = spec.extra if isinstance(spec.extra, dict) else {}
+    f, fw = extra.get("invariants"), extra.get("invariant_geometry")
+    if f is None:
+        return ca.MX(0, 1), ca.MX.sym("w", 0), ca.MX(0, 1), ca.MX(0, spec.nx)
+    if fw is None or fw.n_in() != 3 or fw.n_out() != 1:
+        raise ValueError(f"{spec.identifier}: invariants need invariant_geometry (x, p, ref) -> w")
+    nw = fw.sparsity_out(0).numel()
+    sizes = [f.sparsity_in(i).numel() for i in range(f.n_in())]
+    if sizes != [spec.nx, nw, spec.np, spec.nref] or f.n_out() != 1:
+        raise ValueError(f"{spec.identifier}: invariants must map (x, w, p, ref) of sizes "
+                         f"({spec.nx}, {nw}, {spec.np}, {spec.nref}) to one vector; got inputs "
+                         f"of sizes {sizes} and {f.n_out()} outputs")
+    idx = list(extra.get("invariant_states", ()))
+    if not idx or idx != list(range(idx[0], idx[0] + len(idx))) or idx[0] < 0 \
+            or idx[-1] >= spec.nx:
+        raise ValueError(f"{spec.identifier}: invariant_states = {idx}: expected consecutive "
+                         f"state indices in 0..{spec.nx - 1}")
+    lo, hi = idx[0], idx[-1] + 1
+    w = ca.densify(fw(x, p, ref))
+    if any(lo <= c < hi for c in ca.jacobian_sparsity(w, x).get_col()):
+        raise ValueError(f"{spec.identifier}: invariant_geometry depends on the corrected "
+                         "states")
+    ws = ca.MX.sym("w", nw)
+    # the gradient with respect to the corrected states only: x split around them
+    xp = ca.MX.sym("x_corrected", hi - lo)
+    g_p = ca.densify(f(ca.vertcat(x[:lo], xp, x[hi:]), ws, p, ref))
+    part = ca.Function("inv_part", [x, xp, ws, p, ref], [g_p, ca.densify(ca.jacobian(g_p, xp))])
+    g, Gp = part(x, x[lo:hi], ws, p, ref)
+    G = ca.horzcat(ca.MX.zeros(g.numel(), lo), Gp, ca.MX.zeros(g.numel(), spec.nx - hi))
+    return w, ws, ca.densify(g), ca.densify(G)
 
 
 @dataclass(frozen=True)

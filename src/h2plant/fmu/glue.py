@@ -15,7 +15,21 @@ from ..plant_spec import PlantSpec
 from .model_description import spec_nz
 from .table import LOG_CATEGORIES, SOLVER_PARAMS, FmuVar
 
-__all__ = ["model_c"]
+__all__ = ["model_c", "spec_ninv", "spec_ninv_w"]
+
+
+def spec_ninv(spec: PlantSpec) -> int:
+    """Number of invariants (``spec.extra["invariants"]``) of a variant; 0 without."""
+    f = spec.extra.get("invariants") if isinstance(spec.extra, dict) else None
+    return 0 if f is None else int(f.sparsity_out(0).numel())
+
+
+def spec_ninv_w(spec: PlantSpec) -> int:
+    """Size of ``spec.extra["invariant_geometry"]``'s result; 0 without invariants."""
+    f = spec.extra.get("invariant_geometry") if isinstance(spec.extra, dict) else None
+    if f is None or spec_ninv(spec) == 0:
+        return 0
+    return int(f.sparsity_out(0).numel())
 
 _KIND = {
     "time": "H2_KIND_TIME",
@@ -65,7 +79,7 @@ def model_c(
         File name of the CasADi-generated header.
     names : dict
         Generated C function names (``"ode"``, ``"jac"``, ``"out"``, ``"init"``, ``"dirder"``,
-        ``"checks"``, ``"events"``).
+        ``"checks"``, ``"events"``, ``"inv_w"``, ``"inv"``).
     default_step : float
         DefaultExperiment stepSize [s].
 
@@ -175,5 +189,9 @@ const H2Model h2fmu_model = {{
 {fn("checks")}
     {spec_nz(spec)}, /* nz: event indicators */
 {fn("events")}
+    {spec_ninv(spec)}, /* ninv: invariants projected by the Co-Simulation solver */
+    {spec_ninv_w(spec)}, /* ninv_w: size of what they take from the other states */
+{fn("inv_w")}
+{fn("inv")}
 }};
 """

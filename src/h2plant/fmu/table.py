@@ -91,6 +91,14 @@ SOLVER_PARAMS: tuple[SolverParam, ...] = (
         "beyond it the step is discarded (fmi2Discard, states rolled back)",
         60.0, 1e-6, math.inf,
     ),
+    SolverParam(
+        "project_invariants", "H2_SP_PROJECT", "Integer", "1",
+        "Co-Simulation solver: the oil mass of each hydraulic sub-circuit restored to its "
+        "value at the start of the doStep by the least change of the pressures in the error "
+        "norm: 1 = at the end of every doStep, 2 = after every internal step (costlier), "
+        "0 = never (left to the solver's error); no effect on variants without a circuit",
+        1, 0, 2,
+    ),
 )
 
 # (XML name, C enumerator, description); order of H2LogCategory in c_src/h2fmu_model.h.

@@ -471,6 +471,19 @@ class CarAssembly:
         V = add_arb_potential(V, travels, C)
         self.chassis_energy = ca.Function("chassis_energy", [qc, qcd, travels, cp], [T, V])
 
+    def strokes(self, x, p):
+        """The four suspension strokes [m] (``corner_y[:, 0]`` of :meth:`graph`) from the
+        kinematics alone: the loop closure and the coilover length, no dynamics (the FMU's
+        invariant projection evaluates them once per accepted step)."""
+        n, nc = self.n, self.nc
+        s = x[2 * n + 4] if self.rig == "road" else 0
+        out = []
+        for i, c in enumerate(CORNERS):
+            geom = ca.DM(self.geoms[c])
+            v = self.kin.solve_unrolled(x[nc + i], s, geom, ca.DM(self.guess_C[c]), self.pivots[c])
+            out.append(self.cf.stroke(x[nc + i], v, geom, self._corner_prm(p, c)))
+        return ca.vertcat(*out)
+
     def functions(self) -> dict:
         """The model's CasADi functions by name (``ode``, ``y``, ``mass_matrix``,
         ``accelerations``, ``corner_outputs``, ``energy``)."""

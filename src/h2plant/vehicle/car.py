@@ -99,6 +99,11 @@ class CarModel(VariableSets):
         """
         return self._assembly.graph(x, u, p, ref)
 
+    def strokes(self, x, p):
+        """The four suspension strokes [m] from the kinematics alone (MX or DM ``x``, ``p``):
+        the values of ``corner_y[:, 0]`` of :meth:`symbolic`, without the dynamics."""
+        return self._assembly.strokes(x, p)
+
     # -- equilibrium ---------------------------------------------------------------------------
     def equilibrium_function(self, plugin: str = "fast_newton", name: str = "car_equilibrium"):
         """CasADi Function ``(u, p) -> (x_eq, F_drive_eq, res)``.

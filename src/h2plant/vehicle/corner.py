@@ -250,6 +250,7 @@ class CornerFunctions:
     )  # (qc, qcd, t, td, v, rack, geom, pre, prm, inp, alpha_r, road) -> (M, Q, alpha_dot, y)
     energy: ca.Function  # same inputs -> (T, V)
     nc: int
+    stroke: ca.Function = None  # (t, v, geom, prm) -> stroke [m], the kinematics alone
 
 
 def build_corner_functions(
@@ -379,7 +380,9 @@ def build_corner_functions(
     V = add_coilover_potential(m_w * g * r_w[2], P, dL, pen_bump, pen_reb)
     V = add_tyre_potential(V, P, pen)
     energy = ca.Function(f"corner_energy_{rig}", ins, ca.cse([T, V]), in_names, ["T", "V"])
-    return CornerFunctions(dyn=dyn, energy=energy, nc=nc)
+    stroke_fn = ca.Function(f"corner_stroke_{rig}", [t, v, geom, prm], [stroke],
+                            ["t", "v", "geom", "prm"], ["stroke"], FUNCTION_OPTS)
+    return CornerFunctions(dyn=dyn, energy=energy, nc=nc, stroke=stroke_fn)
 
 
 def build_corner_accelerations(rig: str, kin: CornerKinematics) -> ca.Function:
