@@ -35,7 +35,7 @@ POSE = ("z_body", "roll", "pitch")
 
 
 def soak(fmu, duration=3600.0, dt=0.01, speed=20.0, road_class="C", seed=3,
-         current_period=0.5, settle=20.0, window=300.0, progress=False):
+         current_period=0.5, settle=20.0, window=300.0, progress=False, settings=None):
     from h2plant.fmu.sim import FmuInstance
     from h2plant.hydraulics import load_circuit
     from h2plant.ride.iso8608 import corner_inputs, iso8608_tracks
@@ -44,7 +44,7 @@ def soak(fmu, duration=3600.0, dt=0.01, speed=20.0, road_class="C", seed=3,
     left, right = iso8608_tracks(road_class, speed * duration + WHEELBASE, seed,
                                  track_width=TRACK, coherence="isotropic")
     inst = FmuInstance(fmu, name="soak")
-    inst.initialize()
+    inst.initialize(values=dict(settings or {}))
     outs = list(inst.outputs)
     vr_out = inst.vr(outs)
     vr_road = inst.vr([f"z_road_{c}" for c in CORNERS])
@@ -171,9 +171,20 @@ def main(argv=None):
     ap.add_argument("--settle", type=float, default=20.0, help="hold after the road [s] (20)")
     ap.add_argument("--window", type=float, default=300.0,
                     help="first/last window for the drift statistics [s] (300)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a start value (repeatable), e.g. --set project_invariants=0")
     args = ap.parse_args(argv)
+    settings = {}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        try:
+            settings[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            ap.error(f"--set {item!r}: expected NAME=VALUE with a number, e.g. rtol=1e-4")
     r = soak(args.fmu, args.duration, args.dt, args.speed, args.road_class, args.seed,
-             args.current_period, args.settle, args.window, progress=True)
+             args.current_period, args.settle, args.window, progress=True, settings=settings)
     report(r)
     return 0
 

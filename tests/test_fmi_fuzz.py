@@ -85,7 +85,7 @@ def test_fuzzed_call_sequences_under_asan_ubsan(fmus, sanitized):
 
 
 def test_blowup_sequences_reach_discarded_steps(fmus, sanitized):
-    r = H.run(sanitized["blowup"], seed=SEED + 1, sequences=150,
+    r = H.run(sanitized["blowup"], seed=SEED + 1, sequences=600,
               nz=H.event_indicators(fmus["blowup"].fmu))
     assert r["returncode"] == 0 and r["findings"] == 0, r["stderr"][-6000:]
     assert r["do_step_discard"] > 0 and r["extension_calls"] > 0  # retried after a discard

@@ -124,6 +124,42 @@ def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant
             assert f["p_min"] >= 0.0
 
 
+def test_oil_mass_is_held_in_every_completed_case(matrix):
+    """The FMU's solver restores each sub-circuit's oil mass at the end of every doStep
+    (project_invariants = 1, the default): every default-parameter case that completes ends
+    with it within 1e-10 of its start, cavitating ones included (largest 2.2e-12 measured;
+    before the projection the poster bump ended 9.6, relative, off)."""
+    got = [(v, c.name, f["mass_change"]) for v, c, o, d, f, _ in matrix
+           if o == "completed" and "mass_change" in f]
+    assert len(got) >= 30  # 31 in the brief matrix
+    bad = [g for g in got if not g[2] < 1e-10]
+    assert not bad, bad
+
+
+def test_projection_holds_the_oil_mass_through_a_cavity(built_fmus):
+    """The poster bump (0.2 m at 30 m/s, pressures down to about 1.5 kPa: vapour cavities)
+    with project_invariants = 0, 1 and 2. Without the projection the oil mass ends far off
+    (9.6 relative measured at the defaults: a cavity's volume changes by about 0.6 L per Pa of
+    its pressure state, so pressure errors within atol are litres of oil); with it, at the end
+    of every doStep (1) or after every internal step (2), it is held to round-off."""
+    from fmpy import extract, read_model_description
+
+    path = built_fmus["H2Poster"]
+    md = read_model_description(str(path))
+    unzip = extract(str(path))
+    case = next(c for c in vi.fmu_cases("H2Poster", md.modelVariables, brief=True)
+                if "posts follow the bump" in c.name)
+    change = {}
+    for mode in (0, 1, 2):
+        outcome, detail, fig = vi.run_fmu_case(path, unzip, case, wall_limit=5.0,
+                                               settings={"project_invariants": mode})
+        assert outcome == "completed", (mode, detail)
+        assert fig["p_min"] < 5e3  # the case does cavitate (p_vap = 1 kPa)
+        change[mode] = fig["mass_change"]
+    assert change[0] > 1e-3, change
+    assert change[1] < 1e-11 and change[2] < 1e-11, change
+
+
 # The three cases whose pressures went 11-103 kPa below zero at a user's rtol = atol = 1e-4
 # (a W-method step with a reused Jacobian; measured 2026-12-20, issue 12)
 LOOSE_TOLERANCE_CASES = [
@@ -234,7 +270,8 @@ def test_short_soak_conserves_oil_and_returns_to_equilibrium(built_fmus):
                         road_class="C", seed=3, current_period=0.5, settle=6.0, window=5.0)
     soak_bench.report(r)
     assert r["discards"] == 0
-    assert np.all(r["mass_drift"] < 1e-4)  # 8.8e-6 at rtol 1e-4; 2e-6 in 120 s at the default
+    # held by the solver's projection (3.8e-7 in 20 s without it, 1e-11 with it)
+    assert np.all(r["mass_drift"] < 1e-10)
     idx = {n: i for i, n in enumerate(r["names"])}
     d = {n: r["y_end"][idx[n]] - r["y0"][idx[n]] for n in idx}
     assert abs(d["z_body"]) < 1e-4  # [m]
