@@ -249,7 +249,7 @@ def _oil_mass_of(outs):
     return mass
 
 
-def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0, settings=None):
+def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0, settings=None, record=None):
     """Run one case; returns (outcome, detail, figures). ``settings``: start values (e.g.
     ``{"rtol": 1e-4}``) under the case's own, which win.
 
@@ -304,6 +304,10 @@ def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0, settings=None):
                 return "FAILURE", f"non-finite outputs {bad} at t = {t:.3f} s", {}
             if ip:
                 p_min = min(p_min, float(y[ip].min()))
+            if record is not None:  # (names, rows): every output after every step
+                if not record:
+                    record.append(outs)
+                record.append(y)
         if ip and p_min < 0.0:
             return "FAILURE", f"negative pressure {p_min:.3g} Pa", {}
         fig = {"t": t, "p_min": p_min}
@@ -312,6 +316,56 @@ def run_fmu_case(fmu_path, unzip_dir, case, wall_limit=5.0, settings=None):
         return "completed", "", fig
     finally:
         inst.free()
+
+
+def projection_check(fmu_dir, variants, only, wall_limit=600.0, out=sys.stdout):
+    """The cases named by ``only`` at the defaults with ``project_invariants`` 0, 1 and 2,
+    against a tight reference of the same FMU (rtol = atol = 1e-8, no projection): the oil-mass
+    change, the lowest pressure and the largest deviation from the reference over the run of
+    the accumulator pressures p_acc_a/b [Pa] (where oil gained or lost shows, through the gas
+    spring) and of z_body [mm] (outputs after every communication step). Chamber pressures are
+    left out: where a cylinder reaches its end they spike to hundreds of bar within a step, and
+    their largest deviation measures only when the spike falls."""
+    from pathlib import Path
+
+    from fmpy import extract, read_model_description
+
+    runs = [("reference: rtol = atol = 1e-8, projection off",
+             {"rtol": 1e-8, "atol": 1e-8, "project_invariants": 0}),
+            ("rtol = atol = 1e-10, projection off (the reference's own error)",
+             {"rtol": 1e-10, "atol": 1e-10, "project_invariants": 0})]
+    runs += [(f"defaults, project_invariants = {m}", {"project_invariants": m})
+             for m in (0, 1, 2)]
+    print("| FMU | case | run | outcome | lowest pressure [Pa] | oil-mass change | "
+          "largest p_acc deviation [Pa] | largest z_body deviation [mm] |", file=out)
+    print("|---|---|---|---|---|---|---|---|", file=out)
+    for variant in variants:
+        path = Path(fmu_dir) / f"{variant}.fmu"
+        md = read_model_description(str(path))
+        unzip = extract(str(path))
+        cases = [c for c in fmu_cases(variant, md.modelVariables)
+                 if not c.values and any(t in c.name for t in only)]
+        if not cases:
+            raise ValueError(f"--only {only}: no default-parameter case of {variant} matches")
+        for case in cases:
+            ref = None
+            for label, settings in runs:
+                rec = []
+                outcome, detail, fig = run_fmu_case(path, unzip, case, wall_limit, settings, rec)
+                Y = np.array(rec[1:]) if len(rec) > 1 else None
+                if ref is None:
+                    ref = (rec[0], Y) if Y is not None else None
+                dp = dz = float("nan")
+                if ref is not None and Y is not None and len(Y) == len(ref[1]):
+                    names = ref[0]
+                    ip = [names.index(p) for p in ("p_acc_a", "p_acc_b")]
+                    iz = names.index("z_body")
+                    dp = float(np.abs(Y[:, ip] - ref[1][:, ip]).max())
+                    dz = float(np.abs(Y[:, iz] - ref[1][:, iz]).max()) * 1e3
+                mc = fig.get("mass_change", float("nan"))
+                print(f"| {variant} | {case.name} | {label} | {outcome} | "
+                      f"{fig.get('p_min', float('nan')):.0f} | {mc:.1e} | {dp:.3g} | "
+                      f"{dz:.3g} |", file=out, flush=True)
 
 
 def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout, settings=None,
@@ -440,6 +494,9 @@ def main(argv=None):
                          "e.g. --set rtol=1e-4 --set atol=1e-4)")
     ap.add_argument("--only", nargs="+", metavar="TEXT",
                     help="FMU cases whose name contains one of these (e.g. 'warp 0.15 m')")
+    ap.add_argument("--projection-check", action="store_true",
+                    help="with --fmu: the --only cases (default: the poster bump) with "
+                         "project_invariants 0, 1, 2 against a tight reference")
     args = ap.parse_args(argv)
     settings = {}
     for item in args.set:
@@ -471,6 +528,14 @@ def main(argv=None):
         rows = circuit_grid(("roll", "bounce", "warp"), (0.04, 0.075), (1.0, 2.0),
                             ("Radau", "BDF"))
         failed += sum(not ok for _, ok in rows)
+    if args.projection_check:
+        if not args.fmu:
+            ap.error("--projection-check needs --fmu DIR")
+        try:
+            projection_check(args.fmu, args.variants, args.only or ["posts follow the bump"])
+        except ValueError as exc:
+            ap.error(str(exc))
+        return 0
     if args.fmu:
         tic = time.perf_counter()
         try:
