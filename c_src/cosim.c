@@ -17,6 +17,7 @@
 #define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
 #endif
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 #include <time.h>
 #ifdef _WIN32
@@ -177,13 +178,17 @@ static int ramp_ft_cb(void *ctx, const double *x, const double *f, double *ft)
  * dx = -D G^T (G D G^T)^-1 (g(x) - g0), D = diag(sc^2). G is 0 outside the circuit's pressure
  * states, so only pressures move, mostly where a Pa holds the most oil (a node with a vapour
  * cavity takes nearly all of a correction, a liquid node almost none). Converged when every
- * |g_k - g0_k| <= H2_PROJ_RTOL |g0_k|; Newton converges in 1-2 iterations from a step that
- * passed the error test (the residual is within the tolerance); damped (step halved until the
- * residual falls) where a cavity makes the mass strongly nonlinear in the pressure.
+ * |g_k - g0_k| <= H2_PROJ_RTOL d_k, d_k = |g0_k| + sum_i |G_ki| sc_i; Newton converges in 1-2
+ * iterations from a step that passed the error test (the residual is within the tolerance);
+ * damped (step halved until the residual falls) where a cavity makes the mass strongly
+ * nonlinear in the pressure. Where no step lowers the residual any more (the rounding step of
+ * a cavitated node's pressure holds up to about 1e-12 of the mass) a residual below
+ * H2_PROJ_ACCEPT is accepted.
  */
-#define H2_PROJ_RTOL 1e-13
-#define H2_PROJ_MAX_ITER 40
-#define H2_PROJ_MIN_DAMPING 1e-12
+#define H2_PROJ_RTOL 1e-15       /* target: a few rounding errors of the mass */
+#define H2_PROJ_ACCEPT 1e-11     /* accepted when no step lowers the residual any more */
+#define H2_PROJ_MAX_ITER 20
+#define H2_PROJ_MAX_HALVINGS 10
 
 /* Record why a projection failed (for the discard message); returns 1. */
 static int proj_fail(H2Instance *S, const char *what, int it, int k, double value)
@@ -193,17 +198,20 @@ static int proj_fail(H2Instance *S, const char *what, int it, int k, double valu
     return 1;
 }
 
-/* max_k |g_k - g0_k| / |g0_k| at the invariants in S->inv_g; residuals into r (ninv) */
-static double proj_residual(const H2Instance *S, double *r)
+/* max_k |g_k - g0_k| / d_k at the invariants in S->inv_g (d: S->inv_d, the scale of each
+   invariant); residuals into r (ninv), the worst k into *worst_k; NaN if any is not finite */
+static double proj_residual(const H2Instance *S, double *r, int *worst_k)
 {
     double worst = 0.0;
-    int k;
+    int k, bad = 0;
+    *worst_k = 0;
     for (k = 0; k < S->model->ninv; ++k) {
-        const double rel = fabs(S->inv_g[k] - S->inv_g0[k]) / fabs(S->inv_g0[k]);
+        const double rel = fabs(S->inv_g[k] - S->inv_g0[k]) / S->inv_d[k];
         r[k] = S->inv_g[k] - S->inv_g0[k];
-        if (!(rel <= worst)) worst = rel; /* NaN propagates */
+        if (!isfinite(rel)) bad = 1;
+        else if (rel > worst) { worst = rel; *worst_k = k; }
     }
-    return worst;
+    return bad ? NAN : worst;
 }
 
 static int project_cb(void *ctx, double t, double *x)
@@ -215,19 +223,32 @@ static int project_cb(void *ctx, double t, double *x)
     const double rtol = S->v.sp[H2_SP_RTOL];
     const double *G = S->inv_G;
     double *M = S->inv_M, *lam = S->inv_lam, *dx = S->inv_dx, *xt = S->inv_xt, sum = 0.0, res;
-    int it, i, j, k, ncorr = 0;
+    int it, i, j, k, kw, ncorr = 0;
     (void)t; /* the invariants do not depend on time or inputs (checked by the exporter) */
-    if (past_deadline(c)) return 1;
+    if (past_deadline(c)) return proj_fail(S, "stall guard", 0, -1, 0.0);
     memcpy(S->inv_x, x, sizeof(double) * (size_t)n);
     if (h2_eval_inv_w(S, x, S->inv_w) != 0) /* fixed: only G's states move */
         return proj_fail(S, "invariant geometry not evaluable", 0, -1, 0.0);
     if (h2_eval_inv(S, x, S->inv_w, S->inv_g, S->inv_G) != 0)
         return proj_fail(S, "invariants not evaluable", 0, -1, 0.0);
-    res = proj_residual(S, lam);
-    if (!isfinite(res)) return proj_fail(S, "invariants not finite", 0, -1, res);
+    /* scale of each invariant: |g0| plus what one tolerance of every corrected state holds
+       (never 0, even for a sub-circuit whose mass is near 0: column separation) */
+    for (k = 0; k < q; ++k) {
+        double v = fabs(S->inv_g0[k]);
+        for (i = 0; i < n; ++i)
+            v += fabs(G[k + (size_t)i * q]) * (S->atol[i] + rtol * fabs(x[i]));
+        S->inv_d[k] = v;
+    }
+    res = proj_residual(S, lam, &kw);
+    if (!isfinite(res)) return proj_fail(S, "invariants not finite", 0, kw, res);
     for (it = 0; res > H2_PROJ_RTOL; ++it) {
         double alpha = 1.0, res_t = res;
-        if (it == H2_PROJ_MAX_ITER) return proj_fail(S, "no convergence", it, -1, res);
+        int halvings = 0, descent = 0;
+        if (it == H2_PROJ_MAX_ITER) {
+            if (res <= H2_PROJ_ACCEPT) break; /* at the rounding floor of a cavitated node */
+            return proj_fail(S, "no convergence", it, kw, res);
+        }
+        if (past_deadline(c)) return proj_fail(S, "stall guard", it, -1, res);
         for (j = 0; j < q; ++j)
             for (k = 0; k < q; ++k) {
                 double v = 0.0;
@@ -238,7 +259,7 @@ static int project_cb(void *ctx, double t, double *x)
                 M[j + (size_t)k * q] = v;
             }
         if (lu_factor(q, M, S->inv_piv) != 0)
-            return proj_fail(S, "gradients singular", it, -1, 0.0);
+            return proj_fail(S, "gradients singular", it, -1, res);
         lu_solve(q, M, S->inv_piv, lam);
         for (i = 0; i < n; ++i) {
             const double sc = S->atol[i] + rtol * fabs(x[i]);
@@ -247,20 +268,30 @@ static int project_cb(void *ctx, double t, double *x)
             dx[i] = -sc * sc * gl;
         }
         /* damped: the full Newton step, halved until the residual falls (a cavity's volume is
-           cubic in the pressure, and a full step can overshoot) and no state leaves its bound */
+           cubic in the pressure, and a full step can overshoot); a step never takes a state
+           down across its bound (one already below it is the engine's business) */
         for (;;) {
             int ok = 1;
             for (i = 0; i < n; ++i) {
                 xt[i] = x[i] + alpha * dx[i];
-                if (!(xt[i] >= S->x_lo[i]) || !isfinite(xt[i])) ok = 0;
+                if (!isfinite(xt[i]) || (dx[i] < 0.0 && xt[i] < S->x_lo[i])) ok = 0;
             }
             if (ok && h2_eval_inv(S, xt, S->inv_w, S->inv_g, S->inv_G) == 0) {
-                res_t = proj_residual(S, lam);
-                if (res_t < res) break;
+                res_t = proj_residual(S, lam, &kw);
+                if (res_t < res) { descent = 1; break; }
             }
+            if (++halvings > H2_PROJ_MAX_HALVINGS) break;
             alpha *= 0.5;
-            if (alpha < H2_PROJ_MIN_DAMPING)
-                return proj_fail(S, "no descent", it, -1, res);
+        }
+        if (!descent) {
+            /* no step lowers the residual: the rounding floor (a Pa of a cavitated node holds
+               up to 1e-12 of the mass), accepted if small, else a failure */
+            if (res <= H2_PROJ_ACCEPT) {
+                if (h2_eval_inv(S, x, S->inv_w, S->inv_g, S->inv_G) != 0) /* G back at x */
+                    return proj_fail(S, "invariants not evaluable", it, -1, res);
+                break;
+            }
+            return proj_fail(S, "no descent", it, kw, res);
         }
         memcpy(x, xt, sizeof(double) * (size_t)n);
         res = res_t;
@@ -397,6 +428,10 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
         if (ok) project = (int)S->v.sp[H2_SP_PROJECT];
         if (project == 2) opt.project = project_cb;
     }
+    if (m->ninv > 0 && S->v.sp[H2_SP_PROJECT] != 0.0 && !project)
+        h2_log(S, fmi2Warning, H2_LOG_WARNING,
+               "fmi2DoStep from t = %.16g s: the invariants (oil mass) are not finite at the "
+               "start of the step; not projected in this step", t0);
     memcpy(S->x_save, S->v.x, sizeof(double) * (size_t)m->nx);
     S->t_ramp0 = t0;
     S->h_ramp = h;
@@ -408,8 +443,10 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     S->xdot_valid = 0;
     if (rs == ROS_OK && project == 1 && project_cb(&ctx, t0 + h, S->v.x) != 0) {
         rs = ROS_FAIL_PROJECT;
-        snprintf(why, sizeof(why), "projection onto the invariants failed at t = %.16g s: %s",
-                 t0 + h, S->proj_why);
+        snprintf(why, sizeof(why), "at t = %.16g s: %s", t0 + h, S->proj_why);
+    } else if (rs == ROS_FAIL_PROJECT) { /* after internal steps (project_invariants = 2) */
+        const size_t len = strlen(why);
+        snprintf(why + len, sizeof(why) - len, "; last failure: %s", S->proj_why);
     }
     if (rs != ROS_OK) {
         memcpy(S->v.x, S->x_save, sizeof(double) * (size_t)m->nx);

@@ -469,6 +469,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->inv_G = (double *)calloc((size_t)m->ninv * m->nx + 1, sizeof(double));
     S->inv_M = (double *)calloc((size_t)m->ninv * m->ninv + 1, sizeof(double));
     S->inv_lam = (double *)calloc((size_t)m->ninv + 1, sizeof(double));
+    S->inv_d = (double *)calloc((size_t)m->ninv + 1, sizeof(double));
     S->inv_piv = (int *)calloc((size_t)m->ninv + 1, sizeof(int));
     S->inv_x = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->inv_w = (double *)calloc((size_t)m->ninv_w + 1, sizeof(double));
@@ -476,7 +477,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->inv_xt = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     ok = S->name && S->v.x && S->v.u && S->v.udot && S->v.Ju && S->v.Ju_ok && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol && S->x_lo &&
          S->x_save && S->rw_d && S->rw_i && S->inv_g0 && S->inv_g && S->inv_G && S->inv_M &&
-         S->inv_lam && S->inv_piv && S->inv_x && S->inv_w && S->inv_dx && S->inv_xt;
+         S->inv_lam && S->inv_d && S->inv_piv && S->inv_x && S->inv_w && S->inv_dx && S->inv_xt;
     if (ok) {
         ros_work_bind(&S->rw, m->nx, S->rw_d, S->rw_i);
         ok = (h2_casadi_setup(S) == 0);
@@ -532,6 +533,7 @@ void fmi2FreeInstance(fmi2Component c)
     free(S->inv_G);
     free(S->inv_M);
     free(S->inv_lam);
+    free(S->inv_d);
     free(S->inv_piv);
     free(S->inv_x);
     free(S->inv_w);

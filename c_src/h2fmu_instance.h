@@ -127,6 +127,7 @@ typedef struct H2Instance {
     double *inv_G;                  /* their gradient, dense column-major (ninv x nx) */
     double *inv_M;                  /* G D G^T and its LU (ninv x ninv) */
     double *inv_lam;                /* multipliers (ninv) */
+    double *inv_d;                  /* scale of each invariant in the convergence test (ninv) */
     int *inv_piv;                   /* pivots of the LU of inv_M (ninv) */
     double *inv_x;                  /* the state before the projection (nx) */
     double *inv_w;                  /* inv_w at the state being projected (ninv_w) */

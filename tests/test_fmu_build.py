@@ -172,3 +172,20 @@ def test_cli_command_is_registered():
     from h2plant.cli import COMMANDS
 
     assert COMMANDS["build-fmu"][0] == "h2plant.fmu.cli"
+
+
+def test_generic_c_sources_compile_without_a_warning(tmp_path):
+    """c_src under gcc -std=c99 -Wall -Wextra -Werror, file by file (the FMU build compiles it
+    with the same warnings but does not stop at one: cosim.c once called snprintf without
+    <stdio.h>, an implicit declaration that only a warning reported)."""
+    gcc = require_tool("gcc")
+    c_src = Path(__file__).resolve().parents[1] / "c_src"
+    fmi_headers = Path(fmpy.__file__).parent / "c-code"
+    sources = sorted(c_src.glob("*.c"))
+    assert len(sources) >= 6
+    for src in sources:
+        r = subprocess.run([gcc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-c",
+                            "-I", str(c_src), "-I", str(fmi_headers), str(src),
+                            "-o", str(tmp_path / (src.stem + ".o"))],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, f"{src.name}:\n{r.stderr[-3000:]}"
