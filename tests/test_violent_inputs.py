@@ -127,7 +127,7 @@ def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant
 def test_oil_mass_is_held_in_every_completed_case(matrix):
     """The FMU's solver restores each sub-circuit's oil mass at the end of every doStep
     (project_invariants = 1, the default): every default-parameter case that completes ends
-    with it within 1e-10 of its start, cavitating ones included (largest 2.2e-12 measured;
+    with it within 1e-10 of its start, cavitating ones included (largest 2.9e-14 measured;
     before the projection the poster bump ended 9.6, relative, off)."""
     got = [(v, c.name, f["mass_change"]) for v, c, o, d, f, _ in matrix
            if o == "completed" and "mass_change" in f]
