@@ -967,6 +967,9 @@ static void do_me_vector(Shadow *s, int f)
     }
     if (f == F_GetDerivatives) model_eval = 1;
     if (f == F_GetContinuousStates && s->v.mode == M_N) model_eval = 1;
+    /* in initialisation mode the indicators need the initial state: the init solve, which may
+       fail for perturbed values (found on H2Road, 2026-12-21: refused with fmi2Error) */
+    if (f == F_GetEventIndicators && s->v.mode == M_N && n > 0) model_eval = 1;
     if (f == F_SetContinuousStates && I_of(s)) {
         int r = rnd(4);
         for (i = 0; i < n; ++i) {
