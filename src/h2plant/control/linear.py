@@ -275,39 +275,15 @@ def _turn_trim(spec, u0, p, ref, x_straight, ay):
 
 
 def _oil_mass(spec):
-    """``(x, u, p) -> m`` oil mass per hydraulic sub-circuit, from the variant's circuit, or
-    None when the spec does not come with one (names matched: circuit states and parameters,
-    strokes from the ``stroke_*``/``stroke_vel_*`` outputs, currents from the inputs)."""
-    try:
-        from ..plant import variant as _variant
-
-        pl = _variant(spec.identifier)
-    except Exception:  # noqa: BLE001 - a spec built elsewhere: no circuit known
+    """``(x, u, p, ref) -> m`` oil mass per hydraulic sub-circuit: the spec's own invariants
+    (``spec.extra["invariants"]`` at the strokes of ``spec.extra["invariant_geometry"]``, the
+    functions the FMU's solver projects onto), or None for a spec without them."""
+    extra = spec.extra if isinstance(spec.extra, dict) else {}
+    inv, geo = extra.get("invariants"), extra.get("invariant_geometry")
+    if inv is None or geo is None:
         return None
-    circuit = getattr(pl, "circuit", None)
-    if pl.spec is not spec or circuit is None or not hasattr(circuit, "oil_mass"):
-        return None
-    sx, su, sp = ([v.name for v in vs] for vs in (spec.states, spec.inputs, spec.params))
-    sy = [v.name for v in spec.outputs]
-    xs, us, ps, rs, _, y = _funs(spec)["sym"]
-    try:
-        xh = ca.vertcat(*[xs[sx.index(v.name)] for v in circuit.states])
-        ph = ca.vertcat(*[ps[sp.index(v.name)] for v in circuit.params])
-        uh = []
-        for v in circuit.inputs:
-            if v.name.startswith("Zdot_"):
-                uh.append(y[sy.index("stroke_vel_" + v.name[5:])])
-            elif v.name.startswith("Z_"):
-                uh.append(y[sy.index("stroke_" + v.name[2:])])
-            elif v.name in su:
-                uh.append(us[su.index(v.name)])
-            elif v.name in sx:
-                uh.append(xs[sx.index(v.name)])
-            else:
-                return None
-    except ValueError:
-        return None
-    return ca.Function("oil_mass", [xs, us, ps, rs], [circuit.oil_mass(xh, ca.vertcat(*uh), ph)])
+    xs, us, ps, rs, _, _ = _funs(spec)["sym"]
+    return ca.Function("oil_mass", [xs, us, ps, rs], [inv(xs, geo(xs, ps, rs), ps, rs)])
 
 
 def _turn_solve(spec, u0, p, ref, x_straight, ay):
