@@ -64,15 +64,16 @@ def test_breakpoints_are_the_profile_kinks():
     table ends) jumps exactly there and nowhere else between them."""
     import casadi as ca
 
-    from h2plant.vehicle.corner import ROAD_PRM, RoadTable, road_height
+    from h2plant.vehicle.corner import ROAD_PRM
+    from h2plant.vehicle.forces import RoadTable, road_height_slope
 
     rp = [0.1, 30.0, 3.0, 1.0, 0.05]
     table = RoadTable(0.0, 0.5, 64)
     heights = np.sin(np.arange(64))  # a rough table
     xs = ca.SX.sym("x")
-    h = road_height(xs, ca.DM(rp), ca.DM(heights), table)
-    d1 = ca.Function("d1", [xs], [ca.jacobian(h, xs)])
-    d2 = ca.Function("d2", [xs], [ca.jacobian(ca.jacobian(h, xs), xs)])
+    _, hx = road_height_slope(xs, ca.DM(rp), ca.SX(table.coefficients(ca.DM(heights))), table)
+    d1 = ca.Function("d1", [xs], [hx])
+    d2 = ca.Function("d2", [xs], [ca.jacobian(hx, xs)])
     bp = [float(b) for b in road_breakpoints(rp, table.grid)]
     assert len(ROAD_PRM) == 5 and len(bp) == 10
     assert bp[:8] == pytest.approx([29.95, 30.05, 30.95, 31.05, 31.95, 32.05, 32.95, 33.05])

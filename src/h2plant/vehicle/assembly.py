@@ -331,7 +331,9 @@ class CarAssembly:
         if self.rig != "road":
             return ca.DM.zeros(0)
         vals = [self._p(p, f"road.{k}") for k in ROAD_PRM]
-        vals += [self._p(p, f"road.table_h[{k}]") for k in range(self.n_table)]
+        if self.n_table:  # the corners take the table's spline pieces, fitted once here
+            heights = ca.vertcat(*[self._p(p, f"road.table_h[{k}]") for k in range(self.n_table)])
+            vals.append(self.table.coefficients(heights))
         return ca.vertcat(*vals)
 
     def graph(self, x, u, p, ref=None):

@@ -28,7 +28,7 @@ from .forces import (
     add_coilover_potential,
     add_tyre_potential,
     coilover_force,
-    road_height,
+    road_height_slope,
     tyre_normal_force,
     tyre_slip,
 )
@@ -257,7 +257,7 @@ def build_corner_functions(
     rig: str, kin: CornerKinematics, table: RoadTable | None = None
 ) -> CornerFunctions:
     """Build the corner's dynamics and energy functions for ``rig`` (``"poster"``/``"road"``)."""
-    n_table = table.points if (rig == "road" and table is not None) else 0
+    n_table = table.ncoef if (rig == "road" and table is not None) else 0
     nc = 3 if rig == "poster" else 6
     qc = ca.SX.sym("qc", nc)
     qcd = ca.SX.sym("qcd", nc)
@@ -271,6 +271,7 @@ def build_corner_functions(
     P = {k: prm[i] for i, k in enumerate(names)}
     inp = ca.SX.sym("inp", 3)  # F_susp [N], z_road [m], F_long (drive share) [N]
     alpha_r = ca.SX.sym("alpha_r")
+    # road parameters, then the height table's spline pieces (RoadTable.coefficients)
     road = ca.SX.sym("road", len(ROAD_PRM) + n_table)
     G = unpack_geom(geom)
     pre = ca.SX.sym("pre", 5, 5)  # inverse of the loop Jacobian J_v at the design pose
@@ -325,8 +326,9 @@ def build_corner_functions(
         slope_fn = None
     else:
         xs = ca.SX.sym("xs")
-        h_expr = road_height(xs, road[: len(ROAD_PRM)], road[len(ROAD_PRM) :], table)
-        slope_fn = ca.Function("road_h", [xs, road], [h_expr, ca.jacobian(h_expr, xs)])
+        h_expr, hx_expr = road_height_slope(xs, road[: len(ROAD_PRM)], road[len(ROAD_PRM) :],
+                                            table)
+        slope_fn = ca.Function("road_h", [xs, road], [h_expr, hx_expr])
         _, hx_c = slope_fn(r_w[0], road)
         n = ca.vertcat(-hx_c, 0, 1) / ca.sqrt(1 + hx_c**2)
     radial = n - ca.dot(n, axis) * axis

@@ -146,14 +146,15 @@ ROAD_BUMP_RELATION = Relation(
 RELATIONS = (TYRE_CURVATURE_RELATION, ROAD_BUMP_RELATION)
 
 
-def road_height(x, rp, table, table_fn=None):
+def road_height(x, rp, coefs, table=None):
     """Road height [m] at longitudinal position ``x`` [m]: flat + bump + height table.
 
     The trapezoid bump rises over ``bump_slope_length``, stays flat, and falls again over the
     same length; its four corners are rounded over ``bump_corner_radius`` by a C1 quadratic so
-    the profile has a continuous slope. ``table_fn`` is a parametric cubic-spline interpolant
-    ``(x, heights) -> h`` on the table's fixed grid (C2; evaluated at ``x`` clamped to the grid,
-    so the profile holds the end heights beyond it).
+    the profile has a continuous slope. ``table`` is the :class:`RoadTable` of the fixed grid and
+    ``coefs`` its B-spline coefficients (:meth:`RoadTable.coefficients` of the heights): the
+    not-a-knot cubic spline through the heights (C2), evaluated at ``x`` clamped to the grid,
+    so the profile holds the end heights beyond it.
     """
     H, x0, Lb, Ls, w = (rp[k] for k in range(5))
 
@@ -163,20 +164,143 @@ def road_height(x, rp, table, table_fn=None):
     rise = (ramp(x - x0) - ramp(x - x0 - Ls)) / Ls
     fall = (ramp(x - (x0 + Lb - Ls)) - ramp(x - (x0 + Lb))) / Ls
     h = H * (rise - fall)
-    if table_fn is not None and table.numel():
-        lo, hi = table_fn.grid
-        h = h + table_fn(ca.fmin(ca.fmax(x, lo), hi), table)
+    if table is not None and coefs.numel():
+        lo, hi = table.grid
+        h = h + table(ca.fmin(ca.fmax(x, lo), hi), coefs)
     return h
 
 
+def road_height_slope(x, rp, coefs, table=None):
+    """``(h, dh/dx)`` of :func:`road_height` at ``x`` (an SX symbol or expression): the bump's
+    slope by AD, the table's from its spline (0 beyond the grid, where the end heights hold)."""
+    hb = road_height(x, rp, coefs[:0], None)
+    h, hx = hb, ca.jacobian(hb, x)
+    if table is not None and coefs.numel():
+        lo, hi = table.grid
+        ht, htx = table.with_slope(ca.fmin(ca.fmax(x, lo), hi), coefs)
+        h, hx = h + ht, hx + ca.if_else(ca.logic_and(x > lo, x < hi), htx, 0)
+    return h, hx
+
+
 class RoadTable:
-    """Parametric cubic-spline height table on a fixed grid (heights are model parameters)."""
+    """The not-a-knot cubic interpolating spline of heights on a fixed uniform grid (C2), with
+    the heights as model parameters.
+
+    Once per model evaluation, :meth:`coefficients` turns the heights into the spline's
+    polynomial pieces: first its B-spline coefficients ``c`` (knots: the grid without its
+    second and second-to-last points, the ends repeated four times; de Boor, A Practical Guide
+    to Splines, rev. ed., Springer 2001, ch. IX and XIII), which solve the collocation system
+    ``C c = h``; ``C`` depends on the grid only, so its LU factors are computed here, once, and
+    applied as a banded forward and back substitution with numeric coefficients (bandwidth 2).
+    Then, for each grid interval ``k``, the Taylor coefficients of the piece at its left end,
+    four numeric combinations of four ``c``. Evaluating at a point (:meth:`__call__`,
+    :meth:`with_slope`) finds its piece by ``floor``, looks its four coefficients up (CasADi's
+    parametric index, an array lookup in the generated C) and evaluates one cubic (Horner).
+
+    Before, a parametric ``casadi.interpolant`` refitted the coefficients by an iterative
+    least-squares solve at each of its 16 calls per right-hand side (37 % of the instructions of
+    the H2Road ODE). The interpolant is the same: the not-a-knot spline through given points is
+    unique (``scipy.interpolate.CubicSpline(bc_type="not-a-knot")`` gives it too,
+    tests/test_road_table.py).
+    """
+
+    DEGREE = 3
 
     def __init__(self, start: float, spacing: float, points: int):
+        from scipy.interpolate import BSpline
+
+        if points < 4:
+            raise ValueError(f"road table: points = {points}, expected at least 4 for a "
+                             "not-a-knot cubic spline")
         grid = start + spacing * np.arange(points)
-        self.fn = ca.interpolant("road_table", "bspline", [grid], 1, {})
+        d = self.DEGREE
+        knots = np.concatenate([[grid[0]] * (d + 1), grid[2:-2], [grid[-1]] * (d + 1)])
+        C = BSpline.design_matrix(grid, knots, d).toarray()
+        self._L, self._U = _banded_lu(C)
+        self.band = int(max(abs(i - j) for i, j in zip(*np.nonzero(C))))
+        # Taylor coefficients of piece k at grid[k] from all B-spline coefficients: row block
+        # r (0..3) holds s^(r)(grid[k]+) / r!; each row has at most d + 1 nonzeros.
+        self._taylor = np.zeros((4, points - 1, points))
+        for j in range(points):
+            e = np.zeros(points)
+            e[j] = 1.0
+            bj = BSpline(knots, e, d, extrapolate=False)
+            for r in range(4):
+                vals = bj.derivative(r)(grid[:-1]) if r else bj(grid[:-1])
+                self._taylor[r, :, j] = np.nan_to_num(vals) / np.prod(np.arange(1, r + 1))
+        self._taylor[np.abs(self._taylor) < 1e-14 * np.abs(self._taylor).max()] = 0.0
+        self.breaks = grid
         self.grid = (float(grid[0]), float(grid[-1]))
         self.points = points
+        self.ncoef = 4 * (points - 1)  # length of coefficients(): a, b, c, d of each piece
+        self.fn = self._build_fn()
 
-    def __call__(self, x, heights):
-        return self.fn(x, heights)
+    def coefficients(self, heights):
+        """The pieces of the spline through ``heights`` (one per grid point; SX, MX or DM):
+        ``[a_0 .. a_{n-2}, b_.., c_.., d_..]``, piece k being ``a + b t + c t^2 + d t^3`` with
+        ``t = x - grid[k]``."""
+        n, b = self.points, self.band
+        h = [heights[k] for k in range(n)]
+        y = []
+        for i in range(n):  # L y = h, L unit lower triangular, bandwidth b
+            acc = h[i]
+            for j in range(max(0, i - b), i):
+                if self._L[i, j] != 0.0:
+                    acc = acc - float(self._L[i, j]) * y[j]
+            y.append(acc)
+        c = [None] * n
+        for i in reversed(range(n)):  # U c = y, bandwidth b
+            acc = y[i]
+            for j in range(i + 1, min(n, i + b + 1)):
+                if self._U[i, j] != 0.0:
+                    acc = acc - float(self._U[i, j]) * c[j]
+            c[i] = acc / float(self._U[i, i])
+        out = []
+        for r in range(4):
+            for k in range(n - 1):
+                row = self._taylor[r, k]
+                out.append(sum((float(row[j]) * c[j] for j in np.nonzero(row)[0]), 0 * c[0]))
+        return ca.vertcat(*out)
+
+    def __call__(self, x, coefs):
+        """The spline at ``x`` (within the grid) from :meth:`coefficients`."""
+        return self.fn(x, coefs)[0]
+
+    def with_slope(self, x, coefs):
+        """``(h, dh/dx)`` of the spline at ``x`` (within the grid): one call of the generated
+        function ``road_spline``, not inlined, whose slope is the piece's own derivative (no AD
+        through the pick; the model's derivatives call its derivatives instead of repeating the
+        pick in every copy of the corner)."""
+        out = self.fn(x, coefs)
+        return out[0], out[1]
+
+    def _build_fn(self):
+        x = ca.MX.sym("x")
+        c = ca.MX.sym("c", self.ncoef)
+        m = self.points - 1
+        x0, dx = self.grid[0], float(self.breaks[1] - self.breaks[0])
+        k = ca.fmin(ca.fmax(ca.floor((x - x0) / dx), 0), m - 1)  # the piece that holds x
+        a, b, cc, d = (c[r * m + k] for r in range(4))  # parametric index: a lookup in C
+        t = x - (x0 + dx * k)
+        h = a + t * (b + t * (cc + t * d))
+        hx = b + t * (2 * cc + 3 * t * d)
+        return ca.Function("road_spline", [x, c], [h, hx], ["x", "c"], ["h", "h_x"],
+                           {"never_inline": True})
+
+
+def _banded_lu(C):
+    """LU factors of ``C`` without pivoting (``L`` unit lower); the collocation matrix of a
+    spline is totally positive, so Gauss elimination without pivoting is stable (de Boor,
+    ch. XIII) and keeps the band."""
+    n = C.shape[0]
+    U = np.array(C, dtype=float)
+    L = np.eye(n)
+    for k in range(n - 1):
+        if U[k, k] == 0.0:
+            raise ValueError(f"road table: singular collocation matrix at point {k}")
+        for i in range(k + 1, n):
+            if U[i, k] != 0.0:
+                L[i, k] = U[i, k] / U[k, k]
+                U[i, k:] -= L[i, k] * U[k, k:]
+                U[i, k] = 0.0
+    return L, U

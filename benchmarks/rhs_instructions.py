@@ -1,0 +1,168 @@
+"""Machine instructions per right-hand side of each FMU's generated model, counted by valgrind.
+
+Timings on a shared VM move by 2x from run to run (``eval_bench.c`` gave 20-37 us for one and
+the same H2Road ODE within a minute); instruction counts do not. For each ``<variant>.fmu`` in
+``--fmu-dir`` (and in ``--baseline`` for a ratio), this compiles the FMU's own generated C
+(``sources/<id>_casadi.c``, with the FMU build's flags) with a small driver that evaluates
+``h2g_ode`` at an off-equilibrium state (the initial equilibrium + 1 % of each nominal), runs it
+under ``valgrind --tool=callgrind`` for 10 and for 110 evaluations and reports the difference
+/ 100 (start-up removed), with the largest model functions (inclusive instructions, named from
+the ``/* name:(...) */`` comments of the generated source). Example::
+
+    python benchmarks/rhs_instructions.py --fmu-dir build/fmu --baseline build/fmu_a \\
+        --out benchmarks/RESULTS_rhs.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+int main(int argc, char **argv)
+{
+    int nx, nu, np, nref, i, k, reps = atoi(argv[2]);
+    double *x, *u, *p, *xd;
+    FILE *f = fopen(argv[1], "r");
+    casadi_int a = 0, r = 0, iw = 0, w = 0;
+    if (!f || fscanf(f, "%d %d %d %d", &nx, &nu, &np, &nref) != 4) return 2;
+    x = calloc(nx + 1, 8); u = calloc(nu + 1, 8); p = calloc(np + 1, 8); xd = calloc(nx + 1, 8);
+    for (i = 0; i < nx; ++i) if (fscanf(f, "%lf", &x[i]) != 1) return 2;
+    for (i = 0; i < nu; ++i) if (fscanf(f, "%lf", &u[i]) != 1) return 2;
+    for (i = 0; i < np; ++i) if (fscanf(f, "%lf", &p[i]) != 1) return 2;
+    fclose(f);
+    h2g_ode_work(&a, &r, &iw, &w);
+    {
+        const casadi_real **arg = calloc(a + 1, sizeof(*arg));
+        casadi_real **res = calloc(r + 1, sizeof(*res));
+        casadi_int *iwv = calloc(iw + 1, sizeof(casadi_int));
+        casadi_real *wv = calloc(w + 1, sizeof(casadi_real));
+        for (k = 0; k < reps; ++k) {
+            arg[0] = x; arg[1] = u; arg[2] = p; res[0] = xd;
+            if (h2g_ode(arg, res, iwv, wv, 0)) return 3;
+        }
+    }
+    printf("%.17g\n", xd[0]);
+    return 0;
+}
+"""
+
+
+def _callgrind(exe: Path, values: Path, reps: int, out: Path) -> int:
+    r = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(exe),
+                        str(values), str(reps)], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"valgrind on {exe.name} failed ({r.returncode}): {r.stderr[-500:]}")
+    m = re.search(r"Collected : (\d+)", r.stderr)
+    if not m:
+        raise RuntimeError(f"no instruction count in valgrind's output: {r.stderr[-500:]}")
+    return int(m.group(1))
+
+
+def count(fmu: Path, top: int = 6) -> dict:
+    """``{"per_ode": instructions per h2g_ode, "top": [(model function, per ODE), ...]}``."""
+    from cost_breakdown import function_names
+
+    from h2plant.fmu.build import C_FLAGS, GENERATED_FLAGS
+    from h2plant.plant import VARIANTS
+    from h2plant.reference import parameter_vector
+
+    variant = fmu.stem
+    tmp = Path(tempfile.mkdtemp(prefix="rhs_instr_"))
+    try:
+        zipfile.ZipFile(fmu).extractall(tmp)
+        src = tmp / "sources"
+        (tmp / "driver.c").write_text(DRIVER)
+        subprocess.run(["gcc", *C_FLAGS, *GENERATED_FLAGS, "-c", str(src / f"{variant}_casadi.c"),
+                        "-o", str(tmp / "gen.o")], check=True, capture_output=True)
+        subprocess.run(["gcc", "-O2", "-g", "-include", str(src / f"{variant}_casadi.h"),
+                        str(tmp / "driver.c"), str(tmp / "gen.o"), "-lm", "-o", str(tmp / "drv")],
+                       check=True, capture_output=True)
+        spec = VARIANTS[variant]()
+        p = parameter_vector(spec, {})
+        u = np.array([v.start for v in spec.inputs])
+        x0 = np.asarray(spec.init(u, p)[0], dtype=float).ravel()
+        x = x0 + 0.01 * np.array([v.nominal for v in spec.states])
+        values = tmp / "values.txt"
+        values.write_text(f"{spec.nx} {spec.nu} {spec.np} {spec.nref}\n"
+                          + " ".join(repr(float(v)) for v in np.concatenate([x, u, p])))
+        n10 = _callgrind(tmp / "drv", values, 10, tmp / "cg10")
+        n110 = _callgrind(tmp / "drv", values, 110, tmp / "cg110")
+        names = function_names((src / f"{variant}_casadi.c").read_text(), variant)
+        report = subprocess.run(["callgrind_annotate", "--inclusive=yes", str(tmp / "cg110")],
+                                capture_output=True, text=True, check=True).stdout
+        rows = []
+        for line in report.splitlines():
+            m = re.match(r"\s*([\d,]+) \([\s\d.]+%\)\s+(?:\S*:)?(\w+) \[", line)
+            if m and m.group(2) in names:
+                rows.append((names[m.group(2)], int(m.group(1).replace(",", "")) / 110))
+        seen, top_rows = set(), []
+        for name, n in sorted(rows, key=lambda r: -r[1]):
+            if name not in seen and name not in (f"{variant}_ode", "ode"):
+                seen.add(name)
+                top_rows.append((name, n))
+        return {"per_ode": (n110 - n10) / 100.0, "top": top_rows[:top]}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n\n", 1)[1])
+    ap.add_argument("--fmu-dir", type=Path, required=True, help="folder with <variant>.fmu files")
+    ap.add_argument("--baseline", type=Path, help="folder with the FMUs to compare against")
+    ap.add_argument("--variant", nargs="+", default=None,
+                    help="variants (default: every .fmu in --fmu-dir)")
+    ap.add_argument("--out", type=Path, help="also write the table to this Markdown file")
+    a = ap.parse_args(argv)
+    if shutil.which("valgrind") is None:
+        ap.error("valgrind is not installed (apt install valgrind)")
+    if not a.fmu_dir.is_dir():
+        ap.error(f"--fmu-dir {a.fmu_dir}: not a folder")
+    variants = a.variant or sorted(f.stem for f in a.fmu_dir.glob("*.fmu"))
+    if not variants:
+        ap.error(f"--fmu-dir {a.fmu_dir}: no .fmu files")
+    lines = ["| variant | instructions per ODE | baseline | ratio | largest functions (inclusive, per ODE) |",
+             "|---|---|---|---|---|"]
+    for v in variants:
+        fmu = a.fmu_dir / f"{v}.fmu"
+        if not fmu.is_file():
+            ap.error(f"--variant {v}: no {fmu}")
+        c = count(fmu)
+        base = count(a.baseline / f"{v}.fmu") if a.baseline else None
+        top = ", ".join(f"{n} {k:.0f}" for n, k in c["top"])
+        b_txt = f"{base['per_ode']:.0f}" if base else ""
+        r_txt = f"{base['per_ode'] / c['per_ode']:.2f}" if base else ""
+        lines.append(f"| {v} | {c['per_ode']:.0f} | {b_txt} | {r_txt} | {top} |")
+        print(lines[-1], flush=True)
+    cmd = "python benchmarks/rhs_instructions.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    head = [
+        "# Instructions per right-hand side (valgrind callgrind)", "",
+        f"Written by `{cmd}`; do not edit by hand. "
+        f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.machine()}, "
+        f"{platform.python_version()}. Ratio = baseline / this (above 1: fewer instructions now).",
+        "",
+    ]
+    if a.out:
+        a.out.write_text("\n".join(head + lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
