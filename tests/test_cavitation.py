@@ -181,6 +181,7 @@ def test_oil_mass_is_conserved_through_the_cavity(h2, roll):
     assert cav.max() > 1e-6  # a cavity of more than 1 cm3 opened and the mass still balances
     assert np.all(sol.y[i_acc] > p_vap)
     assert np.all(drift < 20 * RTOL)
-    # a mass law without the cavity would miss rho_ref V_cav (7 g here): the balance holds to 2 %
-    # of that (the integrator's tolerance)
-    assert err < 0.02 * rho_ref * cav.max()
+    # a mass law without the cavity would miss rho_ref V_cav (7 g here): the balance holds to 5 %
+    # of that (the integrator's tolerance: Radau 15-28 mg, BDF 97-179 mg, the spread being
+    # scipy's step sequence under round-off-level changes of the Jacobian, with the same f)
+    assert err < 0.05 * rho_ref * cav.max()

@@ -129,11 +129,32 @@ class MonotoneCubic:
                 (self._origin, self._a, self._b, self._c, self._d, self._width, self._rise)]
 
     def eval(self, xq):
-        """The interpolant at a CasADi scalar ``xq`` (one cubic evaluated, C1, no NaN branch)."""
-        conditions = [xq >= xk for xk in self.x]
-        o, a, b, c, d, _, _ = self._coefficients(conditions)
-        s = xq - o
-        return a + s * (b + s * (c + s * d))
+        """The interpolant at a CasADi scalar ``xq`` (one cubic evaluated, C1, no NaN branch).
+
+        A call of one generated function per table (``monotone_table_<digest>``, not inlined):
+        the piece index is the number of knots at or below ``xq`` (``numpy.searchsorted``,
+        side right) and its coefficients are looked up by that index (CasADi's parametric
+        index: an array lookup in the generated C) instead of a chain of one ``if_else`` per
+        knot and coefficient (205 SX instructions for 8 knots; the three tables of the CES
+        valve were 80 % of the valve group's drop law)."""
+        return self._eval_function()(xq)
+
+    def _eval_function(self) -> ca.Function:
+        if getattr(self, "_eval_fn", None) is None:
+            import hashlib
+
+            digest = hashlib.sha1(np.concatenate([self.x, self.y]).tobytes()).hexdigest()[:12]
+            xq = ca.MX.sym("x")
+            k = ca.sum1(xq >= ca.DM(self.x))  # 0 below x[0], n above x[-1], else the piece
+
+            def at(arr):
+                return ca.MX(ca.DM(arr))[k]
+
+            s = xq - at(self._origin)
+            y = at(self._a) + s * (at(self._b) + s * (at(self._c) + s * at(self._d)))
+            self._eval_fn = ca.Function(f"monotone_table_{digest}", [xq], [y], ["x"], ["y"],
+                                        {"never_inline": True})
+        return self._eval_fn
 
     def inverse(self, yq):
         """The ``x`` with ``eval(x) = yq``, a CasADi scalar; exact to round-off, C1.
