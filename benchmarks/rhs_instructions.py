@@ -152,11 +152,13 @@ def main(argv=None) -> int:
         lines.append(f"| {v} | {c['per_ode']:.0f} | {b_txt} | {r_txt} | {top} |")
         print(lines[-1], flush=True)
     cmd = "python benchmarks/rhs_instructions.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    commit = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True).stdout.strip() or "unknown"
     head = [
         "# Instructions per right-hand side (valgrind callgrind)", "",
         f"Written by `{cmd}`; do not edit by hand. "
         f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.machine()}, "
-        f"{platform.python_version()}. Ratio = baseline / this (above 1: fewer instructions now).",
+        f"Python {platform.python_version()}, code at commit {commit}. Ratio = baseline / this (above 1: fewer instructions now).",
         "",
     ]
     if a.out:
