@@ -116,18 +116,6 @@ class MonotoneCubic:
         return self._b[k] + s * (2 * self._c[k] + 3 * s * self._d[k])
 
     # -- symbolic (CasADi) ------------------------------------------------------------------
-    @staticmethod
-    def _select(conditions, values):
-        """``values[k]`` for the last true ``conditions[k-1]`` (``values[0]`` if none)."""
-        out = ca.SX(values[0]) if not isinstance(conditions[0], ca.MX) else ca.MX(values[0])
-        for cond, v in zip(conditions, values[1:], strict=True):
-            out = ca.if_else(cond, v, out)
-        return out
-
-    def _coefficients(self, conditions):
-        return [self._select(conditions, arr) for arr in
-                (self._origin, self._a, self._b, self._c, self._d, self._width, self._rise)]
-
     def eval(self, xq):
         """The interpolant at a CasADi scalar ``xq`` (one cubic evaluated, C1, no NaN branch).
 
@@ -139,13 +127,18 @@ class MonotoneCubic:
         valve were 80 % of the valve group's drop law)."""
         return self._eval_function()(xq)
 
+    def _digest(self) -> str:
+        import hashlib
+
+        return hashlib.sha1(np.concatenate([self.x, self.y]).tobytes()).hexdigest()[:12]
+
     def _eval_function(self) -> ca.Function:
         if getattr(self, "_eval_fn", None) is None:
-            import hashlib
-
-            digest = hashlib.sha1(np.concatenate([self.x, self.y]).tobytes()).hexdigest()[:12]
+            digest = self._digest()
             xq = ca.MX.sym("x")
-            k = ca.sum1(xq >= ca.DM(self.x))  # 0 below x[0], n above x[-1], else the piece
+            # 0 below x[0], n above x[-1], else the piece; scalar compares and adds (a vector
+            # compare and sum1 generate a dense matrix product)
+            k = sum((xq >= float(xk) for xk in self.x[1:]), xq >= float(self.x[0]))
 
             def at(arr):
                 return ca.MX(ca.DM(arr))[k]
@@ -163,11 +156,25 @@ class MonotoneCubic:
         the root is explicit, on a cubic piece it is bracketed by the interval and found by
         :func:`solve_increasing` from the chord's root (the cubic is strictly monotone there).
         """
+        return self._inverse_function()(yq)
+
+    def _inverse_function(self) -> ca.Function:
+        """One generated function per table, as :meth:`eval`: the piece by counting the knot
+        ordinates passed, its coefficients looked up by index."""
+        if getattr(self, "_inverse_fn", None) is not None:
+            return self._inverse_fn
+        yq = ca.MX.sym("y")
         if self.sign > 0:
-            conditions = [yq >= yk for yk in self.y]
+            passed = [yq >= float(yk) for yk in self.y]
         else:
-            conditions = [yq <= yk for yk in self.y]
-        o, a, b, c, d, w, rise = self._coefficients(conditions)
+            passed = [yq <= float(yk) for yk in self.y]
+        k = sum(passed[1:], passed[0])
+
+        def at(arr):
+            return ca.MX(ca.DM(arr))[k]
+
+        o, a, b, c, d, w, rise = (at(arr) for arr in (self._origin, self._a, self._b, self._c,
+                                                      self._d, self._width, self._rise))
         sgn = self.sign
         is_linear = w == 0
         s_lin = (yq - a) / b  # exact on a linear extension; never used on a cubic piece
@@ -182,4 +189,6 @@ class MonotoneCubic:
         # Start from the chord of the piece (exact at its knots and on linear extensions).
         s0 = ca.if_else(is_linear, s_lin, w * (yq - a) / rise)
         s = solve_increasing(rdr, lo, hi, INVERSE_NEWTON_ITER, s0)
-        return o + s
+        self._inverse_fn = ca.Function(f"monotone_table_inverse_{self._digest()}", [yq], [o + s],
+                                       ["y"], ["x"], {"never_inline": True})
+        return self._inverse_fn
