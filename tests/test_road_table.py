@@ -33,7 +33,7 @@ def test_table_is_the_not_a_knot_spline_held_beyond_the_grid(table, seed):
     f = _functions(table, heights)
     xq = np.concatenate([np.linspace(-3.0, grid[-1] + 3.0, 2001), grid])  # knots included
     got = np.array([[float(v) for v in f(x)] for x in xq])
-    inside = (xq > grid[0]) & (xq < grid[-1])
+    inside = (xq >= grid[0]) & (xq <= grid[-1])  # at the ends the one-sided slope
     h_ref = ref(np.clip(xq, grid[0], grid[-1]))
     hx_ref = np.where(inside, ref(xq, 1), 0.0)
     assert np.abs(got[:, 0] - h_ref).max() < 1e-15 + 1e-13 * np.abs(heights).max()
@@ -96,3 +96,19 @@ def test_uniform_table_raises_the_car_by_its_height():
     rest = [i for i in range(len(names)) if i != iz]
     nominal = np.array([v.nominal for v in spec.states])[rest]
     assert np.abs((x_up[rest] - x_flat[rest]) / nominal).max() < 1e-8
+
+
+@pytest.mark.parametrize("spacing", [1e-6, 0.5, 40.0])
+def test_table_on_fine_and_coarse_grids(spacing):
+    """The pieces' round-off cleaning is relative to each derivative order, so the heights
+    survive on a micrometre grid (where the cubic coefficients are 1e18 times larger)."""
+    points = 10
+    table = RoadTable(-2.0 * spacing, spacing, points)
+    grid = -2.0 * spacing + spacing * np.arange(points)
+    heights = np.random.default_rng(4).normal(scale=0.02, size=points)
+    ref = CubicSpline(grid, heights, bc_type="not-a-knot")
+    f = _functions(table, heights)
+    xq = np.linspace(grid[0], grid[-1], 301)
+    got = np.array([[float(v) for v in f(x)] for x in xq])
+    assert np.abs(got[:, 0] - ref(xq)).max() < 1e-12 * np.abs(heights).max()
+    assert np.abs(got[:, 1] - ref(xq, 1)).max() < 1e-10 * np.abs(ref(grid, 1)).max()

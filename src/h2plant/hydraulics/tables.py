@@ -8,11 +8,13 @@ at every knot). Beyond the table it is extended linearly with the end slopes, so
 strictly monotone on the whole real line, and a characteristic stored as ``dp = f^-1(Q)`` has an
 exact inverse ``Q = f(dp)`` everywhere.
 
-Both directions are CasADi expressions: :meth:`MonotoneCubic.eval` selects the piece's
-polynomial coefficients with a chain of ``if_else`` on constants (one polynomial evaluation, no
-NaN branch), :meth:`MonotoneCubic.inverse` solves the selected cubic on its interval by an
-unrolled safeguarded Newton iteration (exact derivative, see
-:func:`h2plant.hydraulics.smooth.solve_increasing`).
+Both directions are calls of generated CasADi functions, one per table and direction:
+:meth:`MonotoneCubic.eval` finds the piece by counting the knots passed and looks its polynomial
+coefficients up by that index (one polynomial evaluation, no NaN branch),
+:meth:`MonotoneCubic.inverse` finds the piece the same way from the ordinates and solves its
+cubic on the interval by an unrolled safeguarded Newton iteration (exact derivative, see
+:func:`h2plant.hydraulics.smooth.solve_increasing`). Tables with the same data share their
+functions.
 """
 
 from __future__ import annotations
@@ -24,6 +26,9 @@ from .smooth import solve_increasing
 
 __all__ = ["MonotoneCubic", "fritsch_carlson_slopes"]
 
+#: Generated evaluation and inverse functions by name (the name holds a digest of the table's
+#: data, which fixes every coefficient): tables with the same data share one function.
+_FUNCTIONS: dict = {}
 INVERSE_NEWTON_ITER = 8  # Safeguarded Newton steps on one cubic piece; 1e-15 in t after ~6.
 
 
@@ -130,11 +135,12 @@ class MonotoneCubic:
     def _digest(self) -> str:
         import hashlib
 
-        return hashlib.sha1(np.concatenate([self.x, self.y]).tobytes()).hexdigest()[:12]
+        data = self.x.tobytes() + b"|" + self.y.tobytes()  # equal lengths, checked in __init__
+        return hashlib.sha1(data).hexdigest()[:12]
 
     def _eval_function(self) -> ca.Function:
-        if getattr(self, "_eval_fn", None) is None:
-            digest = self._digest()
+        name = f"monotone_table_{self._digest()}"
+        if name not in _FUNCTIONS:
             xq = ca.MX.sym("x")
             # 0 below x[0], n above x[-1], else the piece; scalar compares and adds (a vector
             # compare and sum1 generate a dense matrix product)
@@ -145,9 +151,8 @@ class MonotoneCubic:
 
             s = xq - at(self._origin)
             y = at(self._a) + s * (at(self._b) + s * (at(self._c) + s * at(self._d)))
-            self._eval_fn = ca.Function(f"monotone_table_{digest}", [xq], [y], ["x"], ["y"],
-                                        {"never_inline": True})
-        return self._eval_fn
+            _FUNCTIONS[name] = ca.Function(name, [xq], [y], ["x"], ["y"], {"never_inline": True})
+        return _FUNCTIONS[name]
 
     def inverse(self, yq):
         """The ``x`` with ``eval(x) = yq``, a CasADi scalar; exact to round-off, C1.
@@ -161,8 +166,9 @@ class MonotoneCubic:
     def _inverse_function(self) -> ca.Function:
         """One generated function per table, as :meth:`eval`: the piece by counting the knot
         ordinates passed, its coefficients looked up by index."""
-        if getattr(self, "_inverse_fn", None) is not None:
-            return self._inverse_fn
+        name = f"monotone_table_inverse_{self._digest()}"
+        if name in _FUNCTIONS:
+            return _FUNCTIONS[name]
         yq = ca.MX.sym("y")
         if self.sign > 0:
             passed = [yq >= float(yk) for yk in self.y]
@@ -189,6 +195,5 @@ class MonotoneCubic:
         # Start from the chord of the piece (exact at its knots and on linear extensions).
         s0 = ca.if_else(is_linear, s_lin, w * (yq - a) / rise)
         s = solve_increasing(rdr, lo, hi, INVERSE_NEWTON_ITER, s0)
-        self._inverse_fn = ca.Function(f"monotone_table_inverse_{self._digest()}", [yq], [o + s],
-                                       ["y"], ["x"], {"never_inline": True})
-        return self._inverse_fn
+        _FUNCTIONS[name] = ca.Function(name, [yq], [o + s], ["y"], ["x"], {"never_inline": True})
+        return _FUNCTIONS[name]

@@ -513,6 +513,7 @@ class CarAssembly:
         U = {v.name: u[i] for i, v in enumerate(self.inputs)}
         s = x[2 * n + 4] if self.rig == "road" else 0
         sd = x[2 * n + 5] if self.rig == "road" else 0
+        road = self._road_prm(p)  # the table's pieces fitted once for the four corners
         for i, c in enumerate(CORNERS):
             geom = ca.DM(self.geoms[c])
             v = self.kin.solve_unrolled(q[nc + i], s, geom, ca.DM(self.guess_C[c]), self.pivots[c])
@@ -529,7 +530,7 @@ class CarAssembly:
                 self._corner_prm(p, c),
                 inp,
                 0,
-                self._road_prm(p),
+                road,
             )
             T += Ti
             V += Vi

@@ -152,9 +152,9 @@ def road_height(x, rp, coefs, table=None):
     The trapezoid bump rises over ``bump_slope_length``, stays flat, and falls again over the
     same length; its four corners are rounded over ``bump_corner_radius`` by a C1 quadratic so
     the profile has a continuous slope. ``table`` is the :class:`RoadTable` of the fixed grid and
-    ``coefs`` its B-spline coefficients (:meth:`RoadTable.coefficients` of the heights): the
-    not-a-knot cubic spline through the heights (C2), evaluated at ``x`` clamped to the grid,
-    so the profile holds the end heights beyond it.
+    ``coefs`` its spline pieces (:meth:`RoadTable.coefficients` of the heights): the not-a-knot
+    cubic spline through the heights (C2), evaluated at ``x`` clamped to the grid, so the
+    profile holds the end heights beyond it.
     """
     H, x0, Lb, Ls, w = (rp[k] for k in range(5))
 
@@ -171,14 +171,15 @@ def road_height(x, rp, coefs, table=None):
 
 
 def road_height_slope(x, rp, coefs, table=None):
-    """``(h, dh/dx)`` of :func:`road_height` at ``x`` (an SX symbol or expression): the bump's
-    slope by AD, the table's from its spline (0 beyond the grid, where the end heights hold)."""
+    """``(h, dh/dx)`` of :func:`road_height` at ``x`` (an SX symbol: the bump's slope is its AD
+    derivative), the table's slope from its spline (0 beyond the grid, where the end heights
+    hold; at the grid ends the one-sided slope from inside)."""
     hb = road_height(x, rp, coefs[:0], None)
     h, hx = hb, ca.jacobian(hb, x)
     if table is not None and coefs.numel():
         lo, hi = table.grid
         ht, htx = table.with_slope(ca.fmin(ca.fmax(x, lo), hi), coefs)
-        h, hx = h + ht, hx + ca.if_else(ca.logic_and(x > lo, x < hi), htx, 0)
+        h, hx = h + ht, hx + ca.if_else(ca.logic_and(x >= lo, x <= hi), htx, 0)
     return h, hx
 
 
@@ -228,8 +229,10 @@ class RoadTable:
             for r in range(4):
                 vals = bj.derivative(r)(grid[:-1]) if r else bj(grid[:-1])
                 self._taylor[r, :, j] = np.nan_to_num(vals) / np.prod(np.arange(1, r + 1))
-        self._taylor[np.abs(self._taylor) < 1e-14 * np.abs(self._taylor).max()] = 0.0
+        for blk in self._taylor:  # round-off of the basis, relative to each derivative order
+            blk[np.abs(blk) < 1e-14 * np.abs(blk).max()] = 0.0
         self.breaks = grid
+        self.start, self.spacing = float(start), float(spacing)
         self.grid = (float(grid[0]), float(grid[-1]))
         self.points = points
         self.ncoef = 4 * (points - 1)  # length of coefficients(): a, b, c, d of each piece
@@ -278,7 +281,7 @@ class RoadTable:
         x = ca.MX.sym("x")
         c = ca.MX.sym("c", self.ncoef)
         m = self.points - 1
-        x0, dx = self.grid[0], float(self.breaks[1] - self.breaks[0])
+        x0, dx = self.start, self.spacing  # grid[k] = start + k * spacing, as in __init__
         k = ca.fmin(ca.fmax(ca.floor((x - x0) / dx), 0), m - 1)  # the piece that holds x
         a, b, cc, d = (c[r * m + k] for r in range(4))  # parametric index: a lookup in C
         t = x - (x0 + dx * k)
