@@ -135,9 +135,19 @@ def main(argv=None) -> int:
         ap.error("valgrind is not installed (apt install valgrind)")
     if not a.fmu_dir.is_dir():
         ap.error(f"--fmu-dir {a.fmu_dir}: not a folder")
+    from h2plant.plant import VARIANTS
+
     variants = a.variant or sorted(f.stem for f in a.fmu_dir.glob("*.fmu"))
     if not variants:
         ap.error(f"--fmu-dir {a.fmu_dir}: no .fmu files")
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        ap.error(f"variant(s) {', '.join(unknown)}: not h2plant variants "
+                 f"(expected some of {', '.join(VARIANTS)})")
+    if a.baseline is not None:
+        missing = [v for v in variants if not (a.baseline / f"{v}.fmu").is_file()]
+        if missing:
+            ap.error(f"--baseline {a.baseline}: no {', '.join(m + '.fmu' for m in missing)}")
     lines = ["| variant | instructions per ODE | baseline | ratio | largest functions (inclusive, per ODE) |",
              "|---|---|---|---|---|"]
     for v in variants:
