@@ -26,6 +26,17 @@ from .smooth import solve_increasing
 
 __all__ = ["MonotoneCubic", "fritsch_carlson_slopes"]
 
+def _piece(q, knots, sign, arrays):
+    """The entries of ``arrays`` (one per piece, piece 0 below the first knot) for the piece
+    that holds the MX scalar ``q``: the number of ``knots`` passed (``q >= knot`` for ``sign``
+    > 0, ``q <= knot`` else; ``numpy.searchsorted`` side right), then a lookup by that index
+    (CasADi's parametric index: an array lookup in the generated C). Scalar compares and adds:
+    a vector compare and ``sum1`` generate a dense matrix product."""
+    passed = [q >= float(v) if sign > 0 else q <= float(v) for v in knots]
+    k = sum(passed[1:], passed[0])
+    return [ca.MX(ca.DM(arr))[k] for arr in arrays]
+
+
 #: Generated evaluation and inverse functions by name (the name holds a digest of the table's
 #: data, which fixes every coefficient): tables with the same data share one function.
 _FUNCTIONS: dict = {}
@@ -142,15 +153,10 @@ class MonotoneCubic:
         name = f"monotone_table_{self._digest()}"
         if name not in _FUNCTIONS:
             xq = ca.MX.sym("x")
-            # 0 below x[0], n above x[-1], else the piece; scalar compares and adds (a vector
-            # compare and sum1 generate a dense matrix product)
-            k = sum((xq >= float(xk) for xk in self.x[1:]), xq >= float(self.x[0]))
-
-            def at(arr):
-                return ca.MX(ca.DM(arr))[k]
-
-            s = xq - at(self._origin)
-            y = at(self._a) + s * (at(self._b) + s * (at(self._c) + s * at(self._d)))
+            o, a, b, c, d = _piece(xq, self.x, 1.0, (self._origin, self._a, self._b, self._c,
+                                                     self._d))
+            s = xq - o
+            y = a + s * (b + s * (c + s * d))
             _FUNCTIONS[name] = ca.Function(name, [xq], [y], ["x"], ["y"], {"never_inline": True})
         return _FUNCTIONS[name]
 
@@ -170,17 +176,8 @@ class MonotoneCubic:
         if name in _FUNCTIONS:
             return _FUNCTIONS[name]
         yq = ca.MX.sym("y")
-        if self.sign > 0:
-            passed = [yq >= float(yk) for yk in self.y]
-        else:
-            passed = [yq <= float(yk) for yk in self.y]
-        k = sum(passed[1:], passed[0])
-
-        def at(arr):
-            return ca.MX(ca.DM(arr))[k]
-
-        o, a, b, c, d, w, rise = (at(arr) for arr in (self._origin, self._a, self._b, self._c,
-                                                      self._d, self._width, self._rise))
+        o, a, b, c, d, w, rise = _piece(yq, self.y, self.sign, (
+            self._origin, self._a, self._b, self._c, self._d, self._width, self._rise))
         sgn = self.sign
         is_linear = w == 0
         s_lin = (yq - a) / b  # exact on a linear extension; never used on a cubic piece

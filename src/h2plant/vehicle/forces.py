@@ -231,7 +231,6 @@ class RoadTable:
                 self._taylor[r, :, j] = np.nan_to_num(vals) / np.prod(np.arange(1, r + 1))
         for blk in self._taylor:  # round-off of the basis, relative to each derivative order
             blk[np.abs(blk) < 1e-14 * np.abs(blk).max()] = 0.0
-        self.breaks = grid
         self.start, self.spacing = float(start), float(spacing)
         self.grid = (float(grid[0]), float(grid[-1]))
         self.points = points
