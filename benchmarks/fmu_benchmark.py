@@ -182,10 +182,26 @@ def c_driver_rest(fmu_dir: Path, ident: str, guid: str, t_end: float, step: floa
     return float(out.split("rtf=")[1].split()[0])
 
 
+def write_eval_point(spec, values, path: Path) -> Path:
+    """Write the point the C drivers evaluate at to ``path``: "nx nu np nref", then x, u, p,
+    ref, with x the initial equilibrium + 1 % of each state's nominal (off equilibrium, so
+    nothing is trivially zero), u the input starts and p the defaults updated by ``values``."""
+    from h2plant.reference import parameter_vector
+
+    p = parameter_vector(spec, {k: v for k, v in values.items()
+                                if k in [q.name for q in spec.params]})
+    u = np.array([v.start for v in spec.inputs])
+    x0, ref, _ = (np.asarray(v, dtype=float).ravel() for v in spec.init(u, p))
+    x = x0 + 0.01 * np.array([v.nominal for v in spec.states])
+    vals = np.concatenate([x, u, p, ref])
+    path.write_text(f"{spec.nx} {spec.nu} {spec.np} {spec.nref}\n"
+                    + " ".join(repr(float(v)) for v in vals))
+    return path
+
+
 def eval_timings(sources: Path, ident: str, spec, values) -> dict:
     """Microseconds per evaluation of the generated functions (eval_bench.c)."""
     from h2plant.fmu.build import C_FLAGS, GENERATED_FLAGS
-    from h2plant.reference import parameter_vector
 
     tmp = Path(tempfile.mkdtemp())
     exe = tmp / "eval_bench"
@@ -196,16 +212,7 @@ def eval_timings(sources: Path, ident: str, spec, values) -> dict:
                     str(sources / f"{ident}_casadi.h"), str(ROOT / "benchmarks" / "eval_bench.c"),
                     str(gen_obj), str(sources / "dense_lu.c"), "-lm", "-o", str(exe)],
                    check=True, capture_output=True)
-    p = parameter_vector(spec, {k: v for k, v in values.items()
-                                if k in [q.name for q in spec.params]})
-    u = np.array([v.start for v in spec.inputs])
-    x0, ref, _ = (np.asarray(v, dtype=float).ravel() for v in spec.init(u, p))
-    nom = np.array([v.nominal for v in spec.states])
-    x = x0 + 0.01 * nom  # off equilibrium, so nothing is trivially zero
-    data = Path(tempfile.mkdtemp()) / "values.txt"
-    vals = np.concatenate([x, u, p, ref])
-    data.write_text(f"{spec.nx} {spec.nu} {spec.np} {spec.nref}\n"
-                    + " ".join(repr(float(v)) for v in vals))
+    data = write_eval_point(spec, values, Path(tempfile.mkdtemp()) / "values.txt")
     out = subprocess.run([str(exe), str(data)], check=True, capture_output=True, text=True).stdout
     return {k: float(v) for k, v in (tok.split("=") for tok in out.split())}
 

@@ -26,8 +26,6 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-import numpy as np
-
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
@@ -77,10 +75,10 @@ def _callgrind(exe: Path, values: Path, reps: int, out: Path) -> int:
 def count(fmu: Path, top: int = 6) -> dict:
     """``{"per_ode": instructions per h2g_ode, "top": [(model function, per ODE), ...]}``."""
     from cost_breakdown import function_names
+    from fmu_benchmark import write_eval_point
 
     from h2plant.fmu.build import C_FLAGS, GENERATED_FLAGS
     from h2plant.plant import VARIANTS
-    from h2plant.reference import parameter_vector
 
     variant = fmu.stem
     tmp = Path(tempfile.mkdtemp(prefix="rhs_instr_"))
@@ -93,14 +91,7 @@ def count(fmu: Path, top: int = 6) -> dict:
         subprocess.run(["gcc", "-O2", "-g", "-include", str(src / f"{variant}_casadi.h"),
                         str(tmp / "driver.c"), str(tmp / "gen.o"), "-lm", "-o", str(tmp / "drv")],
                        check=True, capture_output=True)
-        spec = VARIANTS[variant]()
-        p = parameter_vector(spec, {})
-        u = np.array([v.start for v in spec.inputs])
-        x0 = np.asarray(spec.init(u, p)[0], dtype=float).ravel()
-        x = x0 + 0.01 * np.array([v.nominal for v in spec.states])
-        values = tmp / "values.txt"
-        values.write_text(f"{spec.nx} {spec.nu} {spec.np} {spec.nref}\n"
-                          + " ".join(repr(float(v)) for v in np.concatenate([x, u, p])))
+        values = write_eval_point(VARIANTS[variant](), {}, tmp / "values.txt")
         n10 = _callgrind(tmp / "drv", values, 10, tmp / "cg10")
         n110 = _callgrind(tmp / "drv", values, 110, tmp / "cg110")
         names = function_names((src / f"{variant}_casadi.c").read_text(), variant)
