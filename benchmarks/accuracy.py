@@ -552,6 +552,25 @@ def sweep_table(results: Sequence[CaseResult]) -> str:
     return "\n".join(lines)
 
 
+def on_variant(case: Case, variant: str, error=None) -> Case:
+    """``case`` on another plant variant of the same rig (the inputs are the rig's).
+    ``error(msg)`` is called (default: ``ValueError``) for an unknown variant or another rig."""
+    from h2plant.plant import VARIANTS
+
+    def fail(msg):
+        if error is None:
+            raise ValueError(msg)
+        error(msg)
+
+    rig = "Road" if case.variant.endswith("Road") else "Poster"
+    if variant not in VARIANTS:
+        fail(f"--variant {variant!r}: expected one of {', '.join(VARIANTS)}")
+    elif not variant.endswith(rig):
+        fail(f"--variant {variant}: case {case.name} runs on the {rig.lower()} rig "
+             f"({case.variant}); expected a *{rig} variant")
+    return dataclasses.replace(case, variant=variant)
+
+
 def main(argv=None) -> int:
     all_cases = cases()
     ap = argparse.ArgumentParser(
@@ -564,6 +583,9 @@ def main(argv=None) -> int:
                     help="scenario (repeat; default all)")
     ap.add_argument("--dt", type=float, nargs="+", default=[1e-3, 1e-2],
                     help="communication steps [s] (default 0.001 0.01)")
+    ap.add_argument("--variant", help="run the cases on this plant variant of the same rig "
+                    "instead of their own (e.g. RefPoster for the wrap cases, RefRoad for bump "
+                    "and curving)")
     ap.add_argument("--duration", type=float, help="slice length [s] of every case "
                     "(default: each case's own, see below)")
     ap.add_argument("--inputs", choices=("hold", "ramp"), default="hold",
@@ -594,6 +616,8 @@ def main(argv=None) -> int:
         case = all_cases[name]
         if args.duration:
             case = case.sliced(args.duration)
+        if args.variant:
+            case = on_variant(case, args.variant, ap.error)
         fmu = args.fmu_dir / f"{case.variant}.fmu"
         if not fmu.is_file():
             ap.error(f"--fmu-dir {args.fmu_dir}: no {fmu.name} (build it with "

@@ -50,6 +50,7 @@ import accuracy as A  # noqa: E402
 import work_precision as W  # noqa: E402
 
 VARIANT_NAMES = ("H2Poster", "RefPoster", "H2Road", "RefRoad")
+FIXED_SOLVERS = {4: "DOPRI5"}  # solvers of section 4 besides the default
 # speed targets of issue 9 (x real time inside doStep, at the defaults)
 TARGETS = {"wrap_1Hz": 100, "curving_5deg": 100, "bump": 30, "wrap_5Hz": 30, "iso_C": 20}
 SPEED_CASES = {"Poster": ("wrap_1Hz", "wrap_5Hz", "iso_C_poster"),
@@ -74,7 +75,7 @@ class Config:
     speed_dts: tuple
     speed_variants: tuple
     wp_cases: tuple             # (case, duration, dt)
-    fixed_steps: tuple
+    fixed_steps: tuple          # (solver or None for the FMU's default, fixed_step [s])
     fixed_cases: tuple          # (case, duration)
     floor_rtols: tuple
 
@@ -84,7 +85,8 @@ def config(quick: bool) -> Config:
         return Config(True, 1, ("wrap_5Hz", "bump"), {1e-3: 0.05, 1e-2: 0.2}, {},
                       ("wrap_5Hz",),
                       1e-2, (1e-2,),
-                      ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),), (1e-3,),
+                      ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),),
+                      ((None, 1e-3), (4, 1e-3)),
                       (("wrap_5Hz", 0.05),), (1e-4,))
     # at 1 ms: the first 0.5 s (500 held input steps), but 1.5 s of curving (the steer ramp
     # starts at 1 s)
@@ -92,7 +94,8 @@ def config(quick: bool) -> Config:
                   ("wrap_5Hz", "bump"),
                   1e-2, (1e-2, 1e-3),
                   VARIANT_NAMES, (("bump", 1.5, 1e-2), ("wrap_1Hz", 2.0, 1e-2)),
-                  (1e-3, 5e-4), (("wrap_5Hz", 0.5), ("bump", 0.5), ("iso_C_road", 0.5)),
+                  ((None, 1e-3), (None, 5e-4), (4, 1e-3)),
+                  (("wrap_5Hz", 0.5), ("bump", 0.5), ("iso_C_road", 0.5)),
                   (1e-4, 1e-6))
 
 
@@ -302,12 +305,14 @@ def section_fixed_step(cfg: Config, fmus, refs: dict) -> list[str]:
         "",
         "The FMU parameter `fixed_step` > 0 (fixed internal steps, no error control), 1 ms "
         "communication steps; wall time of every single doStep (target: worst case <= 100 us), "
-        "and "
-        "the error against the reference of section 1 (same metrics).",
+        "and the error against the reference of section 1 (same metrics). Solver: the "
+        "FMU's default (fixed steps take ROS34PW2 with a Jacobian every step), or `solver` = 4 "
+        "(DOPRI5, explicit: stable while fixed_step times the largest |eigenvalue| stays below "
+        "about 3.3).",
         "",
-        "| scenario | variant | fixed_step [ms] | doStep median [us] | 99.9 % [us] | worst [us] "
-        "| <= 100 us | body error | pressures/az error | FMU work |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | variant | solver | fixed_step [ms] | doStep median [us] | 99.9 % [us] | "
+        "worst [us] | <= 100 us | body error | pressures/az error | FMU work |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     dt = 1e-3
     worst_all = []
@@ -322,21 +327,25 @@ def section_fixed_step(cfg: Config, fmus, refs: dict) -> list[str]:
         ref = refs[key]
         body, swing = A.signal_groups(spec)
         outs = body + swing
-        for h in cfg.fixed_steps:
-            log(f"fixed step: {name} on {case.variant}, fixed_step {h * 1e3:g} ms")
+        for solver, h in cfg.fixed_steps:
+            label = "default" if solver is None else f"{solver} ({FIXED_SOLVERS[solver]})"
+            log(f"fixed step: {name} on {case.variant}, solver {label}, fixed_step "
+                f"{h * 1e3:g} ms")
+            values = {**case.values, "fixed_step": h,
+                      **({} if solver is None else {"solver": solver})}
             try:
-                runs = [A.run_fmu(fmu, spec, t, u, {**case.values, "fixed_step": h}, "hold",
-                                  outs, step_times=True) for _ in range(cfg.repeats)]
+                runs = [A.run_fmu(fmu, spec, t, u, values, "hold", outs, step_times=True)
+                        for _ in range(cfg.repeats)]
             except Exception as exc:  # noqa: BLE001 - report what the FMU said, keep going
-                lines.append(f"| {name} | {case.variant} | {h * 1e3:g} | failed: "
+                lines.append(f"| {name} | {case.variant} | {label} | {h * 1e3:g} | failed: "
                              f"{str(exc)[:80]} | | | | | | |")
                 continue
             each = np.concatenate([r.step_seconds for r in runs]) * 1e6
             e = A.errors(spec, runs[0].y, outs, ref.y)
             worst = each.max()
-            worst_all.append((name, h, worst, e))
+            worst_all.append((name, h, worst, e, label))
             lines.append(
-                f"| {name} | {case.variant} | {h * 1e3:g} | {np.median(each):.0f} | "
+                f"| {name} | {case.variant} | {label} | {h * 1e3:g} | {np.median(each):.0f} | "
                 f"{np.percentile(each, 99.9):.0f} | {worst:.0f} | "
                 f"{'yes' if worst <= 100 else '**no**'} | {e['body'][0]:.2e} ({e['body'][1]}) | "
                 f"{e['swing'][0]:.2e} ({e['swing'][1]}) | {A._stats_text(runs[0].stats)} |")
@@ -365,10 +374,14 @@ def summary(acc_rows, speed_rows, curves, worst) -> list[str]:
         lines.append(f"- CVODE / CS CPU at equal error, {c.case.name} on {c.case.variant}, from "
                      "the default to 1e-4: " + (f"{min(fin):.2f} to {max(fin):.2f} (target >= 3)"
                                                 if fin else "no point inside CVODE's range"))
-    if worst:
-        w = max(worst, key=lambda q: q[2])
-        lines.append(f"- Fixed-step mode: worst 1 ms doStep {w[2]:.0f} us ({w[0]}, fixed_step "
-                     f"{w[1] * 1e3:g} ms; target <= 100 us)")
+    for label in dict.fromkeys(q[4] for q in worst):
+        mine = [q for q in worst if q[4] == label]
+        w = max(mine, key=lambda q: q[2])
+        lines.append(f"- Fixed-step mode, solver {label}: worst 1 ms doStep {w[2]:.0f} us "
+                     f"({w[0]}, fixed_step {w[1] * 1e3:g} ms; target <= 100 us); largest errors "
+                     f"of its runs {max(q[3]['body'][0] for q in mine):.2e} (body), "
+                     f"{max(q[3]['swing'][0] for q in mine):.2e} of the swing (bounds 1e-3, "
+                     "1e-2)")
     lines.append("")
     return lines
 

@@ -1,4 +1,5 @@
-"""Work-precision of the FMU's Rosenbrock tableaus, and whether W-method Jacobian reuse pays.
+"""Work-precision of the FMU's integration methods (the Rosenbrock tableaus, DOPRI5 and AUTO),
+and whether W-method Jacobian reuse pays.
 
 For each test model (and, with ``--spec``, any PlantSpec) and each (tableau, jacobian_reuse)
 pair, runs the FMU's Co-Simulation over a scenario at several tolerances and records the time
@@ -34,7 +35,12 @@ CONFIGS = [  # (label, solver parameter, jacobian_reuse)
     ("ROS34PW2 reuse 30", 1, 30),
     ("RODAS4", 2, 1),
     ("RODAS3", 3, 1),
+    ("DOPRI5", 4, 1),            # explicit: jacobian_reuse unused
+    ("AUTO reuse 30", 5, 30),    # DOPRI5, ROS34PW2 (reuse 30) while stiff
 ]
+
+
+STIFF_MODELS = {"robertson"}  # eigenvalues down to -1e4 over 1e5 s: no run for DOPRI5 alone
 
 
 def cases():
@@ -114,6 +120,8 @@ def main(argv=None) -> int:
         for rtol in args.rtol:
             rows = []
             for label, solver, reuse in CONFIGS:
+                if solver == 4 and key in STIFF_MODELS:
+                    continue  # explicit: would need ~1e9 steps
                 values = {"rtol": rtol, "atol": rtol, "solver": solver, "jacobian_reuse": reuse}
                 times = []
                 for _ in range(args.repeat):

@@ -345,6 +345,7 @@ int h2_solver_prepare(H2Instance *S)
         h2_log(S, fmi2Error, H2_LOG_ERROR, "method = %d: no such Rosenbrock tableau", method);
         return -1;
     }
+    S->coeffs.explicit_mode = ros_method_explicit(method);
     for (i = 0; i < m->nx; ++i) {
         /* only states whose spec asks for a solver bound (Var.solver_floor) are bounded: a
            state's min alone is not enforced (the valve lags sit at their 0.3 A minimum, and
@@ -379,6 +380,7 @@ static const char *ros_status_name(RosStatus s)
     case ROS_FAIL_SINGULAR: return "singular iteration matrix";
     case ROS_FAIL_BOUND: return "state below its physical bound";
     case ROS_FAIL_PROJECT: return "projection onto the invariants failed";
+    case ROS_SWITCH: return "method switch"; /* internal to ros_integrate, never returned */
     }
     return "unknown failure";
 }
@@ -491,7 +493,7 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
     h2_log(S, fmi2OK, H2_LOG_SOLVER,
            "%s step to t = %.16g s: %ld steps, %ld rejected, %ld f, %ld J, %ld LU (next h %.3g s)"
            "%s",
-           S->coeffs.tab->name, S->v.t, S->v.stats.steps - st0.steps,
+           ros_method_name(&S->coeffs), S->v.t, S->v.stats.steps - st0.steps,
            S->v.stats.rejected - st0.rejected, S->v.stats.rhs - st0.rhs,
            S->v.stats.jac - st0.jac, S->v.stats.lu - st0.lu, S->v.rmem.h_next, why);
     return fmi2OK;

@@ -625,7 +625,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
            "initialised at t = %.16g s: equilibrium residual %.3g (init_tol %.3g); solver %s, "
            "jacobian reuse %d, rtol %.3g, atol %.3g x nominal, max_step %.3g s, fixed_step %.3g s; "
            "Jacobian %s (%d colours of %d columns)",
-           S->v.t, S->v.init_res, S->model->init_tol, S->coeffs.tab->name,
+           S->v.t, S->v.init_res, S->model->init_tol, ros_method_name(&S->coeffs),
            S->coeffs.tab->w_method ? S->jac_reuse : 1, S->v.sp[H2_SP_RTOL],
            S->v.sp[H2_SP_ATOL], S->v.sp[H2_SP_MAX_STEP], S->v.sp[H2_SP_FIXED_STEP],
            S->jac_fd ? "by coloured forward differences" : "exact (CasADi AD)", S->cw.ncolor,
@@ -661,9 +661,10 @@ static void log_statistics(H2Instance *S, const char *when)
                  (double)S->rw.limit_count[best] / (double)total);
     }
     h2_log(S, fmi2OK, H2_LOG_SOLVER,
-           "%s at t = %.16g s: %ld steps, %ld rejected, %ld f, %ld J, %ld LU%s", when, S->v.t,
+           "%s at t = %.16g s: %ld steps, %ld rejected, %ld f, %ld J, %ld LU; of the steps "
+           "%ld explicit (DOPRI5), %ld method switches%s", when, S->v.t,
            S->v.stats.steps, S->v.stats.rejected, S->v.stats.rhs, S->v.stats.jac,
-           S->v.stats.lu, limits);
+           S->v.stats.lu, S->v.stats.explicit_steps, S->v.stats.switches, limits);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)

@@ -22,12 +22,13 @@
 #include "h2fmu_instance.h"
 
 #define H2_STATE_MAGIC "H2FMUST1"     /* 8 characters, no terminator stored */
-#define H2_STATE_VERSION 2u           /* bump when the layout changes (2: udot, Ju added) */
+#define H2_STATE_VERSION 3u           /* bump when the layout changes (2: udot, Ju added; 3:
+                                         DOPRI5 / AUTO memory and counters) */
 #define H2_STATE_BOM 0x01020304u      /* reads differently on a machine of other byte order */
 #define H2_STATE_GUID_LEN 64          /* bytes reserved for the GUID string */
 #define H2_STATE_HEADER (8 + 4 + 4 + H2_STATE_GUID_LEN + 6 * 4 + 8 + 8)
-#define H2_STATE_N_I32 6
-#define H2_STATE_N_I64 5
+#define H2_STATE_N_I32 9
+#define H2_STATE_N_I64 7
 #define H2_STATE_N_F64 6
 #define FNV_OFFSET 14695981039346656037ull /* FNV-1a 64-bit offset basis */
 #define FNV_PRIME 1099511628211ull         /* FNV-1a 64-bit prime */
@@ -85,12 +86,17 @@ void h2_state_write(const H2Instance *S, unsigned char *buf)
     i32[2] = v->t_stop_defined;
     i32[3] = v->rmem.jac_valid;
     i32[4] = v->rmem.jac_age;
-    i32[5] = 0;
+    i32[5] = v->rmem.stiff;
+    i32[6] = v->rmem.stiff_hits;
+    i32[7] = v->rmem.calm_hits;
+    i32[8] = v->rmem.dwell;
     i64[0] = v->stats.steps;
     i64[1] = v->stats.rejected;
     i64[2] = v->stats.rhs;
     i64[3] = v->stats.jac;
     i64[4] = v->stats.lu;
+    i64[5] = v->stats.explicit_steps;
+    i64[6] = v->stats.switches;
     f64[0] = v->t;
     f64[1] = v->t_stop;
     f64[2] = v->init_res;
@@ -286,11 +292,17 @@ void h2_state_read(H2Instance *S, const unsigned char *buf)
     v->t_stop_defined = i32[2];
     v->rmem.jac_valid = i32[3];
     v->rmem.jac_age = i32[4];
+    v->rmem.stiff = i32[5];
+    v->rmem.stiff_hits = i32[6];
+    v->rmem.calm_hits = i32[7];
+    v->rmem.dwell = i32[8];
     v->stats.steps = (long)i64[0];
     v->stats.rejected = (long)i64[1];
     v->stats.rhs = (long)i64[2];
     v->stats.jac = (long)i64[3];
     v->stats.lu = (long)i64[4];
+    v->stats.explicit_steps = (long)i64[5];
+    v->stats.switches = (long)i64[6];
     v->t = f64[0];
     v->t_stop = f64[1];
     v->init_res = f64[2];

@@ -43,6 +43,57 @@
 #define ROS_H0_NORM_TINY 1e-5       /* scaled norms below this give no scale */
 #define ROS_H0_GROWTH 100.0         /* the initial step is at most this times the first guess */
 
+/* ---- DOPRI5 and the automatic switch ------------------------------------------------------- */
+/* Step-size control of DOPRI5: the PI controller of Hairer, Norsett & Wanner, Solving ODEs I,
+   2nd ed., Springer 1993, section IV.2 (their code dopri5.f: BETA = 0.04, EXPO1 = 0.2 - 0.75
+   BETA, FAC1 = 0.2, FAC2 = 10). */
+#define ERK_ORDER 4                 /* order of the error estimate's lower solution */
+#define ERK_BETA 0.04               /* PI controller: weight of the previous error */
+#define ERK_EXPO1 (0.2 - 0.75 * ERK_BETA)
+#define ERK_FAC_MAX 10.0            /* largest step ratio after one step */
+#define ERK_FACOLD_MIN 1e-4         /* floor of the stored error (dopri5.f) */
+/* Stability of DOPRI5. Its stability boundary on the negative real axis is about -3.3, where
+   |R(z)| is near 1: errors of the fast modes (the 190-340 Hz line/chamber modes, and real modes
+   near -1350 1/s) no longer decay and add up over the steps (measured: H2Road entry curving at
+   10 ms communication steps, az_body 5 % of its swing at the stability limit, 0.55 % with steps
+   capped at 1 ms). So every step is capped at h |lambda| <= ERK_HLAMB_MAX (|R(-2)| = 0.17),
+   with |lambda| estimated as in dopri5.f's stiffness test (HNW I, IV.2, eq. (2.18)) from the
+   last two stages, whose arguments coincide to O(h^5). The system counts as stiff when the
+   error controller asks for ERK_STIFF_GAIN times that cap in ERK_STIFF_HITS accepted steps
+   without ERK_CALM_HITS steps in between that did not (dopri5.f's counts 15 and 6). */
+#define ERK_HLAMB_MAX 2.0
+#define ERK_HLAMB_MIN_DX 1e-3       /* the estimate needs the last two stage arguments to differ
+                                       by this many tolerances (RMS); below, the fast modes are
+                                       too small to matter and the differences are round-off */
+#define ERK_CAP_SHRINK 0.2          /* the cap shrinks the step by at most this ratio per step */
+#define ERK_STIFF_GAIN 3.0
+#define ERK_STIFF_HITS 15
+#define ERK_CALM_HITS 6
+/* Back from the Rosenbrock tableau to DOPRI5 (ROS_EXPLICIT_AUTO): at a step whose Jacobian is
+   fresh, after at least ROS_AUTO_MIN_DWELL Rosenbrock steps, if the Rosenbrock controller's
+   next step h times the Jacobian's spectral radius (power iteration on the Jacobian scaled by the
+   absolute tolerances) is at most ROS_AUTO_RETURN, 1.5 times DOPRI5's capped step (hysteresis
+   against ERK_STIFF_GAIN). */
+#define ROS_AUTO_RETURN (1.5 * ERK_HLAMB_MAX)
+#define ROS_AUTO_MIN_DWELL 30
+#define ROS_POWER_ITERS 24          /* power iterations for the spectral radius */
+#define ROS_POWER_WARMUP 12         /* of which the first are not averaged */
+
+/* Dormand & Prince, A family of embedded Runge-Kutta formulae, J. Comput. Appl. Math. 6 (1980)
+   19-26; coefficients as in HNW I, table II.5.2. Stage 7 is evaluated at the new solution (first
+   same as last), e = b - bhat. */
+static const double dp_c[7] = {0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0};
+static const double dp_a[7][6] = {
+    {0, 0, 0, 0, 0, 0},
+    {1.0 / 5.0, 0, 0, 0, 0, 0},
+    {3.0 / 40.0, 9.0 / 40.0, 0, 0, 0, 0},
+    {44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0, 0, 0},
+    {19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0, 0},
+    {9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0},
+    {35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0}};
+static const double dp_e[7] = {71.0 / 57600.0,  0.0,           -71.0 / 16695.0, 71.0 / 1920.0,
+                               -17253.0 / 339200.0, 22.0 / 525.0, -1.0 / 40.0};
+
 /* ---- tableaus ----------------------------------------------------------------------------- */
 
 #define G34 0.43586652150845900 /* gamma of ROS34PW2 */
@@ -147,8 +198,25 @@ const RosTableau *ros_tableau(int method)
     case ROS_METHOD_ROS34PW2: return &ros34pw2;
     case ROS_METHOD_RODAS4: return &rodas4;
     case ROS_METHOD_RODAS3: return &rodas3;
+    case ROS_METHOD_DOPRI5: /* fall through: AUTO's stiff method; DOPRI5 uses no tableau */
+    case ROS_METHOD_AUTO: return &ros34pw2;
     default: return NULL;
     }
+}
+
+int ros_method_explicit(int method)
+{
+    if (method == ROS_METHOD_DEFAULT) method = ROS_METHOD_DEFAULT_ADAPTIVE;
+    if (method == ROS_METHOD_DOPRI5) return ROS_EXPLICIT_ONLY;
+    if (method == ROS_METHOD_AUTO) return ROS_EXPLICIT_AUTO;
+    return ROS_EXPLICIT_NONE;
+}
+
+const char *ros_method_name(const RosCoeffs *co)
+{
+    if (co->explicit_mode == ROS_EXPLICIT_ONLY) return "DOPRI5";
+    if (co->explicit_mode == ROS_EXPLICIT_AUTO) return "AUTO (DOPRI5 / ROS34PW2)";
+    return co->tab ? co->tab->name : "?";
 }
 
 int ros_coeffs(const RosTableau *tab, RosCoeffs *co)
@@ -390,7 +458,7 @@ static void jac_after_accept(const RosCoeffs *co, RosMemory *mem, const RosOptio
 }
 
 /* Initial step from the scaled sizes of x, f(x) and the change of f. */
-static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
+static RosStatus initial_step(int q, RosWork *w, RosStats *st,
                               const RosOptions *opt, RosRhs rhs, void *ctx, double t,
                               const double *x, double *h_out)
 {
@@ -421,10 +489,108 @@ static RosStatus initial_step(const RosCoeffs *co, RosWork *w, RosStats *st,
     for (k = 0; k < n; ++k) w->rhs[k] = (w->fs[k] - w->f0[k]) / h0;
     d2 = scaled_norm(n, w->rhs, x, NULL, opt, NULL);
     if (d1 > d2) d2 = d1;
-    h1 = (d2 <= 1e-15) ? fmax(ROS_H0_SMALL, h0 * 1e-3) : pow(0.01 / d2, 1.0 / (co->q + 1));
+    h1 = (d2 <= 1e-15) ? fmax(ROS_H0_SMALL, h0 * 1e-3) : pow(0.01 / d2, 1.0 / (q + 1));
     *h_out = fmin(ROS_H0_GROWTH * h0, h1);
     if (!isfinite(*h_out) || !(*h_out > 0.0)) *h_out = h0;
     return ROS_OK;
+}
+
+
+/* One DOPRI5 step attempt of size h from (t, x), f(t, x) in w->f0 (valid): the solution in
+   w->xnew, f at it in the last stage (w->U + 5 n, first same as last), the scaled error in *err
+   and the estimate of h |lambda| of HNW I, eq. (II.2.18) in *hlamb. Stages 2-7 in w->U; stage 6's
+   argument stays in w->xs. */
+static int erk_step(RosWork *w, RosStats *st, const RosOptions *opt, RosRhs rhs, void *ctx,
+                    double t, const double *x, double h, double *err, double *hlamb)
+{
+    const int n = w->n;
+    const double *K[7];
+    double num = 0.0, den = 0.0;
+    int i, j, k;
+    K[0] = w->f0;
+    for (i = 1; i < 7; ++i) K[i] = w->U + (size_t)(i - 1) * n;
+    for (i = 1; i < 7; ++i) {
+        double *arg = i < 6 ? w->xs : w->xnew;
+        for (k = 0; k < n; ++k) {
+            double v = 0.0;
+            for (j = 0; j < i; ++j) v += dp_a[i][j] * K[j][k];
+            arg[k] = x[k] + h * v;
+        }
+        if (opt->set_time) opt->set_time(ctx, t + dp_c[i] * h);
+        st->rhs++;
+        if (rhs(ctx, arg, (double *)K[i]) != 0 || !all_finite(n, K[i])) return STEP_STAGE_FAIL;
+    }
+    if (!all_finite(n, w->xnew)) return STEP_STAGE_FAIL;
+    for (k = 0; k < n; ++k) {
+        /* in the error norm's weights, so that the estimate sees the components that count */
+        const double ax = fabs(x[k]), ay = fabs(w->xnew[k]);
+        const double sc = opt->atol[k] + opt->rtol * (ax > ay ? ax : ay);
+        double e = 0.0, dk = (K[6][k] - K[5][k]) / sc, dx = (w->xnew[k] - w->xs[k]) / sc;
+        for (j = 0; j < 7; ++j) e += dp_e[j] * K[j][k];
+        w->rhs[k] = h * e;
+        num += dk * dk;
+        den += dx * dx;
+    }
+    /* no estimate from differences at the level of round-off (a state at rest) */
+    *hlamb = n > 0 && sqrt(den / n) >= ERK_HLAMB_MIN_DX ? h * sqrt(num / den) : 0.0;
+    {
+        int worst = 0;
+        *err = scaled_norm(n, w->rhs, x, w->xnew, opt, &worst);
+        if (n > 0) w->limit_count[worst]++;
+    }
+    return isfinite(*err) ? STEP_DONE : STEP_STAGE_FAIL;
+}
+
+/* Spectral radius of J (in w->J), by power iteration on D^-1 J D with D = diag(atol) (the
+   eigenvalues are those of J; the scaling balances pressures against displacements), from a
+   fixed start vector so that the result depends on J only. A lower estimate when the largest
+   eigenvalues nearly tie in modulus. Uses w->xs and w->fs as scratch. */
+static double spectral_radius(RosWork *w, const RosOptions *opt)
+{
+    const int n = w->n;
+    double *v = w->xs, *y = w->fs, logsum = 0.0;
+    int it, i, j;
+    if (n < 1) return 0.0;
+    for (i = 0; i < n; ++i) v[i] = 1.0 / sqrt((double)n);
+    for (it = 0; it < ROS_POWER_ITERS; ++it) {
+        double nrm = 0.0;
+        for (i = 0; i < n; ++i) y[i] = 0.0;
+        for (j = 0; j < n; ++j) {
+            const double dj = opt->atol[j] > 0.0 ? opt->atol[j] : 1.0;
+            const double vj = dj * v[j];
+            const double *col = w->J + (size_t)j * n;
+            for (i = 0; i < n; ++i) y[i] += col[i] * vj;
+        }
+        for (i = 0; i < n; ++i) {
+            y[i] /= opt->atol[i] > 0.0 ? opt->atol[i] : 1.0;
+            nrm += y[i] * y[i];
+        }
+        nrm = sqrt(nrm);
+        if (!(nrm > 0.0) || !isfinite(nrm)) return isfinite(nrm) ? 0.0 : INFINITY;
+        for (i = 0; i < n; ++i) v[i] = y[i] / nrm;
+        if (it >= ROS_POWER_WARMUP) logsum += log(nrm);
+    }
+    return exp(logsum / (double)(ROS_POWER_ITERS - ROS_POWER_WARMUP));
+}
+
+/* f(t, x) into w->f0 unless valid; 0 = success. */
+static int ensure_f0(RosWork *w, RosStats *st, const RosOptions *opt, RosRhs rhs, void *ctx,
+                     double t, const double *x)
+{
+    if (w->f0_valid) return 0;
+    if (opt->set_time) opt->set_time(ctx, t);
+    st->rhs++;
+    if (rhs(ctx, x, w->f0) != 0 || !all_finite(w->n, w->f0)) return -1;
+    w->f0_valid = 1;
+    return 0;
+}
+
+/* After an accepted DOPRI5 step: f at the new solution (the last stage) serves as the next
+   step's first, unless the projection moved the solution. */
+static void erk_after_accept(RosWork *w, const RosOptions *opt)
+{
+    memcpy(w->f0, w->U + (size_t)5 * w->n, sizeof(double) * (size_t)w->n);
+    w->f0_valid = opt->project == NULL;
 }
 
 static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem,
@@ -438,7 +604,15 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
     if (nsub < 1) nsub = 1;
     h = span / (double)nsub;
     for (k = 0; k < nsub; ++k) {
-        int code = ros_step(co, w, mem, st, opt, rhs, jac, ctx, t0 + (double)k * h, x, h, &err);
+        const int erk = co->explicit_mode == ROS_EXPLICIT_ONLY;
+        double hlamb;
+        int code;
+        if (erk && ensure_f0(w, st, opt, rhs, ctx, t0 + (double)k * h, x) != 0)
+            code = STEP_BASE_FAIL;
+        else
+            code = erk ? erk_step(w, st, opt, rhs, ctx, t0 + (double)k * h, x, h, &err, &hlamb)
+                       : ros_step(co, w, mem, st, opt, rhs, jac, ctx, t0 + (double)k * h, x, h,
+                                  &err);
         if (code != STEP_DONE) {
             st->rejected++;
             snprintf(msg, msg_len,
@@ -454,37 +628,39 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
             return ROS_FAIL_PROJECT;
         }
         memcpy(x, w->xnew, sizeof(double) * (size_t)n);
-        w->f0_valid = 0;
         st->steps++;
-        jac_after_accept(co, mem, opt);
+        if (erk) {
+            erk_after_accept(w, opt);
+            st->explicit_steps++;
+        } else {
+            w->f0_valid = 0;
+            jac_after_accept(co, mem, opt);
+        }
     }
     return ROS_OK;
 }
 
-RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *stats,
-                        const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx,
-                        double t0, double t1, double *x, char *msg, size_t msg_len)
+/* Adaptive Rosenbrock steps from *tp to t1. may_switch (ROS_EXPLICIT_AUTO): return
+   ROS_SWITCH, with *tp and x at the end of the last accepted step, once DOPRI5 would be stable
+   at the step the controller proposes (ROS_AUTO_RETURN). */
+static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *stats,
+                              const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx,
+                              double *tp, double t1, double *x, char *msg, size_t msg_len,
+                              int may_switch)
 {
     const int n = w->n;
     const double expo = 1.0 / (co->q + 1);
     const double h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
+    const double t0 = *tp;
     double t = t0, h, err = 0.0;
     long nsteps = 0;
     int nreject = 0, last_rejected = 0, first, ib;
     int bound_last = 0; /* 1: the last attempted step was rejected for a bound */
 
-    w->f0_valid = 0; /* inputs may have changed since the last call */
-    w->bound_state = -1;
-    w->ft_valid = 0;
-    if (msg && msg_len) msg[0] = '\0';
-    if (!(t1 > t0)) return ROS_OK;
-    if (opt->h_fixed > 0.0)
-        return integrate_fixed(co, w, mem, stats, opt, rhs, jac, ctx, t0, t1, x, msg, msg_len);
-
     first = !(mem->h_next > 0.0);
     if (!first) {
         h = mem->h_next;
-    } else if (initial_step(co, w, stats, opt, rhs, ctx, t0, x, &h) != ROS_OK) {
+    } else if (initial_step(co->q, w, stats, opt, rhs, ctx, t0, x, &h) != ROS_OK) {
         snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t0);
         return ROS_FAIL_RHS;
     }
@@ -608,6 +784,17 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             last_rejected = 0;
             mem->h_next = h_new;
             if (last) return ROS_OK;
+            if (may_switch && ++mem->dwell >= ROS_AUTO_MIN_DWELL && mem->jac_age == 1 &&
+                h_new * spectral_radius(w, opt) <= ROS_AUTO_RETURN) {
+                /* the Jacobian of this step (fresh) allows DOPRI5 at the next step */
+                mem->stiff = 0;
+                mem->stiff_hits = 0;
+                mem->calm_hits = 0;
+                mem->err_acc = ERK_FACOLD_MIN;
+                stats->switches++;
+                *tp = t;
+                return ROS_SWITCH;
+            }
             h = h_new;
             if (++nsteps > ROS_MAX_STEPS) {
                 snprintf(msg, msg_len, "more than %ld steps in one call, stopped at t = %.16g s",
@@ -631,5 +818,187 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
             h = h_new;
             last_rejected = 1;
         }
+    }
+}
+
+/* Adaptive DOPRI5 steps from *tp to t1 (HNW I, II.4 and IV.2). detect (ROS_EXPLICIT_AUTO):
+   return ROS_SWITCH, with *tp and x at the end of the last accepted step, once the stiffness
+   test (ERK_STIFF_GAIN) says the step is held by stability, not accuracy. */
+static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const RosOptions *opt,
+                              RosRhs rhs, void *ctx, double *tp, double t1, double *x, char *msg,
+                              size_t msg_len, int detect)
+{
+    const int n = w->n;
+    const double h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
+    const double t0 = *tp;
+    double t = t0, h, err = 0.0, hlamb = 0.0;
+    double facold = mem->err_acc > 0.0 ? mem->err_acc : ERK_FACOLD_MIN;
+    long nsteps = 0;
+    int nreject = 0, last_rejected = 0, first, ib, bound_last = 0;
+
+    first = !(mem->h_next > 0.0);
+    if (!first) {
+        h = mem->h_next;
+    } else if (initial_step(ERK_ORDER, w, stats, opt, rhs, ctx, t0, x, &h) != ROS_OK) {
+        snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t0);
+        return ROS_FAIL_RHS;
+    }
+    for (;;) {
+        double remaining = t1 - t, fac11, fac, h_new, h_prop;
+        int last = 0, code, stiff_now = 0;
+        if (h > opt->h_max) h = opt->h_max;
+        h_prop = h;
+        if (h >= remaining * (1.0 - ROS_LAST_STEP_RTOL)) {
+            h = remaining;
+            last = 1;
+        } else if (h > 0.5 * remaining) {
+            h = 0.5 * remaining;
+        }
+        if (h < h_min && !last) {
+            if (bound_last) {
+                snprintf(msg, msg_len,
+                         "step size %.3g s below the minimum %.3g s at t = %.16g s: steps keep "
+                         "ending with state %d below its bound %.6g",
+                         h, h_min, t, w->bound_state, opt->x_min[w->bound_state]);
+                return ROS_FAIL_BOUND;
+            }
+            snprintf(msg, msg_len, "step size %.3g s below the minimum %.3g s at t = %.16g s",
+                     h, h_min, t);
+            return ROS_FAIL_HMIN;
+        }
+        if (ensure_f0(w, stats, opt, rhs, ctx, t, x) != 0) {
+            snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t);
+            return ROS_FAIL_RHS;
+        }
+        code = erk_step(w, stats, opt, rhs, ctx, t, x, h, &err, &hlamb);
+        bound_last = 0;
+        if (code != STEP_DONE) {
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len, "%d step failures in a row at t = %.16g s (last h = %.3g "
+                         "s): stage evaluation not finite", nreject, t, h);
+                return ROS_FAIL_RHS;
+            }
+            h *= ROS_FAIL_SHRINK;
+            last_rejected = 1;
+            continue;
+        }
+        if (err <= 1.0 && opt->project && opt->project(ctx, last ? t1 : t + h, w->xnew) != 0) {
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len,
+                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): projection "
+                         "onto the invariants failed", nreject, t, h);
+                return ROS_FAIL_PROJECT;
+            }
+            h *= ROS_FAIL_SHRINK;
+            last_rejected = 1;
+            continue;
+        }
+        if (err <= 1.0 && (ib = below_bound(n, w->xnew, opt->x_min)) >= 0) {
+            w->bound_state = ib;
+            bound_last = 1;
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len,
+                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): state %d "
+                         "below its bound %.6g (ends at %.6g)",
+                         nreject, t, h, ib, opt->x_min[ib], w->xnew[ib]);
+                return ROS_FAIL_BOUND;
+            }
+            h *= ROS_BOUND_SHRINK;
+            last_rejected = 1;
+            continue;
+        }
+        fac11 = pow(err, ERK_EXPO1);
+        if (err <= 1.0) {
+            fac = fac11 / pow(facold, ERK_BETA) / ROS_SAFETY;
+            fac = fmax(1.0 / ERK_FAC_MAX, fmin(1.0 / ROS_FAC_MIN, fac));
+            h_new = h / fac;
+            facold = fmax(err, ERK_FACOLD_MIN);
+            mem->err_acc = facold;
+            memcpy(x, w->xnew, sizeof(double) * (size_t)n);
+            t = last ? t1 : t + h;
+            erk_after_accept(w, opt);
+            stats->steps++;
+            stats->explicit_steps++;
+            nreject = 0;
+            if (last_rejected && h_new > h) h_new = h;
+            last_rejected = 0;
+            if (last && h < h_prop) { /* cut short to end on t1: as in ros_adaptive */
+                const double h_opt = err > 0.0 ? h * ROS_SAFETY * pow(err, -0.2) : h_prop;
+                const double h_keep = fmax(h_new, fmin(h_prop, h_opt));
+                h_new = isfinite(h_keep) && h_keep > 0.0 ? h_keep : h;
+            }
+            if (hlamb > 0.0) { /* the stability cap, and the stiffness test */
+                const double h_stab = fmax(h * ERK_HLAMB_MAX / hlamb, ERK_CAP_SHRINK * h);
+                if (detect && h_new > ERK_STIFF_GAIN * h_stab) {
+                    mem->calm_hits = 0;
+                    stiff_now = ++mem->stiff_hits >= ERK_STIFF_HITS;
+                } else if (detect && ++mem->calm_hits >= ERK_CALM_HITS) {
+                    mem->stiff_hits = 0;
+                }
+                if (h_new > h_stab) h_new = h_stab;
+            }
+            mem->h_next = h_new;
+            if (stiff_now) { /* the Rosenbrock tableau takes over, with a fresh Jacobian */
+                mem->stiff = 1;
+                mem->dwell = 0;
+                mem->stiff_hits = 0;
+                mem->calm_hits = 0;
+                mem->jac_valid = 0;
+                mem->h_acc = 0.0;
+                stats->switches++;
+                *tp = t;
+                return last ? ROS_OK : ROS_SWITCH;
+            }
+            if (last) return ROS_OK;
+            h = h_new;
+            if (++nsteps > ROS_MAX_STEPS) {
+                snprintf(msg, msg_len, "more than %ld steps in one call, stopped at t = %.16g s",
+                         ROS_MAX_STEPS, t);
+                return ROS_FAIL_MAXSTEPS;
+            }
+        } else {
+            stats->rejected++;
+            if (++nreject > ROS_MAX_REJECT) {
+                snprintf(msg, msg_len,
+                         "%d rejected steps in a row at t = %.16g s (h = %.3g s, error %.3g)",
+                         nreject, t, h, err);
+                return ROS_FAIL_REJECTS;
+            }
+            h_new = h / fmin(1.0 / ROS_FAC_MIN, fac11 / ROS_SAFETY);
+            if (first && nsteps == 0)
+                h_new = h * ROS_FIRST_REJECT_SHRINK;
+            else if (nreject >= 2 && h_new > h * ROS_REPEAT_REJECT_SHRINK)
+                h_new = h * ROS_REPEAT_REJECT_SHRINK;
+            h = h_new;
+            last_rejected = 1;
+        }
+    }
+}
+
+RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *stats,
+                        const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx,
+                        double t0, double t1, double *x, char *msg, size_t msg_len)
+{
+    double t = t0;
+    w->f0_valid = 0; /* inputs may have changed since the last call */
+    w->bound_state = -1;
+    w->ft_valid = 0;
+    if (msg && msg_len) msg[0] = '\0';
+    if (!(t1 > t0)) return ROS_OK;
+    if (opt->h_fixed > 0.0)
+        return integrate_fixed(co, w, mem, stats, opt, rhs, jac, ctx, t0, t1, x, msg, msg_len);
+    if (co->explicit_mode == ROS_EXPLICIT_NONE)
+        return ros_adaptive(co, w, mem, stats, opt, rhs, jac, ctx, &t, t1, x, msg, msg_len, 0);
+    for (;;) {
+        RosStatus rs;
+        if (co->explicit_mode == ROS_EXPLICIT_ONLY || !mem->stiff)
+            rs = erk_adaptive(w, mem, stats, opt, rhs, ctx, &t, t1, x, msg, msg_len,
+                              co->explicit_mode == ROS_EXPLICIT_AUTO);
+        else
+            rs = ros_adaptive(co, w, mem, stats, opt, rhs, jac, ctx, &t, t1, x, msg, msg_len, 1);
+        if (rs != ROS_SWITCH) return rs;
     }
 }

@@ -47,16 +47,33 @@ typedef enum RosMethod {
     ROS_METHOD_ROS34PW2 = 1, /* Rang & Angermann 2005, W-method, 4 stages, order 3(2) */
     ROS_METHOD_RODAS4 = 2,   /* Hairer & Wanner 1996, 6 stages, order 4(3) */
     ROS_METHOD_RODAS3 = 3,   /* Sandu et al. 1997, 4 stages (3 f evaluations), order 3(2) */
-    ROS_METHOD_COUNT = 4
+    ROS_METHOD_DOPRI5 = 4,   /* Dormand & Prince 1980, explicit Runge-Kutta, order 5(4), for
+                                non-stiff systems only */
+    ROS_METHOD_AUTO = 5,     /* DOPRI5 while the system is not stiff at the step size the
+                                tolerance asks for; ROS34PW2 once DOPRI5 detects stiffness, back
+                                to DOPRI5 when the Jacobian's spectral radius allows it */
+    ROS_METHOD_COUNT = 6
 } RosMethod;
+
+/* How a method integrates: with its Rosenbrock tableau only, explicitly only, or both. */
+typedef enum RosExplicit {
+    ROS_EXPLICIT_NONE = 0, /* Rosenbrock tableau (co->tab) */
+    ROS_EXPLICIT_ONLY = 1, /* DOPRI5 throughout (adaptive); co->tab unused */
+    ROS_EXPLICIT_AUTO = 2  /* DOPRI5, switching to co->tab (ROS34PW2) and back on stiffness */
+} RosExplicit;
 
 /* The measured default method and Jacobian reuse for adaptive (fixed_step = 0) or fixed-step
    integration. */
 int ros_default_method(int fixed_step);
 int ros_default_jac_reuse(int fixed_step);
 
-/* Tableau of a method (ROS_METHOD_DEFAULT: the adaptive default); NULL if unknown. */
+/* Rosenbrock tableau of a method (ROS_METHOD_DEFAULT: the adaptive default; DOPRI5 and AUTO:
+   ROS34PW2, the stiff method AUTO switches to); NULL if unknown. */
 const RosTableau *ros_tableau(int method);
+
+/* How method integrates (RosExplicit); ROS_EXPLICIT_NONE for the Rosenbrock tableaus and for
+   unknown methods. */
+int ros_method_explicit(int method);
 
 /* Coefficients of eq. (7.25), derived once from a tableau. */
 typedef struct RosCoeffs {
@@ -69,7 +86,11 @@ typedef struct RosCoeffs {
     double m[ROS_MAX_STAGES];                 /* solution weights m_i */
     double e[ROS_MAX_STAGES];                 /* error weights m_i - mhat_i */
     int new_f[ROS_MAX_STAGES];                /* 0: stage argument equals the previous one, f reused */
+    int explicit_mode;                        /* RosExplicit; ros_coeffs sets NONE */
 } RosCoeffs;
+
+/* Name of the integration method of co: the tableau's, "DOPRI5", or "AUTO (DOPRI5 / ROS34PW2)". */
+const char *ros_method_name(const RosCoeffs *co);
 
 /* Fill co from tab; returns 0, or -1 if the tableau is malformed (zero diagonal). */
 int ros_coeffs(const RosTableau *tab, RosCoeffs *co);
@@ -115,6 +136,10 @@ typedef struct RosMemory {
     double err_acc;  /* scaled error of the last accepted step [1] */
     int jac_valid;   /* 1: J (in RosWork) holds a Jacobian usable for the next step */
     int jac_age;     /* accepted steps since J was evaluated */
+    int stiff;       /* ROS_EXPLICIT_AUTO: 1 while the Rosenbrock tableau integrates */
+    int stiff_hits;  /* DOPRI5 steps with h |lambda| beyond its stability boundary, recently */
+    int calm_hits;   /* DOPRI5 steps within it since the last such step */
+    int dwell;       /* Rosenbrock steps since the last switch to it (ROS_EXPLICIT_AUTO) */
 } RosMemory;
 
 /* Work counters, cumulative since instantiation (part of the FMU state). */
@@ -124,6 +149,8 @@ typedef struct RosStats {
     long rhs;        /* evaluations of f */
     long jac;        /* evaluations of J */
     long lu;         /* LU factorisations of I/(h gamma) - J */
+    long explicit_steps; /* of the accepted steps, those taken by DOPRI5 */
+    long switches;   /* ROS_EXPLICIT_AUTO: switches between DOPRI5 and the Rosenbrock tableau */
 } RosStats;
 
 /* Work memory of one integrator (n states); allocated by the caller with ros_work_size(). */
@@ -163,11 +190,13 @@ typedef enum RosStatus {
     ROS_FAIL_MAXSTEPS = 4,   /* too many steps in one call */
     ROS_FAIL_SINGULAR = 5,   /* I/(h gamma) - J singular even for tiny h */
     ROS_FAIL_BOUND = 6,      /* every retry ended with a state below its bound (opt->x_min) */
-    ROS_FAIL_PROJECT = 7     /* the projection (opt->project) failed at every retry */
+    ROS_FAIL_PROJECT = 7,    /* the projection (opt->project) failed at every retry */
+    ROS_SWITCH = 8           /* internal: ROS_EXPLICIT_AUTO changes method (never returned) */
 } RosStatus;
 
 /*
- * Integrate x from t0 to t1 (> t0), ending exactly on t1. x (n) is overwritten with x(t1) on
+ * Integrate x from t0 to t1 (> t0), ending exactly on t1, with the method of co (co->tab, or
+ * DOPRI5, or both: co->explicit_mode). x (n) is overwritten with x(t1) on
  * success and left unspecified on failure (the caller keeps a copy). msg receives a one-line
  * reason on failure. mem and stats are updated.
  */

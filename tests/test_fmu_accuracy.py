@@ -66,14 +66,13 @@ CASES = [("wrap_5Hz", 1e-3, 0.1), ("wrap_5Hz", 1e-2, 0.2),
          ("curving_5deg", 1e-3, 0.1), ("curving_5deg", 1e-2, 0.3),
          ("iso_C_poster", 1e-3, 0.1), ("iso_C_poster", 1e-2, 0.2),
          ("iso_C_road", 1e-2, 0.2)]
-# At the defaults (rtol = atol = 3e-6, h2plant.plant.SOLVER_TOL) every slice meets both bounds
-# but entry curving at 10 ms: az_body misses by 1.9e-2 of its swing (a swing of 0.016 m/s2),
-# and that error does not follow the solver (1.6-3.3e-2 with RODAS4, with a fresh Jacobian every
-# step, with 1 ms internal steps; 1.9e-3 only at rtol 1e-7, benchmarks/accuracy.py). Strict: a
-# change that meets the bound turns the xfail into a failure, to be removed here.
-MISSED_AT_DEFAULTS = {"curving_5deg-10ms"}
-_MISS = pytest.mark.xfail(strict=True, reason="issue 9: az_body on entry curving at 10 ms "
-                          "misses its bound at the defaults, not solver-step limited")
+# At the defaults (Kinetic H2 variants: solver AUTO, DOPRI5 with ROS34PW2 while stiff, rtol =
+# atol = 1e-6, h2plant.plant.SOLVER_DEFAULTS) every slice meets both bounds. Under the former
+# defaults (ROS34PW2 at 3e-6) entry curving at 10 ms missed (az_body 1.9e-2 of a 0.016 m/s2
+# swing). Cases listed here are expected to miss (strict xfail: a change that meets the bound
+# turns the xfail into a failure, to be removed here).
+MISSED_AT_DEFAULTS: set = set()
+_MISS = pytest.mark.xfail(strict=True, reason="issue 9: misses its bound at the defaults")
 
 
 def _params():
@@ -117,8 +116,6 @@ def test_bad_arguments_are_refused_with_the_field_named(built_fmus):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 9: with ramps at the defaults az_body misses its "
-                   "bound (1.7e-2 of the swing at 10 ms; 5.8e-3 at rtol 1e-6: solver error)")
 def test_ramped_inputs_meet_the_bounds_or_are_refused(built_fmus):
     """With ``canInterpolateInputs`` the FMU takes the wrap as ramps and meets the bounds
     against a reference integrating the same ramps; without it, ramps are refused by name."""

@@ -21,6 +21,8 @@ HARNESS = r"""
 
 static double lam = -1.0;          /* y' = lam y, or the Prothero-Robinson problem below */
 static int prothero = 0;           /* y' = lam (y - cos t) - sin t with t as a state */
+static int drop = 0;               /* prothero with lam(t) falling smoothly from lam to -1 about t = 1 */
+static double lam_at(double t) { return drop ? -1.0 + (lam + 1.0) / (1.0 + exp(40.0 * (t - 1.0))) : lam; }
 static int nonauto = 0;            /* 1, 2: the same with t from RosSetTime (2: df/dt = 0) */
 static double t_now = 0.0;         /* time set by set_time */
 static long nf = 0;
@@ -44,7 +46,10 @@ static int project(void *c, double t, double *x) {
 static int rhs(void *c, const double *x, double *f) {
     (void)c; nf++;
     if (rotation) { f[0] = -x[1]; f[1] = x[0]; return 0; }
-    if (prothero) { f[0] = lam * (x[0] - cos(x[1])) - sin(x[1]); f[1] = 1.0; }
+    if (prothero) {
+        const double l = lam_at(x[1]);
+        f[0] = l * (x[0] - cos(x[1])) - sin(x[1]); f[1] = 1.0;
+    }
     else if (nonauto) f[0] = lam * (x[0] - cos(t_now)) - sin(t_now);
     else f[0] = lam * x[0];
     return 0;
@@ -53,7 +58,8 @@ static int jac(void *c, const double *x, double *J) {
     (void)c;
     if (rotation) { J[0] = 0.0; J[1] = 1.0; J[2] = -1.0; J[3] = 0.0; return 0; }
     if (prothero) { /* column-major: J = [[lam, lam sin t - cos t], [0, 0]] */
-        J[0] = lam; J[1] = 0.0; J[2] = lam * sin(x[1]) - cos(x[1]); J[3] = 0.0;
+        const double l = lam_at(x[1]); /* J[2] without dlam/dt: a W-method's approximation */
+        J[0] = l; J[1] = 0.0; J[2] = l * sin(x[1]) - cos(x[1]); J[3] = 0.0;
     } else {
         J[0] = lam;
     }
@@ -99,6 +105,7 @@ int main(int argc, char **argv) {
         double *d; int *iv, rc; char msg[256];
         rotation = 1; proj_mode = atoi(argv[5]);
         if (ros_coeffs(ros_tableau(atoi(argv[2])), &co) != 0) return 3;
+        co.explicit_mode = ros_method_explicit(atoi(argv[2]));
         d = calloc(ros_work_doubles(2), sizeof(double)); iv = calloc(ros_work_ints(2), sizeof(int));
         ros_work_bind(&w, 2, d, iv);
         memset(&mem, 0, sizeof(mem)); memset(&st, 0, sizeof(st)); memset(&opt, 0, sizeof(opt));
@@ -121,10 +128,12 @@ int main(int argc, char **argv) {
         int n = 1, rc;
         double *d; int *iv; char msg[256];
         lam = atof(argv[5]);
-        prothero = !strcmp(what, "prothero");
+        drop = !strcmp(what, "prothero_drop");
+        prothero = drop || !strcmp(what, "prothero");
         nonauto = !strcmp(what, "nonauto") ? 1 : !strcmp(what, "nonauto0") ? 2 : 0;
         if (prothero) n = 2;
         if (ros_coeffs(ros_tableau(method), &co) != 0) return 3;
+        co.explicit_mode = ros_method_explicit(method);
         d = calloc(ros_work_doubles(n), sizeof(double)); iv = calloc(ros_work_ints(n), sizeof(int));
         ros_work_bind(&w, n, d, iv);
         memset(&mem, 0, sizeof(mem)); memset(&st, 0, sizeof(st)); memset(&opt, 0, sizeof(opt));
@@ -134,8 +143,9 @@ int main(int argc, char **argv) {
         if (argc > 6) opt.rtol = atof(argv[6]);
         if (argc > 7) { xmin[0] = atof(argv[7]); opt.x_min = xmin; }
         rc = ros_integrate(&co, &w, &mem, &st, &opt, rhs, jac, NULL, 0.0, t1, x, msg, sizeof msg);
-        printf("rc=%d x=%.17g steps=%ld f=%ld J=%ld rejected=%ld bound_state=%d name=%s\n", rc,
-               x[0], st.steps, st.rhs, st.jac, st.rejected, w.bound_state, co.tab->name);
+        printf("rc=%d x=%.17g steps=%ld f=%ld J=%ld rejected=%ld bound_state=%d explicit=%ld "
+               "switches=%ld name=%s\n", rc, x[0], st.steps, st.rhs, st.jac, st.rejected,
+               w.bound_state, st.explicit_steps, st.switches, ros_method_name(&co));
         if (rc) printf("message: %s\n", msg);
         free(d); free(iv);
         return 0;
@@ -175,7 +185,7 @@ def test_dense_lu_solves_random_and_pivoting_systems(harness):
     assert float(r["pivot_err"]) < 1e-14
 
 
-@pytest.mark.parametrize("method", [1, 2, 3])
+@pytest.mark.parametrize("method", [1, 2, 3, 5])  # 5: AUTO takes fixed steps with ROS34PW2
 def test_l_stability_one_huge_step_damps_completely(harness, method):
     r = harness("linear", method, 1.0, 1.0, -1e12)  # h*lambda = -1e12
     assert int(r["rc"]) == 0
@@ -188,7 +198,7 @@ def test_function_evaluations_per_step(harness, method, evals):
     assert int(r["steps"]) == 10 and int(r["f"]) == 10 * evals and int(r["J"]) == 10
 
 
-@pytest.mark.parametrize("method, order", [(1, 3), (2, 4), (3, 3)])
+@pytest.mark.parametrize("method, order", [(1, 3), (2, 4), (3, 3), (4, 5)])
 def test_fixed_step_convergence_order_on_a_linear_problem(harness, method, order):
     errs = []
     for n in (10, 20, 40):
@@ -198,7 +208,7 @@ def test_fixed_step_convergence_order_on_a_linear_problem(harness, method, order
     assert np.all(np.abs(rates - order) < 0.3), rates
 
 
-@pytest.mark.parametrize("method", [1, 2, 3])
+@pytest.mark.parametrize("method", [1, 2, 3, 5])
 def test_adaptive_prothero_robinson_is_accurate_when_stiff(harness, method):
     """y' = lam (y - cos t) - sin t, y(0) = 1, exact y = cos t, lam = -1e6 (stiff)."""
     r = harness("prothero", method, 0.0, 2.0, -1e6)
@@ -207,7 +217,7 @@ def test_adaptive_prothero_robinson_is_accurate_when_stiff(harness, method):
     assert int(r["steps"]) < 400
 
 
-@pytest.mark.parametrize("method", [1, 2, 3])
+@pytest.mark.parametrize("method", [1, 2, 3, 4])
 def test_non_autonomous_path_equals_time_as_a_state(harness, method):
     """RosSetTime + exact df/dt is the autonomised system (t as a state, exact Jacobian) to
     rounding, on fixed steps where both take the same steps."""
@@ -216,6 +226,37 @@ def test_non_autonomous_path_equals_time_as_a_state(harness, method):
         b = harness("nonauto", method, h, 1.0, -50.0)
         assert int(b["rc"]) == 0 and b["steps"] == a["steps"]
         assert abs(float(a["x"]) - float(b["x"])) < 1e-13
+
+
+def test_dopri5_takes_six_evaluations_per_step_first_same_as_last(harness):
+    """Fixed steps of DOPRI5: 7 stages, the last at the new solution, which is the next step's
+    first: 1 + 6 per step, no Jacobian, every step explicit."""
+    r = harness("linear", 4, 0.1, 1.0, -1.0)
+    assert int(r["steps"]) == 10 and int(r["f"]) == 1 + 10 * 6 and int(r["J"]) == 0
+    assert int(r["explicit"]) == 10 and r["name"] == "DOPRI5"
+    assert abs(float(r["x"]) - np.exp(-1.0)) < 1e-8
+
+
+def test_auto_stays_explicit_where_the_problem_is_not_stiff(harness):
+    """AUTO on the non-stiff Prothero-Robinson problem (lam = -2) is DOPRI5, step for step."""
+    a = harness("prothero", 5, 0.0, 2.0, -2.0)
+    b = harness("prothero", 4, 0.0, 2.0, -2.0)
+    assert int(a["rc"]) == 0 and int(a["switches"]) == 0 and int(a["J"]) == 0
+    assert a["x"] == b["x"] and a["steps"] == b["steps"] == a["explicit"]
+    assert abs(float(a["x"]) - np.cos(2.0)) < 1e-5
+
+
+def test_auto_switches_to_the_rosenbrock_method_when_stiff_and_back_when_not(harness):
+    """lam from -1e5 to -1 about t = 1 (a logistic step of width 0.05 s): DOPRI5 alone needs h < 3.3e-5 s while stiff (> 30000
+    steps); AUTO detects the stiffness within a few dozen steps, runs ROS34PW2, and returns to
+    DOPRI5 once the Jacobian's spectral radius allows it; the solution stays on cos t."""
+    auto = harness("prothero_drop", 5, 0.0, 3.0, -1e5)
+    erk = harness("prothero_drop", 4, 0.0, 3.0, -1e5)
+    assert int(auto["rc"]) == 0 and int(erk["rc"]) == 0
+    assert abs(float(auto["x"]) - np.cos(3.0)) < 1e-5
+    assert int(auto["switches"]) >= 2 and int(auto["J"]) >= 1
+    assert 0 < int(auto["explicit"]) < int(auto["steps"])
+    assert int(erk["steps"]) > 30000 and int(auto["steps"]) < int(erk["steps"]) / 20
 
 
 def test_w_method_keeps_order_three_with_df_dt_taken_as_zero(harness):
@@ -229,7 +270,7 @@ def test_w_method_keeps_order_three_with_df_dt_taken_as_zero(harness):
     assert np.all(np.abs(rates - 3) < 0.3), rates
 
 
-@pytest.mark.parametrize("method", [1, 2, 3])
+@pytest.mark.parametrize("method", [1, 2, 3, 4, 5])
 def test_adaptive_non_autonomous_error_falls_with_rtol(harness, method):
     """Stiff Prothero-Robinson (lam = -1e4) through the non-autonomous path, adaptive: the
     error at t = 2 falls with rtol and stays within a small multiple of it."""
@@ -366,7 +407,7 @@ def test_differenced_jacobian_on_a_sparse_model_integrates_as_the_exact_one(tmp_
     assert (np.abs(r.y - ref.y) / scale).max() < 1e-6
 
 
-@pytest.mark.parametrize("method", [1, 2, 3])
+@pytest.mark.parametrize("method", [1, 2, 3, 4, 5])
 def test_a_bound_the_solution_keeps_changes_nothing(harness, method):
     """y' = -y from 1 to t = 2 (exact e^-t > 0.13): a lower bound of 0 on y never binds, so
     the run is bitwise the run without it (same steps, same result)."""
@@ -377,7 +418,7 @@ def test_a_bound_the_solution_keeps_changes_nothing(harness, method):
     assert abs(float(b["x"]) - np.exp(-2.0)) < 1e-5
 
 
-@pytest.mark.parametrize("method", [1, 2, 3])
+@pytest.mark.parametrize("method", [1, 2, 3, 4, 5])
 def test_a_bound_the_solution_crosses_fails_with_a_message(harness, method):
     """y' = -y from 1 with the bound y >= 0.5, which the exact solution crosses at t = ln 2:
     integrating to 0.6 succeeds; to 1.0 the solver refuses every step that ends below the bound
@@ -394,25 +435,30 @@ def test_a_bound_the_solution_crosses_fails_with_a_message(harness, method):
     assert abs(t_stop - np.log(2.0)) < 1e-4
 
 
+@pytest.mark.parametrize("method", [1, 4])
 @pytest.mark.parametrize("fixed", [0.0, 0.05])
-def test_projection_holds_the_invariant_of_every_accepted_step(harness, fixed):
+def test_projection_holds_the_invariant_of_every_accepted_step(harness, fixed, method):
     """x' = -y, y' = x over 20 periods at rtol 1e-4: without projection the radius drifts by
     the method's error (ROS34PW2 is dissipative), with it every accepted step ends on the
     circle, and the phase still follows cos t (the projection keeps the order)."""
     t1 = 40 * np.pi
-    free = harness("rotation", 1, fixed, t1, 0)
-    held = harness("rotation", 1, fixed, t1, 1)
+    free = harness("rotation", method, fixed, t1, 0)
+    held = harness("rotation", method, fixed, t1, 1)
     assert int(free["rc"]) == 0 and int(held["rc"]) == 0
-    assert abs(float(free["r"]) - 1.0) > 1e-6  # drift that the projection has to remove
+    # drift that the projection has to remove (DOPRI5, order 5, drifts far less on 0.05 s steps)
+    assert abs(float(free["r"]) - 1.0) > (1e-6 if method == 1 else 1e-9)
     assert abs(float(held["r"]) - 1.0) < 1e-14
     assert int(held["projections"]) == int(held["steps"])  # every accepted step, nothing else
     x, y = float(held["x"]), float(held["y"])
-    assert abs(np.arctan2(y, x)) < (1e-3 if fixed == 0.0 else 1e-4)  # back at angle 0 (mod 2 pi)
+    # back at angle 0 (mod 2 pi); adaptive at rtol 1e-4, DOPRI5's phase error over 20 periods
+    # is 1.2e-3 (ROS34PW2: below 1e-3)
+    assert abs(np.arctan2(y, x)) < ((1e-3 if method == 1 else 3e-3) if fixed == 0.0 else 1e-4)
 
 
+@pytest.mark.parametrize("method", [1, 4])
 @pytest.mark.parametrize("fixed", [0.0, 0.05])
-def test_a_failing_projection_fails_the_integration_with_its_own_code(harness, fixed):
-    r = harness("rotation", 1, fixed, 1.0, 2)
+def test_a_failing_projection_fails_the_integration_with_its_own_code(harness, fixed, method):
+    r = harness("rotation", method, fixed, 1.0, 2)
     assert int(r["rc"]) == 7  # ROS_FAIL_PROJECT
     assert int(r["steps"]) == 0
     assert "projection onto the invariants failed" in r["stdout"]

@@ -138,10 +138,11 @@ def test_oil_mass_is_held_in_every_completed_case(matrix):
 
 def test_projection_holds_the_oil_mass_through_a_cavity(built_fmus):
     """The poster bump (0.2 m at 30 m/s, pressures down to about 1.5 kPa: vapour cavities)
-    with project_invariants = 0, 1 and 2. Without the projection the oil mass ends far off
-    (9.6 relative measured at the defaults: a cavity's volume changes by about 0.6 L per Pa of
-    its pressure state, so pressure errors within atol are litres of oil); with it, at the end
-    of every doStep (1) or after every internal step (2), it is held to round-off."""
+    with project_invariants = 0, 1 and 2. Without the projection the oil mass ends off by the
+    solver's error (a cavity's volume changes by about 0.6 L per Pa of its pressure state, so
+    pressure errors within atol are litres of oil: 9.6 relative under ROS34PW2 at rtol 1e-4,
+    2.7e-4 under the AUTO default at 1e-6, measured 2026-12-21); with it, at the end of every
+    doStep (1) or after every internal step (2), it is held to round-off, 1e6 times closer."""
     from fmpy import extract, read_model_description
 
     path = built_fmus["H2Poster"]
@@ -156,7 +157,7 @@ def test_projection_holds_the_oil_mass_through_a_cavity(built_fmus):
         assert outcome == "completed", (mode, detail)
         assert fig["p_min"] < 5e3  # the case does cavitate (p_vap = 1 kPa)
         change[mode] = fig["mass_change"]
-    assert change[0] > 1e-3, change
+    assert change[0] > 1e-5, change
     assert change[1] < 1e-11 and change[2] < 1e-11, change
 
 

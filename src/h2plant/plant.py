@@ -39,15 +39,25 @@ from .vehicle.forces import RELATIONS as VEHICLE_RELATIONS
 SUSPENSIONS = {"h2": "kinetic_h2", "ref": "reference_dampers"}
 EQ_TOL = 1e-8  # [m/s2] largest residual acceleration accepted at initialisation
 #: Design-only force actuators in parallel with the cylinders (0 on the real car).
-# Default tolerance of the FMU's Co-Simulation solver, rtol = atol (atol relative to each state's
-# nominal), chosen by measurement (issue 9): the loosest of 1e-4, 1e-5, 3e-6 at which the issue's
-# scenarios with held inputs (wrap 1 and 5 Hz, bump, ISO 8608 class C on both rigs; 1 and 10 ms
-# communication steps) meet the accuracy bounds against a CVODES reference, `python
-# benchmarks/accuracy.py --fmu-dir build/fmu --set rtol=3e-6 --set atol=3e-6`. 1e-4 met 4 of
-# those 12 runs (pressure and az_body errors of 1-22 % of the swing: the line/chamber mode that
-# every input step sets ringing), 1e-5 met 9, 3e-6 meets 11 (not entry curving at 10 ms, whose
-# az_body error does not follow the tolerance). It costs 2.5-3.5x the steps of 1e-4.
-SOLVER_TOL = 3e-6
+# Defaults of the FMU's Co-Simulation solver per suspension: the method (FMU parameter `solver`,
+# c_src/rosenbrock.h RosMethod) and rtol = atol (atol relative to each state's nominal), chosen by
+# measurement (issue 9) against a CVODES reference that sees the FMU's inputs, on the issue's
+# scenarios (wrap 1 and 5 Hz, bump, entry curving, ISO 8608 class C on both rigs; 1 and 10 ms
+# communication steps; held and ramped inputs): `python benchmarks/accuracy.py --fmu-dir
+# build/fmu` (and `--inputs ramp`), 2026-12-21.
+# - Kinetic H2: AUTO (5: DOPRI5, ROS34PW2 while stiff) at 1e-6 meets all 18 runs; the largest
+#   error is az_body on entry curving at 10 ms, 7.8e-3 of its swing (bound 1e-2). The car with
+#   this circuit is not stiff at the steps its accuracy needs: the linearised plant's largest
+#   eigenvalues are the 190-340 Hz line/chamber modes (|lambda| 1200-2100 1/s, damping 0.01-0.28)
+#   and real modes near -1350 1/s, so the explicit order-5 method takes 2-3x fewer f than
+#   ROS34PW2 with no Jacobian or LU. ROS34PW2 at 3e-6 missed 4 runs (az_body on entry curving
+#   1.5-3.3e-2; the 5 Hz wrap with ramps 1.2-1.7e-2); DOPRI5/AUTO at 3e-6 missed curving at
+#   10 ms (2.4-2.7e-2), at 1e-6 it meets it.
+# - Independent twin-tube dampers: ROS34PW2 at 3e-6: wrap, bump, curving and class C within
+#   8e-4 of the swing. Their chamber modes are stiffer (DOPRI5's steps capped at 0.16 ms on the
+#   1 Hz wrap), where AUTO takes 1.6-2.5x the f of ROS34PW2.
+SOLVER_DEFAULTS = {"h2": {"solver": 5, "tol": 1e-6}, "ref": {"solver": 1, "tol": 3e-6}}
+SOLVER_TOL = SOLVER_DEFAULTS["h2"]["tol"]  # the Kinetic H2 variants' rtol = atol
 F_ACT_MAX = 2e4  # [N] range of F_act_*: twice the largest cylinder force of a 1 m/s stroke
 
 
@@ -307,12 +317,13 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         out=out,
         init=init,
         init_tol=EQ_TOL,
-        rtol=SOLVER_TOL,
-        atol=SOLVER_TOL,
+        rtol=SOLVER_DEFAULTS[suspension]["tol"],
+        atol=SOLVER_DEFAULTS[suspension]["tol"],
         max_step=0.01,
         checks=checks,
         check_texts=tuple(check_texts),
         extra={"suspension": suspension, "rig": rig, "arb": arb, "nx_car": ncx,
+               "solver_defaults": {"solver": SOLVER_DEFAULTS[suspension]["solver"]},
                **({"events": events} if events is not None else {}), **invariants},
     )
     spec.check()
