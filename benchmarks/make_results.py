@@ -75,6 +75,7 @@ class Config:
     speed_dts: tuple
     speed_variants: tuple
     wp_cases: tuple             # (case, duration, dt)
+    acc_other: tuple            # variants the held-input accuracy cases also run on
     fixed_steps: tuple          # (solver or None for the FMU's default, fixed_step [s])
     fixed_cases: tuple          # (case, duration)
     floor_rtols: tuple
@@ -85,7 +86,7 @@ def config(quick: bool) -> Config:
         return Config(True, 1, ("wrap_5Hz", "bump"), {1e-3: 0.05, 1e-2: 0.2}, {},
                       ("wrap_5Hz",),
                       1e-2, (1e-2,),
-                      ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),),
+                      ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),), (),
                       ((None, 1e-3), (4, 1e-3)),
                       (("wrap_5Hz", 0.05),), (1e-4,))
     # at 1 ms: the first 0.5 s (500 held input steps), but 1.5 s of curving (the steer ramp
@@ -94,6 +95,7 @@ def config(quick: bool) -> Config:
                   ("wrap_5Hz", "bump"),
                   1e-2, (1e-2, 1e-3),
                   VARIANT_NAMES, (("bump", 1.5, 1e-2), ("wrap_1Hz", 2.0, 1e-2)),
+                  ("RefPoster", "RefRoad"),
                   ((None, 1e-3), (None, 5e-4), (4, 1e-3)),
                   (("wrap_5Hz", 0.5), ("bump", 0.5), ("iso_C_road", 0.5)),
                   (1e-4, 1e-6))
@@ -170,13 +172,18 @@ def fmu_defaults(fmu) -> str:
 def section_accuracy(cfg: Config, fmus, refs: dict, ref_cache=None) -> tuple[list[str], list]:
     all_cases = A.cases()
     results = []
-    for name in cfg.acc_cases:
+    runs = [(n, None) for n in cfg.acc_cases]
+    for v in cfg.acc_other:  # the same held-input cases on the other variants of the rig
+        runs += [(n, v) for n in cfg.acc_cases if all_cases[n].variant[-4:] == v[-4:]]
+    for name, variant in runs:
         for dt, dur in cfg.acc_duration.items():
             case = all_cases[name]
+            if variant:
+                case = A.on_variant(case, variant)
             if dur:
                 case = case.sliced(cfg.acc_longer.get(name, dur) if dt < 5e-3 else dur)
             sweep = (A.SWEEP_RTOLS if dt == cfg.sweep_dt and name in cfg.sweep_cases
-                     else ())
+                     and not variant else ())
             log(f"accuracy: {name} on {case.variant}, {case.duration:g} s at {dt * 1e3:g} ms"
                 + (" with the rtol sweep" if sweep else ""))
             r = A.check_case(case, fmus[case.variant], dt, sweep=sweep, ref_cache=ref_cache)
@@ -201,12 +208,16 @@ def section_accuracy(cfg: Config, fmus, refs: dict, ref_cache=None) -> tuple[lis
                 r.reference = None
                 results.append(r)
     met = sum(r.ok for r in results)
+    by_defaults: dict = {}
+    for v in dict.fromkeys(r.case.variant for r in results):
+        by_defaults.setdefault(fmu_defaults(fmus[v]), []).append(v)
+    defaults_text = "; ".join(f"{', '.join(vs)}: {d}" for d, vs in by_defaults.items())
     lines = [
         "## 1. Accuracy at the defaults against an independent reference",
         "",
         f"`python benchmarks/accuracy.py --fmu-dir DIR --case NAME --dt DT [--duration S] "
         f"[--sweep]`. The FMU's Co-Simulation with nothing set but the scenario's parameters "
-        f"(its defaults: {fmu_defaults(fmus[results[0].case.variant])}) against CVODES (BDF, "
+        f"(its defaults: {defaults_text}) against CVODES (BDF, "
         f"exact Jacobian) on the CasADi model at rtol = atol = {A.REF_RTOL:g} (states scaled by "
         "their nominal values), fed the same inputs held over each communication step and "
         "restarted at each input change. Body outputs (z_body, roll, pitch, strokes): max "
@@ -357,7 +368,8 @@ def section_fixed_step(cfg: Config, fmus, refs: dict) -> list[str]:
 def summary(acc_rows, speed_rows, curves, worst) -> list[str]:
     """The verdicts on issue 9's targets, counted from the tables below."""
     lines = ["## Summary (counted from the tables below)", ""]
-    miss = [f"{r.case.name} at {r.dt * 1e3:g} ms" for r in acc_rows if not r.ok]
+    miss = [f"{r.case.name} on {r.case.variant} at {r.dt * 1e3:g} ms" for r in acc_rows
+            if not r.ok]
     lines.append(f"- Accuracy at the defaults: {len(acc_rows) - len(miss)} of {len(acc_rows)} "
                  "runs within both bounds" + (f"; missed: {', '.join(miss)}" if miss else ""))
     slow = [f"{r[0]} {r[1]} at {r[3] * 1e3:g} ms ({r[5]:.1f}x of {r[7]}x)" for r in speed_rows

@@ -29,8 +29,9 @@ H2_VARIANTS = ("H2Poster", "H2Road")
 # At the former default rtol = atol = 1e-4, ROS34PW2 reusing one Jacobian for up to 30 steps
 # accepted steps that put a pressure deep below the vapour pressure (-11 to -103 kPa measured on
 # 2026-12-20) in three cases: ("H2Poster", "posts follow the bump"), ("H2Poster", "warp 0.15 m"),
-# ("H2Road", "warp 0.15 m"). They still do when a user sets rtol = 1e-4; at the default 3e-6
-# (issue 9) no case does, so no negative-pressure case is expected here.
+# ("H2Road", "warp 0.15 m"). They still do when a user sets rtol = 1e-4 with solver = 1; at the
+# defaults (issue 9: AUTO at 1e-6 on these variants) no case does, so no negative-pressure case
+# is expected here.
 KNOWN_SOLVER_DEFECTS: set = set()
 # Cases expected to end discarded (with a message) instead of completed. Posts at 2 m/s into
 # the stops with 0.15 m of warp drive the rr cylinder 17 mm past full compression (stroke
