@@ -8,8 +8,9 @@
  *   magic[8] "H2FMUST1", u32 version, u32 byte-order mark, guid[64] (zero padded),
  *   u32 nx, nu, np, nref, n_solver_params, reserved, u64 payload bytes, u64 FNV-1a checksum
  * Payload:
- *   i32 mode, last_step_status, t_stop_defined, jac_valid, jac_age, reserved
- *   i64 steps, rejected, rhs, jac, lu
+ *   i32 mode, last_step_status, t_stop_defined, jac_valid, jac_age, stiff, stiff_hits,
+ *       calm_hits, dwell
+ *   i64 steps, rejected, rhs, jac, lu, explicit_steps, switches
  *   f64 t, t_stop, init_res, h_next, h_acc, err_acc,
  *       x[nx], u[nu], udot[nu], p[np], ref[nref], sp[n_solver_params], J[nx*nx],
  *       Ju[nx*nu], Ju_ok[nu]

@@ -44,8 +44,8 @@
 #define ROS_H0_GROWTH 100.0         /* the initial step is at most this times the first guess */
 
 /* ---- DOPRI5 and the automatic switch ------------------------------------------------------- */
-/* Step-size control of DOPRI5: the PI controller of Hairer, Norsett & Wanner, Solving ODEs I,
-   2nd ed., Springer 1993, section IV.2 (their code dopri5.f: BETA = 0.04, EXPO1 = 0.2 - 0.75
+/* Step-size control of DOPRI5: the PI controller of Hairer & Wanner, Solving ODEs II, 2nd ed.,
+   Springer 1996, section IV.2, as in Hairer's code dopri5.f (BETA = 0.04, EXPO1 = 0.2 - 0.75
    BETA, FAC1 = 0.2, FAC2 = 10). */
 #define ERK_ORDER 4                 /* order of the error estimate's lower solution */
 #define ERK_BETA 0.04               /* PI controller: weight of the previous error */
@@ -57,10 +57,11 @@
    near -1350 1/s) no longer decay and add up over the steps (measured: H2Road entry curving at
    10 ms communication steps, az_body 5 % of its swing at the stability limit, 0.55 % with steps
    capped at 1 ms). So every step is capped at h |lambda| <= ERK_HLAMB_MAX (|R(-2)| = 0.17),
-   with |lambda| estimated as in dopri5.f's stiffness test (HNW I, IV.2, eq. (2.18)) from the
-   last two stages, whose arguments coincide to O(h^5). The system counts as stiff when the
-   error controller asks for ERK_STIFF_GAIN times that cap in ERK_STIFF_HITS accepted steps
-   without ERK_CALM_HITS steps in between that did not (dopri5.f's counts 15 and 6). */
+   with |lambda| estimated as in dopri5.f's stiffness test (Hairer & Wanner II, section IV.2)
+   from the last two stages, whose arguments coincide to O(h^3). The system counts as stiff when
+   the step the error alone would allow (h 0.9 err^(-1/5), before the controller's limits) is at
+   least ERK_STIFF_GAIN times that cap in ERK_STIFF_HITS accepted steps without ERK_CALM_HITS
+   steps in between where it is not (dopri5.f's counts 15 and 6). */
 #define ERK_HLAMB_MAX 2.0
 #define ERK_HLAMB_MIN_DX 1e-3       /* the estimate needs the last two stage arguments to differ
                                        by this many tolerances (RMS); below, the fast modes are
@@ -498,7 +499,7 @@ static RosStatus initial_step(int q, RosWork *w, RosStats *st,
 
 /* One DOPRI5 step attempt of size h from (t, x), f(t, x) in w->f0 (valid): the solution in
    w->xnew, f at it in the last stage (w->U + 5 n, first same as last), the scaled error in *err
-   and the estimate of h |lambda| of HNW I, eq. (II.2.18) in *hlamb. Stages 2-7 in w->U; stage 6's
+   and the estimate of h |lambda| of dopri5.f's stiffness test in *hlamb. Stages 2-7 in w->U; stage 6's
    argument stays in w->xs. */
 static int erk_step(RosWork *w, RosStats *st, const RosOptions *opt, RosRhs rhs, void *ctx,
                     double t, const double *x, double h, double *err, double *hlamb)
@@ -551,7 +552,9 @@ static double spectral_radius(RosWork *w, const RosOptions *opt)
     double *v = w->xs, *y = w->fs, logsum = 0.0;
     int it, i, j;
     if (n < 1) return 0.0;
-    for (i = 0; i < n; ++i) v[i] = 1.0 / sqrt((double)n);
+    /* alternating signs: J v = 0 for v = (1, ..., 1) when J's rows sum to zero (pressures that
+       equalise through a restriction) */
+    for (i = 0; i < n; ++i) v[i] = (i % 2 ? -1.0 : 1.0) * (1.0 + (double)i / n) / sqrt((double)n);
     for (it = 0; it < ROS_POWER_ITERS; ++it) {
         double nrm = 0.0;
         for (i = 0; i < n; ++i) y[i] = 0.0;
@@ -566,7 +569,20 @@ static double spectral_radius(RosWork *w, const RosOptions *opt)
             nrm += y[i] * y[i];
         }
         nrm = sqrt(nrm);
-        if (!(nrm > 0.0) || !isfinite(nrm)) return isfinite(nrm) ? 0.0 : INFINITY;
+        if (!isfinite(nrm)) return INFINITY;
+        if (!(nrm > 0.0)) { /* v in the null space of J: the Gershgorin bound (0 only if J = 0) */
+            double big = 0.0;
+            for (i = 0; i < n; ++i) {
+                double row = 0.0;
+                for (j = 0; j < n; ++j) {
+                    const double dj = opt->atol[j] > 0.0 ? opt->atol[j] : 1.0;
+                    row += fabs(w->J[(size_t)j * n + i]) * dj;
+                }
+                row /= opt->atol[i] > 0.0 ? opt->atol[i] : 1.0;
+                if (row > big) big = row;
+            }
+            return big;
+        }
         for (i = 0; i < n; ++i) v[i] = y[i] / nrm;
         if (it >= ROS_POWER_WARMUP) logsum += log(nrm);
     }
@@ -638,6 +654,23 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
         }
     }
     return ROS_OK;
+}
+
+/* AUTO, after an accepted Rosenbrock step with mem->h_next set: 1 (and the memory set for
+   DOPRI5, the switch counted) if the step's Jacobian is fresh, the Rosenbrock method has run
+   ROS_AUTO_MIN_DWELL steps, and DOPRI5 would be stable at the next step (ROS_AUTO_RETURN). */
+static int auto_back(RosWork *w, RosMemory *mem, RosStats *stats, const RosOptions *opt)
+{
+    if (mem->dwell < ROS_AUTO_MIN_DWELL) mem->dwell++; /* saturates: part of the FMU state */
+    if (mem->dwell < ROS_AUTO_MIN_DWELL || mem->jac_age != 1) return 0;
+    if (fmin(mem->h_next, opt->h_max) * spectral_radius(w, opt) > ROS_AUTO_RETURN) return 0;
+    mem->stiff = 0;
+    mem->stiff_hits = 0;
+    mem->calm_hits = 0;
+    mem->dwell = 0;
+    mem->err_acc = ERK_FACOLD_MIN;
+    stats->switches++;
+    return 1;
 }
 
 /* Adaptive Rosenbrock steps from *tp to t1. may_switch (ROS_EXPLICIT_AUTO): return
@@ -766,6 +799,7 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
                 if (last_rejected && h_new > h) h_new = h;
                 h_keep = fmax(h_new, fmin(h_prop, h_opt));
                 mem->h_next = isfinite(h_keep) && h_keep > 0.0 ? h_keep : h; /* FMU state: finite */
+                if (may_switch) auto_back(w, mem, stats, opt);
                 return ROS_OK;
             }
             if (mem->h_acc > 0.0) { /* Gustafsson's predictive controller (rodas.f, PRED) */
@@ -783,18 +817,11 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
                 h_new = h;
             last_rejected = 0;
             mem->h_next = h_new;
-            if (last) return ROS_OK;
-            if (may_switch && ++mem->dwell >= ROS_AUTO_MIN_DWELL && mem->jac_age == 1 &&
-                h_new * spectral_radius(w, opt) <= ROS_AUTO_RETURN) {
-                /* the Jacobian of this step (fresh) allows DOPRI5 at the next step */
-                mem->stiff = 0;
-                mem->stiff_hits = 0;
-                mem->calm_hits = 0;
-                mem->err_acc = ERK_FACOLD_MIN;
-                stats->switches++;
+            if (may_switch && auto_back(w, mem, stats, opt) && !last) {
                 *tp = t;
                 return ROS_SWITCH;
             }
+            if (last) return ROS_OK;
             h = h_new;
             if (++nsteps > ROS_MAX_STEPS) {
                 snprintf(msg, msg_len, "more than %ld steps in one call, stopped at t = %.16g s",
@@ -821,7 +848,8 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
     }
 }
 
-/* Adaptive DOPRI5 steps from *tp to t1 (HNW I, II.4 and IV.2). detect (ROS_EXPLICIT_AUTO):
+/* Adaptive DOPRI5 steps from *tp to t1 (Hairer, Norsett & Wanner I, II.4; Hairer & Wanner II,
+   IV.2). detect (ROS_EXPLICIT_AUTO):
    return ROS_SWITCH, with *tp and x at the end of the last accepted step, once the stiffness
    test (ERK_STIFF_GAIN) says the step is held by stability, not accuracy. */
 static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const RosOptions *opt,
@@ -932,13 +960,18 @@ static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const
             }
             if (hlamb > 0.0) { /* the stability cap, and the stiffness test */
                 const double h_stab = fmax(h * ERK_HLAMB_MAX / hlamb, ERK_CAP_SHRINK * h);
-                if (detect && h_new > ERK_STIFF_GAIN * h_stab) {
+                const double h_err = err > 0.0 ? h * ROS_SAFETY * pow(err, -0.2) : INFINITY;
+                if (detect && fmin(h_err, opt->h_max) >= ERK_STIFF_GAIN * h_stab) {
                     mem->calm_hits = 0;
                     stiff_now = ++mem->stiff_hits >= ERK_STIFF_HITS;
-                } else if (detect && ++mem->calm_hits >= ERK_CALM_HITS) {
+                } else if (detect && mem->calm_hits < ERK_CALM_HITS &&
+                           ++mem->calm_hits >= ERK_CALM_HITS) {
                     mem->stiff_hits = 0;
                 }
                 if (h_new > h_stab) h_new = h_stab;
+            } else if (detect && mem->calm_hits < ERK_CALM_HITS &&
+                       ++mem->calm_hits >= ERK_CALM_HITS) {
+                mem->stiff_hits = 0;
             }
             mem->h_next = h_new;
             if (stiff_now) { /* the Rosenbrock tableau takes over, with a fresh Jacobian */

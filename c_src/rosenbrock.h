@@ -137,9 +137,9 @@ typedef struct RosMemory {
     int jac_valid;   /* 1: J (in RosWork) holds a Jacobian usable for the next step */
     int jac_age;     /* accepted steps since J was evaluated */
     int stiff;       /* ROS_EXPLICIT_AUTO: 1 while the Rosenbrock tableau integrates */
-    int stiff_hits;  /* DOPRI5 steps with h |lambda| beyond its stability boundary, recently */
-    int calm_hits;   /* DOPRI5 steps within it since the last such step */
-    int dwell;       /* Rosenbrock steps since the last switch to it (ROS_EXPLICIT_AUTO) */
+    int stiff_hits;  /* DOPRI5 steps held by its stability cap, not by the error, recently */
+    int calm_hits;   /* DOPRI5 steps since the last such step (saturates) */
+    int dwell;       /* accepted Rosenbrock steps since the switch to it (saturates) */
 } RosMemory;
 
 /* Work counters, cumulative since instantiation (part of the FMU state). */
@@ -164,7 +164,8 @@ typedef struct RosWork {
     double *fs;      /* f at the stage argument (n) */
     double *rhs;     /* right-hand side / solution of one stage solve (n) */
     double *xnew;    /* candidate solution (n) */
-    double *f0;      /* f(x_n), reused after a rejected step (n) */
+    double *f0;      /* f(x_n), reused after a rejected step; after a DOPRI5 step the last
+                        stage, f at the new solution (n) */
     double *ft;      /* df/dt kept with J (non-autonomous systems), column-major extra column (n) */
     int *limit_count; /* steps in which each component had the largest scaled error (n);
                          a diagnostic of what limits the step size, not part of the state */

@@ -24,6 +24,8 @@ static int prothero = 0;           /* y' = lam (y - cos t) - sin t with t as a s
 static int drop = 0;               /* prothero with lam(t) falling smoothly from lam to -1 about t = 1 */
 static double lam_at(double t) { return drop ? -1.0 + (lam + 1.0) / (1.0 + exp(40.0 * (t - 1.0))) : lam; }
 static int nonauto = 0;            /* 1, 2: the same with t from RosSetTime (2: df/dt = 0) */
+static int equalise = 0;           /* x0' = lam (x1 - x0) + sin t, x1' = lam (x0 - x1) - sin t:
+                                      J's rows sum to zero (t from RosSetTime, df/dt = 0) */
 static double t_now = 0.0;         /* time set by set_time */
 static long nf = 0;
 
@@ -46,6 +48,10 @@ static int project(void *c, double t, double *x) {
 static int rhs(void *c, const double *x, double *f) {
     (void)c; nf++;
     if (rotation) { f[0] = -x[1]; f[1] = x[0]; return 0; }
+    if (equalise) {
+        f[0] = lam * (x[1] - x[0]) + sin(t_now); f[1] = lam * (x[0] - x[1]) - sin(t_now);
+        return 0;
+    }
     if (prothero) {
         const double l = lam_at(x[1]);
         f[0] = l * (x[0] - cos(x[1])) - sin(x[1]); f[1] = 1.0;
@@ -57,6 +63,7 @@ static int rhs(void *c, const double *x, double *f) {
 static int jac(void *c, const double *x, double *J) {
     (void)c;
     if (rotation) { J[0] = 0.0; J[1] = 1.0; J[2] = -1.0; J[3] = 0.0; return 0; }
+    if (equalise) { J[0] = -lam; J[1] = lam; J[2] = lam; J[3] = -lam; return 0; }
     if (prothero) { /* column-major: J = [[lam, lam sin t - cos t], [0, 0]] */
         const double l = lam_at(x[1]); /* J[2] without dlam/dt: a W-method's approximation */
         J[0] = l; J[1] = 0.0; J[2] = l * sin(x[1]) - cos(x[1]); J[3] = 0.0;
@@ -130,19 +137,28 @@ int main(int argc, char **argv) {
         lam = atof(argv[5]);
         drop = !strcmp(what, "prothero_drop");
         prothero = drop || !strcmp(what, "prothero");
-        nonauto = !strcmp(what, "nonauto") ? 1 : !strcmp(what, "nonauto0") ? 2 : 0;
-        if (prothero) n = 2;
+        equalise = !strcmp(what, "equalise");
+        nonauto = !strcmp(what, "nonauto") ? 1 : !strcmp(what, "nonauto0") || equalise ? 2 : 0;
+        if (prothero || equalise) n = 2;
         if (ros_coeffs(ros_tableau(method), &co) != 0) return 3;
         co.explicit_mode = ros_method_explicit(method);
         d = calloc(ros_work_doubles(n), sizeof(double)); iv = calloc(ros_work_ints(n), sizeof(int));
         ros_work_bind(&w, n, d, iv);
         memset(&mem, 0, sizeof(mem)); memset(&st, 0, sizeof(st)); memset(&opt, 0, sizeof(opt));
         opt.rtol = 1e-6; opt.atol = atol; opt.h_max = 1e9; opt.h_fixed = h; opt.jac_reuse = 1;
-        x[0] = 1.0; x[1] = 0.0;
+        x[0] = equalise ? 0.0 : 1.0; x[1] = 0.0;
         if (nonauto) { opt.set_time = set_time; opt.ft = nonauto == 1 ? ft_exact : NULL; }
         if (argc > 6) opt.rtol = atof(argv[6]);
-        if (argc > 7) { xmin[0] = atof(argv[7]); opt.x_min = xmin; }
-        rc = ros_integrate(&co, &w, &mem, &st, &opt, rhs, jac, NULL, 0.0, t1, x, msg, sizeof msg);
+        if (argc > 7 && strcmp(argv[7], "-")) { xmin[0] = atof(argv[7]); opt.x_min = xmin; }
+        if (argc > 9) opt.jac_reuse = atoi(argv[9]);
+        { /* argv[8]: the span in this many equal calls, as communication steps */
+            const long calls = argc > 8 ? strtol(argv[8], NULL, 10) : 1;
+            long k;
+            rc = 0;
+            for (k = 0; k < calls && rc == 0; ++k)
+                rc = ros_integrate(&co, &w, &mem, &st, &opt, rhs, jac, NULL, t1 * k / calls,
+                                   t1 * (k + 1) / calls, x, msg, sizeof msg);
+        }
         printf("rc=%d x=%.17g steps=%ld f=%ld J=%ld rejected=%ld bound_state=%d explicit=%ld "
                "switches=%ld name=%s\n", rc, x[0], st.steps, st.rhs, st.jac, st.rejected,
                w.bound_state, st.explicit_steps, st.switches, ros_method_name(&co));
@@ -257,6 +273,30 @@ def test_auto_switches_to_the_rosenbrock_method_when_stiff_and_back_when_not(har
     assert int(auto["switches"]) >= 2 and int(auto["J"]) >= 1
     assert 0 < int(auto["explicit"]) < int(auto["steps"])
     assert int(erk["steps"]) > 30000 and int(auto["steps"]) < int(erk["steps"]) / 20
+
+
+def test_auto_returns_to_dopri5_when_every_call_is_one_rosenbrock_step(harness):
+    """The same problem (lam from -1e4 to -1) in 1000 calls of 0.01 s, where one Rosenbrock step
+    spans a whole call once the problem is no longer stiff: AUTO still returns to DOPRI5 (the
+    switch test runs on a call's last step too), with a Jacobian every step (reuse 1) only while
+    it runs ROS34PW2 (found by review: it stayed there for the last 9 s, 1002 Jacobians)."""
+    r = harness("prothero_drop", 5, 0.0, 10.0, -1e4, 1e-4, "-", 1000, 1)
+    assert int(r["rc"]) == 0 and abs(float(r["x"]) - np.cos(10.0)) < 1e-3
+    assert int(r["switches"]) >= 2 and int(r["explicit"]) > 500
+    assert int(r["J"]) < 200, r["stdout"]
+
+
+def test_auto_sees_the_stiffness_of_a_jacobian_whose_rows_sum_to_zero(harness):
+    """x0' = k (x1 - x0) + sin t, x1' = k (x0 - x1) - sin t, k = 1e4 (two pressures equalising
+    through a restriction): J (1, ..., 1) = 0, yet the spectral radius is 2k. AUTO switches to
+    ROS34PW2 once and stays there (found by review: a power iteration from (1, ..., 1) gave 0,
+    and AUTO went back to DOPRI5 on a stiff problem); the difference follows the exact
+    2 (2k sin t - cos t) / (4k^2 + 1)."""
+    k, t1 = 1e4, 60.0
+    r = harness("equalise", 5, 0.0, t1, k, 1e-6, "-", 1, 30)
+    assert int(r["rc"]) == 0 and int(r["switches"]) == 1, r["stdout"]
+    d = 2.0 * (2.0 * k * np.sin(t1) - np.cos(t1)) / (4.0 * k * k + 1.0)
+    assert abs(float(r["x"]) - d / 2.0) < 1e-8
 
 
 def test_w_method_keeps_order_three_with_df_dt_taken_as_zero(harness):
