@@ -14,8 +14,8 @@ each definition) maps each ``f<N>`` back to the model function it implements (``
   equations (``car_eom``);
 * hydraulics (valve groups, lines, volumes, accumulators, cylinders, the algebraic solves);
 * the rest of the generated ODE (``ode`` and the functions it inlines);
-* the solver: ``lu_factor``, ``lu_solve`` (dense LU of I/(h gamma) - J), ``ros_step`` and the
-  rest of ``c_src/``;
+* the solver: ``lu_factor``, ``lu_solve`` (dense LU of I/(h gamma) - J), ``ros_step``,
+  ``erk_step`` (DOPRI5) and the rest of ``c_src/``;
 * libm (``sin``, ``exp``, ``pow``, ...) as called from the model.
 
 Shares are of the samples in the FMU library plus libm, i.e. of the FMU's own CPU (Python and
@@ -50,7 +50,9 @@ CORNER = ("corner_poster", "corner_road", "car_eom", "corner_accel_poster", "cor
           "tyre", "magic_formula")
 HYDRAULIC_WORDS = ("valve", "line", "volume", "accumulator", "cylinder", "junction", "check",
                    "blow", "ces", "orifice", "damper", "bleed", "fluid", "force")
-SOLVER = ("lu_factor", "lu_solve", "ros_step", "ros_integrate", "scaled_norm", "all_finite",
+SOLVER = ("lu_factor", "lu_solve", "ros_step", "ros_integrate", "ros_adaptive", "erk_step",
+          "erk_adaptive", "erk_after_accept", "ensure_f0", "spectral_radius", "auto_back",
+          "integrate_fixed", "scaled_norm", "all_finite",
           "h2_eval_jac_fd", "h2_eval_ode", "h2_eval_ode_u", "rhs_cb", "jac_cb", "ramp_rhs_cb",
           "ramp_jac_cb", "ramp_ft_cb", "h2_do_step", "past_deadline", "wall_seconds")
 
@@ -88,7 +90,7 @@ def group_of(symbol: str, model_fn: str | None, prefix: str) -> str:
     if symbol.startswith(f"{prefix}_") or symbol.startswith("h2g_"):
         return "rest of the generated ODE"
     if symbol in SOLVER or symbol.startswith(("ros_", "lu_", "h2_")):
-        return "solver (LU, stages, FD Jacobian driver)"
+        return "solver (LU, stages, DOPRI5, FD Jacobian driver)"
     return "other (FMI layer)"
 
 
