@@ -385,6 +385,8 @@ def test_log_categories_are_honoured(fmus):
     ({"fixed_step": 0.01, "jacobian_reuse": 10}, "solver ROS34PW2, jacobian reuse 10,"),
     ({"solver": 2}, "solver RODAS4, jacobian reuse 1,"),  # not a W-method: fresh every step
     ({"solver": 3}, "solver RODAS3, jacobian reuse 1,"),
+    ({"solver": 4}, "solver DOPRI5,"),
+    ({"solver": 5}, "solver AUTO (DOPRI5 / ROS34PW2), jacobian reuse 30,"),
 ])
 def test_measured_defaults_of_tableau_and_jacobian_reuse(fmus, values, expected):
     inst = FmuInstance(fmus["oscillator"].fmu)
@@ -396,3 +398,46 @@ def test_measured_defaults_of_tableau_and_jacobian_reuse(fmus, values, expected)
     last = inst.log.messages(category="logSolver")[-1]
     assert last.startswith("solver statistics") and "largest error share: state." in last
     inst.free()
+
+
+@pytest.mark.parametrize("values, steps, f, jac, explicit", [
+    ({"solver": 4, "fixed_step": 0.01}, 100, 100 * 6 + 1, 0, 100),  # DOPRI5: first same as last
+    ({"solver": 5, "fixed_step": 0.01}, 100, 100 * 4, 100, 0),  # AUTO's fixed steps: ROS34PW2
+])
+def test_fixed_steps_of_the_explicit_and_auto_methods(fmus, values, steps, f, jac, explicit):
+    """One doStep of 1 s in fixed 10 ms steps on the oscillator: the counts of each method, and
+    the explicit-step count and method switches that fmi2Terminate reports."""
+    import re
+
+    inst = FmuInstance(fmus["oscillator"].fmu)
+    inst.fmu.setDebugLogging(True, ["logSolver"])
+    inst.initialize(values=values)
+    inst.fmu.doStep(0.0, 1.0)
+    inst.fmu.terminate()
+    last = inst.log.messages(category="logSolver")[-1]
+    st = {k: int(v) for v, k in re.findall(r"(\d+) (steps|f|J)\b", last)}
+    assert (st["steps"], st["f"], st["J"]) == (steps, f, jac), last
+    assert f"of the steps {explicit} explicit (DOPRI5), 0 method switches" in last, last
+    inst.free()
+
+
+def test_auto_on_a_non_stiff_model_takes_only_explicit_steps(fmus):
+    """AUTO on the oscillator (not stiff at rtol 1e-6): every step DOPRI5, no Jacobian, no switch,
+    and the same solution as DOPRI5 alone, to the bit."""
+    import re
+
+    out = {}
+    for solver in (4, 5):
+        inst = FmuInstance(fmus["oscillator"].fmu)
+        inst.fmu.setDebugLogging(True, ["logSolver"])
+        inst.initialize(values={"solver": solver, "rtol": 1e-6, "atol": 1e-6})
+        for k in range(20):
+            inst.fmu.doStep(0.1 * k, 0.1)
+        y = inst.get(inst.states)
+        inst.fmu.terminate()
+        last = inst.log.messages(category="logSolver")[-1]
+        steps = int(re.search(r"(\d+) steps", last).group(1))
+        assert f"of the steps {steps} explicit (DOPRI5), 0 method switches" in last, last
+        assert " 0 J," in last, last
+        out[solver] = y
+    np.testing.assert_array_equal(out[4], out[5])
