@@ -368,9 +368,11 @@ static int check_settable(H2Instance *S, const char *fname, const H2VarInfo *vi,
     }
     if (value < vi->min - H2_RANGE_RTOL * fabs(vi->min) ||
         value > vi->max + H2_RANGE_RTOL * fabs(vi->max)) {
+        /* a dimensionless unit ("1") is not printed: "solver = 6 is outside ..." */
+        const char *u = strcmp(vi->unit, "1") == 0 ? "" : vi->unit;
         h2_log(S, fmi2Error, H2_LOG_ERROR,
-               "%s: %s = %.17g %s is outside its range: expected a value in [%g, %g] %s", fname,
-               vi->name, value, vi->unit, vi->min, vi->max, vi->unit);
+               "%s: %s = %.17g%s%s is outside its range: expected a value in [%g, %g]%s%s", fname,
+               vi->name, value, *u ? " " : "", u, vi->min, vi->max, *u ? " " : "", u);
         return -1;
     }
     return 0;

@@ -441,3 +441,18 @@ def test_auto_on_a_non_stiff_model_takes_only_explicit_steps(fmus):
         assert " 0 J," in last, last
         out[solver] = y
     np.testing.assert_array_equal(out[4], out[5])
+
+
+def test_an_unknown_solver_is_refused_by_name_and_range(fmus):
+    """`solver` = 6 (there are 0-5) is refused at setting, naming the value and the range; a
+    dimensionless unit is not printed after the numbers."""
+    from h2plant.fmu.sim import FmuError
+
+    inst = FmuInstance(fmus["oscillator"].fmu)
+    with pytest.raises(FmuError, match=r"solver = 6 is outside its range: expected a value in "
+                                       r"\[0, 5\]$"):
+        inst.set({"solver": 6})
+    inst.set({"solver": 5})  # the instance is still usable
+    inst.initialize()
+    inst.fmu.doStep(0.0, 0.1)
+    inst.free()
