@@ -56,8 +56,9 @@ EQ_TOL = 1e-8  # [m/s2] largest residual acceleration accepted at initialisation
 # - Independent twin-tube dampers (`accuracy.py --variant RefPoster` / `RefRoad`, held inputs):
 #   ROS34PW2, the loosest of 3e-6, 1e-5, 3e-5 that meets all 12 runs: 1e-5 (entry curving at
 #   10 ms, az_body 3.2e-3 of the swing; 1.9e-2 at 3e-5, 7.9e-4 at 3e-6). Their chamber modes are
-#   stiffer (DOPRI5's steps capped at 0.16 ms on the 1 Hz wrap), where AUTO takes 1.6-2.5x the f
-#   of ROS34PW2 (`benchmarks/solver_profile.py --set solver=5`).
+#   stiffer (DOPRI5's steps capped at 0.16 ms on the 1 Hz wrap at 1e-6), where AUTO takes
+#   1.1-1.8x the f of ROS34PW2 at 1e-5 (RefRoad bump, RefPoster 1 Hz wrap;
+#   `benchmarks/solver_profile.py --set solver=5` against `--set solver=1`).
 SOLVER_DEFAULTS = {"h2": {"solver": 5, "tol": 1e-6}, "ref": {"solver": 1, "tol": 1e-5}}
 SOLVER_TOL = SOLVER_DEFAULTS["h2"]["tol"]  # the Kinetic H2 variants' rtol = atol
 F_ACT_MAX = 2e4  # [N] range of F_act_*: twice the largest cylinder force of a 1 m/s stroke
