@@ -49,8 +49,9 @@ EQ_TOL = 1e-8  # [m/s2] largest residual acceleration accepted at initialisation
 #   error is az_body on entry curving at 10 ms, 7.8e-3 of its swing (bound 1e-2). The car with
 #   this circuit is not stiff at the steps its accuracy needs: the linearised plant's largest
 #   eigenvalues are the 190-340 Hz line/chamber modes (|lambda| 1200-2100 1/s, damping 0.01-0.28)
-#   and real modes near -1350 1/s, so the explicit order-5 method takes 2-3x fewer f than
-#   ROS34PW2 with no Jacobian or LU. ROS34PW2 at 3e-6 missed 4 runs (az_body on entry curving
+#   and real modes near -1350 1/s, so the explicit order-5 method at 1e-6 takes 1.3-1.8x fewer
+#   f than ROS34PW2 at 3e-6 (1.6-2.2x counting its differenced Jacobians), with no LU
+#   (benchmarks/RESULTS_ab.md). ROS34PW2 at 3e-6 missed 4 runs (az_body on entry curving
 #   1.5-3.3e-2; the 5 Hz wrap with ramps 1.2-1.7e-2); DOPRI5/AUTO at 3e-6 missed curving at
 #   10 ms (2.4-2.7e-2), at 1e-6 it meets it.
 # - Independent twin-tube dampers (`accuracy.py --variant RefPoster` / `RefRoad`, held inputs):
