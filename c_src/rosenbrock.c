@@ -53,7 +53,7 @@
 #define ERK_FAC_MAX 10.0            /* largest step ratio after one step */
 #define ERK_FACOLD_MIN 1e-4         /* floor of the stored error (dopri5.f) */
 /* Stability of DOPRI5. Its stability boundary on the negative real axis is about -3.3, where
-   |R(z)| is near 1: errors of the fast modes (the 190-340 Hz line/chamber modes, and real modes
+   |R(z)| is near 1: errors of the fast modes (the 190-270 Hz line/chamber modes, and real modes
    near -1350 1/s) no longer decay and add up over the steps (measured: H2Road entry curving at
    10 ms communication steps, az_body 5 % of its swing at the stability limit, 0.55 % with steps
    capped at 1 ms). So every step is capped at h |lambda| <= ERK_HLAMB_MAX (|R(-2)| = 0.17),

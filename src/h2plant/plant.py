@@ -46,10 +46,11 @@ EQ_TOL = 1e-8  # [m/s2] largest residual acceleration accepted at initialisation
 # communication steps; held and ramped inputs): `python benchmarks/accuracy.py --fmu-dir
 # build/fmu` (and `--inputs ramp`), 2026-12-21.
 # - Kinetic H2: AUTO (5: DOPRI5, ROS34PW2 while stiff) at 1e-6 meets all 18 runs; the largest
-#   error is az_body on entry curving at 10 ms, 7.8e-3 of its swing (bound 1e-2). The car with
-#   this circuit is not stiff at the steps its accuracy needs: the linearised plant's largest
-#   eigenvalues are the 190-340 Hz line/chamber modes (|lambda| 1200-2100 1/s, damping 0.01-0.28)
-#   and real modes near -1350 1/s, so the explicit order-5 method at 1e-6 takes 1.3-1.8x fewer
+#   error is az_body on entry curving at 10 ms, 8.4e-3 of its swing (bound 1e-2). The car with
+#   this circuit is not stiff at the steps its accuracy needs: along the scenarios the Jacobian's
+#   largest eigenvalues are the 190-270 Hz line/chamber modes (damping ratio 0.015-0.25) and real
+#   modes down to -1371 1/s, |lambda| <= 1682 1/s (benchmarks/spectrum.py,
+#   benchmarks/RESULTS_spectrum.md), so the explicit order-5 method at 1e-6 takes 1.3-1.8x fewer
 #   f than ROS34PW2 at 3e-6 (1.6-2.2x counting its differenced Jacobians), with no LU
 #   (benchmarks/RESULTS_ab.md). ROS34PW2 at 3e-6 missed 4 runs (az_body on entry curving
 #   1.5-3.3e-2; the 5 Hz wrap with ramps 1.2-1.7e-2); DOPRI5/AUTO at 3e-6 missed curving at

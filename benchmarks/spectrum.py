@@ -1,0 +1,95 @@
+"""Eigenvalues of the plant's Jacobian along a scenario: how stiff is the ODE where it runs?
+
+For each case of ``benchmarks/accuracy.py`` (the FMU's inputs, held over 10 ms communication
+steps), this integrates the reference (CVODES on the CasADi model, cached with ``--ref-cache``)
+and evaluates the exact state Jacobian df/dx (CasADi AD of the same ODE) at ``--points`` instants
+spread over the slice. It prints, per instant, the largest |lambda|, the most negative real part,
+and the frequency and damping ratio of the oscillatory eigenvalue of largest modulus; then the
+ranges over all instants. An explicit method of stability boundary ``beta`` (DOPRI5: about 3.3
+on the negative real axis) is stable at steps below ``beta / max |lambda|``.
+
+    python benchmarks/spectrum.py --fmu-dir build/fmu --case bump --case wrap_1Hz \\
+        --ref-cache build/accuracy_ref
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import accuracy as A  # noqa: E402
+
+
+def spectrum(case: A.Case, fmu: Path, dt: float, points: int, ref_cache=None) -> list[dict]:
+    """One dict per instant: t, max_abs, min_real, and (f_hz, zeta) of the oscillatory
+    eigenvalue of largest modulus (None if all are real)."""
+    import casadi as ca
+
+    spec, t, u, p = A.setup(case, fmu, dt)
+    ref = A.cached_reference(spec, p, t, u, "hold", A.REF_RTOL, ref_cache)
+    x = ca.MX.sym("x", spec.nx)
+    uu = ca.MX.sym("u", spec.nu)
+    jac = ca.Function("state_jacobian", [x, uu], [ca.jacobian(spec.ode(x, uu, p), x)])
+    uk, _ = A.held_and_slopes(u, t, "hold")
+    out = []
+    for k in np.linspace(0, t.size - 2, points).round().astype(int):
+        ev = np.linalg.eigvals(np.array(jac(ref.x[k], uk[k])))
+        osc = ev[np.abs(ev.imag) > 1e-9 * np.abs(ev).max()]
+        row = {"t": float(t[k]), "max_abs": float(np.abs(ev).max()),
+               "min_real": float(ev.real.min()), "f_hz": None, "zeta": None}
+        if osc.size:
+            lam = osc[np.argmax(np.abs(osc))]
+            row["f_hz"] = float(abs(lam.imag) / (2 * np.pi))
+            row["zeta"] = float(-lam.real / abs(lam))
+        out.append(row)
+    return out
+
+
+def main(argv=None) -> int:
+    all_cases = A.cases()
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--fmu-dir", type=Path, required=True,
+                    help="folder with the built <variant>.fmu files (its start values are used)")
+    ap.add_argument("--case", action="append", choices=list(all_cases),
+                    help="scenario (repeat; default all)")
+    ap.add_argument("--variant", help="run the cases on this variant of the same rig")
+    ap.add_argument("--dt", type=float, default=0.01, help="communication step [s] (0.01)")
+    ap.add_argument("--points", type=int, default=12, help="instants per case (12)")
+    ap.add_argument("--ref-cache", type=Path, metavar="DIR", help="reference cache folder")
+    args = ap.parse_args(argv)
+    if args.points < 1:
+        ap.error(f"--points {args.points}: expected at least 1")
+    print("| case | variant | t [s] | max abs(lambda) [1/s] | most negative Re [1/s] | "
+          "largest oscillatory mode [Hz] | its damping ratio |")
+    print("|---|---|---|---|---|---|---|")
+    allrows = []
+    for name in args.case or list(all_cases):
+        case = all_cases[name]
+        if args.variant:
+            case = A.on_variant(case, args.variant, ap.error)
+        fmu = args.fmu_dir / f"{case.variant}.fmu"
+        if not fmu.is_file():
+            ap.error(f"--fmu-dir {args.fmu_dir}: no {fmu.name}")
+        for r in spectrum(case, fmu, args.dt, args.points, args.ref_cache):
+            allrows.append(r)
+            osc = (f"{r['f_hz']:.0f} | {r['zeta']:.3f}" if r["f_hz"] is not None else "- | -")
+            print(f"| {name} | {case.variant} | {r['t']:.2f} | {r['max_abs']:.0f} | "
+                  f"{r['min_real']:.0f} | {osc} |")
+    big = [r["max_abs"] for r in allrows]
+    osc = [r for r in allrows if r["f_hz"] is not None]
+    print(f"\nmax |lambda| {min(big):.0f} to {max(big):.0f} 1/s; most negative real part "
+          f"{min(r['min_real'] for r in allrows):.0f} 1/s"
+          + (f"; largest oscillatory modes {min(r['f_hz'] for r in osc):.0f}-"
+             f"{max(r['f_hz'] for r in osc):.0f} Hz, damping ratio "
+             f"{min(r['zeta'] for r in osc):.3f}-{max(r['zeta'] for r in osc):.3f}" if osc else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
