@@ -21,8 +21,11 @@ HARNESS = r"""
 
 static double lam = -1.0;          /* y' = lam y, or the Prothero-Robinson problem below */
 static int prothero = 0;           /* y' = lam (y - cos t) - sin t with t as a state */
-static int drop = 0;               /* prothero with lam(t) falling smoothly from lam to -1 about t = 1 */
-static double lam_at(double t) { return drop ? -1.0 + (lam + 1.0) / (1.0 + exp(40.0 * (t - 1.0))) : lam; }
+static int drop = 0;               /* prothero, lam(t) falling smoothly from lam to -1 at t = 1 */
+static double lam_at(double t)
+{
+    return drop ? -1.0 + (lam + 1.0) / (1.0 + exp(40.0 * (t - 1.0))) : lam;
+}
 static int nonauto = 0;            /* 1, 2: the same with t from RosSetTime (2: df/dt = 0) */
 static int equalise = 0;           /* x0' = lam (x1 - x0) + sin t, x1' = lam (x0 - x1) - sin t:
                                       J's rows sum to zero (t from RosSetTime, df/dt = 0) */
@@ -263,9 +266,10 @@ def test_auto_stays_explicit_where_the_problem_is_not_stiff(harness):
 
 
 def test_auto_switches_to_the_rosenbrock_method_when_stiff_and_back_when_not(harness):
-    """lam from -1e5 to -1 about t = 1 (a logistic step of width 0.05 s): DOPRI5 alone needs h < 3.3e-5 s while stiff (> 30000
-    steps); AUTO detects the stiffness within a few dozen steps, runs ROS34PW2, and returns to
-    DOPRI5 once the Jacobian's spectral radius allows it; the solution stays on cos t."""
+    """lam from -1e5 to -1 about t = 1 (a logistic step of width 0.05 s): DOPRI5 alone needs
+    h < 3.3e-5 s while stiff (> 30000 steps); AUTO detects the stiffness within a few dozen
+    steps, runs ROS34PW2, and returns to DOPRI5 once the Jacobian's spectral radius allows it;
+    the solution stays on cos t."""
     auto = harness("prothero_drop", 5, 0.0, 3.0, -1e5)
     erk = harness("prothero_drop", 4, 0.0, 3.0, -1e5)
     assert int(auto["rc"]) == 0 and int(erk["rc"]) == 0

@@ -58,7 +58,8 @@ REF_PRESSURES = [f"p_reb_{c}" for c in CORNERS] + [f"p_comp_{c}" for c in CORNER
 REF_TOL = 1e-9
 PEAK_TOL = 1e-3  # acceptance: max |y - y_ref| / max |y_ref - y_ref(0)|, per signal
 # Tolerances of the CS runs compared with the reference. The FMU's former defaults (rtol = atol =
-# 1e-4, atol x nominal, ROS34PW2; since issue 9 AUTO at 1e-6 on the H2 variants) were not enough for the 1e-3 target on the chamber
+# 1e-4, atol x nominal, ROS34PW2; since issue 9 AUTO at 1e-6 on the H2 variants) were not
+# enough for the 1e-3 target on the chamber
 # pressures, whose peak deviation (0.1-1 MPa) is small against the 2 MPa static pressure that
 # rtol scales; measured at 1e-4: wrap worst 7.2e-3 (p_reb_rl), z_body 5.5e-3, roll 4.8e-4;
 # curving worst 4.0e-3 (p_reb_fl), z_body 1.3e-3, roll 9.4e-5. Tightened (CS 0.46 s and 0.76 s
