@@ -673,6 +673,104 @@ static int auto_back(RosWork *w, RosMemory *mem, RosStats *stats, const RosOptio
     return 1;
 }
 
+/* ---- the adaptive loops' shared bookkeeping ------------------------------------------------- */
+
+/* The next step of an adaptive loop at t from the controller's *h: capped at h_max and ending
+   exactly on t1 (*last), or the last two balanced instead of leaving a sliver; *h_prop receives
+   the controller's step before the cut. ROS_OK, or the failure once the step falls below the
+   smallest allowed (ROS_FAIL_BOUND when the steps shrank onto a bound the solution reaches). */
+static RosStatus plan_step(const RosWork *w, const RosOptions *opt, double t, double t1,
+                           int bound_last, double *h, double *h_prop, int *last, char *msg,
+                           size_t msg_len)
+{
+    const double remaining = t1 - t, h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
+    if (*h > opt->h_max) *h = opt->h_max;
+    *h_prop = *h;
+    *last = 0;
+    if (*h >= remaining * (1.0 - ROS_LAST_STEP_RTOL)) {
+        *h = remaining;
+        *last = 1;
+    } else if (*h > 0.5 * remaining) {
+        *h = 0.5 * remaining;
+    }
+    if (*h < h_min && !*last) {
+        if (bound_last) {
+            snprintf(msg, msg_len,
+                     "step size %.3g s below the minimum %.3g s at t = %.16g s: steps keep "
+                     "ending with state %d below its bound %.6g",
+                     *h, h_min, t, w->bound_state, opt->x_min[w->bound_state]);
+            return ROS_FAIL_BOUND;
+        }
+        snprintf(msg, msg_len, "step size %.3g s below the minimum %.3g s at t = %.16g s", *h,
+                 h_min, t);
+        return ROS_FAIL_HMIN;
+    }
+    return ROS_OK;
+}
+
+/* Outcomes of screen_step. */
+enum { SCREEN_OK = 0, SCREEN_PROJECT = 1, SCREEN_BOUND = 2 };
+
+/* A step from t whose error passed, ending at t_end with w->xnew: projected onto the invariants
+   (opt->project), then checked against the bounds (opt->x_min). SCREEN_OK: the step stands.
+   SCREEN_PROJECT: the invariants could not be restored (not finite, no convergence), rejected
+   like a failed stage. SCREEN_BOUND: within the tolerance but below a physical bound (an
+   absolute pressure below 0), rejected as CVODE's inequality constraints do; w->bound_state
+   names the state. A rejection is counted in stats and *nreject; past ROS_MAX_REJECT in a row
+   *fail receives the failure (message written), else ROS_OK. */
+static int screen_step(RosWork *w, RosStats *st, const RosOptions *opt, void *ctx, double t,
+                       double t_end, double h, int *nreject, RosStatus *fail, char *msg,
+                       size_t msg_len)
+{
+    int ib;
+    *fail = ROS_OK;
+    if (opt->project && opt->project(ctx, t_end, w->xnew) != 0) {
+        st->rejected++;
+        if (++*nreject > ROS_MAX_REJECT) {
+            snprintf(msg, msg_len,
+                     "%d rejected steps in a row at t = %.16g s (h = %.3g s): projection "
+                     "onto the invariants failed", *nreject, t, h);
+            *fail = ROS_FAIL_PROJECT;
+        }
+        return SCREEN_PROJECT;
+    }
+    if ((ib = below_bound(w->n, w->xnew, opt->x_min)) >= 0) {
+        w->bound_state = ib;
+        st->rejected++;
+        if (++*nreject > ROS_MAX_REJECT) {
+            snprintf(msg, msg_len,
+                     "%d rejected steps in a row at t = %.16g s (h = %.3g s): state %d "
+                     "below its bound %.6g (ends at %.6g)",
+                     *nreject, t, h, ib, opt->x_min[ib], w->xnew[ib]);
+            *fail = ROS_FAIL_BOUND;
+        }
+        return SCREEN_BOUND;
+    }
+    return SCREEN_OK;
+}
+
+/* A step from t of size h rejected for its error err: counted; ROS_FAIL_REJECTS (message
+   written) past ROS_MAX_REJECT in a row, else ROS_OK and in *h_new the retry step: the
+   controller's *h_new, shrunk harder after a rejected first step of a run or a second
+   rejection in a row. */
+static RosStatus retry_after_error(RosStats *st, int *nreject, int first_step, double t,
+                                   double h, double err, double *h_new, char *msg,
+                                   size_t msg_len)
+{
+    st->rejected++;
+    if (++*nreject > ROS_MAX_REJECT) {
+        snprintf(msg, msg_len,
+                 "%d rejected steps in a row at t = %.16g s (h = %.3g s, error %.3g)", *nreject,
+                 t, h, err);
+        return ROS_FAIL_REJECTS;
+    }
+    if (first_step)
+        *h_new = h * ROS_FIRST_REJECT_SHRINK;
+    else if (*nreject >= 2 && *h_new > h * ROS_REPEAT_REJECT_SHRINK)
+        *h_new = h * ROS_REPEAT_REJECT_SHRINK;
+    return ROS_OK;
+}
+
 /* Adaptive Rosenbrock steps from *tp to t1. may_switch (ROS_EXPLICIT_AUTO): return
    ROS_SWITCH, with *tp and x at the end of the last accepted step, once DOPRI5 would be stable
    at the step the controller proposes (ROS_AUTO_RETURN). */
@@ -683,11 +781,10 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
 {
     const int n = w->n;
     const double expo = 1.0 / (co->q + 1);
-    const double h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
     const double t0 = *tp;
     double t = t0, h, err = 0.0;
     long nsteps = 0;
-    int nreject = 0, last_rejected = 0, first, ib;
+    int nreject = 0, last_rejected = 0, first;
     int bound_last = 0; /* 1: the last attempted step was rejected for a bound */
 
     first = !(mem->h_next > 0.0);
@@ -699,28 +796,10 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
     }
 
     for (;;) {
-        double remaining = t1 - t, fac, h_new, h_prop;
-        int last = 0, code;
-        if (h > opt->h_max) h = opt->h_max;
-        h_prop = h; /* the controller's step, before it is cut to end on t1 */
-        if (h >= remaining * (1.0 - ROS_LAST_STEP_RTOL)) {
-            h = remaining;
-            last = 1;
-        } else if (h > 0.5 * remaining) {
-            h = 0.5 * remaining; /* balance the last two steps instead of leaving a sliver */
-        }
-        if (h < h_min && !last) {
-            if (bound_last) { /* steps shrank onto a bound the solution reaches */
-                snprintf(msg, msg_len,
-                         "step size %.3g s below the minimum %.3g s at t = %.16g s: steps keep "
-                         "ending with state %d below its bound %.6g",
-                         h, h_min, t, w->bound_state, opt->x_min[w->bound_state]);
-                return ROS_FAIL_BOUND;
-            }
-            snprintf(msg, msg_len, "step size %.3g s below the minimum %.3g s at t = %.16g s",
-                     h, h_min, t);
-            return ROS_FAIL_HMIN;
-        }
+        double fac, h_new, h_prop;
+        int last, code, scr;
+        RosStatus fail = plan_step(w, opt, t, t1, bound_last, &h, &h_prop, &last, msg, msg_len);
+        if (fail != ROS_OK) return fail;
         code = ros_step(co, w, mem, stats, opt, rhs, jac, ctx, t, x, h, &err);
         bound_last = 0; /* set again below if this step ends below a bound */
         if (code == STEP_BASE_FAIL) {
@@ -742,38 +821,16 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
             last_rejected = 1;
             continue;
         }
-        if (err <= 1.0 && opt->project && opt->project(ctx, last ? t1 : t + h, w->xnew) != 0) {
-            /* the invariants could not be restored (not finite, no convergence): rejected
-               like a failed stage */
-            stats->rejected++;
-            if (++nreject > ROS_MAX_REJECT) {
-                snprintf(msg, msg_len,
-                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): projection "
-                         "onto the invariants failed", nreject, t, h);
-                return ROS_FAIL_PROJECT;
-            }
-            if (mem->jac_age > 0) mem->jac_valid = 0;
-            h *= ROS_FAIL_SHRINK;
-            last_rejected = 1;
-            continue;
-        }
-        if (err <= 1.0 && (ib = below_bound(n, w->xnew, opt->x_min)) >= 0) {
-            /* Within the tolerance but below a physical bound (an absolute pressure below 0):
-               rejected, as CVODE's inequality constraints do. The usual cause is a W-method
-               step with a reused Jacobian (measured: -11 to -103 kPa at rtol 1e-4 into the bump
-               stops, issue 12), so a reused Jacobian is refreshed as well. */
-            w->bound_state = ib;
-            bound_last = 1;
-            stats->rejected++;
-            if (++nreject > ROS_MAX_REJECT) {
-                snprintf(msg, msg_len,
-                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): state %d "
-                         "below its bound %.6g (ends at %.6g)",
-                         nreject, t, h, ib, opt->x_min[ib], w->xnew[ib]);
-                return ROS_FAIL_BOUND;
-            }
-            if (co->tab->w_method && mem->jac_age > 0) mem->jac_valid = 0;
-            h *= ROS_BOUND_SHRINK;
+        if (err <= 1.0 && (scr = screen_step(w, stats, opt, ctx, t, last ? t1 : t + h, h,
+                                              &nreject, &fail, msg, msg_len)) != SCREEN_OK) {
+            if (fail != ROS_OK) return fail;
+            /* Below a bound, the usual cause is a W-method step with a reused Jacobian
+               (measured: -11 to -103 kPa at rtol 1e-4 into the bump stops, issue 12), so a
+               reused Jacobian is refreshed as well; and after a failed projection. */
+            if (mem->jac_age > 0 && (scr == SCREEN_PROJECT || co->tab->w_method))
+                mem->jac_valid = 0;
+            bound_last = scr == SCREEN_BOUND;
+            h *= scr == SCREEN_BOUND ? ROS_BOUND_SHRINK : ROS_FAIL_SHRINK;
             last_rejected = 1;
             continue;
         }
@@ -829,19 +886,11 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
                 return ROS_FAIL_MAXSTEPS;
             }
         } else {
-            stats->rejected++;
-            if (++nreject > ROS_MAX_REJECT) {
-                snprintf(msg, msg_len,
-                         "%d rejected steps in a row at t = %.16g s (h = %.3g s, error %.3g)",
-                         nreject, t, h, err);
-                return ROS_FAIL_REJECTS;
-            }
+            fail = retry_after_error(stats, &nreject, first && nsteps == 0, t, h, err, &h_new,
+                                     msg, msg_len);
+            if (fail != ROS_OK) return fail;
             if (co->tab->w_method && mem->jac_age > 0 && nreject >= ROS_STALE_JAC_REJECTS)
                 mem->jac_valid = 0;
-            if (first && nsteps == 0)
-                h_new = h * ROS_FIRST_REJECT_SHRINK;
-            else if (nreject >= 2 && h_new > h * ROS_REPEAT_REJECT_SHRINK)
-                h_new = h * ROS_REPEAT_REJECT_SHRINK;
             h = h_new;
             last_rejected = 1;
         }
@@ -857,12 +906,11 @@ static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const
                               size_t msg_len, int detect)
 {
     const int n = w->n;
-    const double h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
     const double t0 = *tp;
     double t = t0, h, err = 0.0, hlamb = 0.0;
     double facold = mem->err_acc > 0.0 ? mem->err_acc : ERK_FACOLD_MIN;
     long nsteps = 0;
-    int nreject = 0, last_rejected = 0, first, ib, bound_last = 0;
+    int nreject = 0, last_rejected = 0, first, bound_last = 0;
 
     first = !(mem->h_next > 0.0);
     if (!first) {
@@ -872,28 +920,10 @@ static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const
         return ROS_FAIL_RHS;
     }
     for (;;) {
-        double remaining = t1 - t, fac11, fac, h_new, h_prop;
-        int last = 0, code, stiff_now = 0;
-        if (h > opt->h_max) h = opt->h_max;
-        h_prop = h;
-        if (h >= remaining * (1.0 - ROS_LAST_STEP_RTOL)) {
-            h = remaining;
-            last = 1;
-        } else if (h > 0.5 * remaining) {
-            h = 0.5 * remaining;
-        }
-        if (h < h_min && !last) {
-            if (bound_last) {
-                snprintf(msg, msg_len,
-                         "step size %.3g s below the minimum %.3g s at t = %.16g s: steps keep "
-                         "ending with state %d below its bound %.6g",
-                         h, h_min, t, w->bound_state, opt->x_min[w->bound_state]);
-                return ROS_FAIL_BOUND;
-            }
-            snprintf(msg, msg_len, "step size %.3g s below the minimum %.3g s at t = %.16g s",
-                     h, h_min, t);
-            return ROS_FAIL_HMIN;
-        }
+        double fac11, fac, h_new, h_prop;
+        int last, code, scr, stiff_now = 0;
+        RosStatus fail = plan_step(w, opt, t, t1, bound_last, &h, &h_prop, &last, msg, msg_len);
+        if (fail != ROS_OK) return fail;
         if (ensure_f0(w, stats, opt, rhs, ctx, t, x) != 0) {
             snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t);
             return ROS_FAIL_RHS;
@@ -911,30 +941,11 @@ static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const
             last_rejected = 1;
             continue;
         }
-        if (err <= 1.0 && opt->project && opt->project(ctx, last ? t1 : t + h, w->xnew) != 0) {
-            stats->rejected++;
-            if (++nreject > ROS_MAX_REJECT) {
-                snprintf(msg, msg_len,
-                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): projection "
-                         "onto the invariants failed", nreject, t, h);
-                return ROS_FAIL_PROJECT;
-            }
-            h *= ROS_FAIL_SHRINK;
-            last_rejected = 1;
-            continue;
-        }
-        if (err <= 1.0 && (ib = below_bound(n, w->xnew, opt->x_min)) >= 0) {
-            w->bound_state = ib;
-            bound_last = 1;
-            stats->rejected++;
-            if (++nreject > ROS_MAX_REJECT) {
-                snprintf(msg, msg_len,
-                         "%d rejected steps in a row at t = %.16g s (h = %.3g s): state %d "
-                         "below its bound %.6g (ends at %.6g)",
-                         nreject, t, h, ib, opt->x_min[ib], w->xnew[ib]);
-                return ROS_FAIL_BOUND;
-            }
-            h *= ROS_BOUND_SHRINK;
+        if (err <= 1.0 && (scr = screen_step(w, stats, opt, ctx, t, last ? t1 : t + h, h,
+                                              &nreject, &fail, msg, msg_len)) != SCREEN_OK) {
+            if (fail != ROS_OK) return fail;
+            bound_last = scr == SCREEN_BOUND;
+            h *= scr == SCREEN_BOUND ? ROS_BOUND_SHRINK : ROS_FAIL_SHRINK;
             last_rejected = 1;
             continue;
         }
@@ -993,18 +1004,10 @@ static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const
                 return ROS_FAIL_MAXSTEPS;
             }
         } else {
-            stats->rejected++;
-            if (++nreject > ROS_MAX_REJECT) {
-                snprintf(msg, msg_len,
-                         "%d rejected steps in a row at t = %.16g s (h = %.3g s, error %.3g)",
-                         nreject, t, h, err);
-                return ROS_FAIL_REJECTS;
-            }
             h_new = h / fmin(1.0 / ROS_FAC_MIN, fac11 / ROS_SAFETY);
-            if (first && nsteps == 0)
-                h_new = h * ROS_FIRST_REJECT_SHRINK;
-            else if (nreject >= 2 && h_new > h * ROS_REPEAT_REJECT_SHRINK)
-                h_new = h * ROS_REPEAT_REJECT_SHRINK;
+            fail = retry_after_error(stats, &nreject, first && nsteps == 0, t, h, err, &h_new,
+                                     msg, msg_len);
+            if (fail != ROS_OK) return fail;
             h = h_new;
             last_rejected = 1;
         }
