@@ -478,8 +478,13 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
         }
         h2_log(S, fmi2Discard, H2_LOG_DISCARD,
                "fmi2DoStep from t = %.16g s by %.6g s discarded (%s): %s. States rolled back to "
-               "t = %.16g s; retry with a smaller communication step or other tolerances.",
-               t0, h, ros_status_name(rs), why, S->v.t);
+               "t = %.16g s; retry with a smaller communication step or other tolerances%s.",
+               t0, h, ros_status_name(rs), why, S->v.t,
+               opt.h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_ONLY
+                   ? "; fixed steps of the explicit DOPRI5 (solver = 4) are stable only while "
+                     "fixed_step times the largest |eigenvalue| of the model stays below about "
+                     "3.3: take a smaller fixed_step, or solver = 1"
+                   : "");
         return fmi2Discard;
     }
     if (ramp) advance_inputs(S, h);

@@ -456,3 +456,20 @@ def test_an_unknown_solver_is_refused_by_name_and_range(fmus):
     inst.initialize()
     inst.fmu.doStep(0.0, 0.1)
     inst.free()
+
+
+def test_an_unstable_explicit_fixed_step_is_discarded_with_the_reason(fmus):
+    """DOPRI5 (solver = 4) on fixed steps far beyond its stability boundary (the stiff Robertson
+    model, 1 s steps): the step is discarded, the states roll back to the communication point,
+    and the message says why and what to change."""
+    inst = FmuInstance(fmus["robertson"].fmu)
+    inst.initialize(values={"solver": 4, "fixed_step": 1.0})
+    with pytest.raises(FMICallException):
+        for k in range(100):
+            before = inst.get(inst.states)
+            inst.fmu.doStep(10.0 * k, 10.0)
+    msg = inst.log.messages()[-1]
+    assert "discarded" in msg and "stable only while fixed_step times the largest" in msg, msg
+    assert "solver = 1" in msg
+    np.testing.assert_array_equal(inst.get(inst.states), before)
+    inst.free()
