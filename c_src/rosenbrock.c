@@ -500,9 +500,11 @@ static RosStatus initial_step(int q, RosWork *w, RosStats *st,
 /* One DOPRI5 step attempt of size h from (t, x), f(t, x) in w->f0 (valid): the solution in
    w->xnew, f at it in the last stage (w->U + 5 n, first same as last), the scaled error in *err
    and the estimate of h |lambda| of dopri5.f's stiffness test in *hlamb. Stages 2-7 in w->U; stage 6's
-   argument stays in w->xs. */
+   argument stays in w->xs. With final = 1 (a fixed step that ends the call: no error control,
+   and the next call starts from new inputs) the last stage is not evaluated: the solution needs
+   stages 1-6 only, *err and *hlamb are 0 and the last stage is not valid. */
 static int erk_step(RosWork *w, RosStats *st, const RosOptions *opt, RosRhs rhs, void *ctx,
-                    double t, const double *x, double h, double *err, double *hlamb)
+                    double t, const double *x, double h, int final, double *err, double *hlamb)
 {
     const int n = w->n;
     const double *K[7];
@@ -516,6 +518,11 @@ static int erk_step(RosWork *w, RosStats *st, const RosOptions *opt, RosRhs rhs,
             double v = 0.0;
             for (j = 0; j < i; ++j) v += dp_a[i][j] * K[j][k];
             arg[k] = x[k] + h * v;
+        }
+        if (i == 6 && final) {
+            *err = 0.0;
+            *hlamb = 0.0;
+            return all_finite(n, w->xnew) ? STEP_DONE : STEP_STAGE_FAIL;
         }
         if (opt->set_time) opt->set_time(ctx, t + dp_c[i] * h);
         st->rhs++;
@@ -626,7 +633,8 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
         if (erk && ensure_f0(w, st, opt, rhs, ctx, t0 + (double)k * h, x) != 0)
             code = STEP_BASE_FAIL;
         else
-            code = erk ? erk_step(w, st, opt, rhs, ctx, t0 + (double)k * h, x, h, &err, &hlamb)
+            code = erk ? erk_step(w, st, opt, rhs, ctx, t0 + (double)k * h, x, h, k == nsub - 1,
+                                  &err, &hlamb)
                        : ros_step(co, w, mem, st, opt, rhs, jac, ctx, t0 + (double)k * h, x, h,
                                   &err);
         if (code != STEP_DONE) {
@@ -646,7 +654,10 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
         memcpy(x, w->xnew, sizeof(double) * (size_t)n);
         st->steps++;
         if (erk) {
-            erk_after_accept(w, opt);
+            if (k < nsub - 1)
+                erk_after_accept(w, opt);
+            else
+                w->f0_valid = 0; /* the last stage was not evaluated */
             st->explicit_steps++;
         } else {
             w->f0_valid = 0;
@@ -928,7 +939,7 @@ static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const
             snprintf(msg, msg_len, "right-hand side not finite at t = %.16g s", t);
             return ROS_FAIL_RHS;
         }
-        code = erk_step(w, stats, opt, rhs, ctx, t, x, h, &err, &hlamb);
+        code = erk_step(w, stats, opt, rhs, ctx, t, x, h, 0, &err, &hlamb);
         bound_last = 0;
         if (code != STEP_DONE) {
             stats->rejected++;

@@ -401,7 +401,8 @@ def test_measured_defaults_of_tableau_and_jacobian_reuse(fmus, values, expected)
 
 
 @pytest.mark.parametrize("values, steps, f, jac, explicit", [
-    ({"solver": 4, "fixed_step": 0.01}, 100, 100 * 6 + 1, 0, 100),  # DOPRI5: first same as last
+    # DOPRI5: first same as last, and the call's last step without its last stage
+    ({"solver": 4, "fixed_step": 0.01}, 100, 100 * 6, 0, 100),
     ({"solver": 5, "fixed_step": 0.01}, 100, 100 * 4, 100, 0),  # AUTO's fixed steps: ROS34PW2
 ])
 def test_fixed_steps_of_the_explicit_and_auto_methods(fmus, values, steps, f, jac, explicit):

@@ -249,11 +249,24 @@ def test_non_autonomous_path_equals_time_as_a_state(harness, method):
 
 def test_dopri5_takes_six_evaluations_per_step_first_same_as_last(harness):
     """Fixed steps of DOPRI5: 7 stages, the last at the new solution, which is the next step's
-    first: 1 + 6 per step, no Jacobian, every step explicit."""
+    first: 1 + 6 per step, no Jacobian, every step explicit; the call's last step skips its last
+    stage (no error control, and the next call starts from new inputs), so 1 + 10 x 6 - 1."""
     r = harness("linear", 4, 0.1, 1.0, -1.0)
-    assert int(r["steps"]) == 10 and int(r["f"]) == 1 + 10 * 6 and int(r["J"]) == 0
+    assert int(r["steps"]) == 10 and int(r["f"]) == 10 * 6 and int(r["J"]) == 0
     assert int(r["explicit"]) == 10 and r["name"] == "DOPRI5"
     assert abs(float(r["x"]) - np.exp(-1.0)) < 1e-8
+
+
+def test_dopri5_fixed_steps_one_per_call_take_six_evaluations_and_the_same_solution(harness):
+    """One fixed DOPRI5 step per call (the real-time mode: fixed_step = the communication
+    step): f at the start of each call and stages 2-6, 6 per call instead of 7, and the same
+    solution as one call of the same steps (the last stage enters only the error estimate)."""
+    one = harness("linear", 4, 0.1, 1.0, -1.0)
+    per = harness("linear", 4, 0.1, 1.0, -1.0, 1e-4, "-", 10)
+    assert int(per["rc"]) == 0 and int(per["steps"]) == 10
+    assert int(per["f"]) == 10 * 6 and int(per["J"]) == 0
+    assert abs(float(per["x"]) - float(one["x"])) <= 1e-15
+    assert abs(float(per["x"]) - np.exp(-1.0)) < 1e-8
 
 
 def test_auto_stays_explicit_where_the_problem_is_not_stiff(harness):

@@ -367,3 +367,31 @@ def test_cylinder_volumes_rates_and_force(h2):
     assert float(F(3e6, 1e6, theta, fl)) == pytest.approx(eq8)
     rod_force = A_rod * (h2.default("circuit.p_static") - p_atm)
     np.testing.assert_allclose(h2.static_force(), rod_force, rtol=1e-13)
+
+
+def test_softplus_against_log1p_exp_and_its_clamped_tail():
+    """softplus(y, k) = log(1 + exp(k y)) / k (numpy's logaddexp as the independent formula)
+    over the range where the tail is a normal double, with its derivative 1 / (1 + exp(-k y));
+    beyond |k y| = 700 (where exp would underflow through libm's slow path) the smooth max is
+    exact to the last bit on the positive side, and a positive normal 9.9e-305 / k on the
+    negative side, with finite derivatives everywhere."""
+    from h2plant.hydraulics.smooth import SOFTPLUS_TAIL_MAX, smooth_floor, softplus
+
+    y = ca.SX.sym("y")
+    for k in (1.0, 250.0):
+        f = ca.Function("sp", [y], [softplus(y, k), ca.gradient(softplus(y, k), y)])
+        for v in np.r_[np.linspace(-690, 690, 139) / k, 0.0]:
+            val, der = (float(a) for a in f(v))
+            assert val == pytest.approx(np.logaddexp(0.0, k * v) / k, rel=1e-14, abs=1e-300)
+            assert der == pytest.approx(1.0 / (1.0 + np.exp(-k * v)), rel=1e-13, abs=1e-300)
+        for v in (1e3, 1e6, 3.7e9):
+            val, der = (float(a) for a in f(v / k))
+            assert val == v / k and der == 1.0
+        for v in (-1e3, -1e6, -3.7e9):
+            val, der = (float(a) for a in f(v / k))
+            assert val == pytest.approx(np.exp(-SOFTPLUS_TAIL_MAX) / k, rel=1e-14)
+            assert val >= np.finfo(float).tiny and der == 0.0  # normal, not subnormal
+    # a pressure floor at 1 Pa scale: the pressure itself, to the bit, at 3 MPa
+    x = ca.SX.sym("x")
+    fl = ca.Function("fl", [x], [smooth_floor(x, 1.0)])
+    assert float(fl(3e6)) == 3e6 and float(fl(2.5)) == pytest.approx(np.logaddexp(0, 2.5))

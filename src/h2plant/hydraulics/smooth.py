@@ -13,6 +13,14 @@ import casadi as ca
 __all__ = ["softplus", "smooth_floor", "smootherstep", "smooth_abs", "solve_increasing"]
 
 NEWTON_ACCEPT_SLACK = 1e-3  # Newton steps this far (x bracket width) outside are still taken.
+#: Largest |k y| whose tail ``exp(-|k y|)`` softplus evaluates. exp(-700) = 9.9e-305 is still a
+#: normal double; beyond about 708 exp underflows to a subnormal or 0 through libm's slow
+#: underflow path (which sets errno). The floors of the model sit there in normal operation
+#: (pressures of 1e6 Pa over a 1 Pa scale, volumes of 1e-4 m3 over 1e-9 m3): that path was 3 %
+#: of the FMU's CPU (glibc's ``xflow``, benchmarks/cost_breakdown.py). Beyond the clamp the
+#: result is ``max(k y, 0) + 9.9e-305``: the same double for k y >= 700, and 9.9e-305 / k
+#: instead of a value below it for k y <= -700.
+SOFTPLUS_TAIL_MAX = 700.0
 
 
 def softplus(y, k: float = 1.0):
@@ -21,18 +29,21 @@ def softplus(y, k: float = 1.0):
     Written as ``fmax(ky, 0) + log1p(exp(-|ky|))`` so that it neither overflows for large
     ``ky`` nor loses the small tail for very negative ``ky``. The ``fabs`` only matters at
     ``y = 0`` where both terms' kinks cancel (CasADi differentiates ``fmax`` at a tie as 1/2 and
-    ``fabs`` as 0, which gives the exact derivative 1/2).
+    ``fabs`` as 0, which gives the exact derivative 1/2). The tail's argument is clamped at
+    :data:`SOFTPLUS_TAIL_MAX`, where exp would underflow.
     """
     ky = k * y
-    return (ca.fmax(ky, 0) + ca.log1p(ca.exp(-ca.fabs(ky)))) / k
+    tail = ca.exp(-ca.fmin(ca.fabs(ky), SOFTPLUS_TAIL_MAX))
+    return (ca.fmax(ky, 0) + ca.log1p(tail)) / k
 
 
 def smooth_floor(x, scale: float):
     """A smooth positive floor: ``scale * softplus(x / scale)``.
 
     Equal to ``x`` to round-off once ``x > 40 scale``, and ``> 0`` in exact arithmetic; in
-    floating point it underflows to exactly 0 once ``x < -745 scale``, so a quantity that divides
-    (a volume, a pressure) adds a least value: ``lo + smooth_floor(x - lo, scale)``
+    floating point it is ``9.9e-305 scale`` once ``x < -700 scale`` (:data:`SOFTPLUS_TAIL_MAX`),
+    so a quantity that divides (a volume, a pressure) adds a least value:
+    ``lo + smooth_floor(x - lo, scale)``
     (:func:`.fluid.floor_pressure`, :func:`.volumes.chamber_floor`).
     """
     return scale * softplus(x / scale)
