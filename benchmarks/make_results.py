@@ -12,7 +12,8 @@ Sections (issue 9):
 4. the fixed-step real-time mode: the worst 1 ms doStep and its error;
 5. how cost grows with the model (car alone, car with dampers, car with the H2 circuit): RHS and
    Jacobian cost in C, FMU steps;
-6. the physical-limit estimate: RHS cost x the steps CVODES needs.
+6. the physical-limit estimate: RHS cost x the steps CVODES needs, and the explicit methods'
+   ceiling (DOPRI5 at its stability limit along the references, benchmarks/spectrum.py).
 
 Usage::
 
@@ -79,6 +80,7 @@ class Config:
     fixed_steps: tuple          # (solver or None for the FMU's default, fixed_step [s])
     fixed_cases: tuple          # (case, duration)
     floor_rtols: tuple
+    spectrum_points: int = 12   # instants of the explicit ceiling's spectrum per case
 
 
 def config(quick: bool) -> Config:
@@ -88,7 +90,7 @@ def config(quick: bool) -> Config:
                       1e-2, (1e-2,),
                       ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),), (),
                       ((None, 1e-3), (4, 1e-3)),
-                      (("wrap_5Hz", 0.05),), (1e-4,))
+                      (("wrap_5Hz", 0.05),), (1e-4,), 2)
     # at 1 ms: the first 0.5 s (500 held input steps), but 1.5 s of curving (the steer ramp
     # starts at 1 s)
     return Config(False, 5, tuple(A.cases()), {1e-3: 0.5, 1e-2: None}, {"curving_5deg": 1.5},
@@ -365,7 +367,7 @@ def section_fixed_step(cfg: Config, fmus, refs: dict) -> list[str]:
     return lines, worst_all
 
 
-def summary(acc_rows, speed_rows, curves, worst) -> list[str]:
+def summary(acc_rows, speed_rows, curves, worst, ceiling=()) -> list[str]:
     """The verdicts on issue 9's targets, counted from the tables below."""
     lines = ["## Summary (counted from the tables below)", ""]
     miss = [f"{r.case.name} on {r.case.variant} at {r.dt * 1e3:g} ms" for r in acc_rows
@@ -394,6 +396,10 @@ def summary(acc_rows, speed_rows, curves, worst) -> list[str]:
                      f"of its runs {max(q[3]['body'][0] for q in mine):.2e} (body), "
                      f"{max(q[3]['swing'][0] for q in mine):.2e} of the swing (bounds 1e-3, "
                      "1e-2)")
+    if ceiling:
+        lines.append("- Ceiling of any explicit method at this RHS cost (DOPRI5 at its stability "
+                     "limit, no error control; section 6): " + ", ".join(
+                         f"{c[0]} on {c[1]} {c[2]:.0f}x (target {c[3]}x)" for c in ceiling))
     lines.append("")
     return lines
 
@@ -454,7 +460,7 @@ def section_growth(cfg: Config, fmus, speed_rows) -> tuple[list[str], dict]:
     return lines, evals
 
 
-def section_floor(cfg: Config, fmus, evals: dict, refs: dict) -> list[str]:
+def section_floor(cfg: Config, fmus, evals: dict, refs: dict, ref_cache=None) -> list[str]:
     lines = [
         "## 6. The physical-limit estimate",
         "",
@@ -491,7 +497,50 @@ def section_floor(cfg: Config, fmus, evals: dict, refs: dict) -> list[str]:
         lines.append(f"| {rtol:.0e} | {r.stats['steps']} | {per_s:.0f} | {e['body'][0]:.2e} | "
                      f"{e['swing'][0]:.2e} | {ms:.1f} | {1e3 / ms:.0f} |")
     lines += ["", f"RHS of {case.variant}: {us:.1f} us (section 5).", ""]
-    return lines
+    ceiling, rows = section_explicit_ceiling(cfg, fmus, evals, ref_cache)
+    return lines + ceiling, rows
+
+
+def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
+                             ref_cache=None) -> tuple[list[str], list]:
+    """What an explicit method can reach at all: DOPRI5 at its stability limit along the
+    references (accuracy ignored), 6 RHS per step, against the speed targets; the lines and
+    rows (case, variant, ceiling, target)."""
+    import spectrum as SPEC
+
+    lines = [
+        "### The explicit methods' ceiling",
+        "",
+        f"`benchmarks/spectrum.py` along section 1's references at 10 ms ({cfg.spectrum_points} "
+        "instants): DOPRI5's largest stable step for every eigenvalue of the exact Jacobian "
+        "with a negative real part (the exact stability polynomial at each eigenvalue's angle; "
+        "the line/chamber modes are lightly damped, near the imaginary axis), the smallest over "
+        "the slice; at that step and 6 RHS per step, RHS cost (section 5) x those RHS = the "
+        "CPU of DOPRI5 with no error control at all. Any accurate explicit run costs more.",
+        "",
+        "| case | variant | largest stable DOPRI5 step [ms] | RHS per simulated s | "
+        "ms of CPU per simulated s | ceiling [x real time] | target |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    out = []
+    for name in ("bump", "wrap_1Hz"):
+        case = A.cases()[name]
+        if cfg.quick:
+            case = case.sliced(0.3)
+        fmu = fmus.get(case.variant)
+        if fmu is None:
+            continue
+        log(f"explicit ceiling: spectrum of {name}")
+        rows = SPEC.spectrum(case, fmu, 1e-2, cfg.spectrum_points, ref_cache)
+        h = min(r["h_dopri5"] for r in rows)
+        us = evals.get(case.variant, {}).get("us_ode", float("nan"))
+        per_s = 6.0 / h
+        ms = us * per_s / 1e3
+        lines.append(f"| {name} | {case.variant} | {1e3 * h:.3f} | {per_s:.0f} | {ms:.1f} | "
+                     f"{1e3 / ms:.0f} | {TARGETS[name]} |")
+        out.append((name, case.variant, 1e3 / ms, TARGETS[name]))
+    lines.append("")
+    return lines, out
 
 
 def main(argv=None) -> int:
@@ -520,14 +569,14 @@ def main(argv=None) -> int:
     wp, curves = section_work_precision(cfg, fmus)
     fixed, worst = section_fixed_step(cfg, fmus, refs)
     growth, evals = section_growth(cfg, fmus, speed_rows)
-    floor = section_floor(cfg, fmus, evals, refs)
+    floor, ceiling = section_floor(cfg, fmus, evals, refs, args.ref_cache)
     cmd = " ".join(shlex.quote(a) for a in ["python", "benchmarks/make_results.py",
                                             *(argv if argv is not None else sys.argv[1:])])
     text = ["# Benchmark results", "",
             f"Written by `{cmd}` in {time.perf_counter() - tic:.0f} s; do not edit by hand."
             + (" **Quick smoke run: short slices, one repetition; not the results.**"
                if cfg.quick else ""), "", *head, "",
-            *summary(acc_rows, speed_rows, curves, worst), *acc, *speed, *wp, *fixed, *growth, *floor]
+            *summary(acc_rows, speed_rows, curves, worst, ceiling), *acc, *speed, *wp, *fixed, *growth, *floor]
     args.out.write_text("\n".join(text).rstrip() + "\n")
     log(f"wrote {args.out} in {time.perf_counter() - tic:.0f} s")
     return 0

@@ -25,10 +25,50 @@ sys.path.insert(0, str(HERE))
 
 import accuracy as A  # noqa: E402
 
+#: Stability polynomial of DOPRI5's 5th-order solution, R(z) = sum_k DOPRI5_R[k] z^k: the
+#: Taylor terms to z^5 and z^6 / 600 (the method's b and A; Hairer, Norsett & Wanner I, II.4).
+DOPRI5_R = (1.0, 1.0, 1.0 / 2, 1.0 / 6, 1.0 / 24, 1.0 / 120, 1.0 / 600)
+
+
+def stability_radius(theta: float, coeffs=DOPRI5_R, r_max: float = 10.0) -> float:
+    """Largest r with |R(r e^(i theta))| <= 1 on the whole segment [0, r] (theta: the angle of
+    h lambda, pi on the negative real axis): a grid of 2000 points to the first crossing, then
+    bisection to 1e-12."""
+    z = np.exp(1j * theta)
+
+    def amp(r):
+        return abs(np.polyval(coeffs[::-1], r * z))
+
+    grid = np.linspace(0.0, r_max, 2001)[1:]
+    bad = [r for r in grid if amp(r) > 1.0 + 1e-14]
+    if not bad:
+        return r_max
+    hi = bad[0]
+    lo = hi - (grid[1] - grid[0])
+    while hi - lo > 1e-12:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if amp(mid) <= 1.0 + 1e-14 else (lo, mid)
+    return lo
+
+
+def stable_step(ev: np.ndarray, coeffs=DOPRI5_R) -> float:
+    """Largest step [s] at which an explicit method (stability polynomial ``coeffs``) is stable
+    for every eigenvalue in ``ev`` with a negative real part (the growing and neutral ones, the
+    car's free coordinates, bound no explicit or implicit method): min over them of
+    radius(angle) / |lambda|; inf if none."""
+    ev = np.asarray(ev, dtype=complex)
+    ev = ev[ev.real < -1e-9 * max(np.abs(ev).max(initial=0.0), 1.0)]
+    if ev.size == 0:
+        return float("inf")
+    # conjugate pairs share a radius: one angle per pair
+    return float(min(stability_radius(float(np.angle(lam)), coeffs) / abs(lam)
+                     for lam in ev if lam.imag >= 0))
+
 
 def spectrum(case: A.Case, fmu: Path, dt: float, points: int, ref_cache=None) -> list[dict]:
-    """One dict per instant: t, max_abs, min_real, and (f_hz, zeta) of the oscillatory
-    eigenvalue of largest modulus (None if all are real)."""
+    """One dict per instant: t, max_abs, min_real, (f_hz, zeta) of the oscillatory
+    eigenvalue of largest modulus (None if all are real), and h_dopri5, DOPRI5's largest stable
+    step there (:func:`stable_step`)."""
     import casadi as ca
 
     spec, t, u, p = A.setup(case, fmu, dt)
@@ -42,7 +82,8 @@ def spectrum(case: A.Case, fmu: Path, dt: float, points: int, ref_cache=None) ->
         ev = np.linalg.eigvals(np.array(jac(ref.x[k], uk[k])))
         osc = ev[np.abs(ev.imag) > 1e-9 * np.abs(ev).max()]
         row = {"t": float(t[k]), "max_abs": float(np.abs(ev).max()),
-               "min_real": float(ev.real.min()), "f_hz": None, "zeta": None}
+               "min_real": float(ev.real.min()), "f_hz": None, "zeta": None,
+               "h_dopri5": stable_step(ev)}
         if osc.size:
             lam = osc[np.argmax(np.abs(osc))]
             row["f_hz"] = float(abs(lam.imag) / (2 * np.pi))
@@ -66,8 +107,8 @@ def main(argv=None) -> int:
     if args.points < 1:
         ap.error(f"--points {args.points}: expected at least 1")
     print("| case | variant | t [s] | max abs(lambda) [1/s] | most negative Re [1/s] | "
-          "largest oscillatory mode [Hz] | its damping ratio |")
-    print("|---|---|---|---|---|---|---|")
+          "largest oscillatory mode [Hz] | its damping ratio | DOPRI5 stable to [ms] |")
+    print("|---|---|---|---|---|---|---|---|")
     allrows = []
     for name in args.case or list(all_cases):
         case = all_cases[name]
@@ -80,14 +121,16 @@ def main(argv=None) -> int:
             allrows.append(r)
             osc = (f"{r['f_hz']:.0f} | {r['zeta']:.3f}" if r["f_hz"] is not None else "- | -")
             print(f"| {name} | {case.variant} | {r['t']:.2f} | {r['max_abs']:.0f} | "
-                  f"{r['min_real']:.0f} | {osc} |")
+                  f"{r['min_real']:.0f} | {osc} | {1e3 * r['h_dopri5']:.3f} |")
     big = [r["max_abs"] for r in allrows]
     osc = [r for r in allrows if r["f_hz"] is not None]
     print(f"\nmax |lambda| {min(big):.0f} to {max(big):.0f} 1/s; most negative real part "
           f"{min(r['min_real'] for r in allrows):.0f} 1/s"
           + (f"; largest oscillatory modes {min(r['f_hz'] for r in osc):.0f}-"
              f"{max(r['f_hz'] for r in osc):.0f} Hz, damping ratio "
-             f"{min(r['zeta'] for r in osc):.3f}-{max(r['zeta'] for r in osc):.3f}" if osc else ""))
+             f"{min(r['zeta'] for r in osc):.3f}-{max(r['zeta'] for r in osc):.3f}" if osc else "")
+          + f"; DOPRI5 stable to {1e3 * min(r['h_dopri5'] for r in allrows):.3f} ms at the "
+          "smallest")
     return 0
 
 
