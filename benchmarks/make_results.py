@@ -51,7 +51,7 @@ import accuracy as A  # noqa: E402
 import work_precision as W  # noqa: E402
 
 VARIANT_NAMES = ("H2Poster", "RefPoster", "H2Road", "RefRoad")
-FIXED_SOLVERS = {4: "DOPRI5"}  # solvers of section 4 besides the default
+FIXED_SOLVERS = {4: "DOPRI5", 6: "RK4"}  # solvers of section 4 besides the default
 # speed targets of issue 9 (x real time inside doStep, at the defaults)
 TARGETS = {"wrap_1Hz": 100, "curving_5deg": 100, "bump": 30, "wrap_5Hz": 30, "iso_C": 20}
 SPEED_CASES = {"Poster": ("wrap_1Hz", "wrap_5Hz", "iso_C_poster"),
@@ -89,7 +89,7 @@ def config(quick: bool) -> Config:
                       ("wrap_5Hz",),
                       1e-2, (1e-2,),
                       ("H2Poster", "H2Road"), (("bump", 0.3, 1e-2),), (),
-                      ((None, 1e-3), (4, 1e-3)),
+                      ((None, 1e-3), (4, 1e-3), (6, 1e-3)),
                       (("wrap_5Hz", 0.05),), (1e-4,), 2)
     # at 1 ms: the first 0.5 s (500 held input steps), but 1.5 s of curving (the steer ramp
     # starts at 1 s)
@@ -98,7 +98,7 @@ def config(quick: bool) -> Config:
                   1e-2, (1e-2, 1e-3),
                   VARIANT_NAMES, (("bump", 1.5, 1e-2), ("wrap_1Hz", 2.0, 1e-2)),
                   ("RefPoster", "RefRoad"),
-                  ((None, 1e-3), (None, 5e-4), (4, 1e-3)),
+                  ((None, 1e-3), (None, 5e-4), (4, 1e-3), (6, 1e-3)),
                   (("wrap_5Hz", 0.5), ("bump", 0.5), ("iso_C_road", 0.5)),
                   (1e-4, 1e-6))
 
@@ -319,9 +319,12 @@ def section_fixed_step(cfg: Config, fmus, refs: dict) -> list[str]:
         "The FMU parameter `fixed_step` > 0 (fixed internal steps, no error control), 1 ms "
         "communication steps; wall time of every single doStep (target: worst case <= 100 us), "
         "and the error against the reference of section 1 (same metrics). Solver: the "
-        "FMU's default (fixed steps take ROS34PW2 with a Jacobian every step), or `solver` = 4 "
-        "(DOPRI5, explicit: stable while fixed_step times the largest |eigenvalue| stays below "
-        "about 3.3).",
+        "FMU's default (fixed steps take ROS34PW2 with a Jacobian every step), `solver` = 4 "
+        "(DOPRI5, explicit, 6 RHS per 1 ms doStep: its stability region reaches about 3.3 on "
+        "the negative real axis but only about 1.0 along the imaginary axis, where the lightly "
+        "damped line/chamber modes sit), or `solver` = 6 (RK4, explicit, 4 RHS per doStep: "
+        "about 2.8 on both axes; section 6 gives the largest stable steps along the "
+        "references).",
         "",
         "| scenario | variant | solver | fixed_step [ms] | doStep median [us] | 99.9 % [us] | "
         "worst [us] | <= 100 us | body error | pressures/az error | FMU work |",

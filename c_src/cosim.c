@@ -346,6 +346,14 @@ int h2_solver_prepare(H2Instance *S)
         return -1;
     }
     S->coeffs.explicit_mode = ros_method_explicit(method);
+    if (S->type == fmi2CoSimulation && S->coeffs.explicit_mode == ROS_EXPLICIT_RK4 &&
+        !(S->v.sp[H2_SP_FIXED_STEP] > 0.0)) {
+        h2_log(S, fmi2Error, H2_LOG_ERROR,
+               "solver = %d (RK4) takes fixed steps only and fixed_step = %g: expected "
+               "fixed_step > 0 (the communication step, for real time), or solver = 4 (DOPRI5) or "
+               "5 (AUTO) for error-controlled steps", method, S->v.sp[H2_SP_FIXED_STEP]);
+        return -1;
+    }
     for (i = 0; i < m->nx; ++i) {
         /* only states whose spec asks for a solver bound (Var.solver_floor) are bounded: a
            state's min alone is not enforced (the valve lags sit at their 0.3 A minimum, and
@@ -484,6 +492,10 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
                    ? "; fixed steps of the explicit DOPRI5 (solver = 4) are stable only while "
                      "fixed_step times the largest |eigenvalue| of the model stays below about "
                      "3.3: take a smaller fixed_step, or solver = 1"
+               : opt.h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_RK4
+                   ? "; fixed steps of the explicit RK4 (solver = 6) are stable only while "
+                     "fixed_step times the largest |eigenvalue| of the model stays below about "
+                     "2.8: take a smaller fixed_step, or solver = 1"
                    : "");
         return fmi2Discard;
     }

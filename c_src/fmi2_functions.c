@@ -664,7 +664,7 @@ static void log_statistics(H2Instance *S, const char *when)
     }
     h2_log(S, fmi2OK, H2_LOG_SOLVER,
            "%s at t = %.16g s: %ld steps, %ld rejected, %ld f, %ld J, %ld LU; of the steps "
-           "%ld explicit (DOPRI5), %ld method switches%s", when, S->v.t,
+           "%ld explicit (DOPRI5 or RK4), %ld method switches%s", when, S->v.t,
            S->v.stats.steps, S->v.stats.rejected, S->v.stats.rhs, S->v.stats.jac,
            S->v.stats.lu, S->v.stats.explicit_steps, S->v.stats.switches, limits);
 }

@@ -199,8 +199,9 @@ const RosTableau *ros_tableau(int method)
     case ROS_METHOD_ROS34PW2: return &ros34pw2;
     case ROS_METHOD_RODAS4: return &rodas4;
     case ROS_METHOD_RODAS3: return &rodas3;
-    case ROS_METHOD_DOPRI5: /* fall through: AUTO's stiff method; DOPRI5 uses no tableau */
-    case ROS_METHOD_AUTO: return &ros34pw2;
+    case ROS_METHOD_DOPRI5: /* fall through: AUTO's stiff method; DOPRI5 and RK4 use none */
+    case ROS_METHOD_AUTO:
+    case ROS_METHOD_RK4: return &ros34pw2;
     default: return NULL;
     }
 }
@@ -210,6 +211,7 @@ int ros_method_explicit(int method)
     if (method == ROS_METHOD_DEFAULT) method = ROS_METHOD_DEFAULT_ADAPTIVE;
     if (method == ROS_METHOD_DOPRI5) return ROS_EXPLICIT_ONLY;
     if (method == ROS_METHOD_AUTO) return ROS_EXPLICIT_AUTO;
+    if (method == ROS_METHOD_RK4) return ROS_EXPLICIT_RK4;
     return ROS_EXPLICIT_NONE;
 }
 
@@ -217,6 +219,7 @@ const char *ros_method_name(const RosCoeffs *co)
 {
     if (co->explicit_mode == ROS_EXPLICIT_ONLY) return "DOPRI5";
     if (co->explicit_mode == ROS_EXPLICIT_AUTO) return "AUTO (DOPRI5 / ROS34PW2)";
+    if (co->explicit_mode == ROS_EXPLICIT_RK4) return "RK4 (fixed steps)";
     return co->tab ? co->tab->name : "?";
 }
 
@@ -616,6 +619,32 @@ static void erk_after_accept(RosWork *w, const RosOptions *opt)
     w->f0_valid = opt->project == NULL;
 }
 
+/* One step of the classical fourth-order Runge-Kutta method of size h from (t, x), f(t, x) in
+   w->f0 (valid): the solution in w->xnew; stages 2-4 in w->U, their arguments in w->xs. 4 f per
+   step, no error estimate (fixed steps only). Stable while h lambda stays in its region: to
+   2.79 on the negative real axis and 2.83 on the imaginary one (Hairer, Norsett & Wanner I,
+   IV.2), against DOPRI5's 3.31 and about 1.0 (lightly damped modes sit near the imaginary
+   axis, where RK4 allows the longer fixed step). */
+static int rk4_step(RosWork *w, RosStats *st, const RosOptions *opt, RosRhs rhs, void *ctx,
+                    double t, const double *x, double h)
+{
+    static const double c[4] = {0.0, 0.5, 0.5, 1.0};
+    const int n = w->n;
+    const double *K[4];
+    int i, k;
+    K[0] = w->f0;
+    for (i = 1; i < 4; ++i) K[i] = w->U + (size_t)(i - 1) * n;
+    for (i = 1; i < 4; ++i) {
+        for (k = 0; k < n; ++k) w->xs[k] = x[k] + c[i] * h * K[i - 1][k];
+        if (opt->set_time) opt->set_time(ctx, t + c[i] * h);
+        st->rhs++;
+        if (rhs(ctx, w->xs, (double *)K[i]) != 0 || !all_finite(n, K[i])) return STEP_STAGE_FAIL;
+    }
+    for (k = 0; k < n; ++k)
+        w->xnew[k] = x[k] + h * (K[0][k] + 2.0 * (K[1][k] + K[2][k]) + K[3][k]) / 6.0;
+    return all_finite(n, w->xnew) ? STEP_DONE : STEP_STAGE_FAIL;
+}
+
 static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem,
                                  RosStats *st, const RosOptions *opt, RosRhs rhs, RosJac jac,
                                  void *ctx, double t0, double t1, double *x, char *msg,
@@ -628,10 +657,13 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
     h = span / (double)nsub;
     for (k = 0; k < nsub; ++k) {
         const int erk = co->explicit_mode == ROS_EXPLICIT_ONLY;
+        const int rk4 = co->explicit_mode == ROS_EXPLICIT_RK4;
         double hlamb;
         int code;
-        if (erk && ensure_f0(w, st, opt, rhs, ctx, t0 + (double)k * h, x) != 0)
+        if ((erk || rk4) && ensure_f0(w, st, opt, rhs, ctx, t0 + (double)k * h, x) != 0)
             code = STEP_BASE_FAIL;
+        else if (rk4)
+            code = rk4_step(w, st, opt, rhs, ctx, t0 + (double)k * h, x, h);
         else
             code = erk ? erk_step(w, st, opt, rhs, ctx, t0 + (double)k * h, x, h, k == nsub - 1,
                                   &err, &hlamb)
@@ -653,7 +685,10 @@ static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem
         }
         memcpy(x, w->xnew, sizeof(double) * (size_t)n);
         st->steps++;
-        if (erk) {
+        if (rk4) {
+            w->f0_valid = 0;
+            st->explicit_steps++;
+        } else if (erk) {
             if (k < nsub - 1)
                 erk_after_accept(w, opt);
             else
@@ -1037,6 +1072,11 @@ RosStatus ros_integrate(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStat
     if (!(t1 > t0)) return ROS_OK;
     if (opt->h_fixed > 0.0)
         return integrate_fixed(co, w, mem, stats, opt, rhs, jac, ctx, t0, t1, x, msg, msg_len);
+    if (co->explicit_mode == ROS_EXPLICIT_RK4) { /* no error estimate: the caller refuses this */
+        if (msg && msg_len)
+            snprintf(msg, msg_len, "RK4 takes fixed steps only (h_fixed > 0)");
+        return ROS_FAIL_HMIN;
+    }
     if (co->explicit_mode == ROS_EXPLICIT_NONE)
         return ros_adaptive(co, w, mem, stats, opt, rhs, jac, ctx, &t, t1, x, msg, msg_len, 0);
     for (;;) {

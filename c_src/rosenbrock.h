@@ -52,14 +52,17 @@ typedef enum RosMethod {
     ROS_METHOD_AUTO = 5,     /* DOPRI5 while the system is not stiff at the step size the
                                 tolerance asks for; ROS34PW2 once DOPRI5 detects stiffness, back
                                 to DOPRI5 when the Jacobian's spectral radius allows it */
-    ROS_METHOD_COUNT = 6
+    ROS_METHOD_RK4 = 6,      /* the classical Runge-Kutta method (Kutta 1901), explicit, order 4,
+                                4 f per step, no error estimate: fixed steps only (real time) */
+    ROS_METHOD_COUNT = 7
 } RosMethod;
 
 /* How a method integrates: with its Rosenbrock tableau only, explicitly only, or both. */
 typedef enum RosExplicit {
     ROS_EXPLICIT_NONE = 0, /* Rosenbrock tableau (co->tab) */
     ROS_EXPLICIT_ONLY = 1, /* DOPRI5 throughout (adaptive); co->tab unused */
-    ROS_EXPLICIT_AUTO = 2  /* DOPRI5, switching to co->tab (ROS34PW2) and back on stiffness */
+    ROS_EXPLICIT_AUTO = 2, /* DOPRI5, switching to co->tab (ROS34PW2) and back on stiffness */
+    ROS_EXPLICIT_RK4 = 3   /* classical RK4 on fixed steps (opt->h_fixed > 0) only */
 } RosExplicit;
 
 /* The measured default method and Jacobian reuse for adaptive (fixed_step = 0) or fixed-step
@@ -67,8 +70,8 @@ typedef enum RosExplicit {
 int ros_default_method(int fixed_step);
 int ros_default_jac_reuse(int fixed_step);
 
-/* Rosenbrock tableau of a method (ROS_METHOD_DEFAULT: the adaptive default; DOPRI5 and AUTO:
-   ROS34PW2, the stiff method AUTO switches to); NULL if unknown. */
+/* Rosenbrock tableau of a method (ROS_METHOD_DEFAULT: the adaptive default; DOPRI5, AUTO and
+   RK4: ROS34PW2, the stiff method AUTO switches to, unused by the other two); NULL if unknown. */
 const RosTableau *ros_tableau(int method);
 
 /* How method integrates (RosExplicit); ROS_EXPLICIT_NONE for the Rosenbrock tableaus and for

@@ -387,6 +387,7 @@ def test_log_categories_are_honoured(fmus):
     ({"solver": 3}, "solver RODAS3, jacobian reuse 1,"),
     ({"solver": 4}, "solver DOPRI5,"),
     ({"solver": 5}, "solver AUTO (DOPRI5 / ROS34PW2), jacobian reuse 30,"),
+    ({"solver": 6, "fixed_step": 0.01}, "solver RK4 (fixed steps),"),
 ])
 def test_measured_defaults_of_tableau_and_jacobian_reuse(fmus, values, expected):
     inst = FmuInstance(fmus["oscillator"].fmu)
@@ -396,7 +397,9 @@ def test_measured_defaults_of_tableau_and_jacobian_reuse(fmus, values, expected)
     inst.fmu.doStep(0.0, 1.0)
     inst.fmu.terminate()
     last = inst.log.messages(category="logSolver")[-1]
-    assert last.startswith("solver statistics") and "largest error share: state." in last
+    assert last.startswith("solver statistics")
+    # RK4 estimates no error, so it reports no share of it
+    assert ("largest error share: state." in last) == (values.get("solver") != 6), last
     inst.free()
 
 
@@ -404,6 +407,7 @@ def test_measured_defaults_of_tableau_and_jacobian_reuse(fmus, values, expected)
     # DOPRI5: first same as last, and the call's last step without its last stage
     ({"solver": 4, "fixed_step": 0.01}, 100, 100 * 6, 0, 100),
     ({"solver": 5, "fixed_step": 0.01}, 100, 100 * 4, 100, 0),  # AUTO's fixed steps: ROS34PW2
+    ({"solver": 6, "fixed_step": 0.01}, 100, 100 * 4, 0, 100),  # RK4: 4 per step, no FSAL
 ])
 def test_fixed_steps_of_the_explicit_and_auto_methods(fmus, values, steps, f, jac, explicit):
     """One doStep of 1 s in fixed 10 ms steps on the oscillator: the counts of each method, and
@@ -418,7 +422,7 @@ def test_fixed_steps_of_the_explicit_and_auto_methods(fmus, values, steps, f, ja
     last = inst.log.messages(category="logSolver")[-1]
     st = {k: int(v) for v, k in re.findall(r"(\d+) (steps|f|J)\b", last)}
     assert (st["steps"], st["f"], st["J"]) == (steps, f, jac), last
-    assert f"of the steps {explicit} explicit (DOPRI5), 0 method switches" in last, last
+    assert f"of the steps {explicit} explicit (DOPRI5 or RK4), 0 method switches" in last, last
     inst.free()
 
 
@@ -438,25 +442,54 @@ def test_auto_on_a_non_stiff_model_takes_only_explicit_steps(fmus):
         inst.fmu.terminate()
         last = inst.log.messages(category="logSolver")[-1]
         steps = int(re.search(r"(\d+) steps", last).group(1))
-        assert f"of the steps {steps} explicit (DOPRI5), 0 method switches" in last, last
+        assert f"of the steps {steps} explicit (DOPRI5 or RK4), 0 method switches" in last, last
         assert " 0 J," in last, last
         out[solver] = y
     np.testing.assert_array_equal(out[4], out[5])
 
 
 def test_an_unknown_solver_is_refused_by_name_and_range(fmus):
-    """`solver` = 6 (there are 0-5) is refused at setting, naming the value and the range; a
+    """`solver` = 7 (there are 0-6) is refused at setting, naming the value and the range; a
     dimensionless unit is not printed after the numbers."""
     from h2plant.fmu.sim import FmuError
 
     inst = FmuInstance(fmus["oscillator"].fmu)
-    with pytest.raises(FmuError, match=r"solver = 6 is outside its range: expected a value in "
-                                       r"\[0, 5\]$"):
-        inst.set({"solver": 6})
+    with pytest.raises(FmuError, match=r"solver = 7 is outside its range: expected a value in "
+                                       r"\[0, 6\]$"):
+        inst.set({"solver": 7})
     inst.set({"solver": 5})  # the instance is still usable
     inst.initialize()
     inst.fmu.doStep(0.0, 0.1)
     inst.free()
+
+
+def test_rk4_without_fixed_steps_is_refused_at_initialisation_with_what_to_set(fmus):
+    """RK4 (solver = 6) has no error estimate: with fixed_step = 0 fmi2ExitInitializationMode
+    refuses it, naming both values and the alternatives. After fmi2Reset the same instance runs
+    with fixed steps: the oscillator's step response (F from 1 to 3 N) against the analytic
+    solution over 1 s, with one fixed step per doStep, falls 16x when the step halves (order
+    4)."""
+    inst = FmuInstance(fmus["oscillator"].fmu)
+    with pytest.raises(FMICallException):
+        inst.initialize(values={"solver": 6})
+    msg = inst.log.messages()[-1]
+    assert "solver = 6 (RK4) takes fixed steps only and fixed_step = 0" in msg, msg
+    assert "expected fixed_step > 0" in msg and "solver = 4 (DOPRI5)" in msg, msg
+    inst.fmu.reset()
+    errs = []
+    for h in (0.02, 0.01):
+        if errs:
+            inst = FmuInstance(fmus["oscillator"].fmu)
+        inst.initialize(values={"solver": 6, "fixed_step": h})
+        inst.set({"F": 3.0})
+        n = int(round(1.0 / h))
+        for k in range(n):
+            inst.fmu.doStep(h * k, h)
+        q, v = M.oscillator_exact(1.0, 1.0, 3.0)
+        y = np.array(inst.get(inst.states))
+        errs.append(np.abs(y - [q, v]).max())
+        inst.free()
+    assert errs[0] < 1e-4 and 14.0 < errs[0] / errs[1] < 18.0, errs
 
 
 def test_an_unstable_explicit_fixed_step_is_discarded_with_the_reason(fmus):
@@ -472,5 +505,15 @@ def test_an_unstable_explicit_fixed_step_is_discarded_with_the_reason(fmus):
     msg = inst.log.messages()[-1]
     assert "discarded" in msg and "stable only while fixed_step times the largest" in msg, msg
     assert "solver = 1" in msg
+    np.testing.assert_array_equal(inst.get(inst.states), before)
+    inst.free()
+    inst = FmuInstance(fmus["robertson"].fmu)  # RK4: the same, with its own boundary
+    inst.initialize(values={"solver": 6, "fixed_step": 1.0})
+    with pytest.raises(FMICallException):
+        for k in range(100):
+            before = inst.get(inst.states)
+            inst.fmu.doStep(10.0 * k, 10.0)
+    msg = inst.log.messages()[-1]
+    assert "discarded" in msg and "RK4 (solver = 6)" in msg and "about 2.8" in msg, msg
     np.testing.assert_array_equal(inst.get(inst.states), before)
     inst.free()

@@ -269,6 +269,27 @@ def test_dopri5_fixed_steps_one_per_call_take_six_evaluations_and_the_same_solut
     assert abs(float(per["x"]) - np.exp(-1.0)) < 1e-8
 
 
+def test_rk4_has_order_four_and_takes_four_evaluations_per_fixed_step(harness):
+    """RK4 (method 6) on x' = -x over 1 s: 4 f per step, no Jacobian, every step explicit; the
+    error against exp(-1) falls 16x when h halves (order 4) and matches RK4's exact amplification
+    factor R(-h) = 1 - h + h^2/2 - h^3/6 + h^4/24 to rounding."""
+    errs = []
+    for h, n in ((0.1, 10), (0.05, 20)):
+        r = harness("linear", 6, h, 1.0, -1.0)
+        assert int(r["rc"]) == 0 and int(r["steps"]) == n and int(r["f"]) == 4 * n
+        assert int(r["J"]) == 0 and int(r["explicit"]) == n and r["name"] == "RK4"
+        amp = 1 - h + h**2 / 2 - h**3 / 6 + h**4 / 24
+        assert abs(float(r["x"]) - amp**n) < 1e-15
+        errs.append(abs(float(r["x"]) - np.exp(-1.0)))
+    assert 15.0 < errs[0] / errs[1] < 17.0
+
+
+def test_rk4_refuses_adaptive_steps(harness):
+    """RK4 has no error estimate: without a fixed step ros_integrate fails instead of stepping."""
+    r = harness("linear", 6, 0.0, 1.0, -1.0)
+    assert int(r["rc"]) != 0 and int(r["steps"]) == 0
+
+
 def test_auto_stays_explicit_where_the_problem_is_not_stiff(harness):
     """AUTO on the non-stiff Prothero-Robinson problem (lam = -2) is DOPRI5, step for step."""
     a = harness("prothero", 5, 0.0, 2.0, -2.0)

@@ -256,7 +256,7 @@ static double solver_value(const H2VarInfo *vi)
     case H2_SP_ATOL: return atol[rnd(5)];
     case H2_SP_MAX_STEP: return max_step[rnd(5)];
     case H2_SP_FIXED_STEP: return fixed[rnd(8)];
-    case H2_SP_METHOD: return (double)rnd(6); /* every method, DOPRI5 and AUTO included */
+    case H2_SP_METHOD: return (double)rnd(7); /* every method, DOPRI5, AUTO and RK4 included */
     case H2_SP_JAC_REUSE: return (double)(rnd(3) == 0 ? 1000 : rnd(40));
     }
     return vi->start;

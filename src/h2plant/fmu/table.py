@@ -78,9 +78,10 @@ SOLVER_PARAMS: tuple[SolverParam, ...] = (
         "Co-Simulation integration method: 0 = default (ROS34PW2), 1 = ROS34PW2 (Rosenbrock "
         "W-method, order 3), 2 = RODAS4 (order 4), 3 = RODAS3 (order 3), 4 = DOPRI5 (explicit "
         "Runge-Kutta, order 5, non-stiff only), 5 = AUTO (DOPRI5, switching to ROS34PW2 while "
-        "the system is stiff at the steps the tolerance asks for); fixed_step > 0 uses "
-        "ROS34PW2 for 0 and 5",
-        0, 0, 5,
+        "the system is stiff at the steps the tolerance asks for), 6 = RK4 (classical "
+        "Runge-Kutta, order 4, 4 evaluations per step, fixed_step > 0 only: real time); "
+        "fixed_step > 0 uses ROS34PW2 for 0 and 5",
+        0, 0, 6,
     ),
     SolverParam(
         "jacobian_reuse", "H2_SP_JAC_REUSE", "Integer", "1",
