@@ -400,9 +400,11 @@ def summary(acc_rows, speed_rows, curves, worst, ceiling=()) -> list[str]:
                      f"{max(q[3]['swing'][0] for q in mine):.2e} of the swing (bounds 1e-3, "
                      "1e-2)")
     if ceiling:
-        lines.append("- Ceiling of any explicit method at this RHS cost (DOPRI5 at its stability "
-                     "limit, no error control; section 6): " + ", ".join(
-                         f"{c[0]} on {c[1]} {c[2]:.0f}x (target {c[3]}x)" for c in ceiling))
+        lines.append("- Ceiling of explicit methods at this RHS cost, with no error control "
+                     "(section 6): " + ", ".join(
+                         f"{c[0]} on {c[1]} {c[2]:.0f}x with DOPRI5 or RK4 at their stability "
+                         f"limits, about {c[3]:.0f}x for any explicit Runge-Kutta method "
+                         f"(target {c[4]}x)" for c in ceiling))
     lines.append("")
     return lines
 
@@ -506,24 +508,29 @@ def section_floor(cfg: Config, fmus, evals: dict, refs: dict, ref_cache=None) ->
 
 def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
                              ref_cache=None) -> tuple[list[str], list]:
-    """What an explicit method can reach at all: DOPRI5 at its stability limit along the
-    references (accuracy ignored), 6 RHS per step, against the speed targets; the lines and
-    rows (case, variant, ceiling, target)."""
+    """What an explicit method can reach at all: DOPRI5 and RK4 at their stability limits along
+    the references (accuracy ignored), and the bound for any explicit Runge-Kutta method,
+    against the speed targets; the lines and rows (case, variant, best ceiling, target)."""
     import spectrum as SPEC
 
     lines = [
         "### The explicit methods' ceiling",
         "",
         f"`benchmarks/spectrum.py` along section 1's references at 10 ms ({cfg.spectrum_points} "
-        "instants): DOPRI5's largest stable step for every eigenvalue of the exact Jacobian "
-        "with a negative real part (the exact stability polynomial at each eigenvalue's angle; "
-        "the line/chamber modes are lightly damped, near the imaginary axis), the smallest over "
-        "the slice; at that step and 6 RHS per step, RHS cost (section 5) x those RHS = the "
-        "CPU of DOPRI5 with no error control at all. Any accurate explicit run costs more.",
+        "instants): the largest stable step of DOPRI5 (6 RHS per step) and of RK4 (4) for every "
+        "eigenvalue of the exact Jacobian with a negative real part (each method's exact "
+        "stability polynomial at each eigenvalue's angle; the line/chamber modes are lightly "
+        "damped, near the imaginary axis), the smallest over the slice; at that step, RHS cost "
+        "(section 5) x the RHS per simulated second = the CPU with no error control at all. "
+        "Any explicit Runge-Kutta method of s stages is stable on the imaginary axis only up to "
+        "h |lambda| = s - 1 (Kinnmark & Gray, 1984), so it needs more than max |Im lambda| RHS "
+        "per simulated second: the last column, an estimate for modes this close to the axis. "
+        "Any accurate explicit run costs more.",
         "",
-        "| case | variant | largest stable DOPRI5 step [ms] | RHS per simulated s | "
-        "ms of CPU per simulated s | ceiling [x real time] | target |",
-        "|---|---|---|---|---|---|---|",
+        "| case | variant | max abs(Im lambda) [1/s] | DOPRI5 stable to [ms] | its ceiling "
+        "[x real time] | RK4 stable to [ms] | its ceiling | any explicit RK, ceiling | "
+        "target |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     out = []
     for name in ("bump", "wrap_1Hz"):
@@ -535,14 +542,16 @@ def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
             continue
         log(f"explicit ceiling: spectrum of {name}")
         rows = SPEC.spectrum(case, fmu, 1e-2, cfg.spectrum_points, ref_cache)
-        h = min(r["h_dopri5"] for r in rows)
         us = evals.get(case.variant, {}).get("us_ode", float("nan"))
-        per_s = 6.0 / h
-        ms = us * per_s / 1e3
-        lines.append(f"| {name} | {case.variant} | {1e3 * h:.3f} | {per_s:.0f} | {ms:.1f} | "
-                     f"{1e3 / ms:.0f} | {TARGETS[name]} |")
-        out.append((name, case.variant, 1e3 / ms, TARGETS[name]))
-    lines.append("")
+        h5 = min(r["h_dopri5"] for r in rows)
+        h4 = min(r["h_rk4"] for r in rows)
+        im = max(r["max_imag"] for r in rows)
+
+        c5, c4, c_any = (1e6 / (us * rhs_per_s) for rhs_per_s in (6.0 / h5, 4.0 / h4, im))
+        lines.append(f"| {name} | {case.variant} | {im:.0f} | {1e3 * h5:.3f} | {c5:.0f} | "
+                     f"{1e3 * h4:.3f} | {c4:.0f} | {c_any:.0f} | {TARGETS[name]} |")
+        out.append((name, case.variant, max(c5, c4), c_any, TARGETS[name]))
+    lines += ["", "RHS cost: section 5 (H2Road on the bump, H2Poster on the wrap).", ""]
     return lines, out
 
 

@@ -28,6 +28,8 @@ import accuracy as A  # noqa: E402
 #: Stability polynomial of DOPRI5's 5th-order solution, R(z) = sum_k DOPRI5_R[k] z^k: the
 #: Taylor terms to z^5 and z^6 / 600 (the method's b and A; Hairer, Norsett & Wanner I, II.4).
 DOPRI5_R = (1.0, 1.0, 1.0 / 2, 1.0 / 6, 1.0 / 24, 1.0 / 120, 1.0 / 600)
+#: ... of the classical RK4 (the FMU's solver = 6): the Taylor terms to z^4.
+RK4_R = (1.0, 1.0, 1.0 / 2, 1.0 / 6, 1.0 / 24)
 
 
 def stability_radius(theta: float, coeffs=DOPRI5_R, r_max: float = 10.0) -> float:
@@ -68,7 +70,8 @@ def stable_step(ev: np.ndarray, coeffs=DOPRI5_R) -> float:
 def spectrum(case: A.Case, fmu: Path, dt: float, points: int, ref_cache=None) -> list[dict]:
     """One dict per instant: t, max_abs, min_real, (f_hz, zeta) of the oscillatory
     eigenvalue of largest modulus (None if all are real), and h_dopri5, DOPRI5's largest stable
-    step there (:func:`stable_step`)."""
+    step there (:func:`stable_step`), h_rk4 the same for RK4, and max_imag, the largest
+    |Im lambda| [1/s]."""
     import casadi as ca
 
     spec, t, u, p = A.setup(case, fmu, dt)
@@ -83,7 +86,8 @@ def spectrum(case: A.Case, fmu: Path, dt: float, points: int, ref_cache=None) ->
         osc = ev[np.abs(ev.imag) > 1e-9 * np.abs(ev).max()]
         row = {"t": float(t[k]), "max_abs": float(np.abs(ev).max()),
                "min_real": float(ev.real.min()), "f_hz": None, "zeta": None,
-               "h_dopri5": stable_step(ev)}
+               "h_dopri5": stable_step(ev), "h_rk4": stable_step(ev, RK4_R),
+               "max_imag": float(np.abs(ev.imag).max())}
         if osc.size:
             lam = osc[np.argmax(np.abs(osc))]
             row["f_hz"] = float(abs(lam.imag) / (2 * np.pi))
@@ -107,8 +111,9 @@ def main(argv=None) -> int:
     if args.points < 1:
         ap.error(f"--points {args.points}: expected at least 1")
     print("| case | variant | t [s] | max abs(lambda) [1/s] | most negative Re [1/s] | "
-          "largest oscillatory mode [Hz] | its damping ratio | DOPRI5 stable to [ms] |")
-    print("|---|---|---|---|---|---|---|---|")
+          "largest oscillatory mode [Hz] | its damping ratio | DOPRI5 stable to [ms] | "
+          "RK4 stable to [ms] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     allrows = []
     for name in args.case or list(all_cases):
         case = all_cases[name]
@@ -121,7 +126,8 @@ def main(argv=None) -> int:
             allrows.append(r)
             osc = (f"{r['f_hz']:.0f} | {r['zeta']:.3f}" if r["f_hz"] is not None else "- | -")
             print(f"| {name} | {case.variant} | {r['t']:.2f} | {r['max_abs']:.0f} | "
-                  f"{r['min_real']:.0f} | {osc} | {1e3 * r['h_dopri5']:.3f} |")
+                  f"{r['min_real']:.0f} | {osc} | {1e3 * r['h_dopri5']:.3f} | "
+                  f"{1e3 * r['h_rk4']:.3f} |")
     big = [r["max_abs"] for r in allrows]
     osc = [r for r in allrows if r["f_hz"] is not None]
     print(f"\nmax |lambda| {min(big):.0f} to {max(big):.0f} 1/s; most negative real part "
