@@ -465,13 +465,26 @@ def section_growth(cfg: Config, fmus, speed_rows) -> tuple[list[str], dict]:
     return lines, evals
 
 
-def section_floor(cfg: Config, fmus, evals: dict, refs: dict, ref_cache=None) -> list[str]:
+def rhs_cost_us(speed_rows, evals: dict, variant: str, scenario: str) -> tuple[float, str]:
+    """Cost of one RHS [us] for the bounds of section 6, and where it comes from: the CPU per f
+    of the fastest of section 2's runs of ``scenario`` on ``variant`` at 10 ms (thousands of
+    evaluations inside the FMU, solver overhead included, so a slight overestimate; the fastest
+    run, so the bound errs high), else section 5's single C timing."""
+    for v, n, d, dt, _lo, _med, hi, _tg, st in speed_rows:
+        if v == variant and n == scenario and abs(dt - 1e-2) < 1e-12 and st.get("f"):
+            return 1e6 * d / hi / st["f"], f"section 2, {scenario} at 10 ms, fastest run"
+    return evals.get(variant, {}).get("us_ode", float("nan")), "section 5"
+
+
+def section_floor(cfg: Config, fmus, evals: dict, refs: dict, ref_cache=None,
+                  speed_rows=()) -> list[str]:
     lines = [
         "## 6. The physical-limit estimate",
         "",
         "CVODES (BDF, exact Jacobian, max step = the communication step) on the CasADi model of "
         "H2Road over the bump (section 1's slice at 10 ms, no input changes), at rtol = atol of "
-        "the first column; its error against the rtol 1e-10 reference; and RHS cost (section 5) "
+        "the first column; its error against the rtol 1e-10 reference; and RHS cost (below the "
+        "table) "
         "x those steps = the CPU any method that takes as many steps would need, one RHS per "
         "step (a lower bound: the implicit solves and Jacobians come on top).",
         "",
@@ -492,7 +505,7 @@ def section_floor(cfg: Config, fmus, evals: dict, refs: dict, ref_cache=None) ->
     body, swing = A.signal_groups(spec)
     names = [v.name for v in spec.outputs]
     idx = [names.index(n) for n in body + swing]
-    us = evals.get(case.variant, {}).get("us_ode", float("nan"))
+    us, us_src = rhs_cost_us(speed_rows, evals, case.variant, "bump")
     for rtol in cfg.floor_rtols:
         log(f"floor: CVODES at rtol {rtol:g}")
         r = A.reference(spec, p, t, u, "hold", rtol)
@@ -501,13 +514,13 @@ def section_floor(cfg: Config, fmus, evals: dict, refs: dict, ref_cache=None) ->
         ms = us * per_s / 1e3
         lines.append(f"| {rtol:.0e} | {r.stats['steps']} | {per_s:.0f} | {e['body'][0]:.2e} | "
                      f"{e['swing'][0]:.2e} | {ms:.1f} | {1e3 / ms:.0f} |")
-    lines += ["", f"RHS of {case.variant}: {us:.1f} us (section 5).", ""]
-    ceiling, rows = section_explicit_ceiling(cfg, fmus, evals, ref_cache)
+    lines += ["", f"RHS of {case.variant}: {us:.1f} us ({us_src}).", ""]
+    ceiling, rows = section_explicit_ceiling(cfg, fmus, evals, ref_cache, speed_rows)
     return lines + ceiling, rows
 
 
-def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
-                             ref_cache=None) -> tuple[list[str], list]:
+def section_explicit_ceiling(cfg: Config, fmus, evals: dict, ref_cache=None,
+                             speed_rows=()) -> tuple[list[str], list]:
     """What an explicit method can reach at all: DOPRI5 and RK4 at their stability limits along
     the references (accuracy ignored), and the bound for any explicit Runge-Kutta method,
     against the speed targets; the lines and rows (case, variant, best ceiling, target)."""
@@ -521,7 +534,8 @@ def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
         "eigenvalue of the exact Jacobian with a negative real part (each method's exact "
         "stability polynomial at each eigenvalue's angle; the line/chamber modes are lightly "
         "damped, near the imaginary axis), the smallest over the slice; at that step, RHS cost "
-        "(section 5) x the RHS per simulated second = the CPU with no error control at all. "
+        "(below the table) x the RHS per simulated second = the CPU with no error control at "
+        "all. "
         "Any explicit Runge-Kutta method of s stages is stable on the imaginary axis only up to "
         "h |lambda| = s - 1 (Kinnmark & Gray, 1984), so it needs more than max |Im lambda| RHS "
         "per simulated second: the last column, an estimate for modes this close to the axis. "
@@ -532,7 +546,7 @@ def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
         "target |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    out = []
+    out, srcs = [], []
     for name in ("bump", "wrap_1Hz"):
         case = A.cases()[name]
         if cfg.quick:
@@ -542,7 +556,8 @@ def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
             continue
         log(f"explicit ceiling: spectrum of {name}")
         rows = SPEC.spectrum(case, fmu, 1e-2, cfg.spectrum_points, ref_cache)
-        us = evals.get(case.variant, {}).get("us_ode", float("nan"))
+        us, us_src = rhs_cost_us(speed_rows, evals, case.variant, name)
+        srcs.append(f"{case.variant} {us:.1f} us ({us_src})")
         h5 = min(r["h_dopri5"] for r in rows)
         h4 = min(r["h_rk4"] for r in rows)
         im = max(r["max_imag"] for r in rows)
@@ -551,7 +566,7 @@ def section_explicit_ceiling(cfg: Config, fmus, evals: dict,
         lines.append(f"| {name} | {case.variant} | {im:.0f} | {1e3 * h5:.3f} | {c5:.0f} | "
                      f"{1e3 * h4:.3f} | {c4:.0f} | {c_any:.0f} | {TARGETS[name]} |")
         out.append((name, case.variant, max(c5, c4), c_any, TARGETS[name]))
-    lines += ["", "RHS cost: section 5 (H2Road on the bump, H2Poster on the wrap).", ""]
+    lines += ["", "RHS cost: " + "; ".join(srcs) + ".", ""]
     return lines, out
 
 
@@ -581,7 +596,7 @@ def main(argv=None) -> int:
     wp, curves = section_work_precision(cfg, fmus)
     fixed, worst = section_fixed_step(cfg, fmus, refs)
     growth, evals = section_growth(cfg, fmus, speed_rows)
-    floor, ceiling = section_floor(cfg, fmus, evals, refs, args.ref_cache)
+    floor, ceiling = section_floor(cfg, fmus, evals, refs, args.ref_cache, speed_rows)
     cmd = " ".join(shlex.quote(a) for a in ["python", "benchmarks/make_results.py",
                                             *(argv if argv is not None else sys.argv[1:])])
     text = ["# Benchmark results", "",

@@ -332,6 +332,20 @@ static void advance_inputs(H2Instance *S, double h)
     }
 }
 
+int h2_solver_check(H2Instance *S)
+{
+    const int method = (int)S->v.sp[H2_SP_METHOD];
+    if (S->type == fmi2CoSimulation && ros_method_explicit(method) == ROS_EXPLICIT_RK4 &&
+        !(S->v.sp[H2_SP_FIXED_STEP] > 0.0)) {
+        h2_log(S, fmi2Error, H2_LOG_ERROR,
+               "solver = %d (RK4) takes fixed steps only and fixed_step = %g: expected "
+               "fixed_step > 0 (the communication step, for real time), or solver = 4 (DOPRI5) or "
+               "5 (AUTO) for error-controlled steps", method, S->v.sp[H2_SP_FIXED_STEP]);
+        return -1;
+    }
+    return 0;
+}
+
 int h2_solver_prepare(H2Instance *S)
 {
     const H2Model *m = S->model;
@@ -346,14 +360,6 @@ int h2_solver_prepare(H2Instance *S)
         return -1;
     }
     S->coeffs.explicit_mode = ros_method_explicit(method);
-    if (S->type == fmi2CoSimulation && S->coeffs.explicit_mode == ROS_EXPLICIT_RK4 &&
-        !(S->v.sp[H2_SP_FIXED_STEP] > 0.0)) {
-        h2_log(S, fmi2Error, H2_LOG_ERROR,
-               "solver = %d (RK4) takes fixed steps only and fixed_step = %g: expected "
-               "fixed_step > 0 (the communication step, for real time), or solver = 4 (DOPRI5) or "
-               "5 (AUTO) for error-controlled steps", method, S->v.sp[H2_SP_FIXED_STEP]);
-        return -1;
-    }
     for (i = 0; i < m->nx; ++i) {
         /* only states whose spec asks for a solver bound (Var.solver_floor) are bounded: a
            state's min alone is not enforced (the valve lags sit at their 0.3 A minimum, and
@@ -491,7 +497,8 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
                opt.h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_ONLY
                    ? "; fixed steps of the explicit DOPRI5 (solver = 4) are stable only while "
                      "fixed_step times the largest |eigenvalue| of the model stays below about "
-                     "3.3: take a smaller fixed_step, or solver = 1"
+                     "3.3 (real eigenvalues) or about 1 (lightly damped oscillations): take a "
+                     "smaller fixed_step, solver = 6 (RK4, about 2.8 for both), or solver = 1"
                : opt.h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_RK4
                    ? "; fixed steps of the explicit RK4 (solver = 6) are stable only while "
                      "fixed_step times the largest |eigenvalue| of the model stays below about "

@@ -368,7 +368,7 @@ static int check_settable(H2Instance *S, const char *fname, const H2VarInfo *vi,
     }
     if (value < vi->min - H2_RANGE_RTOL * fabs(vi->min) ||
         value > vi->max + H2_RANGE_RTOL * fabs(vi->max)) {
-        /* a dimensionless unit ("1") is not printed: "solver = 6 is outside ..." */
+        /* a dimensionless unit ("1") is not printed: "solver = 7 is outside ..." */
         const char *u = strcmp(vi->unit, "1") == 0 ? "" : vi->unit;
         h2_log(S, fmi2Error, H2_LOG_ERROR,
                "%s: %s = %.17g%s%s is outside its range: expected a value in [%g, %g]%s%s", fname,
@@ -617,6 +617,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     ENTER("fmi2ExitInitializationMode", H2_MODE_INIT);
+    if (h2_solver_check(S) != 0) return fmi2Error;
     if (ensure_init(S, "fmi2ExitInitializationMode") != 0) return fmi2Error;
     if (h2_solver_prepare(S) != 0) return fmi2Error;
     memset(&S->v.rmem, 0, sizeof(S->v.rmem));

@@ -14,7 +14,7 @@
 #include "h2fmu_model.h"
 #include "rosenbrock.h"
 
-#define H2_MSG_LEN 512 /* longest logged message, characters */
+#define H2_MSG_LEN 1024 /* longest logged message, characters */
 
 /* FMI 2.0 state machine, one bit per state so that entry points list the states they allow. */
 typedef enum H2Mode {
@@ -180,6 +180,9 @@ void h2_state_read(H2Instance *S, const unsigned char *buf);  /* buf passed h2_s
 
 /* ---- cosim.c ----------------------------------------------------------------------------- */
 int h2_solver_prepare(H2Instance *S);  /* coefficients and tolerances from sp; 0 = ok */
+/* 0 if the solver parameters go together (RK4 needs fixed steps in Co-Simulation); else logs
+   the refusal. Checked at fmi2ExitInitializationMode, before the initial equilibrium solve. */
+int h2_solver_check(H2Instance *S);
 fmi2Status h2_do_step(H2Instance *S, double t0, double h);
 
 #endif /* H2FMU_INSTANCE_H */

@@ -74,7 +74,7 @@ typedef enum H2SolverParam {
     H2_SP_ATOL = 1,        /* absolute tolerance, relative to each state's nominal [1] */
     H2_SP_MAX_STEP = 2,    /* largest internal step [s] */
     H2_SP_FIXED_STEP = 3,  /* 0: adaptive; > 0: fixed internal step for real-time use [s] */
-    H2_SP_METHOD = 4,      /* Rosenbrock tableau (RosMethod in rosenbrock.h), 0 = default */
+    H2_SP_METHOD = 4,      /* integration method (RosMethod in rosenbrock.h), 0 = default */
     H2_SP_JAC_REUSE = 5,   /* W-methods: steps one Jacobian may serve, 1 = fresh every step */
     H2_SP_MAX_WALL_TIME = 6, /* stall guard: wall-time limit of one fmi2DoStep [s] */
     H2_SP_PROJECT = 7,     /* hold the invariants (H2Model.inv) by projection: 0 never, 1 at

@@ -60,7 +60,7 @@ typedef enum RosMethod {
 /* How a method integrates: with its Rosenbrock tableau only, explicitly only, or both. */
 typedef enum RosExplicit {
     ROS_EXPLICIT_NONE = 0, /* Rosenbrock tableau (co->tab) */
-    ROS_EXPLICIT_ONLY = 1, /* DOPRI5 throughout (adaptive); co->tab unused */
+    ROS_EXPLICIT_ONLY = 1, /* DOPRI5 throughout (adaptive or fixed steps); co->tab unused */
     ROS_EXPLICIT_AUTO = 2, /* DOPRI5, switching to co->tab (ROS34PW2) and back on stiffness */
     ROS_EXPLICIT_RK4 = 3   /* classical RK4 on fixed steps (opt->h_fixed > 0) only */
 } RosExplicit;
@@ -92,7 +92,8 @@ typedef struct RosCoeffs {
     int explicit_mode;                        /* RosExplicit; ros_coeffs sets NONE */
 } RosCoeffs;
 
-/* Name of the integration method of co: the tableau's, "DOPRI5", or "AUTO (DOPRI5 / ROS34PW2)". */
+/* Name of the integration method of co: the tableau's, "DOPRI5", "AUTO (DOPRI5 / ROS34PW2)" or
+   "RK4 (fixed steps)". */
 const char *ros_method_name(const RosCoeffs *co);
 
 /* Fill co from tab; returns 0, or -1 if the tableau is malformed (zero diagonal). */
@@ -152,7 +153,7 @@ typedef struct RosStats {
     long rhs;        /* evaluations of f */
     long jac;        /* evaluations of J */
     long lu;         /* LU factorisations of I/(h gamma) - J */
-    long explicit_steps; /* of the accepted steps, those taken by DOPRI5 */
+    long explicit_steps; /* of the accepted steps, those taken by DOPRI5 or RK4 */
     long switches;   /* ROS_EXPLICIT_AUTO: switches between DOPRI5 and the Rosenbrock tableau */
 } RosStats;
 
@@ -168,7 +169,8 @@ typedef struct RosWork {
     double *rhs;     /* right-hand side / solution of one stage solve (n) */
     double *xnew;    /* candidate solution (n) */
     double *f0;      /* f(x_n), reused after a rejected step; after a DOPRI5 step the last
-                        stage, f at the new solution (n) */
+                        stage, f at the new solution (n), except after a call's last fixed
+                        step, which does not evaluate it (f0_valid = 0) */
     double *ft;      /* df/dt kept with J (non-autonomous systems), column-major extra column (n) */
     int *limit_count; /* steps in which each component had the largest scaled error (n);
                          a diagnostic of what limits the step size, not part of the state */
@@ -200,7 +202,8 @@ typedef enum RosStatus {
 
 /*
  * Integrate x from t0 to t1 (> t0), ending exactly on t1, with the method of co (co->tab, or
- * DOPRI5, or both: co->explicit_mode). x (n) is overwritten with x(t1) on
+ * DOPRI5, or both, or RK4 on fixed steps: co->explicit_mode; RK4 without opt->h_fixed > 0
+ * fails with ROS_FAIL_HMIN and a message). x (n) is overwritten with x(t1) on
  * success and left unspecified on failure (the caller keeps a copy). msg receives a one-line
  * reason on failure. mem and stats are updated.
  */

@@ -256,6 +256,26 @@ def test_state_of_a_model_exchange_instance_is_refused_by_co_simulation(fmus, qc
     assert "Model Exchange instance" in msg
 
 
+def test_rk4_without_fixed_steps_is_fine_for_model_exchange_and_its_terminated_state(fmus, qc):
+    """Model Exchange does not use the Co-Simulation solver: solver = 6 with fixed_step = 0
+    initialises there. The state of such an instance after fmi2Terminate is accepted by a
+    Co-Simulation instance (found by review: the RK4 check ran in the state restore and refused
+    it after the state had been applied)."""
+    me = FmuInstance(fmus["quarter_car"].fmu, interface="ModelExchange", unzip_dir=qc.unzip_dir)
+    me.initialize(values={"solver": 6})
+    me.fmu.terminate()
+    st = me.fmu.getFMUstate()
+    blob = bytes(me.fmu.serializeFMUstate(st))
+    me.fmu.freeFMUstate(st)
+    me.free(unload=False)
+    cs = FmuInstance(fmus["quarter_car"].fmu, unzip_dir=qc.unzip_dir)
+    cs.initialize()
+    st = cs.fmu.deSerializeFMUstate(blob)
+    cs.fmu.setFMUstate(st)  # fmi2OK: a terminated state, no step can follow
+    cs.fmu.freeFMUstate(st)
+    cs.free(unload=False)
+
+
 # ---- directional derivatives ---------------------------------------------------------------
 
 def test_directional_derivatives_equal_central_differences(fmus):

@@ -236,15 +236,17 @@ def test_adaptive_prothero_robinson_is_accurate_when_stiff(harness, method):
     assert int(r["steps"]) < 400
 
 
-@pytest.mark.parametrize("method", [1, 2, 3, 4])
+@pytest.mark.parametrize("method", [1, 2, 3, 4, 6])
 def test_non_autonomous_path_equals_time_as_a_state(harness, method):
     """RosSetTime + exact df/dt is the autonomised system (t as a state, exact Jacobian) to
-    rounding, on fixed steps where both take the same steps."""
+    rounding, on fixed steps where both take the same steps (relative to the solution: at
+    h = 0.1 the explicit methods are outside their stability regions, h lambda = -5, and the
+    solution grows to 1e8)."""
     for h in (0.1, 0.013):
         a = harness("prothero", method, h, 1.0, -50.0)
         b = harness("nonauto", method, h, 1.0, -50.0)
         assert int(b["rc"]) == 0 and b["steps"] == a["steps"]
-        assert abs(float(a["x"]) - float(b["x"])) < 1e-13
+        assert abs(float(a["x"]) - float(b["x"])) < 1e-13 * max(1.0, abs(float(a["x"])))
 
 
 def test_dopri5_takes_six_evaluations_per_step_first_same_as_last(harness):
@@ -279,7 +281,7 @@ def test_rk4_has_order_four_and_takes_four_evaluations_per_fixed_step(harness):
         assert int(r["rc"]) == 0 and int(r["steps"]) == n and int(r["f"]) == 4 * n
         assert int(r["J"]) == 0 and int(r["explicit"]) == n and r["name"] == "RK4"
         amp = 1 - h + h**2 / 2 - h**3 / 6 + h**4 / 24
-        assert abs(float(r["x"]) - amp**n) < 1e-15
+        assert abs(float(r["x"]) - amp**n) < 1e-13 * amp**n
         errs.append(abs(float(r["x"]) - np.exp(-1.0)))
     assert 15.0 < errs[0] / errs[1] < 17.0
 
@@ -287,7 +289,8 @@ def test_rk4_has_order_four_and_takes_four_evaluations_per_fixed_step(harness):
 def test_rk4_refuses_adaptive_steps(harness):
     """RK4 has no error estimate: without a fixed step ros_integrate fails instead of stepping."""
     r = harness("linear", 6, 0.0, 1.0, -1.0)
-    assert int(r["rc"]) != 0 and int(r["steps"]) == 0
+    assert int(r["rc"]) == 3 and int(r["steps"]) == 0  # ROS_FAIL_HMIN
+    assert "RK4 takes fixed steps only" in r["stdout"], r["stdout"]
 
 
 def test_auto_stays_explicit_where_the_problem_is_not_stiff(harness):

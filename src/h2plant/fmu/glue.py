@@ -18,6 +18,13 @@ from .table import LOG_CATEGORIES, SOLVER_PARAMS, FmuVar
 __all__ = ["model_c", "spec_ninv", "spec_ninv_w"]
 
 
+def _method_count() -> int:
+    """Number of values of the ``solver`` parameter (0 ... max), for the check against
+    ``ROS_METHOD_COUNT`` in ``c_src/rosenbrock.h``."""
+    row = next(sp for sp in SOLVER_PARAMS if sp.c_enum == "H2_SP_METHOD")
+    return int(row.max) + 1
+
+
 def spec_ninv(spec: PlantSpec) -> int:
     """Number of invariants (``spec.extra["invariants"]``) of a variant; 0 without."""
     f = spec.extra.get("invariants") if isinstance(spec.extra, dict) else None
@@ -130,10 +137,13 @@ def model_c(
 #include <math.h>
 
 #include "h2fmu_model.h"
+#include "rosenbrock.h"
 #include "{casadi_header}"
 
-/* The generic layer and this table must agree on the solver parameters and log categories. */
+/* The generic layer and this table must agree on the solver parameters, the range of the
+   integration method and the log categories. */
 typedef char h2fmu_check_solver_params[(H2_SP_COUNT == {len(SOLVER_PARAMS)}) ? 1 : -1];
+typedef char h2fmu_check_solver_methods[(ROS_METHOD_COUNT == {_method_count()}) ? 1 : -1];
 typedef char h2fmu_check_log_categories[(H2_LOG_COUNT == {len(LOG_CATEGORIES)}) ? 1 : -1];
 
 /* value reference = row; name, unit, kind, type, index, start, min, max */
