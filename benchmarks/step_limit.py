@@ -175,7 +175,10 @@ def main(argv=None) -> int:
         fmu = a.fmu_dir / f"{case.variant}.fmu"
         if not fmu.is_file():
             ap.error(f"--fmu-dir {a.fmu_dir}: no {case.variant}.fmu")
-        full = integrate(case, fmu, a.dt, a.rtol, a.rtol, None, a.ref_cache)
+        try:
+            full = integrate(case, fmu, a.dt, a.rtol, a.rtol, None, a.ref_cache)
+        except ValueError as e:  # e.g. a --dt that does not divide the slice
+            ap.error(f"--case {name}: {e}")
         lines += [f"## {name} on {case.variant}, {case.duration:g} s", "",
                   "| group | share of the error | largest in (steps) |", "|---|---|---|"]
         for gname, _ in GROUPS:
@@ -200,7 +203,10 @@ def main(argv=None) -> int:
         print("\n".join(lines[-20:]), flush=True)
     text = "\n".join(lines)
     if a.out:
-        a.out.write_text(text + "\n")
+        try:
+            a.out.write_text(text + "\n")
+        except OSError as e:
+            ap.error(f"--out {a.out}: cannot write it ({e.strerror})")
     else:
         print(text)
     return 0
