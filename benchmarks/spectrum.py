@@ -135,8 +135,8 @@ def main(argv=None) -> int:
           + (f"; largest oscillatory modes {min(r['f_hz'] for r in osc):.0f}-"
              f"{max(r['f_hz'] for r in osc):.0f} Hz, damping ratio "
              f"{min(r['zeta'] for r in osc):.3f}-{max(r['zeta'] for r in osc):.3f}" if osc else "")
-          + f"; DOPRI5 stable to {1e3 * min(r['h_dopri5'] for r in allrows):.3f} ms at the "
-          "smallest")
+          + f"; stable steps at the smallest: DOPRI5 {1e3 * min(r['h_dopri5'] for r in allrows):.3f}"
+          f" ms, RK4 {1e3 * min(r['h_rk4'] for r in allrows):.3f} ms")
     return 0
 
 
