@@ -795,6 +795,16 @@ static int screen_step(RosWork *w, RosStats *st, const RosOptions *opt, void *ct
     return SCREEN_OK;
 }
 
+/* An accepted step at t counted against ROS_MAX_STEPS per call: ROS_OK, or ROS_FAIL_MAXSTEPS
+   with the message written once the count passes it. */
+static RosStatus count_step(long *nsteps, double t, char *msg, size_t msg_len)
+{
+    if (++*nsteps <= ROS_MAX_STEPS) return ROS_OK;
+    snprintf(msg, msg_len, "more than %ld steps in one call, stopped at t = %.16g s",
+             ROS_MAX_STEPS, t);
+    return ROS_FAIL_MAXSTEPS;
+}
+
 /* A step from t of size h rejected for its error err: counted; ROS_FAIL_REJECTS (message
    written) past ROS_MAX_REJECT in a row, else ROS_OK and in *h_new the retry step: the
    controller's *h_new, shrunk harder after a rejected first step of a run or a second
@@ -926,11 +936,8 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
             }
             if (last) return ROS_OK;
             h = h_new;
-            if (++nsteps > ROS_MAX_STEPS) {
-                snprintf(msg, msg_len, "more than %ld steps in one call, stopped at t = %.16g s",
-                         ROS_MAX_STEPS, t);
-                return ROS_FAIL_MAXSTEPS;
-            }
+            fail = count_step(&nsteps, t, msg, msg_len);
+            if (fail != ROS_OK) return fail;
         } else {
             fail = retry_after_error(stats, &nreject, first && nsteps == 0, t, h, err, &h_new,
                                      msg, msg_len);
@@ -1044,11 +1051,8 @@ static RosStatus erk_adaptive(RosWork *w, RosMemory *mem, RosStats *stats, const
             }
             if (last) return ROS_OK;
             h = h_new;
-            if (++nsteps > ROS_MAX_STEPS) {
-                snprintf(msg, msg_len, "more than %ld steps in one call, stopped at t = %.16g s",
-                         ROS_MAX_STEPS, t);
-                return ROS_FAIL_MAXSTEPS;
-            }
+            fail = count_step(&nsteps, t, msg, msg_len);
+            if (fail != ROS_OK) return fail;
         } else {
             h_new = h / fmin(1.0 / ROS_FAC_MIN, fac11 / ROS_SAFETY);
             fail = retry_after_error(stats, &nreject, first && nsteps == 0, t, h, err, &h_new,

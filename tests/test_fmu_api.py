@@ -512,28 +512,21 @@ def test_rk4_without_fixed_steps_is_refused_at_initialisation_with_what_to_set(f
     assert errs[0] < 1e-4 and 14.0 < errs[0] / errs[1] < 18.0, errs
 
 
-def test_an_unstable_explicit_fixed_step_is_discarded_with_the_reason(fmus):
-    """DOPRI5 (solver = 4) on fixed steps far beyond its stability boundary (the stiff Robertson
-    model, 1 s steps): the step is discarded, the states roll back to the communication point,
-    and the message says why and what to change."""
+@pytest.mark.parametrize("solver, says", [
+    (4, ("stable only while fixed_step times the largest", "solver = 6 (RK4", "solver = 1")),
+    (6, ("RK4 (solver = 6)", "about 2.8", "solver = 1")),
+])
+def test_an_unstable_explicit_fixed_step_is_discarded_with_the_reason(fmus, solver, says):
+    """DOPRI5 (solver = 4) and RK4 (6) on fixed steps far beyond their stability boundaries (the
+    stiff Robertson model, 1 s steps): the step is discarded, the states roll back to the
+    communication point, and the message says why and what to change."""
     inst = FmuInstance(fmus["robertson"].fmu)
-    inst.initialize(values={"solver": 4, "fixed_step": 1.0})
+    inst.initialize(values={"solver": solver, "fixed_step": 1.0})
     with pytest.raises(FMICallException):
         for k in range(100):
             before = inst.get(inst.states)
             inst.fmu.doStep(10.0 * k, 10.0)
     msg = inst.log.messages()[-1]
-    assert "discarded" in msg and "stable only while fixed_step times the largest" in msg, msg
-    assert "solver = 1" in msg
-    np.testing.assert_array_equal(inst.get(inst.states), before)
-    inst.free()
-    inst = FmuInstance(fmus["robertson"].fmu)  # RK4: the same, with its own boundary
-    inst.initialize(values={"solver": 6, "fixed_step": 1.0})
-    with pytest.raises(FMICallException):
-        for k in range(100):
-            before = inst.get(inst.states)
-            inst.fmu.doStep(10.0 * k, 10.0)
-    msg = inst.log.messages()[-1]
-    assert "discarded" in msg and "RK4 (solver = 6)" in msg and "about 2.8" in msg, msg
+    assert "discarded" in msg and all(s in msg for s in says), msg
     np.testing.assert_array_equal(inst.get(inst.states), before)
     inst.free()

@@ -154,6 +154,7 @@ int main(int argc, char **argv) {
         if (argc > 6) opt.rtol = atof(argv[6]);
         if (argc > 7 && strcmp(argv[7], "-")) { xmin[0] = atof(argv[7]); opt.x_min = xmin; }
         if (argc > 9) opt.jac_reuse = atoi(argv[9]);
+        if (argc > 10 && atof(argv[10]) > 0.0) opt.h_max = atof(argv[10]);
         { /* argv[8]: the span in this many equal calls, as communication steps */
             const long calls = argc > 8 ? strtol(argv[8], NULL, 10) : 1;
             long k;
@@ -284,6 +285,18 @@ def test_rk4_has_order_four_and_takes_four_evaluations_per_fixed_step(harness):
         assert abs(float(r["x"]) - amp**n) < 1e-13 * amp**n
         errs.append(abs(float(r["x"]) - np.exp(-1.0)))
     assert 15.0 < errs[0] / errs[1] < 17.0
+
+
+@pytest.mark.parametrize("method", [1, 4])
+def test_a_call_stops_after_the_most_steps_it_may_take(harness, method):
+    """The stall guard of both adaptive loops: DOPRI5 on a problem stiff beyond its stability
+    (lam = -1e8 over 1 s needs 3e7 explicit steps), and ROS34PW2 held to 1e-9 s steps by
+    max_step, stop at ROS_MAX_STEPS = 1e6 accepted steps with the reason."""
+    r = harness("prothero", method, 0.0, 1.0, -1e8 if method == 4 else -1.0, 1e-4, "-", 1, 0,
+                1e-9 if method == 1 else 0.0)
+    assert int(r["rc"]) == 4, r["stdout"]  # ROS_FAIL_MAXSTEPS
+    assert "more than 1000000 steps in one call" in r["stdout"], r["stdout"]
+    assert 1000000 <= int(r["steps"]) <= 1000001
 
 
 def test_rk4_refuses_adaptive_steps(harness):
