@@ -79,7 +79,10 @@ def test_wrap_is_judged_at_every_frequency_and_a_miss_says_why():
     assert rows[2].why and not rows[0].why
     text = analysis.summary_markdown(rows)
     assert "| **no** |" in text and "Claims the model misses, and why:" in text
-    assert paper_status(rows)[0] == 1 and paper_status([rows[0]]) == (0, [])
+    # a claim that does not hold is a result (exit 0, listed), an error only with --check
+    code, lines = paper_status(rows)
+    assert code == 0 and len(lines) == 1 and "wrap 10 Hz" in lines[0]
+    assert paper_status(rows, check=True)[0] == 1 and paper_status([rows[0]], True) == (0, [])
 
 
 def _curving(case, steady_roll, bump=0.0):

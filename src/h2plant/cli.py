@@ -63,6 +63,32 @@ class UserError(ValueError):
     """A user error: printed as one line ``h2plant <command>: error: ...``, exit code 2."""
 
 
+# -- exit status: one rule for paper, scenario, control, sweep, identify ---------------------
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+#: The exit-status rule, for the ``--help`` epilog of every command that runs the FMUs (README,
+#: Commands, states the same). ``judged`` names what ``--check`` judges ("claim", "target").
+EXIT_STATUS = (
+    "exit status: 0 = the command did its job: every run completed and every output was "
+    "written ({judged}s that do not hold are results: \"no\" rows in the summary, listed on "
+    "stderr); 1 = a run failed at run time (the other runs' results are kept, the failed one "
+    "is recorded with its message){check}; 2 = usage error (bad option, file or value), "
+    "refused before anything is built or run."
+)
+
+
+def exit_status_epilog(judged: str = "claim", check: bool = True) -> str:
+    """The exit-status paragraph of a command's ``--help``; ``check``: the command has
+    ``--check`` (a judged {judged} that does not hold then exits 1)."""
+    tail = (f", or --check was given and a judged {judged} does not hold" if check else "")
+    return EXIT_STATUS.format(judged=judged, check=tail)
+
+
+class RunError(RuntimeError):
+    """A failure at run time after the input was accepted: one line, exit code 1."""
+
+
 # -- argument types: argparse reports their errors as "argument --x: ..." with exit code 2 ----
 
 
@@ -257,7 +283,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{exc.filename}: {exc.strerror or exc}"
         )
         print(f"h2plant {args.command}: error: {text}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except RuntimeError as exc:  # accepted input, failed work (RunError, a compile that stops)
+        print(f"h2plant {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"h2plant {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -9,7 +9,9 @@ each library is linked and zipped.
 
 from __future__ import annotations
 
+import functools
 import os
+import shlex
 import shutil
 import subprocess
 import time
@@ -31,13 +33,15 @@ __all__ = [
     "build_fmus",
     "build_variants",
     "expected_guid",
+    "compiler",
+    "check_compiler",
+    "CompilerError",
     "C_FLAGS",
     "PLATFORM",
     "fmi_headers_dir",
 ]
 
 PLATFORM = "linux64"  # FMI 2.0 binaries folder of this build host
-CC = os.environ.get("CC", "gcc")
 C_FLAGS = ["-std=c99", "-O2", "-fPIC", "-fvisibility=hidden"]
 C_WARNINGS = ["-Wall", "-Wextra"]  # c_src and the glue are warning-free with these
 # CasADi output only: -O1 measured faster than -O2/-O3 on its long straight-line functions
@@ -58,6 +62,59 @@ def fmi_headers_dir() -> Path:
     if missing:
         raise FileNotFoundError(f"FMI 2.0 headers {missing} not found in {d}")
     return d
+
+
+class CompilerError(ValueError):
+    """No usable C compiler (``$CC`` or gcc): one line saying which command and why."""
+
+
+def compiler() -> list[str]:
+    """The C compiler command: ``$CC`` split as a shell would (``CC="gcc -O0"`` gives
+    ``["gcc", "-O0"]``), ``gcc`` when unset or empty. Read at each call, so a changed ``$CC``
+    takes effect without re-importing."""
+    text = os.environ.get("CC", "").strip()
+    if not text:
+        return ["gcc"]
+    try:
+        cmd = shlex.split(text)
+    except ValueError as exc:  # an unbalanced quote
+        raise CompilerError(f"CC={text!r}: {exc}; expected a C compiler command such as "
+                            "gcc or \"gcc -O0\"") from None
+    return cmd or ["gcc"]
+
+
+@functools.cache
+def _probe(cmd: tuple[str, ...]) -> None:
+    """Compile a one-line C file with ``cmd`` and the build's flags (cached per command)."""
+    import tempfile
+
+    where = "from $CC" if os.environ.get("CC", "").strip() else "the default; set CC to choose"
+    shown = " ".join(cmd)
+    if shutil.which(cmd[0]) is None:
+        raise CompilerError(f"C compiler {shown!r} ({where}) not found: building FMUs needs "
+                            "a C compiler (install gcc, or set CC to one)")
+    with tempfile.TemporaryDirectory(prefix="h2plant_cc_") as d:
+        src = Path(d) / "probe.c"
+        src.write_text("#include <math.h>\ndouble h2plant_probe(double x) { return sqrt(x); }\n")
+        try:
+            proc = subprocess.run([*cmd, *C_FLAGS, "-c", str(src), "-o", str(Path(d) / "p.o")],
+                                  capture_output=True, text=True, timeout=120)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise CompilerError(f"C compiler {shown!r} ({where}) cannot be run: {exc}") from None
+    if proc.returncode != 0:
+        first = next((ln for ln in proc.stderr.splitlines() if ln.strip()), "no message")
+        raise CompilerError(f"C compiler {shown!r} ({where}) cannot compile a one-line C file "
+                            f"(exit {proc.returncode}: {first.strip()}); expected a working C "
+                            "compiler")
+
+
+def check_compiler() -> list[str]:
+    """The compiler command of :func:`compiler` once it has compiled a one-line C file with the
+    build's flags; :class:`CompilerError` (a ``ValueError``: the commands' exit code 2) saying
+    which command and why otherwise. Called before any code generation."""
+    cmd = compiler()
+    _probe(tuple(cmd))
+    return cmd
 
 
 def _check_layout() -> None:
@@ -180,7 +237,8 @@ def _prepare(spec: PlantSpec, work: Path, jac_dense: bool, guid: str | None = No
 # Modules of src/h2plant that do not define what an FMU contains (tools around the model):
 # left out of expected_guid so that editing them does not make the FMUs stale.
 _NOT_MODEL = ("cli.py", "scenarios/", "control/", "ride/", "sweep/", "fmu/cli.py", "fmu/sim.py",
-              "reference.py", "hydraulics/plots.py", "vehicle/kinematics_report.py")
+              "fmu/find.py", "reference.py", "hydraulics/plots.py",
+              "vehicle/kinematics_report.py", "progress.py", "paramfile.py")
 #: model/ folders that hold no FMU data (experiments, campaigns, standards' tables).
 _NOT_MODEL_DATA = ("scenarios", "control", "roads", "ride")
 
@@ -245,6 +303,8 @@ def build_variants(
         raise ValueError(f"variant(s) {', '.join(unknown)}: expected one of {', '.join(VARIANTS)}")
     say = log or (lambda _msg: None)
     progress = _progress if log else None
+    _check_layout()
+    check_compiler()  # before the CasADi models: a missing compiler is refused at once
     t0 = time.perf_counter()
     say(f"building {', '.join(names)} into {out_dir}")
     bar = progress(len(names), "CasADi models") if progress else None
@@ -265,7 +325,7 @@ def build_variants(
 
 
 def _progress(total: int, label: str):
-    from ..scenarios.runner import Progress
+    from ..progress import Progress
 
     return Progress(total, label)
 
@@ -298,7 +358,7 @@ def build_fmus(
         identifier -> GUID to give the FMU (default: a hash of its generated sources).
     progress : callable, optional
         ``progress(total, label)`` -> an object with ``step(note)`` (e.g.
-        :class:`h2plant.scenarios.runner.Progress`), told about each file generated and
+        `h2plant.progress.Progress`), told about each file generated and
         compiled.
 
     Returns
@@ -307,6 +367,7 @@ def build_fmus(
         In the order of ``specs``.
     """
     _check_layout()
+    cc = check_compiler()  # before any code generation: a missing compiler costs no minute
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     # absolute: the compiler runs in each sources folder (a relative --out would not resolve)
@@ -352,7 +413,7 @@ def build_fmus(
         src, obj, flags, label = task
         t0 = time.perf_counter()
         _run(
-            [CC, *C_FLAGS, *flags, "-I", str(src.parent), "-c", str(src), "-o", str(obj)],
+            [*cc, *C_FLAGS, *flags, "-I", str(src.parent), "-c", str(src), "-o", str(obj)],
             cwd=src.parent,
         )
         times[label] = time.perf_counter() - t0
@@ -383,7 +444,7 @@ def build_fmus(
         so = bindir / f"{job.spec.identifier}.so"
         _run(
             [
-                CC,
+                *cc,
                 "-shared",
                 "-o",
                 str(so),
@@ -429,3 +490,4 @@ def build_fmu(spec: PlantSpec, out_dir: str | Path, **kwargs) -> Path:
         The ``.fmu`` file.
     """
     return build_fmus([spec], out_dir, **kwargs)[0].fmu
+

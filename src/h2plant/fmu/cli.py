@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--variant {' '.join(unknown)}: unknown variant; expected one of "
                         f"{', '.join(known)}")
     check_output_dir(args.out)
-    from ..scenarios.runner import status
+    from ..progress import status
     from .build import build_variants
 
     with new_output_dir(args.out):

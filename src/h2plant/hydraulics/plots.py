@@ -67,7 +67,7 @@ def _run(args, out: Path) -> int:
     import time
 
     from ..cli import UserError
-    from ..scenarios.runner import Progress, status
+    from ..progress import Progress, status
 
     t0 = time.perf_counter()
     status(f"assembling the circuits {args.circuit} and {args.reference} ...")

@@ -26,7 +26,10 @@ def _current(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text}: expected {exc.expected}") from None
 
 
-def _common(parser: argparse.ArgumentParser, default_out: str) -> None:
+def _common(parser: argparse.ArgumentParser, default_out: str, judged: str = "claim") -> None:
+    from .. import paramfile
+    from ..cli import exit_status_epilog
+
     parser.add_argument(
         "--out",
         "-o",
@@ -39,12 +42,26 @@ def _common(parser: argparse.ArgumentParser, default_out: str) -> None:
         "--fmu-dir",
         type=Path,
         default=None,
-        help="folder holding the built FMUs (default: build/fmu of the checkout)",
+        help="folder holding the built FMUs (default: build/fmu of the checkout, or of the "
+        "current folder); missing or stale ones are built there",
+    )
+    parser.add_argument(
+        "--rebuild", action="store_true",
+        help="build the FMUs even if they are up to date (default: reuse the up-to-date ones; "
+        "an FMU is up to date when its GUID, a hash of the model data, code and build "
+        "recipe, is that of the current files)",
     )
     parser.add_argument(
         "--jobs", "-j", type=positive_int, default=None,
         help="parallel runs and compiler processes, at least 1 (default: number of CPUs)",
     )
+    parser.add_argument(
+        "--check", action="store_true",
+        help=f"exit with status 1 when a judged {judged} does not hold (default: such a "
+        f"{judged} is a result, a \"no\" row, and the exit status is 0)",
+    )
+    paramfile.add_argument(parser)
+    parser.epilog = exit_status_epilog(judged)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -71,14 +88,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "currents are run too",
     )
     parser.add_argument(
-        "--rebuild", action="store_true", help="rebuild the FMUs even if they are up to date"
-    )
-    parser.add_argument(
         "--overwrite", action="store_true",
         help="allow writing other cases than the scenario's into a folder holding the "
         "results of `h2plant paper` (its summary.md)",
     )
     _common(parser, "results")
+    parser.description = (
+        "Run one of the paper's experiments (or a scenario file) through the FMUs: "
+        "<out>/<experiment>/<case>.csv, the figures, and <out>/summary_<scenario>.md with the "
+        "claims its cases allow. A run that fails (a step the FMU discards, say) leaves "
+        "<out>/<experiment>/<case>.failed.txt with the FMU's message; the other runs go on."
+    )
 
 
 def add_paper_arguments(parser: argparse.ArgumentParser) -> None:
@@ -86,20 +106,21 @@ def add_paper_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--reuse-fmus",
         action="store_true",
-        help="use the FMUs in --fmu-dir if they are up to date instead of rebuilding them",
+        help="accepted for older scripts and does nothing: up-to-date FMUs are reused by "
+        "default (--rebuild builds them anyway)",
     )
     parser.add_argument(
         "--update-docs",
         action="store_true",
         help="also write the claims table into README.md (between its markers), the paper's "
         "figures into docs/figures/ and the measured numbers into docs/figures/measures.json "
-        "(needs the source checkout)",
+        "(needs the source checkout; only files whose content changes are written)",
     )
     _common(parser, "results")
-    parser.epilog = (
-        "Exit status: 0 when every claim holds, 1 when a claim fails or could not be judged "
-        "(everything is still written; the failed claims are listed on stderr), 2 on bad "
-        "arguments."
+    parser.description = (
+        "Build the FMUs if missing or stale, run every experiment of the paper "
+        "(model/scenarios/) and write <out>/<experiment>/<case>.csv, the figures laid out like "
+        "the paper's, <out>/summary.md (the table of the paper's claims) and measures.json."
     )
 
 
@@ -195,86 +216,179 @@ def _check_out(out: Path, sc, exps, cases, overwrite: bool) -> None:
         )
 
 
-def _print_checks(checks, amps=None) -> None:
-    from .analysis import summary_markdown
-
-    judged = [c for c in checks if c.ok is not None]
+def _not_judged(checks) -> list[str]:
     skipped = [c for c in checks if c.ok is None]
-    if judged or amps:
-        print(summary_markdown(judged, amps), end="")
-    if skipped:
-        print("\nClaims not judged (their cases were not run):")
-        for c in skipped:
-            print(f"- {c.claim}: {c.measured.removeprefix('not judged: ')}")
+    if not skipped:
+        return []
+    return ["", "Claims not judged (their cases were not run or did not complete):", ""] + [
+        f"- {c.claim}: {c.measured.removeprefix('not judged: ')}" for c in skipped]
+
+
+def _failed_runs(failures) -> list[str]:
+    if not failures:
+        return []
+    from .runner import FAILED_SUFFIX
+
+    return ["", f"Runs that failed ({len(failures)}; no CSV, the message is in "
+            f"`<experiment>/<case>{FAILED_SUFFIX}`; the claims that need them are not judged):",
+            ""] + [f"- {f.name}: {f.message}" for f in failures]
+
+
+def _header(title: str, params, seconds: float, command: str) -> list[str]:
+    lines = [f"# {title}", "", f"Generated by `{command}` in {seconds:.0f} s."]
+    if params:
+        lines += ["", params.header()]
+    return lines + [""]
+
+
+def _overrides(params, sc, exps, cases) -> dict:
+    """``{(name, by): value}``: the params file's values that a case or an experiment sets
+    itself (theirs are used)."""
+    notes: dict = {}
+    if not params:
+        return notes
+    for e in exps:
+        for c in cases:
+            v = c.variant(sc.rig)
+            params.merged(v, c.start_values(), f"case {c.name}", notes)
+            params.merged(v, e.parameters, f"experiment {e.name}", notes)
+    return notes
+
+
+def exit_status(failures, checks, check: bool) -> tuple[int, list[str]]:
+    """The exit status of ``paper`` and ``scenario`` (README, Commands: 0 the job was done,
+    1 a run failed or ``check`` and a judged claim does not hold) and the stderr lines naming
+    the failed runs and the claims that do not hold (``no``)."""
+    from ..cli import EXIT_FAILED, EXIT_OK
+
+    lines = [f"run {f.name} failed: {_short(f.message)}" for f in failures]
+    bad = [c for c in checks if c.ok is False]
+    lines += [f"claim does not hold: {c.claim} ({c.measured})" for c in bad]
+    code = EXIT_FAILED if failures or (check and bad) else EXIT_OK
+    return code, lines
+
+
+def _short(text: str, limit: int = 300) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def paper_status(checks, check: bool = False) -> tuple[int, list[str]]:
+    """Exit status of ``h2plant paper`` from its claims alone (no run failed), and the lines
+    naming the claims that do not hold: 1 only with ``check``."""
+    return exit_status([], checks, check)
+
+
+def _report(command: str, code: int, lines: list[str], n_runs: int, n_failed: int) -> None:
+    import sys
+
+    from ..progress import status
+
+    for line in lines:
+        status(f"h2plant {command}: {line}")
+    if n_failed:
+        status(f"h2plant {command}: {n_failed} of {n_runs} runs failed (the others are "
+               "written); exit status 1")
+    elif code:
+        status(f"h2plant {command}: --check: a judged claim does not hold; exit status 1")
+    sys.stderr.flush()
 
 
 def run(args) -> int:
-    from ..cli import check_output_dir, new_output_dir
-    from ..fmu.build import expected_guid as guid
-    from .analysis import all_checks, wrap_amplitudes
-    from .runner import check_plots, ensure_fmus, fmu_dir, fmu_guid, run_scenario, status
+    import time
 
+    from .. import paramfile
+    from ..cli import UserError, check_output_dir, new_output_dir
+    from ..fmu.find import up_to_date
+    from .analysis import all_checks, summary_markdown, wrap_amplitudes
+    from .runner import check_plots, ensure_fmus, fmu_dir, run_scenario, status
+
+    t0 = time.perf_counter()
     sc, exps = _select(args.name)
     cases = _cases(sc, args.current, args.case)
     out = Path(args.out)
     _check_out(out, sc, exps, cases, args.overwrite)
     folder = fmu_dir(args.fmu_dir)
     check_output_dir(folder, "--fmu-dir")
-    status(f"{sc.name}: cases {', '.join(c.name for c in cases)}")
+    summary = out / f"summary_{sc.name}.md"
+    if summary.is_dir():
+        raise UserError(f"--out {out}: {summary} is a folder; expected a file")
     variants = sorted({c.variant(sc.rig) for c in cases})
+    params = paramfile.from_args(args, variants, folder)  # checked before any build or run
+    status(f"{sc.name}: cases {', '.join(c.name for c in cases)}")
     # before any build, on the up-to-date FMUs already there (again on the ones the run uses)
     ready = {v: folder / f"{v}.fmu" for v in variants}
-    check_plots(sc, {v: p for v, p in ready.items() if p.is_file() and fmu_guid(p) == guid(v)})
+    check_plots(sc, {v: p for v, p in ready.items() if up_to_date(v, p)})
+    run_exps = list(sc.experiments) if exps is None else [sc.experiment(x) for x in exps]
+    paramfile.note_overrides(params, _overrides(params, sc, run_exps, cases))
+    failures: list = []
     with new_output_dir(out):
         fmus = ensure_fmus(variants, folder, rebuild=args.rebuild, jobs=args.jobs)
-        results = run_scenario(sc, out, fmus, cases=cases, experiments=exps, jobs=args.jobs)
+        results = run_scenario(sc, out, fmus, cases=cases, experiments=exps, jobs=args.jobs,
+                               params=params, failures=failures)
     status("drawing the figures ...")
     figs = _figures(sc, results, out)
-    _print_checks(all_checks(results), wrap_amplitudes(results))
-    print(f"wrote {len(results)} CSV files and {len(figs)} figures under {out}")
-    return 0
+    checks = all_checks(results)
+    judged = [c for c in checks if c.ok is not None]
+    amps = wrap_amplitudes(results)
+    body = summary_markdown(judged, amps).rstrip("\n").split("\n") if judged or amps else []
+    title = f"h2plant scenario {sc.name}: {sc.title}"
+    text = "\n".join(
+        _header(title, params, time.perf_counter() - t0, "h2plant scenario")
+        + [f"Cases {', '.join(c.name for c in cases)}; experiments "
+           f"{', '.join(e.name for e in run_exps)}.", ""]
+        + body + _not_judged(checks) + _failed_runs(failures)
+    ).rstrip("\n") + "\n"
+    summary.write_text(text)
+    print(text, end="")
+    print(f"\nwrote {len(results)} CSV files, {len(figs)} figures and {summary.name} under "
+          f"{out}" + (f"; {len(failures)} run(s) failed" if failures else ""))
+    code, lines = exit_status(failures, checks, args.check)
+    _report("scenario", code, lines, len(results) + len(failures), len(failures))
+    return code
 
 
-def paper_status(checks) -> tuple[int, list[str]]:
-    """Exit status of ``h2plant paper`` and the lines naming the claims that fail (``no``) or
-    could not be judged."""
-    bad = [c for c in checks if c.ok is not True]
-    lines = [f"{'FAILED' if c.ok is False else 'NOT JUDGED'}: {c.claim} ({c.measured})"
-             for c in bad]
-    return (1 if bad else 0), lines
+def _write_if_changed(path: Path, data: bytes) -> bool:
+    """Write ``data`` to ``path`` unless it already holds exactly that; True if written."""
+    if path.is_file() and path.read_bytes() == data:
+        return False
+    path.write_bytes(data)
+    return True
 
 
-def update_docs(root: Path, out: Path, m: dict) -> list[Path]:
+def update_docs(root: Path, out: Path, m: dict) -> tuple[list[Path], list[Path]]:
     """Write README.md's claims block, docs/figures/<paper figures> and measures.json from a
-    ``h2plant paper`` results folder ``out`` with measures ``m``; return the files written."""
+    ``h2plant paper`` results folder ``out`` with measures ``m``; a file whose content would
+    not change is left alone. Returns (the files written, the files already up to date)."""
     import json
-    import shutil
 
     from .analysis import MEASURES_FILE, PAPER_FIGURES, readme_block, replace_readme_block
 
     docs = root / "docs" / "figures"
+    for rel in PAPER_FIGURES.values():
+        if not (out / rel).is_file():
+            raise UserError(f"--update-docs: {out / rel} was not drawn; expected the paper's "
+                            "figure")
     docs.mkdir(parents=True, exist_ok=True)
-    written = []
+    changed, same = [], []
     for name, rel in PAPER_FIGURES.items():
-        src = out / rel
-        if not src.is_file():
-            raise UserError(f"--update-docs: {src} was not drawn; expected the paper's figure")
-        shutil.copyfile(src, docs / name)
-        written.append(docs / name)
+        (changed if _write_if_changed(docs / name, (out / rel).read_bytes()) else same).append(
+            docs / name)
     text = json.dumps(m, indent=1, sort_keys=True) + "\n"
-    (docs / MEASURES_FILE).write_text(text)
+    p = docs / MEASURES_FILE
+    (changed if _write_if_changed(p, text.encode()) else same).append(p)
     readme = root / "README.md"
     # judged from the numbers as written (keys sorted), as tests/test_paper_claims.py reads them,
     # so that the rows come in the same order whatever order the runs finished in
-    readme.write_text(replace_readme_block(readme.read_text(), readme_block(json.loads(text))))
-    return [*written, docs / MEASURES_FILE, readme]
+    new = replace_readme_block(readme.read_text(), readme_block(json.loads(text)))
+    (changed if _write_if_changed(readme, new.encode()) else same).append(readme)
+    return changed, same
 
 
 def run_paper(args) -> int:
     import json
-    import sys
     import time
 
+    from .. import paramfile
     from ..cli import check_output_dir, new_output_dir
     from ..resources import checkout_root
     from .analysis import MEASURES_FILE, judge, measures, summary_markdown, wrap_table
@@ -284,10 +398,14 @@ def run_paper(args) -> int:
     t0 = time.perf_counter()
     out = Path(args.out)
     root = checkout_root()
-    if getattr(args, "update_docs", False):
+    if args.update_docs:
         if root is None:
             raise UserError("--update-docs: writes README.md and docs/figures/ of the source "
                             "checkout, but h2plant runs from an installed package")
+        if args.params is not None:
+            raise UserError(f"--update-docs with --params {args.params}: README and "
+                            "docs/figures/ show the model with its own parameters; run one "
+                            "or the other")
         from .analysis import readme_claims
 
         readme_claims((root / "README.md").read_text())  # markers present, before the runs
@@ -299,32 +417,48 @@ def run_paper(args) -> int:
         raise UserError(f"--out {out}: {out / 'summary.md'} is a folder; expected a file")
     folder = fmu_dir(args.fmu_dir)
     check_output_dir(folder, "--fmu-dir")
-    results, figs = [], []
+    params = paramfile.from_args(args, VARIANTS, folder)  # checked before any build or run
+    notes: dict = {}
+    for sc in scenarios:
+        notes.update(_overrides(params, sc, sc.experiments, sc.cases))
+    paramfile.note_overrides(params, notes)
+    results, figs, failures = [], [], []
     with new_output_dir(out):
-        fmus = ensure_fmus(VARIANTS, folder, rebuild=not args.reuse_fmus, jobs=args.jobs)
+        fmus = ensure_fmus(VARIANTS, folder, rebuild=args.rebuild, jobs=args.jobs)
         for sc in scenarios:
-            rs = run_scenario(sc, out, fmus, jobs=args.jobs)
+            rs = run_scenario(sc, out, fmus, jobs=args.jobs, params=params, failures=failures)
             status(f"{sc.name}: drawing the figures ...")
             figs += _figures(sc, rs, out)
             results += rs
     m = measures(results)
+    if params:
+        m["params"] = {"file": str(params.file), "values": params.values}
     checks = judge(m)
-    text = (
-        f"# h2plant: the paper's experiments\n\nGenerated by `h2plant paper` in "
-        f"{time.perf_counter() - t0:.0f} s.\n\n"
-        + summary_markdown(checks, wrap_table(m))
-    )
+    text = "\n".join(
+        _header("h2plant: the paper's experiments", params, time.perf_counter() - t0,
+                "h2plant paper")
+        + summary_markdown(checks, wrap_table(m)).rstrip("\n").split("\n")
+        + _failed_runs(failures)
+    ) + "\n"
     (out / "summary.md").write_text(text)
     (out / MEASURES_FILE).write_text(json.dumps(m, indent=1, sort_keys=True) + "\n")
     print(text)
     print(f"wrote {len(results)} CSV files, {len(figs)} figures, summary.md and "
-          f"{MEASURES_FILE} under {out}")
-    if getattr(args, "update_docs", False):
-        written = update_docs(root, out, m)
-        print(f"updated {len(written)} files: README.md claims, docs/figures/")
-    code, lines = paper_status(checks)
-    if lines:
-        print(f"\n{len(lines)} of {len(checks)} claims do not hold:", file=sys.stderr)
-        for line in lines:
-            print(f"  {line}", file=sys.stderr)
+          f"{MEASURES_FILE} under {out}" + (f"; {len(failures)} run(s) failed" if failures
+                                            else ""))
+    if args.update_docs:
+        if failures:
+            status("h2plant paper: --update-docs: README and docs/figures/ left as they were, "
+                   f"{len(failures)} run(s) failed")
+        else:
+            changed, same = update_docs(root, out, m)
+            if changed:
+                print(f"updated {len(changed)} of {len(changed) + len(same)} files (README.md "
+                      "claims, docs/figures/): "
+                      + ", ".join(str(p.relative_to(root)) for p in changed))
+            else:
+                print(f"README.md claims and docs/figures/ are up to date ({len(same)} files "
+                      "unchanged)")
+    code, lines = exit_status(failures, checks, args.check)
+    _report("paper", code, lines, len(results) + len(failures), len(failures))
     return code

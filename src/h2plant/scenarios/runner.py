@@ -14,7 +14,6 @@ output time, SI units.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..progress import Progress, status  # noqa: F401 - re-exported for the commands
 from .spec import Case, Experiment, Scenario, SpeedControl
 
 VARIANTS = ("H2Poster", "H2Road", "RefPoster", "RefRoad")
@@ -54,52 +54,26 @@ DERIVED_FUNCS = {"understeer": _understeer}
 
 
 def fmu_dir(root: str | Path | None = None) -> Path:
-    """Where ``h2plant build-fmu`` puts the FMUs: ``build/fmu`` of the checkout by default."""
-    from ..modeldata import checkout_root
+    """Where the commands look for the FMUs (:func:`h2plant.fmu.build.fmu_dir`)."""
+    from ..fmu.find import fmu_dir as _fmu_dir
 
-    if root is not None:
-        return Path(root)
-    return (checkout_root() or Path.cwd()) / "build" / "fmu"
-
-
-def status(message: str) -> None:
-    """A progress line on stderr (stdout keeps the results)."""
-    print(message, file=sys.stderr, flush=True)
+    return _fmu_dir(root)
 
 
 def fmu_guid(path: Path) -> str | None:
     """The GUID in an ``.fmu``'s modelDescription.xml (None if it cannot be read)."""
-    import re
-    import zipfile
+    from ..fmu.find import fmu_guid as _guid
 
-    try:
-        with zipfile.ZipFile(path) as zf:
-            head = zf.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return None
-    m = re.search(r'\bguid="([^"]+)"', head)
-    return m.group(1) if m else None
+    return _guid(path)
 
 
 def ensure_fmus(variants, folder: Path, rebuild: bool = False, jobs: int | None = None
                 ) -> dict[str, Path]:
-    """Paths of the variants' FMUs in ``folder``, building those that are missing or stale
-    (GUID differs from the one the current model data, code and recipe give:
-    :func:`h2plant.fmu.build.expected_guid`, a hash of those files) -- all if ``rebuild``."""
-    from ..fmu.build import build_variants, expected_guid
+    """The variants' FMUs in ``folder``, reused when up to date, built when missing or stale
+    (all if ``rebuild``): :func:`h2plant.fmu.build.ensure_fmus`."""
+    from ..fmu.find import ensure_fmus as _ensure
 
-    folder = Path(folder)
-    paths = {v: folder / f"{v}.fmu" for v in variants}
-    todo = []
-    for v, p in paths.items():
-        if rebuild or not p.is_file():
-            todo.append(v)
-        elif fmu_guid(p) != expected_guid(v):
-            status(f"{p} is stale (built from other model data or code): rebuilding it")
-            todo.append(v)
-    if todo:
-        build_variants(todo, folder, jobs=jobs, log=status)
-    return paths
+    return _ensure(variants, folder, rebuild=rebuild, jobs=jobs, log=status)
 
 
 def time_grid(experiment: Experiment) -> np.ndarray:
@@ -108,10 +82,12 @@ def time_grid(experiment: Experiment) -> np.ndarray:
     return np.linspace(0.0, n * experiment.output_interval, n + 1)
 
 
-def start_values(experiment: Experiment, case: Case, inst) -> dict[str, float]:
-    """Everything set before initialisation: the case's and the experiment's parameters and
-    the inputs' values at t = 0; ValueError if the FMU lacks one of them."""
-    values = {**case.start_values(), **experiment.parameters}
+def start_values(experiment: Experiment, case: Case, inst, base: dict | None = None
+                 ) -> dict[str, float]:
+    """Everything set before initialisation: ``base`` (a params file's values for this
+    variant), then the case's and the experiment's parameters over it, and the inputs' values
+    at t = 0; ValueError if the FMU lacks one of them."""
+    values = {**(base or {}), **case.start_values(), **experiment.parameters}
     unknown = [k for k in values if k not in inst.vars]
     if unknown:
         raise ValueError(
@@ -148,10 +124,10 @@ def check_plots(scenario: Scenario, fmus: dict[str, Path]) -> None:
 
 
 def check_runs(scenario: Scenario, fmus: dict[str, Path], cases, experiments,
-               unzipped: dict | None = None) -> None:
+               unzipped: dict | None = None, params=None) -> None:
     """Before any run: every plotted output exists, and every FMU accepts every case's and
-    experiment's values (ValueError naming the file, the experiment, the case and the FMU's
-    reason otherwise)."""
+    experiment's values, and ``params``' (a :class:`h2plant.paramfile.ParamSet`) (ValueError
+    naming the file, the experiment, the case and the FMU's reason otherwise)."""
     from ..fmu.sim import FmuInstance
 
     variants = sorted({c.variant(scenario.rig) for c in cases})
@@ -164,7 +140,7 @@ def check_runs(scenario: Scenario, fmus: dict[str, Path], cases, experiments,
                     if c.variant(scenario.rig) != v:
                         continue
                     try:
-                        inst.set(start_values(e, c, inst))
+                        inst.set(start_values(e, c, inst, _base(params, v)))
                     except ValueError as exc:
                         raise ValueError(
                             f"{scenario.file}: experiment {e.name}, case {c.name}: {exc}"
@@ -180,8 +156,10 @@ def run_case(
     case: Case,
     speed: SpeedControl | None,
     unzip_dir: str | None = None,
+    base: dict | None = None,
 ) -> RunResult:
-    """One experiment for one case on one FMU (Co-Simulation)."""
+    """One experiment for one case on one FMU (Co-Simulation); ``base``: start values under
+    the case's and the experiment's (a params file's, :func:`start_values`)."""
     from fmpy.fmi1 import FMICallException
 
     from ..fmu.sim import FmuInstance
@@ -191,7 +169,7 @@ def run_case(
         t = time_grid(experiment)
         sig_names = [s.name for s in experiment.inputs]
         sig_values = np.array([s(t) for s in experiment.inputs]).T if sig_names else None
-        start = start_values(experiment, case, inst)
+        start = start_values(experiment, case, inst, base)
         controlled = speed is not None and rig == "road"
         inst.initialize(values=start)  # FmuError with the FMU's reason if it refuses
         names = list(inst.outputs)
@@ -257,55 +235,47 @@ def read_csv(path: str | Path, experiment: str | None = None) -> RunResult:
     )
 
 
-class Progress:
-    """A one-line text progress bar on stderr; plain lines when stderr is not a terminal."""
+def _base(params, variant: str) -> dict:
+    return params.for_variant(variant) if params else {}
 
-    def __init__(self, total: int, label: str = "runs", width: int = 30, stream=None):
-        self.total, self.done, self.label, self.width = total, 0, label, width
-        self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.perf_counter()
-        self._shown = 0
-        if self.tty:
-            self._draw("")
-        else:
-            self._line(f"{self.label}: {self.total} to do")
 
-    def _line(self, text: str):
-        self.stream.write(text + "\n")
-        self.stream.flush()
+@dataclass
+class RunFailure:
+    """A run that did not complete: which, and the FMU's (or the runner's) message."""
 
-    def _draw(self, note: str):
-        import shutil
+    experiment: str
+    case: str
+    message: str
 
-        frac = self.done / self.total if self.total else 1.0
-        bar = "#" * int(round(frac * self.width))
-        elapsed = time.perf_counter() - self.t0
-        msg = (
-            f"[{bar:<{self.width}}] {self.done}/{self.total} {self.label} "
-            f"{elapsed:6.1f} s  {note}"
-        )
-        msg = msg[: max(20, shutil.get_terminal_size().columns - 1)]
-        pad = max(0, self._shown - len(msg))  # blank what a longer line left
-        self._shown = len(msg)
-        self.stream.write("\r" + msg + " " * pad)
-        self.stream.flush()
+    @property
+    def name(self) -> str:
+        return f"{self.experiment}/{self.case}"
 
-    def step(self, note: str = ""):
-        self.done += 1
-        if self.tty:
-            self._draw(note)
-            if self.done == self.total:
-                self.stream.write("\n")
-                self.stream.flush()
-        else:
-            elapsed = time.perf_counter() - self.t0
-            self._line(f"[{self.done}/{self.total}] {self.label} {elapsed:.1f} s  {note}".rstrip())
+
+#: What a failed run leaves beside the CSVs: ``<experiment>/<case>.failed.txt``.
+FAILED_SUFFIX = ".failed.txt"
+
+
+def write_failure(failure: RunFailure, folder: Path) -> Path:
+    """``<folder>/<experiment>/<case>.failed.txt`` with the message, and no CSV of that case
+    (an earlier run's would pass for this one's)."""
+    sub = Path(folder) / failure.experiment
+    sub.mkdir(parents=True, exist_ok=True)
+    (sub / f"{failure.case}.csv").unlink(missing_ok=True)
+    path = sub / f"{failure.case}{FAILED_SUFFIX}"
+    path.write_text(f"{failure.name} failed: {failure.message}\n")
+    return path
 
 
 def _job(args):
-    fmu, rig, exp, case, speed, unzip = args
-    return run_case(fmu, rig, exp, case, speed, unzip)
+    fmu, rig, exp, case, speed, unzip, base = args
+    return run_case(fmu, rig, exp, case, speed, unzip, base)
+
+
+#: Exceptions of a run that are its failure (recorded, the others go on), not a bug: a step
+#: or an initialisation the FMU refuses (RuntimeError, FmuError is a ValueError), a worker
+#: process that died (BrokenProcessPool is a RuntimeError).
+RUN_ERRORS = (RuntimeError, ValueError)
 
 
 def run_scenario(
@@ -316,11 +286,24 @@ def run_scenario(
     cases=None,
     experiments=None,
     jobs: int | None = None,
+    params=None,
+    failures: list | None = None,
 ) -> list[RunResult]:
     """Run all (or the chosen) experiments x cases; write CSVs; return the results.
 
     Every FMU is extracted once into a temporary folder (removed afterwards) shared by the
-    runs; :func:`check_runs` checks every case and experiment before the first run."""
+    runs; :func:`check_runs` checks every case and experiment before the first run.
+
+    Parameters
+    ----------
+    params : h2plant.paramfile.ParamSet, optional
+        FMU start values under every case's and experiment's own (``--params FILE``).
+    failures : list, optional
+        Given: a run that fails (a step or an initialisation the FMU refuses) is appended to
+        it as a :class:`RunFailure`, written as ``<experiment>/<case>.failed.txt``
+        (:func:`write_failure`) and the other runs go on. Not given: the first failure raises
+        (RuntimeError or ValueError with the FMU's message).
+    """
     import shutil
     import tempfile
 
@@ -334,13 +317,32 @@ def run_scenario(
         [scenario.experiment(e) for e in experiments] if experiments else list(scenario.experiments)
     )
     tmp = Path(tempfile.mkdtemp(prefix="h2plant_fmus_"))
+    results = []
+    n_failed = len(failures) if failures is not None else 0  # the caller's earlier ones
+
+    def done(r: RunResult) -> None:
+        path = write_csv(r, out)
+        path.with_name(f"{r.case}{FAILED_SUFFIX}").unlink(missing_ok=True)
+        results.append(r)
+        progress.step(f"{r.experiment}/{r.case} {r.seconds:.1f} s")
+
+    def failed(task, exc: BaseException) -> None:
+        exp, case = task[2], task[3]
+        if failures is None:
+            raise exc
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        f = RunFailure(exp.name, case.name, text.removeprefix(f"{exp.name}/{case.name}: "))
+        write_failure(f, out)
+        failures.append(f)
+        progress.step(f"{f.name} FAILED", ok=False)
+
     try:
         unzipped = {}
         for c in cases:
             v = c.variant(scenario.rig)
             if v not in unzipped:
                 unzipped[v] = extract(str(fmus[v]), tmp / v)
-        check_runs(scenario, fmus, cases, exps, unzipped)
+        check_runs(scenario, fmus, cases, exps, unzipped, params)
         tasks = [
             (
                 str(fmus[c.variant(scenario.rig)]),
@@ -349,28 +351,32 @@ def run_scenario(
                 c,
                 scenario.speed_control,
                 str(unzipped[c.variant(scenario.rig)]),
+                _base(params, c.variant(scenario.rig)),
             )
             for e in exps
             for c in cases
         ]
         jobs = min(jobs or os.cpu_count() or 1, len(tasks))
         progress = Progress(len(tasks), f"{scenario.name} runs")
-        results = []
         if jobs == 1:
             for task in tasks:
-                r = _job(task)
-                write_csv(r, out)
-                results.append(r)
-                progress.step(f"{r.experiment}/{r.case} {r.seconds:.1f} s")
+                try:
+                    r = _job(task)
+                except RUN_ERRORS as exc:
+                    failed(task, exc)
+                    continue
+                done(r)
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = [pool.submit(_job, task) for task in tasks]
+                futures = {pool.submit(_job, task): task for task in tasks}
                 try:
                     for fut in as_completed(futures):
-                        r = fut.result()
-                        write_csv(r, out)
-                        results.append(r)
-                        progress.step(f"{r.experiment}/{r.case} {r.seconds:.1f} s")
+                        try:
+                            r = fut.result()
+                        except RUN_ERRORS as exc:
+                            failed(futures[fut], exc)
+                            continue
+                        done(r)
                 except BaseException:
                     for f in futures:
                         f.cancel()
@@ -379,4 +385,7 @@ def run_scenario(
         shutil.rmtree(tmp, ignore_errors=True)
     order = {(e.name, c.name): i for i, (e, c) in enumerate((e, c) for e in exps for c in cases)}
     results.sort(key=lambda r: order[(r.experiment, r.case)])
+    if failures is not None:
+        failures[n_failed:] = sorted(failures[n_failed:],
+                                     key=lambda f: order[(f.experiment, f.case)])
     return results

@@ -8,54 +8,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..progress import Progress
 from .design import design
 from .spec import SweepSpec, check_parameters
 from .store import ResultStore, input_hash
-
-
-class Progress:
-    """A progress bar with ETA on stderr (``[####  ] 12/40 runs 30 s, ETA 1:10``); plain lines
-    when stderr is not a terminal (at most one every ``every`` seconds, and the last)."""
-
-    def __init__(self, total: int, label: str = "runs", stream=None, every: float = 5.0):
-        self.total, self.done, self.failed, self.label = total, 0, 0, label
-        self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = self._last = time.monotonic()
-        self.every = every
-        self._shown = 0
-        self._emit(force=True)
-
-    @staticmethod
-    def _clock(s: float) -> str:
-        s = int(round(s))
-        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else \
-            f"{s // 60}:{s % 60:02d}"
-
-    def text(self) -> str:
-        el = time.monotonic() - self.t0
-        eta = (el / self.done * (self.total - self.done)) if self.done else None
-        frac = self.done / self.total if self.total else 1.0
-        bar = "#" * int(round(30 * frac))
-        fail = f", {self.failed} failed" if self.failed else ""
-        return (f"[{bar:<30}] {self.done}/{self.total} {self.label}{fail}  "
-                f"{self._clock(el)} elapsed, ETA {self._clock(eta) if eta is not None else '?'}")
-
-    def _emit(self, force=False):
-        msg = self.text()
-        if self.tty:
-            pad = max(0, self._shown - len(msg))
-            self._shown = len(msg)
-            self.stream.write("\r" + msg + " " * pad + ("\n" if self.done == self.total else ""))
-        elif force or self.done == self.total or time.monotonic() - self._last >= self.every:
-            self.stream.write(msg + "\n")
-            self._last = time.monotonic()
-        self.stream.flush()
-
-    def step(self, ok: bool = True):
-        self.done += 1
-        self.failed += 0 if ok else 1
-        self._emit()
 
 
 @dataclass
@@ -119,7 +75,8 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
     if todo:
         blobs = {v: FmuBlob.read(v, fmus[v]) for v in spec.variants}
         kpis = [spec.kpis_of(e) for e in spec.experiments]
-        bar = Progress(len(todo), "runs", stream=stream)
+        # in a log at most one line every 5 s: a sweep of thousands of runs stays readable
+        bar = Progress(len(todo), "runs", stream=stream, every=5.0)
 
         def on_result(h, row):
             nonlocal failed
@@ -127,7 +84,7 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
             full = {**m, **params, **row, "input_hash": h}
             store.add(full)
             failed += row["status"] != "ok"
-            bar.step(row["status"] == "ok")
+            bar.step(m["experiment"], ok=row["status"] == "ok")
             if on_row is not None:
                 on_row(full)
 

@@ -119,7 +119,7 @@ def run(args) -> int:
 def _run(args, out: Path) -> int:
     import time
 
-    from ..scenarios.runner import status
+    from ..progress import status
 
     t0 = time.perf_counter()
     status("solving the loop closure over the travel and steering range ...")
