@@ -68,21 +68,25 @@ class UserError(ValueError):
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 #: The exit-status rule, for the ``--help`` epilog of every command that runs the FMUs (README,
-#: Commands, states the same). ``judged`` names what ``--check`` judges ("claim", "target").
+#: Commands, states the same).
 EXIT_STATUS = (
     "exit status: 0 = the command did its job: every run completed and every output was "
-    "written ({judged}s that do not hold are results: \"no\" rows in the summary, listed on "
-    "stderr); 1 = a run failed at run time (the other runs' results are kept, the failed one "
-    "is recorded with its message){check}; 2 = usage error (bad option, file or value), "
-    "refused before anything is built or run."
+    "written{results}; 1 = a run failed at run time (the other runs' results are kept, the "
+    "failed one is recorded with its message){check}; 2 = usage error (bad option, file or "
+    "value), refused before anything is built or run."
 )
 
 
-def exit_status_epilog(judged: str = "claim", check: bool = True) -> str:
-    """The exit-status paragraph of a command's ``--help``; ``check``: the command has
-    ``--check`` (a judged {judged} that does not hold then exits 1)."""
-    tail = (f", or --check was given and a judged {judged} does not hold" if check else "")
-    return EXIT_STATUS.format(judged=judged, check=tail)
+def exit_status_epilog(judged: str | None = "claim", check: bool = True) -> str:
+    """The exit-status paragraph of a command's ``--help``.
+
+    ``judged``: what the command judges ("claim", "target"; None: nothing), which is a result
+    when it does not hold; ``check``: the command has ``--check``, with which a judged one
+    that does not hold exits 1."""
+    results = (f" ({judged}s that do not hold are results: \"no\" rows in the summary, "
+               "listed on stderr)" if judged else "")
+    tail = f", or --check was given and a judged {judged} does not hold" if check else ""
+    return EXIT_STATUS.format(results=results, check=tail)
 
 
 class RunError(RuntimeError):

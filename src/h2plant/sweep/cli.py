@@ -10,8 +10,9 @@ Runs go to local worker processes (default: one per core), or to dask.distribute
 Results: ``DIR/results.parquet`` and ``DIR/results.csv`` (one row per run, written as runs
 finish), ``DIR/sensitivity.md`` / ``.csv`` and the figures. Running the same command again
 resumes: runs whose input hash is in ``results.parquet`` are skipped.
-Exit code 0 when every run succeeded, 1 when some failed (their ``message`` says why), 2 on a
-bad spec or option.
+Exit status (the rule of every command that runs the FMUs): 0 when every run of the spec
+succeeded (whether run now or stored by an earlier call), 1 when some failed (their
+``message`` says why; the others are kept), 2 on a bad spec or option (before anything runs).
 """
 
 from __future__ import annotations
@@ -21,12 +22,16 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..cli import positive_int
+    import textwrap
+
+    from .. import paramfile
+    from ..cli import exit_status_epilog, positive_int
 
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = __doc__.split("\n", 1)[1].strip().replace("``", "")
     parser.epilog = (
-        "examples:\n"
+        textwrap.fill(exit_status_epilog(None, check=False), 90)
+        + "\n\nexamples:\n"
         "  h2plant sweep examples/sweep_roll_vs_wrap.toml --out results/sweep\n"
         "  h2plant sweep SPEC.toml --out DIR --dask local --workers 4\n"
         "  h2plant sweep SPEC.toml --out DIR --dask tcp://scheduler:8786\n"
@@ -43,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "address (tcp://host:8786) uses a running scheduler")
     parser.add_argument("--fmu-dir", type=Path, default=None,
                         help="where the FMUs are built/reused (default: build/fmu)")
+    parser.add_argument("--rebuild", action="store_true",
+                        help="build the FMUs even if they are up to date (default: reuse them)")
+    paramfile.add_argument(parser)
     parser.add_argument("--retry-failed", action="store_true",
                         help="run again the runs stored as failed (default: skip them too)")
     parser.add_argument("--no-analysis", action="store_true",
@@ -105,8 +113,49 @@ def _list_parameters(variant: str, fmu_dir) -> int:
     return 0
 
 
+def _with_params(spec, params):
+    """The spec with the params file's values under every experiment's own start values (the
+    design point's values are set over both); a stderr line for each file value replaced."""
+    from dataclasses import replace
+
+    from .. import paramfile
+    from ..progress import status
+
+    if not params:
+        return spec
+    notes: dict = {}
+    exps = tuple(replace(e, start=params.merged(e.variant, e.start, f"experiment {e.key}",
+                                                notes)) for e in spec.experiments)
+    paramfile.note_overrides(params, notes)
+    swept = [p.name for p in spec.parameters if p.name in params.values]
+    if swept:
+        status(f"--params {params.file}: {', '.join(swept)} swept by the spec: the design "
+               "points' values are used")
+    return replace(spec, experiments=exps)
+
+
+def _summary(rep, out: Path) -> list[str]:
+    """The lines that say what this call did and what the folder holds for the spec."""
+    failed = rep.failed_rows()
+    earlier = [r for r, now in failed if not now]
+    res = out / "results.parquet"
+    if not rep.ran:
+        text = f"nothing to run: {res} holds all {rep.total} runs of the spec"
+        if earlier:
+            text += (f", {len(earlier)} of them stored as failed by an earlier sweep "
+                     "(--retry-failed runs them again)")
+        return [text]
+    text = f"ran {rep.ran} runs in {rep.elapsed:.1f} s, {rep.failed} failed: {res}"
+    if rep.skipped:
+        text += (f"; {rep.skipped} more were stored by an earlier sweep"
+                 + (f" ({len(earlier)} of them failed; --retry-failed runs them again)"
+                    if earlier else ""))
+    return [text]
+
+
 def run(args) -> int:
-    from ..cli import UserError, check_output_dir, new_output_dir
+    from .. import paramfile
+    from ..cli import EXIT_FAILED, EXIT_OK, UserError, check_output_dir, new_output_dir
 
     if args.list_kpis is not None:
         return _list_kpis(args.list_kpis)
@@ -126,9 +175,13 @@ def run(args) -> int:
     from .spec import load_spec
 
     spec = load_spec(args.spec)  # refused before anything is built or run
+    folder = fmu_dir(args.fmu_dir)
+    check_output_dir(folder, "--fmu-dir")
+    params = paramfile.from_args(args, spec.variants, folder)
+    spec = _with_params(spec, params)
     workers = args.workers or default_workers()
     with new_output_dir(args.out) as out:
-        fmus = ensure_fmus(spec.variants, fmu_dir(args.fmu_dir), jobs=workers)
+        fmus = ensure_fmus(spec.variants, folder, rebuild=args.rebuild, jobs=workers)
         where = ("local processes" if args.dask is None else
                  "a dask LocalCluster" if args.dask == "local" else f"dask at {args.dask}")
         status(f"{spec.title}: {spec.method} design of {spec.n_points} points x "
@@ -136,14 +189,18 @@ def run(args) -> int:
                + (f" ({workers} workers)" if args.dask in (None, "local") else ""))
         rep = run_sweep(spec, fmus, out, workers=workers, dask=args.dask,
                         retry_failed=args.retry_failed)
-        status(f"{rep.ran} runs in {rep.elapsed:.1f} s ({rep.skipped} already done, "
-               f"{rep.failed} failed): {out / 'results.parquet'}")
+        for line in _summary(rep, out):
+            status(line)
         if not args.no_analysis:
-            for p in analyse(spec, out):
+            for p in analyse(spec, out, rep.hashes, params.header()):
                 print(p)
-    failed = [r for r in rep.rows() if r["status"] != "ok"]
-    for r in failed[:10]:
-        status(f"failed: run {r['run']} {r['experiment']}: {r['message']}")
+    failed = rep.failed_rows()
+    for r, now in failed[:10]:
+        status(f"failed: run {r['run']} {r['experiment']}"
+               + ("" if now else " (stored by an earlier sweep)") + f": {r['message']}")
     if len(failed) > 10:
         status(f"... and {len(failed) - 10} more failed runs (status column of results.csv)")
-    return 1 if failed else 0
+    if failed:
+        status(f"h2plant sweep: {len(failed)} of {rep.total} runs failed (the others are "
+               "written); exit status 1")
+    return EXIT_FAILED if failed else EXIT_OK

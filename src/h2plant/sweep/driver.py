@@ -23,10 +23,17 @@ class SweepReport:
     elapsed: float
     store: ResultStore
     hashes: tuple = ()  # the input hashes of the spec's runs
+    new: tuple = ()  # the input hashes of the runs made by this call (the others were stored)
 
     def rows(self) -> list[dict]:
         """The stored rows of this spec's runs (the folder may hold others)."""
         return [self.store.rows[h] for h in self.hashes if h in self.store.rows]
+
+    def failed_rows(self) -> list[tuple[dict, bool]]:
+        """``[(row, made now)]`` of this spec's failed runs, in run order: ``made now`` is
+        False for a run stored as failed by an earlier sweep into the same folder."""
+        new = set(self.new)
+        return [(r, r["input_hash"] in new) for r in self.rows() if r["status"] != "ok"]
 
 
 def plan(spec: SweepSpec, fmus: dict):
@@ -67,7 +74,7 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
     todo = [t for t in tasks if store.status_of(t[0]) not in skip]
     meta = {t[0]: (t[2], t[3]) for t in todo}
     stream = stream or sys.stderr
-    if len(todo) < len(tasks):
+    if todo and len(todo) < len(tasks):  # (nothing to do: the command says so)
         stream.write(f"{out}/results.parquet holds {len(tasks) - len(todo)} of the "
                      f"{len(tasks)} runs: running the other {len(todo)}\n")
     tic = time.monotonic()
@@ -109,18 +116,29 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
     else:
         store.close()
     return SweepReport(len(tasks), len(tasks) - len(todo), len(todo), failed,
-                       time.monotonic() - tic, store, tuple(t[0] for t in tasks))
+                       time.monotonic() - tic, store, tuple(t[0] for t in tasks),
+                       tuple(t[0] for t in todo))
 
 
-def analyse(spec: SweepSpec, out) -> list[Path]:
+def analyse(spec: SweepSpec, out, hashes=None, header: str = "") -> list[Path]:
     """Sensitivity table (``sensitivity.csv``, ``sensitivity.md``) and figures from the
-    stored results; returns the files written."""
+    stored results; returns the files written.
+
+    ``hashes``: the input hashes of the spec's runs (:attr:`SweepReport.hashes`); given, only
+    those rows are analysed (the folder may hold runs of another spec or of other
+    ``--params``). ``header``: a line for the top of ``sensitivity.md``."""
     from . import figures, sensitivity
     from .store import read_results
 
     out = Path(out)
     table = read_results(out)
+    if hashes is not None:
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        table = table.filter(pc.is_in(table.column("input_hash"),
+                                      value_set=pa.array(list(hashes), pa.string())))
     rows = sensitivity.analyse(spec, table)
-    written = sensitivity.write(rows, spec, out)
+    written = sensitivity.write(rows, spec, out, header=header)
     written += figures.draw(spec, table, rows, out)
     return written

@@ -2,6 +2,7 @@
 
 * ``tornado_<experiment>.png``: per KPI, the parameters sorted by importance (total Sobol'
   index with its 95 % interval for Sobol' designs, |SRC| with its sign in the colour otherwise);
+  only KPIs with an estimate (:func:`figure_name` names the experiment);
 * ``scatter_<experiment>.png``: every KPI against every parameter (failed runs as red marks
   on the axis);
 * ``tradeoff.png`` (spec key ``tradeoff``): one experiment's KPI against another's, each
@@ -19,6 +20,15 @@ import numpy as np
 
 def _safe(key: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", key)
+
+
+def figure_name(spec, key: str) -> str:
+    """The ``<experiment>`` of a figure's file name: the experiment's own name (``wrap_1Hz``
+    for ``wrap/wrap_1Hz``, ``iso_C_20`` for ``control/iso_C_20``), or the whole key with
+    ``_`` for ``/`` (``control_bump``) where two experiments of the spec share that name."""
+    name = key.rpartition("/")[2]
+    same = [e.key for e in spec.experiments if e.key.rpartition("/")[2] == name]
+    return _safe(name if len(same) <= 1 else key)
 
 
 def _plt():
@@ -136,9 +146,13 @@ def draw(spec, table, rows, out) -> list[Path]:
         kp = [k for k in spec.kpis_of(exp) if k in data]
         if not kp:
             continue
-        written.append(tornado(rows, exp.key, kp, out / f"tornado_{_safe(exp.key)}.png",
-                               spec.method))
-        written.append(scatter(data, exp.key, params, kp, out / f"scatter_{_safe(exp.key)}.png"))
+        name = figure_name(spec, exp.key)
+        est = [k for k in kp if any(r.experiment == exp.key and r.kpi == k and not r.note
+                                    for r in rows)]
+        if est:  # a tornado of NaN says nothing: sensitivity.md says why there is none
+            written.append(tornado(rows, exp.key, est, out / f"tornado_{name}.png",
+                                   spec.method))
+        written.append(scatter(data, exp.key, params, kp, out / f"scatter_{name}.png"))
     if spec.tradeoff:
         (ea, ka), _ = spec.tradeoff  # colour by the parameter that matters most to the first
         rs = [r for r in rows if r.experiment == ea and r.kpi == ka

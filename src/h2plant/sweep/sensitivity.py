@@ -94,6 +94,7 @@ class Row:
     ST_hi: float = math.nan
     SRC: float = math.nan
     R2: float = math.nan
+    note: str = ""  # why the indices are NaN (too few runs, a constant KPI), empty otherwise
 
     @property
     def importance(self) -> float:
@@ -126,32 +127,75 @@ def analyse(spec, table) -> list[Row]:
                 samples = sorted(set.intersection(*[
                     {j for j, v in blocks.get(b, {}).items() if v is not None} for b in need]))
                 if len(samples) < 2:
+                    note = (f"too few complete base samples: {len(samples)} of "
+                            f"{spec.samples} (A, B and every AB_i run successful); the "
+                            "estimators need at least 2")
                     for p in names:
-                        out.append(Row(exp.key, kpi, p, "sobol", len(samples)))
+                        out.append(Row(exp.key, kpi, p, "sobol", len(samples), note=note))
                     continue
                 fA = [blocks["A"][j] for j in samples]
                 fB = [blocks["B"][j] for j in samples]
                 fAB = [[blocks[f"AB{i + 1}"][j] for j in samples] for i in range(len(names))]
                 r = sobol_indices(fA, fB, fAB, seed=spec.seed)
+                note = "" if r["V"] > 0 else (f"the KPI does not vary over the "
+                                              f"{2 * len(samples)} A and B runs")
                 for i, p in enumerate(names):
                     out.append(Row(exp.key, kpi, p, "sobol", len(samples), r["S1"][i],
-                                   *r["S1_ci"][i], r["ST"][i], *r["ST_ci"][i]))
+                                   *r["S1_ci"][i], r["ST"][i], *r["ST_ci"][i], note=note))
             else:
                 good = [k for k in idx if val(k) is not None]
                 X = np.array([[data[p][k] for p in names] for k in good], float).reshape(
                     len(good), len(names))
                 y = np.array([val(k) for k in good], float)
                 coef, r2 = src(X, y) if len(good) else (np.full(len(names), np.nan), math.nan)
+                notes = _src_notes(X, y, names)
                 for i, p in enumerate(names):
-                    out.append(Row(exp.key, kpi, p, "src", len(good), SRC=coef[i], R2=r2))
+                    out.append(Row(exp.key, kpi, p, "src", len(good), SRC=coef[i], R2=r2,
+                                   note=notes[i]))
     return out
 
 
+def _src_notes(X, y, names) -> list[str]:
+    """Why :func:`src` gives NaN for each parameter (as it decides), empty where it does not."""
+    n, d = X.shape
+    sx = X.std(axis=0) if n else np.zeros(d)
+    varying = int((sx > 0).sum())
+    if n <= varying + 1 or not varying:
+        if n < d + 2:
+            return [f"too few successful runs: {n}; the linear fit of {d} parameter(s) needs "
+                    f"at least {d + 2}"] * d
+        return [f"no parameter varies over the {n} successful runs"] * d
+    if not y.std() > 0:
+        return [f"the KPI does not vary over the {n} successful runs"] * d
+    return ["" if sx[i] > 0 else f"{names[i]} does not vary over the {n} successful runs"
+            for i in range(d)]
+
+
 FIELDS = ["experiment", "kpi", "parameter", "method", "n", "S1", "S1_lo", "S1_hi", "ST",
-          "ST_lo", "ST_hi", "SRC", "R2"]
+          "ST_lo", "ST_hi", "SRC", "R2", "note"]
 
 
-def write(rows: list[Row], spec, out) -> list[Path]:
+def _not_estimated(rows: list[Row]) -> list[str]:
+    """Markdown lines saying which indices could not be estimated and why (one per KPI when
+    every parameter shares the reason)."""
+    groups: dict[tuple, list[Row]] = {}
+    for r in rows:
+        if r.note:
+            groups.setdefault((r.experiment, r.kpi), []).append(r)
+    lines = []
+    for (exp, kpi), rs in groups.items():
+        every = len({r.note for r in rs}) == 1 and len(rs) == len(
+            [r for r in rows if (r.experiment, r.kpi) == (exp, kpi)])
+        if every:
+            lines.append(f"- {exp}, {kpi}: {rs[0].note}.")
+        else:
+            lines += [f"- {exp}, {kpi}, {r.parameter}: {r.note}." for r in rs]
+    return lines
+
+
+def write(rows: list[Row], spec, out, header: str = "") -> list[Path]:
+    """``sensitivity.csv`` (every row, NaN where not estimated, with the reason in ``note``) and
+    ``sensitivity.md`` (the estimated rows; the others listed with the reason)."""
     out = Path(out)
     p_csv, p_md = out / "sensitivity.csv", out / "sensitivity.md"
     with open(p_csv, "w", newline="") as fh:
@@ -161,21 +205,29 @@ def write(rows: list[Row], spec, out) -> list[Path]:
             w.writerow([getattr(r, f) if not isinstance(getattr(r, f), float)
                         else f"{getattr(r, f):.6g}" for f in FIELDS])
     sobol = spec.method == "sobol"
-    lines = [f"# Sensitivity: {spec.title}", "",
-             f"Design: {spec.method}, {spec.n_points} points x {len(spec.experiments)} "
-             f"experiment(s); method: {SOBOL_METHOD if sobol else SRC_METHOD}.", ""]
-    if sobol:
+    lines = [f"# Sensitivity: {spec.title}", ""]
+    if header:
+        lines += [header, ""]
+    lines += [f"Design: {spec.method}, {spec.n_points} points x {len(spec.experiments)} "
+              f"experiment(s); method: {SOBOL_METHOD if sobol else SRC_METHOD}.", ""]
+    shown = [r for r in rows if not r.note]
+    if shown and sobol:
         lines += ["| experiment | KPI | parameter | S1 [95 % CI] | ST [95 % CI] | n |",
                   "|---|---|---|---|---|---|"]
-        for r in rows:
+        for r in shown:
             lines.append(f"| {r.experiment} | {r.kpi} | {r.parameter} | {r.S1:.3f} "
                          f"[{r.S1_lo:.3f}, {r.S1_hi:.3f}] | {r.ST:.3f} [{r.ST_lo:.3f}, "
                          f"{r.ST_hi:.3f}] | {r.n} |")
-    else:
+    elif shown:
         lines += ["| experiment | KPI | parameter | SRC | R² of the linear fit | n |",
                   "|---|---|---|---|---|---|"]
-        for r in rows:
+        for r in shown:
             lines.append(f"| {r.experiment} | {r.kpi} | {r.parameter} | {r.SRC:+.3f} | "
                          f"{r.R2:.3f} | {r.n} |")
+    missing = _not_estimated(rows)
+    if missing:
+        lines += [*([""] if shown else []),
+                  "Not estimated (run more design points, or see the failed runs in "
+                  "results.csv):" if shown else "No index could be estimated:", "", *missing]
     p_md.write_text("\n".join(lines) + "\n")
     return [p_csv, p_md]
