@@ -1,17 +1,25 @@
 """Batch script with fmpy alone: the H2Poster FMU on an ISO 8608 class C road at 20 m/s for
 each constant current, with the ride indicators of each run.
 
-    python examples/batch_constant_currents.py [build/fmu/H2Poster.fmu]
+    python examples/batch_constant_currents.py [path/to/H2Poster.fmu]
+
+Without a path it finds the FMU as the h2plant commands do (``build/fmu`` of the checkout, or
+of the current folder for an installed package; built there if missing or stale), so it runs
+from any folder.
 """
 import sys
+from pathlib import Path
 
 import numpy as np
 from fmpy import simulate_fmu
 
+from h2plant.fmu.find import ensure_fmus
 from h2plant.ride.iso8608 import corner_inputs, iso8608_tracks
 from h2plant.ride.kpi import ride_kpis
 
-fmu = sys.argv[1] if len(sys.argv) > 1 else "build/fmu/H2Poster.fmu"
+fmu = sys.argv[1] if len(sys.argv) > 1 else str(ensure_fmus(["H2Poster"])["H2Poster"])
+if not Path(fmu).is_file():
+    sys.exit(f"{fmu}: no such file; expected the H2Poster FMU (h2plant build-fmu builds it)")
 dt, T, v = 0.002, 10.0, 20.0
 t = np.arange(0.0, T + dt / 2, dt)
 left, right = iso8608_tracks("C", v * T + 3.0, seed=15, coherence="isotropic")

@@ -1,14 +1,20 @@
 """Design a semi-active LQR with python-control and run it in closed loop on the H2Poster FMU.
 
-    python examples/design_lqr_closed_loop.py [build/fmu/H2Poster.fmu]
+    python examples/design_lqr_closed_loop.py [path/to/H2Poster.fmu]
+
+Without a path it finds the FMU as the h2plant commands do (``build/fmu`` of the checkout, or
+of the current folder for an installed package; built there if missing or stale), so it runs
+from any folder.
 """
 import sys
+from pathlib import Path
 
 import control
 import numpy as np
 
 from h2plant.control import Controller, closed_loop, design_model, valve_force_map
 from h2plant.control.manoeuvres import IsoRoad
+from h2plant.fmu.find import ensure_fmus
 from h2plant.ride.kpi import ride_kpis
 
 dt = 0.002
@@ -40,7 +46,9 @@ class MyLQR(Controller):
         return np.r_[I, I]                                          # rebound, compression valves
 
 
-fmu = sys.argv[1] if len(sys.argv) > 1 else "build/fmu/H2Poster.fmu"
+fmu = sys.argv[1] if len(sys.argv) > 1 else str(ensure_fmus(["H2Poster"])["H2Poster"])
+if not Path(fmu).is_file():
+    sys.exit(f"{fmu}: no such file; expected the H2Poster FMU (h2plant build-fmu builds it)")
 road = IsoRoad(name="C_20", rig="any", duration=10.0, speed=20.0, road_class="C", seed=15)
 res = closed_loop(fmu, MyLQR(dt, sens), road)
 k = ride_kpis(res.t, res.as_dict(), {c: res[f"Fz_tyre_{c}"][0] for c in "fl fr rl rr".split()},

@@ -53,6 +53,31 @@ class ParamInfo:
     max: float  # inf when unbounded
 
 
+#: Relative slack at the bounds of a declared range: the FMU's (``H2_RANGE_RTOL`` in
+#: ``c_src/fmi2_functions.c``), so that nothing the FMU accepts is refused here.
+RANGE_RTOL = 1e-12
+
+
+def in_range(value: float, lo: float, hi: float) -> bool:
+    """``value`` lies in ``[lo, hi]`` as the FMU's setters judge it."""
+    return lo - RANGE_RTOL * abs(lo) <= value <= hi + RANGE_RTOL * abs(hi)
+
+
+def show(x: float) -> str:
+    """A number as typed: the shortest text that reads back to it (``0.7``, ``5``, ``1e-06``),
+    never ``0.69999999999999996``."""
+    x = float(x)
+    return repr(x).removesuffix(".0") if x.is_integer() and abs(x) < 1e16 else repr(x)
+
+
+def outside_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> str:
+    """``"road.bump_height = 0.7 m is outside its range: expected a value in [-0.5, 0.5] m"``
+    (the FMU's own wording, the value as typed)."""
+    u = f" {unit}" if unit and unit != "1" else ""
+    return (f"{name} = {show(value)}{u} is outside its range: expected a value in "
+            f"[{lo:g}, {hi:g}]{u}")
+
+
 def _error(file, key: str, value, expected: str):
     from .modeldata import ModelDataError
 
@@ -149,10 +174,6 @@ def parameter_tables(variants, folder=None) -> dict[str, dict[str, ParamInfo]]:
     return out
 
 
-def _show(x: float) -> str:
-    return repr(float(x)).removesuffix(".0") if float(x).is_integer() else repr(float(x))
-
-
 @dataclass(frozen=True)
 class ParamSet:
     """Checked parameter values of a params file (empty: no ``--params``).
@@ -193,7 +214,7 @@ class ParamSet:
         """One line for a summary: which file, which values (empty without a file)."""
         if not self:
             return ""
-        vals = ", ".join(f"`{k}` = {_show(v)}" for k, v in self.values.items())
+        vals = ", ".join(f"`{k}` = {show(v)}" for k, v in self.values.items())
         only = sorted({v for w in self.where.values() for v in w})
         partial = [k for k, w in self.where.items() if len(w) < len(only)]
         tail = (f" ({', '.join(f'`{k}`' for k in partial)} only where the variant has it)"
@@ -243,7 +264,7 @@ def check_params(path, values: dict[str, float], tables: dict[str, dict[str, Par
             if p.type == "Integer" and not float(value).is_integer():
                 raise _error(path, name, value, f"an integer: {name} is an Integer parameter "
                              f"of {v}")
-            if not p.min <= value <= p.max:
+            if not in_range(value, p.min, p.max):
                 unit = f" {p.unit}" if p.unit and p.unit != "1" else ""
                 raise _error(path, name, value, f"a value in the range of {name} in {v}: "
                              f"[{p.min:g}, {p.max:g}]{unit}")
@@ -283,7 +304,7 @@ def note_overrides(params: ParamSet, notes: dict, stream=None) -> None:
 
     by_name: dict[str, list[str]] = {}
     for (name, by), value in notes.items():
-        by_name.setdefault(name, []).append(f"{by} ({_show(value)})")
+        by_name.setdefault(name, []).append(f"{by} ({show(value)})")
     for name, who in by_name.items():
-        status(f"--params {params.file}: {name} = {_show(params.values[name])} is replaced "
+        status(f"--params {params.file}: {name} = {show(params.values[name])} is replaced "
                f"by the value of {', '.join(who)}", stream)

@@ -54,7 +54,7 @@ def up_to_date(variant: str, path: str | Path) -> bool:
 
 
 def ensure_fmus(variants, folder: str | Path | None = None, *, rebuild: bool = False,
-                jobs: int | None = None, log=None) -> dict[str, Path]:
+                jobs: int | None = None, log=None, hint: str = "") -> dict[str, Path]:
     """Paths of the variants' FMUs in ``folder`` (default :func:`fmu_dir`), as the commands
     find them: an FMU that is up to date (:func:`up_to_date`) is reused, one that is missing
     or stale (built from other model data, code or recipe) is built; ``rebuild`` builds all.
@@ -71,6 +71,8 @@ def ensure_fmus(variants, folder: str | Path | None = None, *, rebuild: bool = F
         Parallel compiler processes.
     log : callable, optional
         ``print``-like; default :func:`h2plant.progress.status` (stderr).
+    hint : str
+        Appended to the line naming the FMUs reused (the commands: how to rebuild them).
 
     Returns
     -------
@@ -93,8 +95,7 @@ def ensure_fmus(variants, folder: str | Path | None = None, *, rebuild: bool = F
         else:
             reused.append(v)
     if reused:
-        say(f"reusing the up-to-date FMUs {', '.join(reused)} in {folder} (--rebuild builds "
-            "them again)")
+        say(f"reusing the up-to-date FMUs {', '.join(reused)} in {folder}{hint}")
     if todo:
         build_variants(todo, folder, jobs=jobs, log=say)
     return paths

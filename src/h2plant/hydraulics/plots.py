@@ -41,8 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Kinetic H2 netlist with a valve_group component (name or path; "
                         "default kinetic_h2)")
     parser.add_argument("--reference", default="reference_dampers",
-                        help="reference damper netlist (name or path; default "
-                        "reference_dampers)")
+                        help="reference damper netlist, passive (no CES valve group; name or "
+                        "path; default reference_dampers)")
     parser.add_argument("--points", type=int_in(MIN_POINTS, 5001), default=121,
                         help=f"points per curve, {MIN_POINTS}-5001 (default 121)")
     parser.add_argument("--dpi", type=int_in(20, 1000), default=150,
@@ -86,10 +86,19 @@ def _run(args, out: Path) -> int:
             f"component (e.g. kinetic_h2); its components: {', '.join(_components(h2))}"
         )
     ref = load_circuit(args.reference)
+    if "valve_group" in _components(ref):  # the H2 circuit is no reference damper
+        raise UserError(
+            f"--reference {args.reference}: expected a passive damper netlist without CES "
+            f"'valve_group' components (e.g. reference_dampers); its components: "
+            f"{', '.join(_components(ref))}"
+        )
     for opt, c in (("--circuit", h2), ("--reference", ref)):
         if not c.cylinders:
             raise UserError(f"{opt} {args.circuit if c is h2 else args.reference}: "
                             "expected a netlist with cylinders")
+    # a twin-tube damper is a piston valve and a base valve to the reservoir
+    twin = {"piston_valve", "base_valve"} <= set(_components(ref))
+    ref_label = "reference twin-tube damper" if twin else f"reference damper ({ref.name})"
     status(f"circuits assembled in {time.perf_counter() - t0:.1f} s")
 
     # -- valve group characteristic ---------------------------------------------------------
@@ -131,7 +140,7 @@ def _run(args, out: Path) -> int:
     F_static_ref = ref.static_force()[0]
     F = np.array([ref.steady_state({ref.cylinders[0]: vi})[1][0] for vi in v]) - F_static_ref
     bar.step("reference damper")
-    ax.plot(v, F / 1e3, "k--", lw=2, label="reference twin-tube damper")
+    ax.plot(v, F / 1e3, "k--", lw=2, label=ref_label)
     rows += [("reference", vi, Fi) for vi, Fi in zip(v, F, strict=True)]
     ax.axhline(0, color="0.7", lw=0.5)
     ax.axvline(0, color="0.7", lw=0.5)

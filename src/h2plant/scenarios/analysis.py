@@ -46,6 +46,23 @@ def _h2(cases) -> list[str]:
     return sorted(h2, key=lambda c: parse_case(c).current)
 
 
+def _case_key(case: str):
+    """Sort key of case names: the H2 cases by current, then the reference cars by name."""
+    from .spec import parse_case
+
+    try:
+        c = parse_case(case)
+    except ValueError:
+        return (2, 0.0, case)
+    return (0, c.current, case) if c.suspension == "h2" else (1, 0.0, case)
+
+
+def _ordered(d: dict) -> dict:
+    """``d`` keyed by case names, in :func:`_case_key` order: the rows read the same whether
+    judged on fresh results (in the order runs finished) or on measures.json (keys sorted)."""
+    return {k: d[k] for k in sorted(d, key=_case_key)}
+
+
 def _missing(claim: str, need: str) -> Check:
     return Check(claim, f"not judged: needs {need}, which did not run", None)
 
@@ -238,7 +255,7 @@ def _judge_curving(m: dict) -> list[Check]:
             rows.append(Check(claim, f"{rn:.4f} rad", 0.015 <= rn <= 0.035))
         else:
             rows.append(_missing(claim, "Ref_noARB"))
-        for c, (ay, v, R) in c5["ay"].items():
+        for c, (ay, v, R) in _ordered(c5["ay"]).items():
             rows.append(
                 Check(
                     f"curving 5 deg ({c}): steady lateral acceleration = v^2/R",
@@ -348,7 +365,8 @@ def _judge_bump(m: dict) -> list[Check]:
         ]
     else:
         need = _lacking(pk, (), 2) + " (the paper: H2_0.3A and H2_1.6A)"
-        rows += [_missing(c.format(lo="a low current", hi="a high one"), need) for c in claims]
+        rows += [_missing(c.format(lo="a low current", hi="a high current"), need)
+                 for c in claims]
     rows.append(_band_check("vertical acceleration", "m/s²", "Fig. 14", pk, BUMP_AZ_BAND, ".1f",
                             WHY_BUMP_AZ))
     rows.append(_band_check("vertical displacement", "m", "Fig. 13", pz, BUMP_Z_BAND, ".3f",
@@ -364,7 +382,7 @@ def _band_check(what, unit, fig, peaks, band, fmt, why) -> Check:
     tail = " m" if unit == "m" else ""
     return Check(
         f"bump: largest {what} peak in {lo:g}-{hi:g} {unit} (paper {fig})",
-        "peaks " + ", ".join(f"{c} {v:{fmt}}" for c, v in peaks.items()) + tail,
+        "peaks " + ", ".join(f"{c} {v:{fmt}}" for c, v in _ordered(peaks).items()) + tail,
         ok,
         "" if ok else why,
     )

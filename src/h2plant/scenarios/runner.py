@@ -73,7 +73,8 @@ def ensure_fmus(variants, folder: Path, rebuild: bool = False, jobs: int | None 
     (all if ``rebuild``): :func:`h2plant.fmu.build.ensure_fmus`."""
     from ..fmu.find import ensure_fmus as _ensure
 
-    return _ensure(variants, folder, rebuild=rebuild, jobs=jobs, log=status)
+    return _ensure(variants, folder, rebuild=rebuild, jobs=jobs, log=status,
+                   hint=" (--rebuild builds them again)")
 
 
 def time_grid(experiment: Experiment) -> np.ndarray:
@@ -123,6 +124,21 @@ def check_plots(scenario: Scenario, fmus: dict[str, Path]) -> None:
                 )
 
 
+def check_ranges(values: dict, inst) -> None:
+    """Every value lies in its variable's declared range (ValueError naming it, the value as
+    typed and the range, in the FMU's wording: :func:`h2plant.paramfile.outside_range`)."""
+    import math
+
+    from ..paramfile import in_range, outside_range
+
+    for name, value in values.items():
+        v = inst.vars[name]
+        lo = float(v.min) if v.min is not None else -math.inf
+        hi = float(v.max) if v.max is not None else math.inf
+        if math.isfinite(value) and not in_range(value, lo, hi):
+            raise ValueError(outside_range(name, value, lo, hi, v.unit or ""))
+
+
 def check_runs(scenario: Scenario, fmus: dict[str, Path], cases, experiments,
                unzipped: dict | None = None, params=None) -> None:
     """Before any run: every plotted output exists, and every FMU accepts every case's and
@@ -140,7 +156,9 @@ def check_runs(scenario: Scenario, fmus: dict[str, Path], cases, experiments,
                     if c.variant(scenario.rig) != v:
                         continue
                     try:
-                        inst.set(start_values(e, c, inst, _base(params, v)))
+                        values = start_values(e, c, inst, _base(params, v))
+                        check_ranges(values, inst)
+                        inst.set(values)
                     except ValueError as exc:
                         raise ValueError(
                             f"{scenario.file}: experiment {e.name}, case {c.name}: {exc}"
