@@ -355,25 +355,37 @@ def test_ranges_that_agree_print_one_value():
     assert analysis._span([0.0126, 0.0130], ".4f", "rad") == "0.0126-0.0130 rad"
 
 
-# -- progress ------------------------------------------------------------------------------
+# -- progress (h2plant.progress, below everything that reports progress) --------------------
 
 
 def test_progress_in_a_log_file_is_plain_lines():
-    from h2plant.scenarios.runner import Progress
+    from h2plant.progress import Progress
 
     buf = io.StringIO()  # not a terminal
     p = Progress(3, "runs", stream=buf)
     for k in range(3):
-        p.step(f"case {k}")
+        p.step(f"case {k}", ok=k != 1)
     text = buf.getvalue()
-    assert "\r" not in text and "  \n" not in text
+    assert "\r" not in text and "  \n" not in text and "#" not in text  # no bar in a log
     lines = text.splitlines()
-    assert lines[0] == "runs: 3 to do" and lines[-1].startswith("[3/3] runs ")
+    assert lines[0] == "runs: 3 to do" and lines[-1].startswith("[3/3] runs, 1 failed ")
     assert lines[-1].endswith("case 2") and len(lines) == 4
+    assert "ETA" in lines[1] and "ETA" not in lines[-1]
+
+
+def test_progress_in_a_log_is_rate_limited_but_ends():
+    from h2plant.progress import Progress
+
+    buf = io.StringIO()
+    p = Progress(1000, "runs", stream=buf, every=3600.0)
+    for _ in range(1000):
+        p.step()
+    lines = buf.getvalue().splitlines()
+    assert lines == ["runs: 1000 to do", lines[-1]] and lines[-1].startswith("[1000/1000] runs")
 
 
 def test_progress_on_a_terminal_redraws_one_line():
-    from h2plant.scenarios.runner import Progress
+    from h2plant.progress import Progress
 
     class Tty(io.StringIO):
         def isatty(self):
@@ -386,6 +398,207 @@ def test_progress_on_a_terminal_redraws_one_line():
     text = buf.getvalue()
     assert text.count("\r") == 3 and text.endswith("\n") and text.count("\n") == 1
     assert max(len(s) for s in text.split("\r")) < 200  # no fixed 120-column padding
+    assert "[###############               ] 1/2 runs" in text
+
+
+def test_the_progress_helper_sits_below_the_build_and_the_runner():
+    """fmu/build.py and the scenario runner share h2plant.progress; the build no longer
+    imports the scenario runner (the circle of issue 27, item 19)."""
+    from h2plant import progress
+    from h2plant.scenarios import runner
+    from h2plant.sweep import driver
+
+    assert runner.Progress is progress.Progress is driver.Progress
+    src = Path(progress.__file__).parent
+    assert "from ..scenarios" not in (src / "fmu" / "build.py").read_text()
+    imports = [line.strip() for line in (src / "progress.py").read_text().splitlines()
+               if line.strip().startswith(("import ", "from "))]
+    assert imports and not [i for i in imports if i.startswith("from .") or "h2plant" in i]
+
+
+# -- exit status: one rule --------------------------------------------------------------------
+
+
+def test_exit_status_rule():
+    from h2plant.scenarios.analysis import Check
+    from h2plant.scenarios.cli import exit_status
+    from h2plant.scenarios.runner import RunFailure
+
+    yes, no, skip = Check("a", "1", True), Check("b", "2", False), Check("c", "", None)
+    fail = RunFailure("bump", "H2_1.0A", "doStep at t = 1.7560 s returned status 2")
+    assert exit_status([], [yes, skip], check=True) == (0, [])
+    code, lines = exit_status([], [yes, no, skip], check=False)
+    assert code == 0 and lines == ["claim does not hold: b (2)"]  # a result, listed
+    assert exit_status([], [yes, no], check=True)[0] == 1
+    code, lines = exit_status([fail], [yes], check=False)
+    assert code == 1 and lines == ["run bump/H2_1.0A failed: doStep at t = 1.7560 s returned "
+                                   "status 2"]
+
+
+@pytest.mark.parametrize("command, check", [("paper", True), ("scenario", True),
+                                            ("sweep", False)])
+def test_every_command_states_the_exit_status_rule(command, check):
+    r = h2plant(command, "--help")
+    text = " ".join(r.stdout.split())
+    assert r.returncode == 0
+    assert "exit status: 0 = the command did its job" in text
+    assert "1 = a run failed at run time" in text and "2 = usage error" in text
+    assert ("--check was given" in text) is check
+    if check:
+        assert "--check " in text and "--params FILE" in text and "--rebuild" in text
+
+
+def test_paper_reuses_fmus_and_keeps_the_old_option():
+    from h2plant.cli import build_parser
+
+    args = build_parser("paper").parse_args(["paper", "--reuse-fmus"])
+    assert args.reuse_fmus and not args.rebuild and not args.check
+    args = build_parser("paper").parse_args(["paper", "--rebuild", "--check"])
+    assert args.rebuild and args.check
+    assert "does nothing" in " ".join(h2plant("paper", "--help").stdout.split())
+
+
+def test_update_docs_writes_only_what_changes(tmp_path):
+    from h2plant.scenarios import analysis
+    from h2plant.scenarios.cli import update_docs
+
+    root, out = tmp_path / "root", tmp_path / "results"
+    root.mkdir()
+    (root / "README.md").write_text(f"intro\n{analysis.README_BEGIN}\nold\n"
+                                    f"{analysis.README_END}\n")
+    for k, rel in enumerate(analysis.PAPER_FIGURES.values()):
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out / rel).write_bytes(b"png %d" % k)
+    m = {"wrap": {"1": {"H2_0.3A": 2e-4, "Ref_ARB": 2e-3}}}
+    changed, same = update_docs(root, out, m)
+    assert len(changed) == 8 and same == []
+    stamp = {p: p.stat().st_mtime_ns for p in changed}
+    time.sleep(0.01)
+    changed, same = update_docs(root, out, m)
+    assert changed == [] and len(same) == 8
+    assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
+    (out / "bump" / "z_body.png").write_bytes(b"another figure")
+    changed, _ = update_docs(root, out, m)
+    assert [p.name for p in changed] == ["bump_z_body.png"]
+
+
+@pytest.mark.parametrize("args, match", [
+    (["paper", "--update-docs", "--params", "p.toml"], "--update-docs with --params p.toml"),
+    (["paper", "--params", "nope.toml"], "--params nope.toml: no such file"),
+    (["scenario", "bump", "--params", "nope.toml"], "--params nope.toml: no such file"),
+    (["sweep", "s.toml", "--out", "o", "--params", "nope.toml"],
+     "--params nope.toml: no such file"),
+])
+def test_params_file_refused_before_any_work(args, match, tmp_path):
+    (tmp_path / "s.toml").write_text('variant = "H2"\nscenario = "wrap/wrap_20Hz"\n'
+                                     'method = "grid"\nsamples = 2\nkpis = ["roll_peak"]\n'
+                                     '[parameters]\n"accumulator.V0" = [5e-4, 1e-3]\n')
+    refused(*args, cwd=tmp_path, match=match)
+    assert not (tmp_path / "o").exists() and not (tmp_path / "results").exists()
+
+
+# -- the C compiler, checked first -------------------------------------------------------------
+
+
+def test_cc_is_split_like_a_shell(monkeypatch):
+    from h2plant.fmu import build
+
+    monkeypatch.setenv("CC", "gcc -O0")
+    assert build.compiler() == ["gcc", "-O0"]
+    monkeypatch.setenv("CC", "'/opt/my cc/bin/gcc' -m64")
+    assert build.compiler() == ["/opt/my cc/bin/gcc", "-m64"]
+    monkeypatch.setenv("CC", "")
+    assert build.compiler() == ["gcc"]
+    monkeypatch.setenv("CC", "gcc '-O0")
+    with pytest.raises(build.CompilerError, match="CC=\"gcc '-O0\""):
+        build.compiler()
+
+
+@pytest.mark.parametrize("cc, match", [
+    ("h2plant-no-such-cc", "C compiler 'h2plant-no-such-cc' (from $CC) not found"),
+    ("false", "C compiler 'false' (from $CC) cannot compile a one-line C file (exit 1"),
+])
+def test_a_missing_compiler_is_one_line_before_any_code_generation(cc, match, tmp_path):
+    out = tmp_path / "fmu"
+    tic = time.perf_counter()
+    r = subprocess.run([*H2PLANT, "build-fmu", "-o", str(out)], capture_output=True,
+                       text=True, env={**os.environ, "CC": cc}, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    errors = [line for line in r.stderr.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and match in errors[0], r.stderr
+    assert "CasADi models" not in r.stderr  # refused before the first model is built
+    assert time.perf_counter() - tic < 30
+    assert not out.exists()
+
+
+# -- text ---------------------------------------------------------------------------------------
+
+
+def test_claim_rows_come_in_one_order_whatever_order_the_runs_finished_in():
+    import json
+
+    from h2plant.scenarios import analysis
+
+    t = np.linspace(0, 3, 301)
+    bump = [_result("bump", c, t, z_body=k * 0.01 * np.exp(-t) * np.sin(8 * t),
+                    az_body=k * np.sin(8 * t)) for c, k in
+            (("Ref_ARB", 6.0), ("H2_1.6A", 8.0), ("H2_0.3A", 6.5), ("H2_0.35A", 6.4))]
+    curv = [_curving(c, r) for c, r in (("Ref_noARB", 0.033), ("Ref_ARB", 0.024),
+                                        ("H2_1.0A", 0.0126))]
+    fresh = analysis.judge(analysis.measures(curv + bump))
+    stored = json.loads(json.dumps(analysis.measures(curv[::-1] + bump[::-1]), sort_keys=True))
+    assert [(c.claim, c.measured) for c in analysis.judge(stored)] == \
+        [(c.claim, c.measured) for c in fresh]
+    ay = [c.claim for c in fresh if "v^2/R" in c.claim]
+    assert ay == ["curving 5 deg (H2_1.0A): steady lateral acceleration = v^2/R",
+                  "curving 5 deg (Ref_ARB): steady lateral acceleration = v^2/R"]
+    peaks = [c.measured for c in fresh if "acceleration peak in" in c.claim][0]
+    assert peaks == "peaks H2_0.3A 6.5, H2_0.35A 6.4, H2_1.6A 8.0, Ref_ARB 6.0"
+
+
+def test_claims_not_judged_read_as_english():
+    from h2plant.scenarios import analysis
+
+    t = np.linspace(0, 3, 301)
+    rows = analysis.check_bump([_result("bump", "Ref_ARB", t, z_body=0.1 * np.sin(t),
+                                        az_body=np.sin(t))])
+    claims = [r.claim for r in rows if r.ok is None]
+    assert claims == [
+        "bump: at a low current the displacement oscillates more than at a high current",
+        "bump: at a low current the displacement settles later than at a high current",
+        "bump: peak vertical acceleration higher at a high current than at a low current"]
+
+
+def test_a_value_outside_its_range_is_shown_as_typed():
+    from h2plant.paramfile import outside_range, show
+    from h2plant.scenarios.runner import check_ranges
+
+    class Var:
+        def __init__(self, lo, hi, unit):
+            self.min, self.max, self.unit = lo, hi, unit
+
+    class Inst:
+        vars = {"road.bump_height": Var("-0.5", "0.5", "m"), "solver": Var("0", "6", None),
+                "max_step": Var("1e-09", None, "s")}
+
+    with pytest.raises(ValueError) as exc:
+        check_ranges({"road.bump_height": 0.7}, Inst())
+    assert str(exc.value) == ("road.bump_height = 0.7 m is outside its range: expected a "
+                              "value in [-0.5, 0.5] m")
+    check_ranges({"road.bump_height": 0.5 * (1 + 1e-13), "max_step": 1e3}, Inst())  # as the FMU
+    with pytest.raises(ValueError, match=r"^solver = 7 is outside its range: expected a value "
+                                         r"in \[0, 6\]$"):
+        check_ranges({"solver": 7}, Inst())
+    assert show(0.7) == "0.7" and show(5.0) == "5" and show(1e-6) == "1e-06"
+    assert "0.69999999999999996" not in outside_range("x", 0.7, 0, 0.5, "m")
+
+
+def test_plot_valves_reference_must_be_a_damper(tmp_path):
+    out = tmp_path / "valves"
+    refused("plot-valves", "--reference", "kinetic_h2", "--out", out,
+            match="--reference kinetic_h2: expected a passive damper netlist without CES "
+            "'valve_group' components")
+    assert not out.exists()
 
 
 # -- GUIDs from the inputs -------------------------------------------------------------------
@@ -455,3 +668,94 @@ def test_a_registered_command_whose_module_is_missing(monkeypatch, capsys):
         cli.main(["ghost"])
     assert exc.value.code == 2
     assert "h2plant ghost: error: the command is not available" in capsys.readouterr().err
+
+
+# -- --params FILE: the file format and its checks (tables as the modelDescription gives them) --
+
+
+def _tables():
+    from h2plant.paramfile import ParamInfo
+
+    inf = float("inf")
+    common = {"front.arb_rate": ParamInfo("front.arb_rate", "Real", "N m/rad", 0.0, 1e6),
+              "solver": ParamInfo("solver", "Integer", "1", 0.0, 6.0),
+              "rtol": ParamInfo("rtol", "Real", "1", 1e-12, 0.1),
+              "max_step": ParamInfo("max_step", "Real", "s", 1e-9, inf)}
+    h2 = {**common, "accumulator.V0": ParamInfo("accumulator.V0", "Real", "m3", 1e-6, 0.1),
+          "accumulator.p0": ParamInfo("accumulator.p0", "Real", "Pa", 1e4, 1e8)}
+    return {"H2Poster": h2, "RefPoster": common}
+
+
+def test_params_file_format(tmp_path):
+    from h2plant.paramfile import load_params
+
+    p = tmp_path / "fitted.toml"
+    p.write_text('# fitted\n"accumulator.V0" = 6.1e-4   # m3\nfront.arb_rate = 12000\n'
+                 'solver = 5\n[accumulator]\np0 = 1.2e6\n')
+    assert load_params(p) == {"accumulator.V0": 6.1e-4, "front.arb_rate": 12000.0,
+                              "solver": 5.0, "accumulator.p0": 1.2e6}
+
+
+@pytest.mark.parametrize("text, match", [
+    ('"accumulator.V0" = "6e-4"', "field 'accumulator.V0' = '6e-4': expected a number in SI"),
+    ('rtol = true', "field 'rtol' = True: expected a number"),
+    ('rtol = nan', "field 'rtol' = nan: expected a finite number"),
+    ('rtol = -inf', "field 'rtol' = -inf: expected a finite number"),
+    ('rtol = [1e-6]', "field 'rtol' = [1e-06]: expected a number"),
+    ('rtol = 1e-6\nrtol = 1e-5', "expected valid TOML"),
+    ('# nothing', "field '<file>' = {}: expected at least one line"),
+])
+def test_params_file_errors_name_file_key_and_value(tmp_path, text, match):
+    from h2plant.paramfile import load_params
+
+    p = tmp_path / "p.toml"
+    p.write_text(text + "\n")
+    with pytest.raises(ValueError) as exc:
+        load_params(p)
+    assert str(exc.value).startswith(f"{p}: ") and match in str(exc.value), str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("values, match", [
+    ({"accumulator.V00": 1e-3}, "field 'accumulator.V00' = 0.001: expected a parameter of "
+     "H2Poster, RefPoster (similar: accumulator.V0, accumulator.p0)"),
+    ({"accumulator.V0": 0.7}, "field 'accumulator.V0' = 0.7: expected a value in the range of "
+     "accumulator.V0 in H2Poster: [1e-06, 0.1] m3"),
+    ({"solver": 4.5}, "field 'solver' = 4.5: expected an integer: solver is an Integer "
+     "parameter of H2Poster"),
+    ({"rtol": 0.0}, "field 'rtol' = 0.0: expected a value in the range of rtol in H2Poster: "
+     "[1e-12, 0.1]"),
+])
+def test_params_checked_against_the_variants_in_use(values, match):
+    from h2plant.paramfile import check_params
+
+    with pytest.raises(ValueError) as exc:
+        check_params("fitted.toml", values, _tables())
+    assert str(exc.value) == f"fitted.toml: {match}" or match in str(exc.value), str(exc.value)
+
+
+def test_params_apply_where_the_variant_has_them():
+    from h2plant.paramfile import check_params
+
+    tables = _tables()
+    ps = check_params("fitted.toml", {"accumulator.V0": 6e-4, "front.arb_rate": 12000.0,
+                                      "max_step": 1e-3}, tables)
+    assert ps.for_variant("H2Poster") == {"accumulator.V0": 6e-4, "front.arb_rate": 12000.0,
+                                          "max_step": 1e-3}
+    assert ps.for_variant("RefPoster") == {"front.arb_rate": 12000.0, "max_step": 1e-3}
+    head = ps.header()
+    assert head.startswith("FMU parameters from `fitted.toml` (start values set before "
+                           "initialisation")
+    assert "`accumulator.V0` = 0.0006" in head and "`front.arb_rate` = 12000" in head
+    assert "(`accumulator.V0` only where the variant has it)" in head
+    # what a run sets itself wins, and is noted once
+    notes: dict = {}
+    start = ps.merged("RefPoster", {"front.arb_rate": 0.0, "rear.arb_rate": 0.0},
+                      "case Ref_noARB", notes)
+    assert start == {"front.arb_rate": 0.0, "rear.arb_rate": 0.0, "max_step": 1e-3}
+    assert notes == {("front.arb_rate", "case Ref_noARB"): 0.0}
+    # a name only one variant has is refused for a run that uses only the other
+    with pytest.raises(ValueError, match="expected a parameter of RefPoster"):
+        check_params("fitted.toml", {"accumulator.V0": 6e-4}, {"RefPoster": tables["RefPoster"]})
+    empty = check_params("f.toml", {}, tables)
+    assert not empty and empty.header() == ""
