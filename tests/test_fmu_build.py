@@ -189,3 +189,16 @@ def test_generic_c_sources_compile_without_a_warning(tmp_path):
                             "-o", str(tmp_path / (src.stem + ".o"))],
                            capture_output=True, text=True)
         assert r.returncode == 0, f"{src.name}:\n{r.stderr[-3000:]}"
+
+
+def test_cc_may_hold_flags(monkeypatch, tmp_path):
+    """CC="gcc -O0" (a compiler and its flags, as make and CMake take it) builds a working FMU;
+    it used to fail with "gcc -O0: No such file or directory"."""
+    require_tool("gcc")
+    from h2plant.fmu import build
+
+    monkeypatch.setenv("CC", "gcc -O0")
+    assert build.check_compiler() == ["gcc", "-O0"]
+    r = build_fmus([M.oscillator_spec()], tmp_path)[0]
+    res = fmpy.simulate_fmu(str(r.fmu), stop_time=0.05, output_interval=0.01)
+    assert len(res) >= 6 and all(np.isfinite(res[n]).all() for n in res.dtype.names)

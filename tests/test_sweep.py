@@ -349,3 +349,37 @@ def test_sobol_analysis_of_a_stored_table(tmp_path):
         assert r.ST == pytest.approx(want[r.parameter][1], abs=0.05)
     sensitivity.write(rows, spec, tmp_path)
     assert "Saltelli (2010)" in (tmp_path / "sensitivity.md").read_text()
+
+
+def test_indices_that_cannot_be_estimated_say_why(tmp_path):
+    """One base sample whose AB_1 run failed in a Sobol' design of N = 2, and a grid KPI with
+    one successful run: no NaN in sensitivity.md, the reason instead."""
+    from types import SimpleNamespace as NS
+
+    import pyarrow as pa
+
+    rows = [{"experiment": "e", "block": b, "sample": j, "status": st, "k": v, "a": 0.1 * j,
+             "b": 0.2 * j} for b, j, st, v in (
+        ("A", 0, "ok", 1.0), ("B", 0, "ok", 2.0), ("AB1", 0, "failed", None),
+        ("AB2", 0, "ok", 1.5), ("A", 1, "ok", 1.1), ("B", 1, "ok", 2.1), ("AB1", 1, "ok", 1.2),
+        ("AB2", 1, "ok", 1.6))]
+    table = pa.Table.from_pylist(rows)
+    ps = [NS(name="a"), NS(name="b")]
+    exp = NS(key="e")
+    spec = NS(method="sobol", parameters=ps, experiments=[exp], kpis_of=lambda e: ["k"],
+              samples=2, seed=0, title="t", n_points=8)
+    out = sensitivity.analyse(spec, table)
+    assert [r.note for r in out] == ["too few complete base samples: 1 of 2 (A, B and every "
+                                     "AB_i run successful); the estimators need at least 2"] * 2
+    sensitivity.write(out, spec, tmp_path)
+    text = (tmp_path / "sensitivity.md").read_text()
+    assert "nan" not in text and "- e, k: too few complete base samples: 1 of 2" in text
+    assert "too few complete" in (tmp_path / "sensitivity.csv").read_text()
+    grid = NS(**{**vars(spec), "method": "grid"})
+    ok = [r for r in rows if r["block"] == "A"]
+    out = sensitivity.analyse(grid, pa.Table.from_pylist(ok[:1]))
+    assert out[0].note == "too few successful runs: 1; the linear fit of 2 parameter(s) needs " \
+        "at least 4"
+    out = sensitivity.analyse(grid, pa.Table.from_pylist(
+        [{**ok[0], "sample": j, "a": 0.1 * j, "b": 0.3 * j % 0.7, "k": 3.0} for j in range(6)]))
+    assert out[0].note == "the KPI does not vary over the 6 successful runs"

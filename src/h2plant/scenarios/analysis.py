@@ -296,9 +296,10 @@ def settling_time(r: RunResult, name: str = "z_body", band: float = 0.05) -> flo
 
 
 def residual_oscillation(r: RunResult, name: str = "z_body", after: float = 1.5) -> float:
-    """Half peak-to-peak of ``name`` after ``after`` s (once both axles are over the bump)."""
+    """Half peak-to-peak of ``name`` after ``after`` s (once both axles are over the bump);
+    NaN for a run that ends before (a shortened scenario file)."""
     y = r[name][r.t >= after]
-    return 0.5 * float(y.max() - y.min())
+    return 0.5 * float(y.max() - y.min()) if y.size > 1 else float("nan")
 
 
 #: Bands of the bump peaks read off the paper's figures. The figures use MATLAB's automatic
@@ -351,7 +352,9 @@ def _judge_bump(m: dict) -> list[Check]:
                 f"residual oscillation after 1.5 s: {a} {ro_lo * 1e3:.2f} mm, "
                 f"{bb} {ro_hi * 1e3:.2f} mm",
                 ro_lo > ro_hi,
-            ),
+            ) if np.isfinite(ro_lo) and np.isfinite(ro_hi) else Check(
+                claims[0].format(lo=a, hi=bb),
+                "not judged: needs runs longer than 1.5 s, which did not run", None),
             Check(
                 claims[1].format(lo=a, hi=bb),
                 f"5 % settling time {a} {st_lo:.2f} s, {bb} {st_hi:.2f} s",

@@ -285,15 +285,23 @@ def write_failure(failure: RunFailure, folder: Path) -> Path:
     return path
 
 
-def _job(args):
-    fmu, rig, exp, case, speed, unzip, base = args
-    return run_case(fmu, rig, exp, case, speed, unzip, base)
-
-
 #: Exceptions of a run that are its failure (recorded, the others go on), not a bug: a step
 #: or an initialisation the FMU refuses (RuntimeError, FmuError is a ValueError), a worker
 #: process that died (BrokenProcessPool is a RuntimeError).
 RUN_ERRORS = (RuntimeError, ValueError)
+
+
+def _job(args) -> RunResult | Exception:
+    """One run; a run-time failure is returned as a plain ValueError (a refused value or
+    initialisation) or RuntimeError (a refused step) with its message, not raised: an
+    exception crossing the process boundary must unpickle (FmuError does not), or the whole
+    pool breaks."""
+    fmu, rig, exp, case, speed, unzip, base = args
+    try:
+        return run_case(fmu, rig, exp, case, speed, unzip, base)
+    except RUN_ERRORS as exc:
+        kind = ValueError if isinstance(exc, ValueError) else RuntimeError
+        return kind(str(exc) or type(exc).__name__)
 
 
 def run_scenario(
@@ -378,12 +386,11 @@ def run_scenario(
         progress = Progress(len(tasks), f"{scenario.name} runs")
         if jobs == 1:
             for task in tasks:
-                try:
-                    r = _job(task)
-                except RUN_ERRORS as exc:
-                    failed(task, exc)
-                    continue
-                done(r)
+                r = _job(task)
+                if isinstance(r, RunResult):
+                    done(r)
+                else:
+                    failed(task, r)
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 futures = {pool.submit(_job, task): task for task in tasks}
@@ -391,10 +398,12 @@ def run_scenario(
                     for fut in as_completed(futures):
                         try:
                             r = fut.result()
-                        except RUN_ERRORS as exc:
-                            failed(futures[fut], exc)
-                            continue
-                        done(r)
+                        except RUN_ERRORS as exc:  # the worker died (BrokenProcessPool)
+                            r = exc
+                        if isinstance(r, RunResult):
+                            done(r)
+                        else:
+                            failed(futures[fut], r)
                 except BaseException:
                     for f in futures:
                         f.cancel()
