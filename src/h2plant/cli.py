@@ -90,7 +90,9 @@ def exit_status_epilog(judged: str | None = "claim", check: bool = True) -> str:
 
 
 class RunError(RuntimeError):
-    """A failure at run time after the input was accepted: one line, exit code 1."""
+    """A failure at run time after the input was accepted (a compile of the generated C that
+    fails, worker processes that keep dying): one line, exit code 1. Any other exception is a
+    bug and keeps its traceback."""
 
 
 # -- argument types: argparse reports their errors as "argument --x: ..." with exit code 2 ----
@@ -288,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"h2plant {args.command}: error: {text}", file=sys.stderr)
         return EXIT_USAGE
-    except RuntimeError as exc:  # accepted input, failed work (RunError, a compile that stops)
+    except RunError as exc:  # accepted input, failed work (a compile that stops, dead workers)
         print(f"h2plant {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:

@@ -49,9 +49,14 @@ def compiled(f: ca.Function, jacobian: bool = True, flags=DEFAULT_FLAGS) -> ca.F
     -------
     casadi.Function, an ``external`` with the same inputs and outputs.
     """
-    cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
-    if cc is None:
-        raise RuntimeError("no C compiler found (set CC); needed to compile the model")
+    from .fmu.build import compiler
+
+    cc = compiler()  # $CC split as a shell would (CC="gcc -O0"), as the FMU build does
+    if shutil.which(cc[0]) is None:
+        if os.environ.get("CC", "").strip() or shutil.which("cc") is None:
+            raise RuntimeError(f"C compiler {' '.join(cc)!r} not found (set CC); needed to "
+                               "compile the model")
+        cc = ["cc"]
     name = f.name()
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
@@ -66,7 +71,7 @@ def compiled(f: ca.Function, jacobian: bool = True, flags=DEFAULT_FLAGS) -> ca.F
             src.write_text(code)
             out = Path(tmp) / so.name
             proc = subprocess.run(
-                [cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True
+                [*cc, *flags, str(src), "-o", str(out), "-lm"], capture_output=True, text=True
             )
             if proc.returncode != 0:
                 raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")

@@ -20,6 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..cli import RunError
 from ..plant_spec import PlantSpec
 from ..resources import data_dir, logical_name
 from . import codegen
@@ -36,6 +37,7 @@ __all__ = [
     "compiler",
     "check_compiler",
     "CompilerError",
+    "BuildError",
     "C_FLAGS",
     "PLATFORM",
     "fmi_headers_dir",
@@ -167,10 +169,29 @@ class _Job:
     objects: list[Path] = field(default_factory=list)
 
 
-def _run(cmd: list[str], cwd: Path) -> None:
+class BuildError(RunError):
+    """A compile or link of the generated sources failed (the compiler itself passed
+    :func:`check_compiler`): one line naming the step, the compiler's first error and the log
+    file holding its whole output; the commands' exit code 1."""
+
+
+def _first_error(text: str) -> str:
+    """The line of a compiler's output that says what went wrong (the first ``error``)."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    return next((ln for ln in lines if "error" in ln.lower()), lines[0] if lines else
+                "no message")
+
+
+def _run(cmd: list[str], cwd: Path, what: str, log: Path) -> None:
+    """Run a compiler or linker command; on failure write its command line and output to
+    ``log`` and raise :class:`BuildError` saying ``what`` failed."""
     proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise RuntimeError(f"command failed ({proc.returncode}): {' '.join(cmd)}\n{proc.stderr}")
+        log = Path(log)
+        log.write_text(" ".join(cmd) + "\n\n" + proc.stdout + proc.stderr)
+        raise BuildError(f"{what} failed (exit {proc.returncode}): "
+                         f"{_first_error(proc.stderr + proc.stdout)}; the whole output is in "
+                         f"{log}")
 
 
 def _prepare(spec: PlantSpec, work: Path, jac_dense: bool, guid: str | None = None) -> _Job:
@@ -236,8 +257,8 @@ def _prepare(spec: PlantSpec, work: Path, jac_dense: bool, guid: str | None = No
 
 # Modules of src/h2plant that do not define what an FMU contains (tools around the model):
 # left out of expected_guid so that editing them does not make the FMUs stale.
-_NOT_MODEL = ("cli.py", "scenarios/", "control/", "ride/", "sweep/", "fmu/cli.py", "fmu/sim.py",
-              "fmu/find.py", "reference.py", "hydraulics/plots.py",
+_NOT_MODEL = ("cli.py", "scenarios/", "control/", "ride/", "sweep/", "identify/", "fmu/cli.py",
+              "fmu/sim.py", "fmu/find.py", "reference.py", "hydraulics/plots.py",
               "vehicle/kinematics_report.py", "progress.py", "paramfile.py")
 #: model/ folders that hold no FMU data (experiments, campaigns, standards' tables).
 _NOT_MODEL_DATA = ("scenarios", "control", "roads", "ride")
@@ -414,7 +435,7 @@ def build_fmus(
         t0 = time.perf_counter()
         _run(
             [*cc, *C_FLAGS, *flags, "-I", str(src.parent), "-c", str(src), "-o", str(obj)],
-            cwd=src.parent,
+            cwd=src.parent, what=f"compiling {label}", log=obj.with_suffix(".log"),
         )
         times[label] = time.perf_counter() - t0
         if bar:
@@ -453,7 +474,7 @@ def build_fmus(
                 "-Wl,--no-undefined",
                 "-lm",
             ],
-            cwd=job.work,
+            cwd=job.work, what=f"linking {so.name}", log=job.work / "link.log",
         )
         r.seconds["link"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -490,4 +511,3 @@ def build_fmu(spec: PlantSpec, out_dir: str | Path, **kwargs) -> Path:
         The ``.fmu`` file.
     """
     return build_fmus([spec], out_dir, **kwargs)[0].fmu
-

@@ -94,7 +94,9 @@ def run_local(tasks, blobs, experiments, kpis, on_result, *, workers: int,
             restarts += 1
             todo = [t for t in todo if t[0] not in done_hashes]
             if restarts > MAX_RESTARTS:
-                raise RuntimeError(f"worker processes died {restarts} times; {len(todo)} runs "
+                from ..cli import RunError
+
+                raise RunError(f"worker processes died {restarts} times; {len(todo)} runs "
                                    "not done (re-run the same command to resume)") from None
             continue
         except BaseException:
