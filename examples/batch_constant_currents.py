@@ -5,21 +5,21 @@ each constant current, with the ride indicators of each run.
 
 Without a path it finds the FMU as the h2plant commands do (``build/fmu`` of the checkout, or
 of the current folder for an installed package; built there if missing or stale), so it runs
-from any folder.
+from any folder. The path may also be the folder holding ``H2Poster.fmu`` (``build/fmu``).
 """
 import sys
-from pathlib import Path
 
 import numpy as np
 from fmpy import simulate_fmu
 
-from h2plant.fmu.find import ensure_fmus
+from h2plant.fmu.find import fmu_for
 from h2plant.ride.iso8608 import corner_inputs, iso8608_tracks
 from h2plant.ride.kpi import ride_kpis
 
-fmu = sys.argv[1] if len(sys.argv) > 1 else str(ensure_fmus(["H2Poster"])["H2Poster"])
-if not Path(fmu).is_file():
-    sys.exit(f"{fmu}: no such file; expected the H2Poster FMU (h2plant build-fmu builds it)")
+try:  # first: a wrong path is said at once
+    fmu = str(fmu_for("H2Poster", sys.argv[1] if len(sys.argv) > 1 else None))
+except (OSError, ValueError) as exc:  # no such file; no compiler to build it
+    sys.exit(str(exc))
 dt, T, v = 0.002, 10.0, 20.0
 t = np.arange(0.0, T + dt / 2, dt)
 left, right = iso8608_tracks("C", v * T + 3.0, seed=15, coherence="isotropic")

@@ -4,19 +4,22 @@
 
 Without a path it finds the FMU as the h2plant commands do (``build/fmu`` of the checkout, or
 of the current folder for an installed package; built there if missing or stale), so it runs
-from any folder.
+from any folder. The path may also be the folder holding ``H2Poster.fmu`` (``build/fmu``).
 """
 import sys
-from pathlib import Path
 
 import control
 import numpy as np
 
 from h2plant.control import Controller, closed_loop, design_model, valve_force_map
 from h2plant.control.manoeuvres import IsoRoad
-from h2plant.fmu.find import ensure_fmus
+from h2plant.fmu.find import fmu_for
 from h2plant.ride.kpi import ride_kpis
 
+try:  # first: a wrong path is said at once
+    fmu = str(fmu_for("H2Poster", sys.argv[1] if len(sys.argv) > 1 else None))
+except (OSError, ValueError) as exc:  # no such file; no compiler to build it
+    sys.exit(str(exc))
 dt = 0.002
 dm = design_model("H2Poster")                      # car + gas stiffness + F_act_* inputs
 sens = [f"{k}_{c}" for k in ("az_corner", "stroke_vel") for c in ("fl", "fr", "rl", "rr")]
@@ -46,9 +49,6 @@ class MyLQR(Controller):
         return np.r_[I, I]                                          # rebound, compression valves
 
 
-fmu = sys.argv[1] if len(sys.argv) > 1 else str(ensure_fmus(["H2Poster"])["H2Poster"])
-if not Path(fmu).is_file():
-    sys.exit(f"{fmu}: no such file; expected the H2Poster FMU (h2plant build-fmu builds it)")
 road = IsoRoad(name="C_20", rig="any", duration=10.0, speed=20.0, road_class="C", seed=15)
 res = closed_loop(fmu, MyLQR(dt, sens), road)
 k = ride_kpis(res.t, res.as_dict(), {c: res[f"Fz_tyre_{c}"][0] for c in "fl fr rl rr".split()},

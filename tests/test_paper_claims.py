@@ -16,7 +16,7 @@ import pytest
 
 from h2plant.resources import checkout_root
 from h2plant.scenarios import analysis
-from h2plant.scenarios.cli import paper_status
+from h2plant.scenarios.cli import exit_status
 
 ROOT = checkout_root()
 needs_checkout = pytest.mark.skipif(ROOT is None, reason="README and docs/ live in the checkout")
@@ -80,9 +80,10 @@ def test_wrap_is_judged_at_every_frequency_and_a_miss_says_why():
     text = analysis.summary_markdown(rows)
     assert "| **no** |" in text and "Claims the model misses, and why:" in text
     # a claim that does not hold is a result (exit 0, listed), an error only with --check
-    code, lines = paper_status(rows)
+    code, lines = exit_status([], rows, check=False)
     assert code == 0 and len(lines) == 1 and "wrap 10 Hz" in lines[0]
-    assert paper_status(rows, check=True)[0] == 1 and paper_status([rows[0]], True) == (0, [])
+    assert exit_status([], rows, check=True)[0] == 1
+    assert exit_status([], [rows[0]], check=True) == (0, [])
 
 
 def _curving(case, steady_roll, bump=0.0):

@@ -16,8 +16,12 @@ starts in equilibrium with them. They are checked against the variants that will
 anything runs: a name that no variant in use has as a parameter, a value that is not a finite
 number, an Integer parameter given a fraction, or a value outside the parameter's range in the
 modelDescription is refused in one line naming the file, the key, the value and what was
-expected. A name that only some variants have (the Kinetic H2 circuit's parameters are not in
-the reference cars) applies where it exists.
+expected; so is a name given twice (a quoted ``"accumulator.V0"`` beside a table's ``V0``). A
+name that only some variants have (the Kinetic H2 circuit's parameters are not in the reference
+cars) applies where it exists. ``scenario`` and ``paper`` then initialise each variant once
+with every set of start values its runs will use
+(:func:`h2plant.scenarios.runner.check_runs`): values the FMU refuses together
+(``accumulator.p0`` above ``circuit.p_static``) are a usage error before any run.
 
 What a run sets itself wins over the file: a case's currents or bar rates (``Ref_noARB`` sets
 ``front.arb_rate`` = 0), an experiment's road, a sweep's design point. :meth:`ParamSet.merged`
@@ -26,8 +30,10 @@ says which file values a run overrides, once each.
 For a command: :func:`add_argument` adds ``--params FILE``; :func:`from_args` loads and checks
 it against the variants the command runs (FMUs that are up to date in the FMU folder, or the
 variants' variable tables when they are still to be built) and returns a :class:`ParamSet`
-(empty without ``--params``); :meth:`ParamSet.for_variant` gives each variant's start values and
-:meth:`ParamSet.header` the line a summary opens with.
+(empty without ``--params``); :meth:`ParamSet.for_variant` gives each variant's start values,
+:meth:`ParamSet.merged` those under a run's own, :func:`note_overrides` the stderr lines naming
+the file values runs replace, and :meth:`ParamSet.header` the line a summary opens with (with
+the same notes).
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 __all__ = ["ParamInfo", "ParamSet", "add_argument", "check_params", "from_args",
-           "load_params", "parameter_tables"]
+           "load_params", "note_overrides", "parameter_tables", "replacements", "show"]
 
 
 @dataclass(frozen=True)
@@ -64,10 +70,28 @@ def in_range(value: float, lo: float, hi: float) -> bool:
 
 
 def show(x: float) -> str:
-    """A number as typed: the shortest text that reads back to it (``0.7``, ``5``, ``1e-06``),
-    never ``0.69999999999999996``."""
+    """A number as it is typed: the shortest text that reads back to it, in plain or in
+    exponent form, plain when both are as short (``0.7``, ``5``, ``12000``, ``6e-4``,
+    ``2.5e6``, ``1e12``), never ``0.69999999999999996`` or ``1000000000000.0``."""
     x = float(x)
-    return repr(x).removesuffix(".0") if x.is_integer() and abs(x) < 1e16 else repr(x)
+    if not math.isfinite(x):
+        return repr(x)
+    plain = repr(x)
+    if "e" in plain or x.is_integer():
+        plain = f"{x:f}" if abs(x) < 1e16 else plain  # 1e-05 -> 0.000010, 1e12 -> 1e12.0
+        if "." in plain:
+            plain = plain.rstrip("0").removesuffix(".")
+        if float(plain) != x:  # more digits than %f shows
+            plain = repr(x)
+    expo = plain
+    for digits in range(17):
+        mant, _, e = f"{x:.{digits}e}".partition("e")
+        if float(f"{mant}e{e}") == x:
+            if "." in mant:
+                mant = mant.rstrip("0").removesuffix(".")
+            expo = f"{mant}e{int(e)}"
+            break
+    return expo if len(expo) < len(plain) else plain
 
 
 def outside_range(name: str, value: float, lo: float, hi: float, unit: str = "") -> str:
@@ -78,9 +102,18 @@ def outside_range(name: str, value: float, lo: float, hi: float, unit: str = "")
             f"[{lo:g}, {hi:g}]{u}")
 
 
+class _AsTyped(float):
+    """A number that an error message shows as typed (:func:`show`)."""
+
+    def __repr__(self) -> str:
+        return show(self)
+
+
 def _error(file, key: str, value, expected: str):
     from .modeldata import ModelDataError
 
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = _AsTyped(value)
     return ModelDataError(file, key, value, expected)
 
 
@@ -113,21 +146,32 @@ def load_params(path: str | os.PathLike) -> dict[str, float]:
     FileNotFoundError
         No such file.
     h2plant.modeldata.ModelDataError
-        (a ``ValueError``) Not TOML, no parameter, a value that is not a finite number; the
-        message names the file, the key, the value and what was expected.
+        (a ``ValueError``) Not UTF-8, not TOML, no parameter, a parameter given twice (a
+        quoted ``"accumulator.V0"`` and a table's ``V0``), a value that is not a finite
+        number; the message names the file, the key, the value and what was expected.
     """
     from .modeldata import load_toml
 
     path = Path(path)
+    if path.is_dir():
+        raise FileNotFoundError(f"--params {path}: is a folder; expected a TOML file of "
+                                "FMU parameter values")
     if not path.is_file():
         raise FileNotFoundError(f"--params {path}: no such file; expected a TOML file of "
                                 "FMU parameter values")
-    doc = load_toml(path)  # a syntax error names the file and the line
+    try:
+        doc = load_toml(path)  # a syntax error names the file and the line
+    except UnicodeDecodeError as exc:
+        raise _error(path, "<file>", f"byte 0x{exc.object[exc.start]:02x} at offset "
+                     f"{exc.start}", "a UTF-8 text file (TOML)") from None
     items = _flatten(doc.data)
     if not items:
         raise _error(path, "<file>", {}, "at least one line \"<FMU parameter>\" = <value>")
     out: dict[str, float] = {}
     for name, v in items:
+        if name in out:  # TOML allows "a.b" = 1 beside a.b = 2 (a table): two keys, one name
+            raise _error(path, name, v, f"each parameter once: {name} is given twice, as a "
+                         f"quoted key \"{name}\" and as a dotted key or a table")
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise _error(path, name, v, "a number in SI units (the FMU parameter's start "
                          "value)")
@@ -186,11 +230,14 @@ class ParamSet:
         name -> value [SI].
     where : dict
         name -> the variants in use that have it.
+    variants : tuple
+        The variants in use (that the file was checked against); empty: those of ``where``.
     """
 
     file: Path | None = None
     values: dict = field(default_factory=dict)
     where: dict = field(default_factory=dict)
+    variants: tuple = ()
 
     def __bool__(self) -> bool:
         return bool(self.values)
@@ -210,17 +257,44 @@ class ParamSet:
                     notes.setdefault((k, by), start[k])
         return {**own, **start}
 
-    def header(self) -> str:
-        """One line for a summary: which file, which values (empty without a file)."""
+    def in_use(self) -> tuple:
+        """The variants the runs use (:attr:`variants`, else every variant of :attr:`where`)."""
+        return self.variants or tuple(sorted({v for w in self.where.values() for v in w}))
+
+    def header(self, notes: dict | None = None) -> str:
+        """One line for a summary: which file, which values (empty without a file); beside a
+        value that runs replace with their own (``notes``, :meth:`merged`), by what; and the
+        names that only some of the variants in use have, with those variants."""
         if not self:
             return ""
-        vals = ", ".join(f"`{k}` = {show(v)}" for k, v in self.values.items())
-        only = sorted({v for w in self.where.values() for v in w})
-        partial = [k for k, w in self.where.items() if len(w) < len(only)]
-        tail = (f" ({', '.join(f'`{k}`' for k in partial)} only where the variant has it)"
-                if partial else "")
+        replaced = replacements(notes or {})
+        vals = ", ".join(f"`{k}` = {show(v)}"
+                         + (f" (not used: replaced by {replaced[k]})" if k in replaced else "")
+                         for k, v in self.values.items())
+        use = self.in_use()
+        partial: dict[tuple, list[str]] = {}
+        for k, w in self.where.items():
+            have = tuple(v for v in use if v in w)
+            if len(have) < len(use):
+                partial.setdefault(have, []).append(k)
+        tail = "".join(
+            f"; {', '.join(f'`{k}`' for k in names)} "
+            f"{'is' if len(names) == 1 else 'are'} set only in {', '.join(have)} (the other "
+            f"variants in use lack {'it' if len(names) == 1 else 'them'})"
+            for have, names in partial.items())
         return (f"FMU parameters from `{self.file}` (start values set before initialisation; "
                 f"the model's defaults otherwise): {vals}{tail}.")
+
+
+def replacements(notes: dict) -> dict[str, str]:
+    """``{name: "the value of experiment bump (0.1), ..."}`` from the notes of
+    :meth:`ParamSet.merged` (``{(name, by): value}``; a value None: ``by`` replaces it with
+    values of its own, e.g. a sweep's design points)."""
+    out: dict[str, list[str]] = {}
+    for (name, by), value in notes.items():
+        out.setdefault(name, []).append(by if value is None else
+                                        f"the value of {by} ({show(value)})")
+    return {k: ", ".join(v) for k, v in out.items()}
 
 
 def check_params(path, values: dict[str, float], tables: dict[str, dict[str, ParamInfo]]
@@ -269,7 +343,7 @@ def check_params(path, values: dict[str, float], tables: dict[str, dict[str, Par
                 raise _error(path, name, value, f"a value in the range of {name} in {v}: "
                              f"[{p.min:g}, {p.max:g}]{unit}")
         where[name] = tuple(have)
-    return ParamSet(path, dict(values), where)
+    return ParamSet(path, dict(values), where, tuple(tables))
 
 
 # -- the option of the commands --------------------------------------------------------------
@@ -299,12 +373,9 @@ def from_args(args, variants, folder=None) -> ParamSet:
 
 def note_overrides(params: ParamSet, notes: dict, stream=None) -> None:
     """One stderr line per file value that runs replace with their own (``notes`` from
-    :meth:`ParamSet.merged`)."""
+    :meth:`ParamSet.merged`; the summary's :meth:`ParamSet.header` says the same)."""
     from .progress import status
 
-    by_name: dict[str, list[str]] = {}
-    for (name, by), value in notes.items():
-        by_name.setdefault(name, []).append(f"{by} ({show(value)})")
-    for name, who in by_name.items():
+    for name, who in replacements(notes).items():
         status(f"--params {params.file}: {name} = {show(params.values[name])} is replaced "
-               f"by the value of {', '.join(who)}", stream)
+               f"by {who}", stream)

@@ -63,10 +63,6 @@ def _ordered(d: dict) -> dict:
     return {k: d[k] for k in sorted(d, key=_case_key)}
 
 
-def _missing(claim: str, need: str) -> Check:
-    return Check(claim, f"not judged: needs {need}, which did not run", None)
-
-
 def _lacking(ran, needed=(), h2: int = 0) -> str:
     """What of ``needed`` cases (and ``h2`` H2 currents) is not in ``ran``."""
     parts = [c for c in needed if c not in ran]
@@ -74,6 +70,26 @@ def _lacking(ran, needed=(), h2: int = 0) -> str:
     if have < h2:
         parts.append("an H2 case" if h2 == 1 else f"{h2 - have} more H2 current(s)")
     return " and ".join(parts)
+
+
+def _runs_of(cases) -> str:
+    return f"the run{'s' if len(cases) > 1 else ''} of {', '.join(cases)}"
+
+
+def _missing(claim: str, ran, needed=(), h2: int = 0, failed=(), note: str = "") -> Check:
+    """A claim not judged: it needs the ``needed`` cases and ``h2`` H2 currents, and ``ran``
+    lacks some. Said as "which did not run", or naming the runs of them that failed
+    (``failed``: the case names of the experiment's failed runs)."""
+    need = _lacking(ran, needed, h2) + note
+    lost = [c for c in failed if c not in ran and (c in needed or (h2 and c.startswith("H2_")))]
+    if lost:
+        return Check(claim, f"not judged: needs {need}; {_runs_of(lost)} failed", None)
+    return Check(claim, f"not judged: needs {need}, which did not run", None)
+
+
+def _failed_of(m: dict, experiment: str) -> list[str]:
+    """The case names of ``experiment``'s failed runs in the measures ``m``."""
+    return list(m.get("failed", {}).get(experiment, []))
 
 
 def _span(values, fmt: str = ".4f", unit: str = "") -> str:
@@ -122,14 +138,27 @@ def _wrap_measures(results) -> dict:
     return {f"{f:g}": a for f, a in wrap_amplitudes(results).items()}
 
 
-def _judge_wrap(m: dict) -> list[Check]:
+def _wrap_key(experiment: str) -> str | None:
+    """``"wrap_1Hz"`` -> ``"1"`` (the key of the wrap measures), None for another one."""
+    if experiment.startswith("wrap_") and experiment.endswith("Hz"):
+        try:
+            return f"{float(experiment[5:-2]):g}"
+        except ValueError:
+            return None
+    return None
+
+
+def _judge_wrap(m: dict, failed: dict | None = None) -> list[Check]:
+    """``m``: roll amplitudes by frequency key and case; ``failed``: experiment -> the case
+    names of its failed runs."""
     rows = []
     for key in sorted(m, key=float):
         a = m[key]
         claim = f"wrap {key} Hz: H2 rolls less than the reference car with ARB at every current"
         h2 = {c: a[c] for c in _h2(a)}
         if "Ref_ARB" not in a or not h2:
-            rows.append(_missing(claim, _lacking(a, ["Ref_ARB"], 1)))
+            lost = [c for e, cs in (failed or {}).items() if _wrap_key(e) == key for c in cs]
+            rows.append(_missing(claim, a, ["Ref_ARB"], 1, lost))
             continue
         worse = [c[3:] for c, v in h2.items() if not v < a["Ref_ARB"]]
         rows.append(
@@ -203,6 +232,7 @@ def _curving_measures(results) -> dict:
 def _judge_curving(m: dict) -> list[Check]:
     rows = []
     c5 = m.get("curving_5deg")
+    lost5 = _failed_of(m, "curving_5deg")
     if c5:
         roll = c5["roll"]
         names = _h2(roll)
@@ -218,7 +248,7 @@ def _judge_curving(m: dict) -> list[Check]:
                 )
             )
         else:
-            rows.append(_missing(claim, _lacking(roll, ["Ref_noARB", "Ref_ARB"], 1)))
+            rows.append(_missing(claim, roll, ["Ref_noARB", "Ref_ARB"], 1, lost5))
         if len(h2) > 1:
             spread = (max(h2) - min(h2)) / np.mean(h2)
             rows.append(
@@ -248,13 +278,13 @@ def _judge_curving(m: dict) -> list[Check]:
             for claim in ("curving 5 deg: the H2 currents reach the same steady roll (5 %)",
                           "curving 5 deg: H2 currents differ in the transient (by at least "
                           f"{100 * TRANSIENT_MIN:.0f} % of the steady roll)"):
-                rows.append(_missing(claim, _lacking(roll, (), 2)))
+                rows.append(_missing(claim, roll, (), 2, lost5))
         claim = "curving 5 deg: steady roll of the car without ARB in 0.015-0.035 rad"
         if "Ref_noARB" in roll:
             rn = roll["Ref_noARB"]
             rows.append(Check(claim, f"{rn:.4f} rad", 0.015 <= rn <= 0.035))
         else:
-            rows.append(_missing(claim, "Ref_noARB"))
+            rows.append(_missing(claim, roll, ["Ref_noARB"], 0, lost5))
         for c, (ay, v, R) in _ordered(c5["ay"]).items():
             rows.append(
                 Check(
@@ -280,7 +310,7 @@ def _judge_curving(m: dict) -> list[Check]:
                 )
             )
         else:
-            rows.append(_missing(claim, _lacking(us, ["Ref_ARB"], 1)))
+            rows.append(_missing(claim, us, ["Ref_ARB"], 1, _failed_of(m, "curving_15deg")))
     return rows
 
 
@@ -333,6 +363,7 @@ def _judge_bump(m: dict) -> list[Check]:
     b = m.get("bump")
     if not b:
         return []
+    lost = _failed_of(m, "bump")
     rows = []
     pk, pz = b["peak_az"], b["peak_z"]
     names = _h2(pk)
@@ -367,24 +398,28 @@ def _judge_bump(m: dict) -> list[Check]:
             ),
         ]
     else:
-        need = _lacking(pk, (), 2) + " (the paper: H2_0.3A and H2_1.6A)"
-        rows += [_missing(c.format(lo="a low current", hi="a high current"), need)
-                 for c in claims]
+        rows += [_missing(c.format(lo="a low current", hi="a high current"), pk, (), 2, lost,
+                          " (the paper: H2_0.3A and H2_1.6A)") for c in claims]
     rows.append(_band_check("vertical acceleration", "m/s²", "Fig. 14", pk, BUMP_AZ_BAND, ".1f",
-                            WHY_BUMP_AZ))
+                            WHY_BUMP_AZ, lost))
     rows.append(_band_check("vertical displacement", "m", "Fig. 13", pz, BUMP_Z_BAND, ".3f",
-                            WHY_BUMP_Z))
+                            WHY_BUMP_Z, lost))
     return rows
 
 
-def _band_check(what, unit, fig, peaks, band, fmt, why) -> Check:
-    """The paper's two-sided band on the largest peak over the cases: ``lo < max <= hi``."""
+def _band_check(what, unit, fig, peaks, band, fmt, why, failed=()) -> Check:
+    """The paper's two-sided band on the largest peak over the cases: ``lo < max <= hi``
+    (not judged when no run completed: ``failed`` names the failed ones)."""
     lo, hi = band
+    claim = f"bump: largest {what} peak in {lo:g}-{hi:g} {unit} (paper {fig})"
+    if not peaks:
+        return Check(claim, f"not judged: needs a completed run; {_runs_of(list(failed))} "
+                     "failed" if failed else "not judged: needs a run, which did not run", None)
     ok = lo < max(peaks.values()) <= hi
     # the displacement row names its unit once at the end, the acceleration row in the claim
     tail = " m" if unit == "m" else ""
     return Check(
-        f"bump: largest {what} peak in {lo:g}-{hi:g} {unit} (paper {fig})",
+        claim,
         "peaks " + ", ".join(f"{c} {v:{fmt}}" for c, v in _ordered(peaks).items()) + tail,
         ok,
         "" if ok else why,
@@ -395,26 +430,49 @@ def check_bump(results) -> list[Check]:
     return _judge_bump(_bump_measures(results))
 
 
-def measures(results) -> dict:
+def measures(results, failures=()) -> dict:
     """The numbers the claims are judged on (JSON-able): wrap roll amplitudes [rad] by
     frequency [Hz] and case, curving steady values and the H2 transient difference, bump peaks,
-    residual oscillations and settling times."""
-    return {"wrap": _wrap_measures(results), **_curving_measures(results),
-            **_bump_measures(results)}
+    residual oscillations and settling times.
+
+    ``failures`` (:class:`h2plant.scenarios.runner.RunFailure`): the runs that failed, kept as
+    ``"failed": {experiment: [case, ...]}``, so that the claims that needed them say so; an
+    experiment whose every run failed has its (empty) entry, and its claims their "not
+    judged" rows."""
+    m = {"wrap": _wrap_measures(results), **_curving_measures(results),
+         **_bump_measures(results)}
+    failed: dict[str, list[str]] = {}
+    for f in failures:
+        failed.setdefault(f.experiment, []).append(f.case)
+    if not failed:
+        return m
+    m["failed"] = {e: sorted(cs, key=_case_key) for e, cs in sorted(failed.items())}
+    empty = {"curving_5deg": {"roll": {}, "ay": {}}, "curving_15deg": {"understeer": {}},
+             "bump": {"peak_az": {}, "peak_z": {}, "residual": {}, "settling": {}}}
+    for e in failed:
+        if _wrap_key(e) is not None:
+            m["wrap"].setdefault(_wrap_key(e), {})
+        elif e in empty:
+            m.setdefault(e, empty[e])
+    return m
 
 
 def judge(m: dict) -> list[Check]:
     """The claims' rows from :func:`measures`."""
-    return _judge_wrap(m.get("wrap", {})) + _judge_curving(m) + _judge_bump(m)
+    return (_judge_wrap(m.get("wrap", {}), m.get("failed")) + _judge_curving(m)
+            + _judge_bump(m))
 
 
-def all_checks(results) -> list[Check]:
-    return judge(measures(results))
+def all_checks(results, failures=()) -> list[Check]:
+    """:func:`judge` of :func:`measures` (``failures``: the runs that failed)."""
+    return judge(measures(results, failures))
 
 
 def wrap_table(m: dict) -> dict[float, dict[str, float]]:
-    """The wrap amplitudes of :func:`measures` keyed by frequency [Hz] (for the table)."""
-    return {float(k): v for k, v in sorted(m.get("wrap", {}).items(), key=lambda kv: float(kv[0]))}
+    """The wrap amplitudes of :func:`measures` keyed by frequency [Hz] (for the table; a
+    frequency whose every run failed has no row)."""
+    return {float(k): v for k, v in sorted(m.get("wrap", {}).items(), key=lambda kv: float(kv[0]))
+            if v}
 
 
 def summary_markdown(checks: list[Check], amps: dict | None = None) -> str:

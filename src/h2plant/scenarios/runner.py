@@ -54,27 +54,20 @@ DERIVED_FUNCS = {"understeer": _understeer}
 
 
 def fmu_dir(root: str | Path | None = None) -> Path:
-    """Where the commands look for the FMUs (:func:`h2plant.fmu.build.fmu_dir`)."""
+    """Where the commands look for the FMUs (:func:`h2plant.fmu.find.fmu_dir`)."""
     from ..fmu.find import fmu_dir as _fmu_dir
 
     return _fmu_dir(root)
 
 
-def fmu_guid(path: Path) -> str | None:
-    """The GUID in an ``.fmu``'s modelDescription.xml (None if it cannot be read)."""
-    from ..fmu.find import fmu_guid as _guid
-
-    return _guid(path)
-
-
 def ensure_fmus(variants, folder: Path, rebuild: bool = False, jobs: int | None = None
                 ) -> dict[str, Path]:
     """The variants' FMUs in ``folder``, reused when up to date, built when missing or stale
-    (all if ``rebuild``): :func:`h2plant.fmu.build.ensure_fmus`."""
+    (all if ``rebuild``), as the commands report it: :func:`h2plant.fmu.find.ensure_fmus`."""
     from ..fmu.find import ensure_fmus as _ensure
 
     return _ensure(variants, folder, rebuild=rebuild, jobs=jobs, log=status,
-                   hint=" (--rebuild builds them again)")
+                   hint=" (--rebuild builds them again)", option="--fmu-dir")
 
 
 def time_grid(experiment: Experiment) -> np.ndarray:
@@ -141,30 +134,70 @@ def check_ranges(values: dict, inst) -> None:
 
 def check_runs(scenario: Scenario, fmus: dict[str, Path], cases, experiments,
                unzipped: dict | None = None, params=None) -> None:
-    """Before any run: every plotted output exists, and every FMU accepts every case's and
-    experiment's values, and ``params``' (a :class:`h2plant.paramfile.ParamSet`) (ValueError
-    naming the file, the experiment, the case and the FMU's reason otherwise)."""
+    """Before any run: every plotted output exists, every FMU accepts every case's,
+    experiment's and ``params``' (a :class:`h2plant.paramfile.ParamSet`) values, and
+    initialises with them: once per variant and distinct set of start values (fmi2Reset
+    between; milliseconds each, 16 sets for the whole paper), so that values the FMU will
+    always refuse (``accumulator.p0`` above ``circuit.p_static``, say) are one usage error
+    instead of as many failed runs. ValueError naming the file, the experiment, the case and
+    the FMU's reason otherwise."""
     from ..fmu.sim import FmuInstance
 
     variants = sorted({c.variant(scenario.rig) for c in cases})
     check_plots(scenario, {v: fmus[v] for v in variants})
     for v in variants:
         inst = FmuInstance(fmus[v], name=v, unzip_dir=(unzipped or {}).get(v))
+        tried: set = set()
         try:
             for e in experiments:
                 for c in cases:
                     if c.variant(scenario.rig) != v:
                         continue
+                    base = _base(params, v)
                     try:
-                        values = start_values(e, c, inst, _base(params, v))
+                        values = start_values(e, c, inst, base)
                         check_ranges(values, inst)
-                        inst.set(values)
+                        key = tuple(sorted(values.items()))
+                        if key in tried:
+                            continue
+                        tried.add(key)
+                        inst.fmu.reset()
+                        try:
+                            inst.initialize(values=values)
+                        except ValueError as exc:  # FmuError: the FMU's reason
+                            src = (f" with the values of --params {params.file}" if base
+                                   else "")
+                            why = _reason(exc).removeprefix(f"{v}: ")
+                            raise ValueError(f"{v} refuses to initialise{src}: {why}"
+                                             ) from None
                     except ValueError as exc:
                         raise ValueError(
                             f"{scenario.file}: experiment {e.name}, case {c.name}: {exc}"
                         ) from None
         finally:
             inst.free()
+
+
+def _reason(exc: Exception) -> str:
+    """An FMU refusal in one line."""
+    return " ".join(str(exc).split())
+
+
+def check_scenarios(runs, fmus: dict[str, Path], params=None) -> None:
+    """:func:`check_runs` for several scenarios before the first of them runs (``h2plant
+    paper``): ``runs`` is ``[(scenario, cases, experiments)]``, the FMUs are extracted once."""
+    import shutil
+    import tempfile
+
+    from fmpy import extract
+
+    tmp = Path(tempfile.mkdtemp(prefix="h2plant_check_"))
+    try:
+        unzipped = {v: extract(str(p), tmp / v) for v, p in fmus.items()}
+        for sc, cases, exps in runs:
+            check_runs(sc, fmus, cases, exps, unzipped, params)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def run_case(
@@ -314,11 +347,13 @@ def run_scenario(
     jobs: int | None = None,
     params=None,
     failures: list | None = None,
+    check: bool = True,
 ) -> list[RunResult]:
     """Run all (or the chosen) experiments x cases; write CSVs; return the results.
 
     Every FMU is extracted once into a temporary folder (removed afterwards) shared by the
-    runs; :func:`check_runs` checks every case and experiment before the first run.
+    runs; :func:`check_runs` checks every case and experiment before the first run (unless
+    ``check`` is False: the caller did, :func:`check_scenarios`).
 
     Parameters
     ----------
@@ -368,7 +403,8 @@ def run_scenario(
             v = c.variant(scenario.rig)
             if v not in unzipped:
                 unzipped[v] = extract(str(fmus[v]), tmp / v)
-        check_runs(scenario, fmus, cases, exps, unzipped, params)
+        if check:
+            check_runs(scenario, fmus, cases, exps, unzipped, params)
         tasks = [
             (
                 str(fmus[c.variant(scenario.rig)]),

@@ -47,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run on dask.distributed: 'local' starts a LocalCluster, an "
                              "address (tcp://host:8786) uses a running scheduler")
     parser.add_argument("--fmu-dir", type=Path, default=None,
-                        help="where the FMUs are built/reused (default: build/fmu)")
+                        help="where the FMUs are reused, or built when missing or stale "
+                             "(default: build/fmu; it needs to be writable only then)")
     parser.add_argument("--rebuild", action="store_true",
                         help="build the FMUs even if they are up to date (default: reuse them)")
     paramfile.add_argument(parser)
@@ -115,23 +116,23 @@ def _list_parameters(variant: str, fmu_dir) -> int:
 
 def _with_params(spec, params):
     """The spec with the params file's values under every experiment's own start values (the
-    design point's values are set over both); a stderr line for each file value replaced."""
+    design point's values are set over both), and the notes of the file values replaced
+    (``{(name, by): value}``, :meth:`h2plant.paramfile.ParamSet.merged`), one stderr line
+    each."""
     from dataclasses import replace
 
     from .. import paramfile
-    from ..progress import status
 
-    if not params:
-        return spec
     notes: dict = {}
+    if not params:
+        return spec, notes
     exps = tuple(replace(e, start=params.merged(e.variant, e.start, f"experiment {e.key}",
                                                 notes)) for e in spec.experiments)
+    for p in spec.parameters:
+        if p.name in params.values:
+            notes[(p.name, "the design points' values (the spec sweeps it)")] = None
     paramfile.note_overrides(params, notes)
-    swept = [p.name for p in spec.parameters if p.name in params.values]
-    if swept:
-        status(f"--params {params.file}: {', '.join(swept)} swept by the spec: the design "
-               "points' values are used")
-    return replace(spec, experiments=exps)
+    return replace(spec, experiments=exps), notes
 
 
 def _summary(rep, out: Path) -> list[str]:
@@ -169,6 +170,7 @@ def run(args) -> int:
     if args.dask is not None and args.dask != "local" and "://" not in args.dask:
         raise UserError(f"--dask {args.dask!r}: expected 'local' or a scheduler address "
                         "such as tcp://host:8786")
+    from ..fmu.find import check_build
     from ..scenarios.runner import ensure_fmus, fmu_dir, status
     from .driver import analyse, run_sweep
     from .execute import default_workers
@@ -176,9 +178,11 @@ def run(args) -> int:
 
     spec = load_spec(args.spec)  # refused before anything is built or run
     folder = fmu_dir(args.fmu_dir)
-    check_output_dir(folder, "--fmu-dir")
+    # --fmu-dir writable and the C compiler, only when FMUs are to be built; before the
+    # params file, whose check of stale FMUs builds their CasADi tables
+    check_build(spec.variants, folder, rebuild=args.rebuild)
     params = paramfile.from_args(args, spec.variants, folder)
-    spec = _with_params(spec, params)
+    spec, notes = _with_params(spec, params)
     workers = args.workers or default_workers()
     with new_output_dir(args.out) as out:
         fmus = ensure_fmus(spec.variants, folder, rebuild=args.rebuild, jobs=workers)
@@ -192,7 +196,7 @@ def run(args) -> int:
         for line in _summary(rep, out):
             status(line)
         if not args.no_analysis:
-            for p in analyse(spec, out, rep.hashes, params.header()):
+            for p in analyse(spec, out, rep.hashes, params.header(notes)):
                 print(p)
     failed = rep.failed_rows()
     for r, now in failed[:10]:
@@ -201,6 +205,8 @@ def run(args) -> int:
     if len(failed) > 10:
         status(f"... and {len(failed) - 10} more failed runs (status column of results.csv)")
     if failed:
-        status(f"h2plant sweep: {len(failed)} of {rep.total} runs failed (the others are "
-               "written); exit status 1")
+        status(f"h2plant sweep: {len(failed)} of {rep.total} runs failed ("
+               + ("none has results" if len(failed) == rep.total else
+                  "the others' results are stored") + "; each failed run's row holds its "
+               "message); exit status 1")
     return EXIT_FAILED if failed else EXIT_OK
