@@ -143,6 +143,7 @@ static void set_defaults(H2Instance *S, int reset_stats)
         if (vi->kind == H2_KIND_INPUT) S->v.udot[vi->index] = S->v.Ju_ok[vi->index] = 0.0;
         if (vi->kind == H2_KIND_SOLVER) S->v.sp[vi->index] = vi->start;
     }
+    memset(S->v.ev_side, 0, sizeof(double) * (size_t)m->nz);
     memset(&S->v.rmem, 0, sizeof(S->v.rmem));
     if (reset_stats) {
         memset(&S->v.stats, 0, sizeof(S->v.stats));
@@ -477,9 +478,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->inv_w = (double *)calloc((size_t)m->ninv_w + 1, sizeof(double));
     S->inv_dx = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->inv_xt = (double *)calloc((size_t)m->nx + 1, sizeof(double));
+    S->v.ev_side = (double *)calloc((size_t)m->nz + 1, sizeof(double));
+    S->ev_z = (double *)calloc((size_t)m->nz + 1, sizeof(double));
     ok = S->name && S->v.x && S->v.u && S->v.udot && S->v.Ju && S->v.Ju_ok && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol && S->x_lo &&
          S->x_save && S->rw_d && S->rw_i && S->inv_g0 && S->inv_g && S->inv_G && S->inv_M &&
-         S->inv_lam && S->inv_d && S->inv_piv && S->inv_x && S->inv_w && S->inv_dx && S->inv_xt;
+         S->inv_lam && S->inv_d && S->inv_piv && S->inv_x && S->inv_w && S->inv_dx && S->inv_xt &&
+         S->v.ev_side && S->ev_z;
     if (ok) {
         ros_work_bind(&S->rw, m->nx, S->rw_d, S->rw_i);
         ok = (h2_casadi_setup(S) == 0);
@@ -541,6 +545,8 @@ void fmi2FreeInstance(fmi2Component c)
     free(S->inv_w);
     free(S->inv_dx);
     free(S->inv_xt);
+    free(S->v.ev_side);
+    free(S->ev_z);
     free(S->name);
     free(S);
 }
@@ -571,6 +577,46 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
             if (strcmp(categories[i], S->model->log_categories[k]) == 0)
                 S->log_on[k] = loggingOn ? 1 : 0;
     return fmi2OK;
+}
+
+/* ---- event indicators (Model Exchange) ---------------------------------------------------- */
+
+/* The event indicators at the current point into z (nz); 0 or -1 (logged with fname). */
+static int eval_indicators(H2Instance *S, const char *fname, double *z)
+{
+    const H2Model *m = S->model;
+    int i;
+    if (m->nz == 0) return 0;
+    if (h2_eval_events(S, z) != 0) {
+        h2_log(S, fmi2Error, H2_LOG_ERROR, "%s: event indicator function %s failed", fname,
+               m->events.name);
+        return -1;
+    }
+    for (i = 0; i < m->nz; ++i)
+        if (!isfinite(z[i])) {
+            h2_log(S, fmi2Error, H2_LOG_ERROR,
+                   "%s: indicator %d is %g at t = %.16g s: expected a finite number", fname, i,
+                   z[i], S->v.t);
+            return -1;
+        }
+    return 0;
+}
+
+/* Record the side (-1, 0, +1) of every event indicator at the current point in v.ev_side; with
+   crossed != NULL, *crossed = 1 if any indicator is on another side than at the last record
+   (an event indicator crossed, or left or reached zero), else 0. 0 or -1 (logged). */
+static int event_sides(H2Instance *S, const char *fname, int *crossed)
+{
+    int i;
+    if (crossed) *crossed = 0;
+    if (eval_indicators(S, fname, S->ev_z) != 0) return -1;
+    for (i = 0; i < S->model->nz; ++i) {
+        const double z = S->ev_z[i];
+        const double side = (double)((z > 0.0) - (z < 0.0));
+        if (crossed && side != S->v.ev_side[i]) *crossed = 1;
+        S->v.ev_side[i] = side;
+    }
+    return 0;
 }
 
 /* ---- initialisation, termination, reset ---------------------------------------------------- */
@@ -620,6 +666,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     if (h2_solver_check(S) != 0) return fmi2Error;
     if (ensure_init(S, "fmi2ExitInitializationMode") != 0) return fmi2Error;
     if (h2_solver_prepare(S) != 0) return fmi2Error;
+    if (S->type == fmi2ModelExchange && event_sides(S, "fmi2ExitInitializationMode", NULL) != 0)
+        return fmi2Error;
     memset(&S->v.rmem, 0, sizeof(S->v.rmem));
     S->rw.lu_h = 0.0;
     S->v.mode = (S->type == fmi2CoSimulation) ? H2_MODE_STEP_COMPLETE : H2_MODE_EVENT;
@@ -970,15 +1018,37 @@ fmi2Status fmi2EnterEventMode(fmi2Component c)
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo)
 {
+    int crossed = 0;
     ENTER_ME("fmi2NewDiscreteStates", H2_MODE_EVENT);
     if (!eventInfo) REFUSE("fmi2NewDiscreteStates: argument eventInfo is NULL");
-    /* The state events (event indicators at the road profile's breakpoints) only tell the
-     * importer to stop and restart its integrator there: the model has no discrete states,
-     * nothing jumps, and no event iteration is needed. */
+    /*
+     * The state events (event indicators at the road profile's breakpoints, where the bump's
+     * curvature jumps between 0 and +-H/(2 w Ls) and the road table's slope jumps at its ends)
+     * are there to stop the importer's integrator and restart it: the model has no discrete
+     * states and no event iteration is needed.
+     *
+     * Restart is what matters, and FMI 2.0 has one signal for it. A master with root finding
+     * (CVODE) locates a crossing inside a step it has already accepted: on the flat road before
+     * a bump the solution is at rest, so that step may span the whole profile and never see
+     * it. fmpy restarts at every event anyway; Reference-FMUs' fmusim (and any master written
+     * from the standard's pseudo-code) re-initialises its integrator only when
+     * valuesOfContinuousStatesChanged or nominalsOfContinuousStatesChanged is reported. The
+     * standard (FMI 2.0, section 3.2.2) defines valuesOfContinuousStatesChanged as "at least one
+     * element of the continuous state vector has changed its value" and requires fmi2False
+     * otherwise, because a master that re-reads the states could then loop at one instant.
+     * Here the states do not jump, but the law of the right-hand side changes and the step the
+     * master holds across it is wrong: this FMU reports the flag exactly once per crossing, in
+     * the first call after an indicator changed side since the last event (or the
+     * initialisation), and fmi2False in every further call at the same point, so no loop can
+     * arise. The values fmi2GetContinuousStates then returns are the master's own, unchanged:
+     * the restart is all the flag causes. The nominals never change (fmi2False: a master that
+     * restarts on them restarts on the values too).
+     */
+    if (event_sides(S, "fmi2NewDiscreteStates", &crossed) != 0) return fmi2Error;
     eventInfo->newDiscreteStatesNeeded = fmi2False;
     eventInfo->terminateSimulation = fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
-    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = crossed ? fmi2True : fmi2False;
     eventInfo->nextEventTimeDefined = fmi2False;
     eventInfo->nextEventTime = 0.0;
     return fmi2OK;
@@ -1052,7 +1122,6 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
 {
-    size_t i;
     ENTER_ME("fmi2GetEventIndicators",
              H2_MODE_INIT | H2_MODE_EVENT | H2_MODE_CONTINUOUS | H2_MODE_TERMINATED);
     if (ni != (size_t)S->model->nz)
@@ -1062,13 +1131,7 @@ fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], s
     if (ni == 0) return fmi2OK;
     if (S->v.mode == H2_MODE_INIT && ensure_init(S, "fmi2GetEventIndicators") != 0)
         return fmi2Error;
-    if (h2_eval_events(S, eventIndicators) != 0)
-        REFUSE("fmi2GetEventIndicators: event indicator function %s failed",
-               S->model->events.name);
-    for (i = 0; i < ni; ++i)
-        if (!isfinite(eventIndicators[i]))
-            REFUSE("fmi2GetEventIndicators: indicator %lu is %g at t = %.16g s: expected a "
-                   "finite number", (unsigned long)i, eventIndicators[i], S->v.t);
+    if (eval_indicators(S, "fmi2GetEventIndicators", eventIndicators) != 0) return fmi2Error;
     return fmi2OK;
 }
 

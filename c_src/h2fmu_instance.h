@@ -50,6 +50,10 @@ typedef struct H2Values {
                                   (nx x nu), for df/dt = Ju udot of ramped inputs */
     double *Ju_ok;             /* 1: column k of Ju is valid for the kept Jacobian (nu) */
     RosStats stats;            /* work counters since instantiation */
+    double *ev_side;           /* Model Exchange: side of each event indicator (nz) at the
+                                  last event or initialisation: -1 (z < 0), 0, +1 (z > 0); an
+                                  indicator that has changed side since is a crossing that
+                                  fmi2NewDiscreteStates reports as a restart (see there) */
 } H2Values;
 
 /* CasADi calling memory shared by all generated functions (used one call at a time). */
@@ -104,6 +108,7 @@ typedef struct H2Instance {
      * point (start of the run, the last event, the last completed integrator step or a restored
      * FMU state); the importer's trial and root-finding points lie after it (FMI 2.0, 3.2.2). */
     double t_floor;
+    double *ev_z;                   /* event indicators at the current point (nz), scratch */
 
     /* solver */
     RosCoeffs coeffs;               /* tableau of sp[H2_SP_METHOD], set at initialisation */
