@@ -408,6 +408,94 @@ static const H2VarInfo *state_row(const H2Model *m, int i)
     return NULL;
 }
 
+/*
+ * After a discarded doStep: why a retry cannot help, or NULL if a smaller step may.
+ * FMI 2.0 lets the master retry a discarded step with a smaller one (4.2.2, fmi2DoStep) and
+ * tells it to stop (fmi2Terminate) when fmi2GetBooleanStatus(fmi2Terminated) is fmi2True
+ * (4.2.3). fmpy retries the very same step for as long as that is fmi2False, so a discard
+ * that no retry can help must say so. The internal solver controls its own steps: where it
+ * failed, they had already shrunk to the minimum, or the failure does not depend on the
+ * communication step (the stall guards, fixed steps, a bound the solution itself reaches, a
+ * singular matrix, a projection that fails). Only an adaptive step whose f was not finite or
+ * whose error could not be met in 10 tries may do better over a shorter step (the blow-up of
+ * a solution: a step that ends before it). The flag is advice: a master may still retry, and
+ * a completed step clears it.
+ */
+static const char *no_retry_reason(RosStatus rs, int stalled, const RosOptions *opt)
+{
+    if (stalled) return "the stall guard found the solver stuck";
+    if (opt->h_fixed > 0.0) /* whatever failed: a divergence, a projection that fails on it */
+        return "fixed_step, not the communication step, sets the solver's steps";
+    switch (rs) {
+    case ROS_FAIL_MAXSTEPS: return "the solver took its largest number of steps in one call";
+    case ROS_FAIL_HMIN:
+        return "the solver's own step fell to its minimum inside this step: a smaller "
+               "communication step cannot take the run past that point";
+    case ROS_FAIL_BOUND: return "the solution itself reaches the bound";
+    case ROS_FAIL_SINGULAR: return "the iteration matrix is singular even for tiny steps";
+    case ROS_FAIL_PROJECT: return "the solution cannot be projected onto the invariants";
+    default: return NULL;
+    }
+}
+
+/* Log the discard of the doStep from t0 by h (cause rs, details why) with what the master can
+   do, and set the instance's discard memory and fmi2Terminated (see no_retry_reason). */
+static void log_discard(H2Instance *S, RosStatus rs, int stalled, const RosOptions *opt,
+                        const char *why, double t0, double h)
+{
+    const H2Model *m = S->model;
+    const char *cannot = no_retry_reason(rs, stalled, opt);
+    const double eps = 1e-12 * (1.0 + fabs(t0)); /* as fmi2DoStep compares points */
+    char cause[H2_MSG_LEN], advice[H2_MSG_LEN];
+    const char *hint;
+
+    S->discard_count = (S->discard_count > 0 && fabs(t0 - S->discard_t) <= eps)
+                           ? S->discard_count + 1
+                           : 1;
+    S->discard_t = t0;
+    S->terminated = cannot != NULL || S->discard_count >= 2;
+
+    if (stalled) {
+        snprintf(cause, sizeof(cause), ": stall guard, wall time above max_step_wall_time = "
+                 "%.6g s", S->v.sp[H2_SP_MAX_WALL_TIME]);
+        hint = "; raise max_step_wall_time if this step is legitimately long";
+    } else if (rs == ROS_FAIL_BOUND && S->rw.bound_state >= 0) {
+        const int i = S->rw.bound_state;
+        const H2VarInfo *row = state_row(m, i);
+        snprintf(cause, sizeof(cause), " (%s): %s; state %d is %s, whose minimum is %.6g %s",
+                 ros_status_name(rs), why, i, row ? row->name : "?", S->x_lo[i],
+                 row ? row->unit : "");
+        hint = "; a tighter rtol may keep the solution off the bound, if it is the solver's "
+               "error that reaches it";
+    } else {
+        snprintf(cause, sizeof(cause), " (%s): %s", ros_status_name(rs), why);
+        hint = opt->h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_ONLY
+                   ? "; fixed steps of the explicit DOPRI5 (solver = 4) are stable only while "
+                     "fixed_step times the largest |eigenvalue| of the model stays below about "
+                     "3.3 (real eigenvalues) or about 1 (lightly damped oscillations): take a "
+                     "smaller fixed_step, solver = 6 (RK4, about 2.8 for both), or solver = 1"
+               : opt->h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_RK4
+                   ? "; fixed steps of the explicit RK4 (solver = 6) are stable only while "
+                     "fixed_step times the largest |eigenvalue| of the model stays below about "
+                     "2.8: take a smaller fixed_step, or solver = 1"
+               : opt->h_fixed > 0.0 ? "; take a smaller fixed_step or fixed_step = 0"
+                                    : "; other tolerances may help";
+    }
+    if (cannot)
+        snprintf(advice, sizeof(advice), "Not retryable (%s): fmi2Terminated is now true, "
+                 "stop the simulation here (fmi2Terminate)%s.", cannot, hint);
+    else if (S->terminated)
+        snprintf(advice, sizeof(advice), "Discarded from this point %d times since the last "
+                 "completed step: fmi2Terminated is now true, stop the simulation here "
+                 "(fmi2Terminate)%s.", S->discard_count, hint);
+    else
+        snprintf(advice, sizeof(advice), "Retry with a smaller communication step%s; a second "
+                 "discard from this point sets fmi2Terminated.", hint);
+    h2_log(S, fmi2Discard, H2_LOG_DISCARD,
+           "fmi2DoStep from t = %.16g s by %.6g s discarded%s. States rolled back to t = "
+           "%.16g s. %s", t0, h, cause, S->v.t, advice);
+}
+
 fmi2Status h2_do_step(H2Instance *S, double t0, double h)
 {
     const H2Model *m = S->model;
@@ -471,44 +559,14 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
         S->rw.lu_h = 0.0;
         S->v.mode = H2_MODE_STEP_FAILED;
         S->v.last_step_status = fmi2Discard;
-        if (ctx.stalled) {
-            h2_log(S, fmi2Discard, H2_LOG_DISCARD,
-                   "fmi2DoStep from t = %.16g s by %.6g s discarded: stall guard, wall time above "
-                   "max_step_wall_time = %.6g s. States rolled back to t = %.16g s; retry with "
-                   "a smaller communication step, or raise max_step_wall_time.",
-                   t0, h, S->v.sp[H2_SP_MAX_WALL_TIME], S->v.t);
-            return fmi2Discard;
-        }
-        if (rs == ROS_FAIL_BOUND && S->rw.bound_state >= 0) {
-            const int i = S->rw.bound_state;
-            const H2VarInfo *row = state_row(m, i);
-            h2_log(S, fmi2Discard, H2_LOG_DISCARD,
-                   "fmi2DoStep from t = %.16g s by %.6g s discarded (%s): %s; state %d is %s, "
-                   "whose minimum is %.6g %s. States rolled back to t = %.16g s; retry with a "
-                   "smaller communication step or a tighter rtol.",
-                   t0, h, ros_status_name(rs), why, i, row ? row->name : "?", S->x_lo[i],
-                   row ? row->unit : "", S->v.t);
-            return fmi2Discard;
-        }
-        h2_log(S, fmi2Discard, H2_LOG_DISCARD,
-               "fmi2DoStep from t = %.16g s by %.6g s discarded (%s): %s. States rolled back to "
-               "t = %.16g s; retry with a smaller communication step or other tolerances%s.",
-               t0, h, ros_status_name(rs), why, S->v.t,
-               opt.h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_ONLY
-                   ? "; fixed steps of the explicit DOPRI5 (solver = 4) are stable only while "
-                     "fixed_step times the largest |eigenvalue| of the model stays below about "
-                     "3.3 (real eigenvalues) or about 1 (lightly damped oscillations): take a "
-                     "smaller fixed_step, solver = 6 (RK4, about 2.8 for both), or solver = 1"
-               : opt.h_fixed > 0.0 && S->coeffs.explicit_mode == ROS_EXPLICIT_RK4
-                   ? "; fixed steps of the explicit RK4 (solver = 6) are stable only while "
-                     "fixed_step times the largest |eigenvalue| of the model stays below about "
-                     "2.8: take a smaller fixed_step, or solver = 1"
-                   : "");
+        log_discard(S, rs, ctx.stalled, &opt, why, t0, h);
         return fmi2Discard;
     }
     if (ramp) advance_inputs(S, h);
     S->v.t = t0 + h;
     S->v.mode = H2_MODE_STEP_COMPLETE;
+    S->terminated = 0;
+    S->discard_count = 0;
     S->v.last_step_status = fmi2OK;
     why[0] = '\0';
     if (project)

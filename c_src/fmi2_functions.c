@@ -131,6 +131,9 @@ static void set_defaults(H2Instance *S, int reset_stats)
     S->v.last_step_status = fmi2OK;
     S->v.t = 0.0;
     S->t_floor = 0.0;
+    S->terminated = 0;
+    S->discard_count = 0;
+    S->discard_t = 0.0;
     S->v.t_stop = 0.0;
     S->v.t_stop_defined = 0;
     S->v.init_res = 0.0;
@@ -1288,7 +1291,10 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
     ENTER_CS("fmi2GetBooleanStatus", GETTER_MODES);
     if (!value) REFUSE("fmi2GetBooleanStatus: argument value is NULL");
     if (s == fmi2Terminated) {
-        *value = fmi2False; /* the model never asks to stop the simulation */
+        /* fmi2True after a discard that a smaller communication step cannot help, or the
+           second discard from one point (cosim.c, h2_do_step); the model itself never asks
+           to stop */
+        *value = S->terminated ? fmi2True : fmi2False;
         return fmi2OK;
     }
     h2_log(S, fmi2Discard, H2_LOG_DISCARD, "fmi2GetBooleanStatus: status kind %d not available",

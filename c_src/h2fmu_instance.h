@@ -14,7 +14,7 @@
 #include "h2fmu_model.h"
 #include "rosenbrock.h"
 
-#define H2_MSG_LEN 1024 /* longest logged message, characters */
+#define H2_MSG_LEN 2048 /* longest logged message, characters */
 
 /* FMI 2.0 state machine, one bit per state so that entry points list the states they allow. */
 typedef enum H2Mode {
@@ -108,6 +108,13 @@ typedef struct H2Instance {
      * point (start of the run, the last event, the last completed integrator step or a restored
      * FMU state); the importer's trial and root-finding points lie after it (FMI 2.0, 3.2.2). */
     double t_floor;
+    /* Co-Simulation discards, kept by the instance (not in FMU states, so that restoring one
+     * and retrying cannot loop): a master that retries a step the FMU cannot complete (fmpy
+     * retries the same step for as long as fmi2Terminated is false) is told to stop. Cleared
+     * by a completed fmi2DoStep and by fmi2Reset. */
+    int terminated;                 /* 1: fmi2GetBooleanStatus(fmi2Terminated) is fmi2True */
+    double discard_t;               /* communication point of the last discarded step [s] */
+    int discard_count;              /* discards from discard_t since the last completed step */
     double *ev_z;                   /* event indicators at the current point (nz), scratch */
 
     /* solver */
