@@ -12,10 +12,13 @@ Radau, BDF and LSODA at rtol 1e-6; run it on an older tree (``PYTHONPATH=<tree>/
 the failure the cavity law removes.
 
 ``--fmu DIR``: the matrix of :func:`fmu_cases` on the FMUs in ``DIR`` (H2Poster, H2Road and,
-with ``--variants``, the reference car): road/post steps, a 0.2 m bump at 30 m/s, valve-current
-steps between their limits every 10 ms, posts at 2 m/s into the bump stops, uneven posts at
-initialisation, a roll/bounce/warp grid at up to 2 m/s, and every parameter at its range limits
-(low and high, one at a time, the FMU's own modelDescription ranges). Each case ends
+with ``--variants``, the reference car): road/post steps, a bump at 30 m/s (road 0.12 m, posts
+0.2 m), valve-current steps between their limits every 10 ms, posts at 2 m/s into the bump
+stops, uneven posts at initialisation, a roll/bounce/warp grid at up to 2 m/s, every parameter
+at its range limits (low and high, one at a time, the FMU's own modelDescription ranges), and on
+the road rig the bump and the dip at the limits of the declared height range, driven over at
+5-70 m/s with the steepest, sharpest and longest slopes the ranges allow
+(:func:`bump_limit_cases`; ``--only 'bump at'`` runs them alone). Each case ends
 ``completed`` (every step fmi2OK, every output finite), ``refused`` (fmi2Error at
 initialisation, with the FMU's message) or ``discarded`` (fmi2Discard, with its message);
 anything else (NaN output, a call failing without a message, a negative pressure) is a
@@ -144,11 +147,47 @@ def _bump_profile(x, height=0.2, length=3.0, slope=1.0):
     return height
 
 
+#: Bump geometries of :func:`bump_limit_cases`: (label, slope length [m], corner radius [m],
+#: length [m]); the paper's (Fig. 13), the steepest and sharpest the ranges allow, long slopes.
+BUMP_GEOMETRIES = (("1 m slopes", 1.0, 0.05, 3.0), ("5 mm slopes", 0.005, 0.05, 3.0),
+                   ("5 mm slopes, 0.1 mm corners", 0.005, 1e-4, 3.0),
+                   ("5 m slopes", 5.0, 0.05, 10.0))
+BUMP_SPEEDS = (5.0, 10.0, 15.0, 20.0, 30.0, 50.0, 70.0)  # [m/s]
+
+
+def bump_limit_cases(h2, h_max, brief=False):
+    """The road bump at the limits of its declared height range (issue 27: every value inside
+    the ranges must complete or be refused before the run), over and out of it: +-max height
+    x :data:`BUMP_GEOMETRIES` x :data:`BUMP_SPEEDS` x (H2) 0.3 and 1.6 A. The front wheels
+    reach the bump 0.05 s after the start; the run goes on 2 s after the rear wheels leave it,
+    through any flight and landing. ``brief``: the four cases nearest to failing when measured
+    (10 m/s, 5 mm slopes and 0.1 mm corners; 12.5 and 20 m/s, 1 m slopes). ``h_max``: the
+    FMU's declared largest |road.bump_height| [m]."""
+    picks = [(+1, BUMP_GEOMETRIES[2], 10.0, 0.3), (-1, BUMP_GEOMETRIES[2], 10.0, 0.3),
+             (+1, BUMP_GEOMETRIES[0], 20.0, 0.3), (-1, BUMP_GEOMETRIES[0], 12.5, 0.3)] \
+        if brief else [(sign, g, v, i) for sign in (+1, -1) for g in BUMP_GEOMETRIES
+                       for v in BUMP_SPEEDS for i in ((0.3, 1.6) if h2 else (None,))]
+    cases = []
+    for sign, (label, slope, corner, length), v0, current in picks:
+        H = sign * h_max
+        values = {"v0": v0, "road.bump_height": H, "road.bump_start": 1.3 + 0.05 * v0,
+                  "road.bump_slope_length": slope, "road.bump_corner_radius": corner,
+                  "road.bump_length": length}
+        name = f"{'bump' if H > 0 else 'dip'} {abs(H):g} m, {label}, {v0:g} m/s"
+        if h2 and current is not None:
+            values.update({f"I_valve_{k}": current for k in range(1, 9)})
+            name += f", {current:g} A"
+        cases.append(Case("bump at the declared limits", name, values, None,
+                          t_end=0.05 + (length + 2.76) / v0 + 2.0, h=2e-3))
+    return cases
+
+
 def fmu_cases(variant, md_vars, brief=False):
     """The violent-input matrix for one FMU (``md_vars``: its fmpy model variables)."""
     road = variant.endswith("Road")
     h2 = variant.startswith("H2")
     cases = []
+    bump_var = next((v for v in md_vars if v.name == "road.bump_height"), None)
     # road / post steps (held between communication steps: a true step input)
     for size in (0.05, 0.1):
         for pattern, direction in (("fl", (1, 0, 0, 0)), ("all", (1, 1, 1, 1)),
@@ -157,10 +196,11 @@ def fmu_cases(variant, md_vars, brief=False):
                 return {f"z_road_{c}": (size * d if t >= 0.05 else 0.0)
                         for c, d in zip(CORNERS, direction)}
             cases.append(Case("road step", f"{size * 1e3:.0f} mm {pattern}", inputs=step))
-    # a 0.2 m bump at 30 m/s
+    # a bump at 30 m/s: on the road rig the highest the declared range allows (0.12 m since
+    # issue 27: 0.2 m is refused), on the poster the posts follow a 0.2 m one
     if road:
-        cases.append(Case("bump 0.2 m at 30 m/s", "road.bump",
-                          {"v0": 30.0, "road.bump_height": 0.2, "road.bump_start": 5.0},
+        cases.append(Case("bump at 30 m/s", "road.bump 0.12 m",
+                          {"v0": 30.0, "road.bump_height": 0.12, "road.bump_start": 5.0},
                           None, t_end=0.6, h=2e-3))
     else:
         wheelbase = 2.76
@@ -169,8 +209,11 @@ def fmu_cases(variant, md_vars, brief=False):
             xf = 30.0 * (t - 0.02)
             hf, hr = _bump_profile(xf), _bump_profile(xf - wheelbase)
             return {"z_road_fl": hf, "z_road_fr": hf, "z_road_rl": hr, "z_road_rr": hr}
-        cases.append(Case("bump 0.2 m at 30 m/s", "posts follow the bump", inputs=bump,
+        cases.append(Case("bump at 30 m/s", "posts follow the bump", inputs=bump,
                           t_end=0.3, h=1e-3))
+    if road:
+        h_max = min(abs(float(bump_var.min)), abs(float(bump_var.max)))
+        cases += bump_limit_cases(h2, h_max, brief)
     # valve-current steps between the limits every 10 ms, posts shaking
     if h2:
         rng = np.random.default_rng(12)
@@ -370,8 +413,8 @@ def projection_check(fmu_dir, variants, only, wall_limit=600.0, out=sys.stdout):
 
 def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout, settings=None,
                only=None):
-    """Every case of :func:`fmu_cases` on each variant (``only``: names containing one of
-    these strings), with ``settings`` under each case's start values."""
+    """Every case of :func:`fmu_cases` on each variant (``only``: cases whose name or group
+    contains one of these strings), with ``settings`` under each case's start values."""
     from pathlib import Path
 
     from fmpy import extract, read_model_description
@@ -388,10 +431,11 @@ def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout, s
             raise ValueError(f"{variant}: --set {', '.join(unknown)}: not a variable of the FMU "
                              f"(solver parameters: {', '.join(p.name for p in SOLVER_PARAMS)})")
         cases = [c for c in fmu_cases(variant, md.modelVariables, brief=brief)
-                 if not only or any(o in c.name for o in only)]
+                 if not only or any(o in c.name or o in c.group for o in only)]
         if not cases:
             raise ValueError(f"{variant}: --only {' '.join(map(repr, only))} matches no case "
-                             "name (e.g. 'warp 0.15 m', 'posts follow the bump', '50 mm fl')")
+                             "name or group (e.g. 'warp 0.15 m', 'posts follow the bump', "
+                             "'50 mm fl', 'bump at')")
         unzip = extract(str(path))
         for case in cases:
             tic = time.perf_counter()
@@ -493,7 +537,8 @@ def main(argv=None):
                     help="a start value for every FMU case, under the case's own (repeatable; "
                          "e.g. --set rtol=1e-4 --set atol=1e-4)")
     ap.add_argument("--only", nargs="+", metavar="TEXT",
-                    help="FMU cases whose name contains one of these (e.g. 'warp 0.15 m')")
+                    help="FMU cases whose name or group contains one of these (e.g. "
+                         "'warp 0.15 m', 'bump at')")
     ap.add_argument("--projection-check", action="store_true",
                     help="with --fmu: the --only cases (default: the poster bump) with "
                          "project_invariants 0, 1, 2 against a tight reference")

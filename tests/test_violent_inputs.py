@@ -1,10 +1,12 @@
 """Violent inputs on the H2 FMUs: every case completes or is refused/discarded with a message.
 
 The matrix is :func:`benchmarks/violent_inputs.fmu_cases` (``--brief``: one point per mode of the
-roll/bounce/warp grid, one road-table parameter): road/post steps, a 0.2 m bump at 30 m/s,
-valve-current steps between the limits every 10 ms, posts at 2 m/s into the stops, uneven posts
-at initialisation, roll/bounce/warp at 2 m/s, every parameter at its range limits (low and high,
-one at a time, from the FMU's own modelDescription). The outcome table is printed and written to
+roll/bounce/warp grid, one road-table parameter, four road bumps): road/post steps, a bump at
+30 m/s (road 0.12 m, posts 0.2 m), valve-current steps between the limits every 10 ms, posts at
+2 m/s into the stops, uneven posts at initialisation, roll/bounce/warp at 2 m/s, every
+parameter at its range limits (low and high, one at a time, from the FMU's own
+modelDescription), and (road) the bump and the dip at the limits of the declared height range,
+driven over and out of (issue 27). The outcome table is printed and written to
 ``violent_inputs.md`` in the test's temporary folder. Also here: the stall guard
 (``max_step_wall_time``) and a shortened soak (``benchmarks/soak.py``).
 """
@@ -105,11 +107,15 @@ def _outcome(matrix, variant, group, name_start=""):
 
 @pytest.mark.parametrize("variant", H2_VARIANTS)
 def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant):
-    """Steps, the 30 m/s bump, current steps, 2 m/s into the stops and the 2 m/s
-    roll/bounce/warp grid all complete (none needs a discard) and keep every pressure >= 0,
-    except the KNOWN_SOLVER_DEFECTS and the KNOWN_DISCARDS (discarded with a message)."""
-    for group in ("road step", "bump 0.2 m at 30 m/s", "current steps every 10 ms",
-                  "posts at 2 m/s into the stops", "roll/bounce/warp grid"):
+    """Steps, the 30 m/s bump, current steps, 2 m/s into the stops, the 2 m/s
+    roll/bounce/warp grid and (road) the bump and the dip at the limits of the declared
+    height range all complete (none needs a discard) and keep every pressure >= 0, except the
+    KNOWN_SOLVER_DEFECTS and the KNOWN_DISCARDS (discarded with a message)."""
+    groups = ("road step", "bump at 30 m/s", "current steps every 10 ms",
+              "posts at 2 m/s into the stops", "roll/bounce/warp grid")
+    if variant.endswith("Road"):
+        groups += ("bump at the declared limits",)
+    for group in groups:
         got = _outcome(matrix, variant, group)
         assert got, group
         for (o, d, f), name in zip(got, [c.name for v, c, *_ in matrix
