@@ -305,3 +305,27 @@ def test_a_collapsed_step_sets_terminated_at_once(small_fmus):
     inst.fmu.doStep(0.5, 0.25)
     assert _terminated(inst) is False and inst.get(["x_out"])[0] == pytest.approx(4.0, rel=1e-3)
     inst.free()
+
+
+# -- issue 27, item 4 --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, start, method", [
+    ("H2Poster", 5, "AUTO"), ("H2Road", 5, "AUTO"),
+    ("RefPoster", 1, "ROS34PW2"), ("RefRoad", 1, "ROS34PW2")])
+def test_the_solver_description_names_each_variants_own_default(built_fmus, name, start,
+                                                                method):
+    """It said "0 = default (ROS34PW2)" on every variant, while the Kinetic H2 variants start
+    at 5 (AUTO); an importer's parameter dialog shows the description beside the start."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    from h2plant.plant import SOLVER_DEFAULTS
+
+    with zipfile.ZipFile(built_fmus[name]) as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    sv = next(v for v in root.iter("ScalarVariable") if v.get("name") == "solver")
+    assert int(sv.find("Integer").get("start")) == start
+    assert start == SOLVER_DEFAULTS["h2" if name.startswith("H2") else "ref"]["solver"]
+    text = sv.get("description")
+    assert f"(this FMU starts at {start}, {method})" in text, text
+    assert "0 = default" not in text and f"{start} = {method} (" in text

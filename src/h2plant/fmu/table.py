@@ -75,18 +75,21 @@ SOLVER_PARAMS: tuple[SolverParam, ...] = (
     ),
     SolverParam(
         "solver", "H2_SP_METHOD", "Integer", "1",
-        "Co-Simulation integration method: 0 = default (ROS34PW2), 1 = ROS34PW2 (Rosenbrock "
-        "W-method, order 3), 2 = RODAS4 (order 4), 3 = RODAS3 (order 3), 4 = DOPRI5 (explicit "
-        "Runge-Kutta, order 5, non-stiff only), 5 = AUTO (DOPRI5, switching to ROS34PW2 while "
-        "the system is stiff at the steps the tolerance asks for), 6 = RK4 (classical "
-        "Runge-Kutta, order 4, 4 evaluations per step, fixed_step > 0 only: real time); "
-        "fixed_step > 0 uses ROS34PW2 for 0 and 5",
+        # "{start}" is filled in per variant with its own default (variable_table)
+        "Co-Simulation integration method ({start}): 0 = ROS34PW2 (the generic layer's "
+        "choice when none is given), 1 = ROS34PW2 (Rosenbrock W-method, order 3), 2 = RODAS4 "
+        "(order 4), 3 = RODAS3 (order 3), 4 = DOPRI5 (explicit Runge-Kutta, order 5, non-stiff "
+        "only), 5 = AUTO (DOPRI5, switching to ROS34PW2 while the system is stiff at the "
+        "steps the tolerance asks for), 6 = RK4 (classical Runge-Kutta, order 4, 4 "
+        "evaluations per step, fixed_step > 0 only: real time); fixed_step > 0 uses ROS34PW2 "
+        "for 0 and 5",
         0, 0, 6,
     ),
     SolverParam(
         "jacobian_reuse", "H2_SP_JAC_REUSE", "Integer", "1",
-        "Co-Simulation solver, W-method (ROS34PW2) only: steps one exact Jacobian may serve; "
-        "0 = default (30 adaptive, refreshed after any rejection; 1 with fixed_step > 0)",
+        "Co-Simulation solver, W-method (ROS34PW2) only: steps one Jacobian (exact, or by "
+        "coloured forward differences) may serve; 0 = default (30 adaptive, refreshed at the "
+        "second rejection in a row; 1 with fixed_step > 0)",
         0, 0, 1000,
     ),
     SolverParam(
@@ -201,6 +204,20 @@ def _solver_default(sp: SolverParam, spec: PlantSpec) -> float:
     return float(value)
 
 
+#: Names of the values of the ``solver`` parameter (``RosMethod`` in c_src/rosenbrock.h).
+SOLVER_METHODS = {0: "ROS34PW2, the generic default", 1: "ROS34PW2", 2: "RODAS4", 3: "RODAS3",
+                  4: "DOPRI5", 5: "AUTO", 6: "RK4"}
+
+
+def _solver_description(sp: SolverParam, start: float) -> str:
+    """``sp.description`` with this variant's default filled in (the ``solver`` parameter
+    names its start value: the Kinetic H2 variants start at 5, the reference cars at 1)."""
+    if "{start}" not in sp.description:
+        return sp.description
+    return sp.description.replace(
+        "{start}", f"this FMU starts at {start:g}, {SOLVER_METHODS[int(start)]}")
+
+
 def _check_name(identifier: str, name: str) -> None:
     if not _NAME.match(name):
         raise ValueError(
@@ -252,10 +269,11 @@ def variable_table(spec: PlantSpec) -> list[FmuVar]:
             variability="fixed", initial="exact", unit=v.unit, description=v.description,
             start=float(v.start), min=v.min, max=v.max, nominal=v.nominal, c_index=str(i))
     for i, sp in enumerate(SOLVER_PARAMS):
+        start = _solver_default(sp, spec)
         add(name=sp.name, kind="solver", index=i, type=sp.type, causality="parameter",
-            variability="fixed", initial="exact", unit=sp.unit, description=sp.description,
-            start=_solver_default(sp, spec), min=sp.min, max=sp.max, nominal=None,
-            c_index=sp.c_enum)
+            variability="fixed", initial="exact", unit=sp.unit,
+            description=_solver_description(sp, start), start=start, min=sp.min, max=sp.max,
+            nominal=None, c_index=sp.c_enum)
     for i, v in enumerate(spec.inputs):
         check_start(v, "input")
         add(name=v.name, kind="input", index=i, type="Real", causality="input",
