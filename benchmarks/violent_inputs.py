@@ -155,21 +155,23 @@ BUMP_GEOMETRIES = (("1 m slopes", 1.0, 0.05, 3.0), ("5 mm slopes", 0.005, 0.05, 
 BUMP_SPEEDS = (5.0, 10.0, 15.0, 20.0, 30.0, 50.0, 70.0)  # [m/s]
 
 
-def bump_limit_cases(h2, h_max, brief=False):
+def bump_limit_cases(h2, h_max, brief=False, heights=None):
     """The road bump at the limits of its declared height range (issue 27: every value inside
     the ranges must complete or be refused before the run), over and out of it: +-max height
     x :data:`BUMP_GEOMETRIES` x :data:`BUMP_SPEEDS` x (H2) 0.3 and 1.6 A. The front wheels
     reach the bump 0.05 s after the start; the run goes on 2 s after the rear wheels leave it,
     through any flight and landing. ``brief``: the four cases nearest to failing when measured
     (10 m/s, 5 mm slopes and 0.1 mm corners; 12.5 and 20 m/s, 1 m slopes). ``h_max``: the
-    FMU's declared largest |road.bump_height| [m]."""
+    FMU's declared largest |road.bump_height| [m]; ``heights``: other |heights| [m] instead
+    (beyond the range an FMU refuses them: for FMUs of a wider range, to see why it is not)."""
     picks = [(+1, BUMP_GEOMETRIES[2], 10.0, 0.3), (-1, BUMP_GEOMETRIES[2], 10.0, 0.3),
              (+1, BUMP_GEOMETRIES[0], 20.0, 0.3), (-1, BUMP_GEOMETRIES[0], 12.5, 0.3)] \
         if brief else [(sign, g, v, i) for sign in (+1, -1) for g in BUMP_GEOMETRIES
                        for v in BUMP_SPEEDS for i in ((0.3, 1.6) if h2 else (None,))]
     cases = []
-    for sign, (label, slope, corner, length), v0, current in picks:
-        H = sign * h_max
+    for sign, (label, slope, corner, length), v0, current, size in (
+            (*pick, size) for size in (heights or [h_max]) for pick in picks):
+        H = sign * size
         values = {"v0": v0, "road.bump_height": H, "road.bump_start": 1.3 + 0.05 * v0,
                   "road.bump_slope_length": slope, "road.bump_corner_radius": corner,
                   "road.bump_length": length}
@@ -182,8 +184,9 @@ def bump_limit_cases(h2, h_max, brief=False):
     return cases
 
 
-def fmu_cases(variant, md_vars, brief=False):
-    """The violent-input matrix for one FMU (``md_vars``: its fmpy model variables)."""
+def fmu_cases(variant, md_vars, brief=False, bump_heights=None):
+    """The violent-input matrix for one FMU (``md_vars``: its fmpy model variables;
+    ``bump_heights``: see :func:`bump_limit_cases`)."""
     road = variant.endswith("Road")
     h2 = variant.startswith("H2")
     cases = []
@@ -213,7 +216,7 @@ def fmu_cases(variant, md_vars, brief=False):
                           t_end=0.3, h=1e-3))
     if road:
         h_max = min(abs(float(bump_var.min)), abs(float(bump_var.max)))
-        cases += bump_limit_cases(h2, h_max, brief)
+        cases += bump_limit_cases(h2, h_max, brief, bump_heights)
     # valve-current steps between the limits every 10 ms, posts shaking
     if h2:
         rng = np.random.default_rng(12)
@@ -412,7 +415,7 @@ def projection_check(fmu_dir, variants, only, wall_limit=600.0, out=sys.stdout):
 
 
 def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout, settings=None,
-               only=None):
+               only=None, bump_heights=None):
     """Every case of :func:`fmu_cases` on each variant (``only``: cases whose name or group
     contains one of these strings), with ``settings`` under each case's start values."""
     from pathlib import Path
@@ -430,7 +433,8 @@ def fmu_matrix(fmu_dir, variants, brief=False, wall_limit=5.0, out=sys.stdout, s
 
             raise ValueError(f"{variant}: --set {', '.join(unknown)}: not a variable of the FMU "
                              f"(solver parameters: {', '.join(p.name for p in SOLVER_PARAMS)})")
-        cases = [c for c in fmu_cases(variant, md.modelVariables, brief=brief)
+        cases = [c for c in fmu_cases(variant, md.modelVariables, brief=brief,
+                                      bump_heights=bump_heights)
                  if not only or any(o in c.name or o in c.group for o in only)]
         if not cases:
             raise ValueError(f"{variant}: --only {' '.join(map(repr, only))} matches no case "
@@ -539,10 +543,16 @@ def main(argv=None):
     ap.add_argument("--only", nargs="+", metavar="TEXT",
                     help="FMU cases whose name or group contains one of these (e.g. "
                          "'warp 0.15 m', 'bump at')")
+    ap.add_argument("--bump-height", type=float, nargs="+", metavar="M",
+                    help="the cases 'bump at the declared limits' at these |heights| [m] "
+                         "instead of the range's limit (FMUs refuse heights beyond it)")
     ap.add_argument("--projection-check", action="store_true",
                     help="with --fmu: the --only cases (default: the poster bump) with "
                          "project_invariants 0, 1, 2 against a tight reference")
     args = ap.parse_args(argv)
+    if args.bump_height and not all(0.0 < h < math.inf for h in args.bump_height):
+        ap.error(f"--bump-height {' '.join(map(str, args.bump_height))}: expected positive "
+                 "heights in m")
     settings = {}
     for item in args.set:
         name, sep, value = item.partition("=")
@@ -585,7 +595,8 @@ def main(argv=None):
         tic = time.perf_counter()
         try:
             res = fmu_matrix(args.fmu, args.variants, brief=args.brief,
-                             wall_limit=args.wall_limit, settings=settings, only=args.only)
+                             wall_limit=args.wall_limit, settings=settings, only=args.only,
+                             bump_heights=args.bump_height)
         except ValueError as exc:
             ap.error(str(exc))
         if settings:
