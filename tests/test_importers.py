@@ -329,3 +329,28 @@ def test_the_solver_description_names_each_variants_own_default(built_fmus, name
     text = sv.get("description")
     assert f"(this FMU starts at {start}, {method})" in text, text
     assert "0 = default" not in text and f"{start} = {method} (" in text
+
+
+# -- issue 27, item 3 --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method, solver, limit, first_failing", [
+    ("RK4", 6, 0.5e-3, 0.70e-3), ("DOPRI5", 4, 0.4e-3, 0.55e-3)])
+def test_the_stated_fixed_step_limit_holds_on_the_run_that_binds_it(built_fmus, method, solver,
+                                                                    limit, first_failing):
+    """README's fixed-step limits (``benchmarks/spectrum.py --fixed-step-limits`` over the 68
+    shipped runs, RESULTS_spectrum.md) are bound by the bump at 0.3 A: there the limit
+    completes, and the first failing step of the bisection fails where the rear wheels climb
+    the bump, with fmi2Terminated (a fixed step diverges again at any communication step)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import spectrum
+
+    run = next(r for r in spectrum.shipped_runs(currents=(0.3,)) if r[0] == "bump 0.3 A")
+    folder = Path(built_fmus["H2Road"]).parent
+    assert spectrum.run_fixed(folder, run, solver, limit) is None
+    t, msg = spectrum.run_fixed(folder, run, solver, first_failing)
+    assert 0.55 < t < 0.65, (t, msg)
+    assert "Not retryable (fixed_step, not the communication step" in msg, msg
+    assert f"{method} (solver = {solver})" in msg
