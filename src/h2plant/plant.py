@@ -133,6 +133,7 @@ def plant(
     rig: str = "poster",
     arb: bool | None = None,
     identifier: str | None = None,
+    kinematics: str = "table",
 ) -> Plant:
     """Build the coupled plant.
 
@@ -142,6 +143,8 @@ def plant(
     rig : ``"poster"`` or ``"road"``.
     arb : anti-roll bars; default False for H2 (the circuit replaces them), True for ref.
     identifier : FMI model identifier; default e.g. ``"H2Poster"``.
+    kinematics : the car's five-link kinematics, ``"table"`` (the model) or ``"closure"`` (the
+        exact reference formulation); see :func:`h2plant.vehicle.car`.
     """
     if suspension not in SUSPENSIONS:
         raise ValueError(f"suspension = {suspension!r}: expected one of {', '.join(SUSPENSIONS)}")
@@ -159,6 +162,7 @@ def plant(
         arb,
         static_susp_force={"front": F_static[0], "rear": F_static[2]},
         stroke_design={"front": Z_design[0], "rear": Z_design[2]},
+        kinematics=kinematics,
     )
     ident = identifier or f"{'H2' if suspension == 'h2' else 'Ref'}{rig.capitalize()}"
     spec = _couple(ident, suspension, rig, arb, vehicle, circuit)

@@ -27,8 +27,26 @@ from .corner import (
     chassis_pose,
     corner_param_names,
 )
+from .corner_tabulated import (
+    assemble_quasi_blocks,
+    build_tabulated_corner_accelerations,
+    build_tabulated_corner_functions,
+    chassis_kinematics,
+    chassis_sparsity,
+    corner_geometry_vector,
+    road_heights,
+    unpack_chassis,
+)
 from .data import CORNERS, CarData
-from .forces import ROAD_PRM, RoadTable, add_arb_forces, add_arb_potential, add_drag
+from .forces import (
+    ROAD_PRM,
+    RoadTable,
+    add_arb_forces,
+    add_arb_potential,
+    add_drag,
+    road_height_function,
+)
+from .kinematics_table import kinematics_table
 
 CHASSIS_COORDS = {
     "poster": ("chassis_z", "chassis_pitch", "chassis_roll"),
@@ -211,16 +229,27 @@ def output_table(rig: str) -> list[Output]:
     return Y
 
 
+#: The corner kinematics formulations: ``"table"`` (the model: the exact closure tabulated at
+#: build time with its exact derivatives, :mod:`.kinematics_table`, :mod:`.corner_tabulated`)
+#: and ``"closure"`` (the reference: the loop-closure Newton and the velocity maps in every
+#: evaluation, :mod:`.corner`).
+KINEMATICS = ("table", "closure")
+
+
 class CarAssembly:
     """The car on one rig: variables, corner functions, the model graph and the EOM functions.
 
     Parameters
     ----------
-    rig, arb, data, stroke_design : see :func:`h2plant.vehicle.car`.
+    rig, arb, data, stroke_design, kinematics : see :func:`h2plant.vehicle.car`.
     """
 
-    def __init__(self, rig, arb, data: CarData, stroke_design):
+    def __init__(self, rig, arb, data: CarData, stroke_design, kinematics: str = "table"):
+        if kinematics not in KINEMATICS:
+            raise ValueError(f"kinematics = {kinematics!r}: expected one of "
+                             f"{', '.join(KINEMATICS)}")
         self.rig, self.arb, self.data = rig, arb, data
+        self.kinematics = kinematics
         self.nc = len(CHASSIS_COORDS[rig])
         self.n = self.nc + 4
         self.kin = CornerKinematics()
@@ -229,13 +258,32 @@ class CarAssembly:
         self.table = (
             RoadTable(r.table_start, r.table_spacing, r.table_points) if rig == "road" else None
         )
-        self.cf = build_corner_functions(rig, self.kin, self.table)
-        self.accel = build_corner_accelerations(rig, self.kin)
         self.geoms = {c: data.corners[c].flat() for c in CORNERS}
         self.pre = {c: self.kin.preconditioner(data.corners[c]) for c in CORNERS}
         self.pivots = {c: self.kin.pivot_order(data.corners[c]) for c in CORNERS}
         max_rack = data.max_rack_travel
         self.guess_C = {c: self.kin.fit_guess(data.corners[c], max_rack) for c in CORNERS}
+        if kinematics == "table":
+            self.ktab = {c: kinematics_table(self.kin, data.corners[c], self.guess_C[c],
+                                             rig == "road" and data.corners[c].steered)
+                         for c in CORNERS}
+            self.cgeom = {c: corner_geometry_vector(data.corners[c]) for c in CORNERS}
+            self.chassis_kin = chassis_kinematics(rig)
+            # one set of corner functions per sparsity of the tables' outputs (the steered
+            # corners on the road have rack derivatives, the others none)
+            self.cf, self.accel, sets = {}, {}, {}
+            for c in CORNERS:
+                sp = self.ktab[c].function().sparsity_out(0)
+                key = (sp.nnz(), tuple(sp.row()))
+                if key not in sets:
+                    suffix = "" if not sets else "_steered"
+                    sets[key] = (build_tabulated_corner_functions(rig, sp, suffix),
+                                 build_tabulated_corner_accelerations(rig, sp, suffix))
+                self.cf[c], self.accel[c] = sets[key]
+            self.road_h = road_height_function(self.table) if rig == "road" else None
+        else:
+            self.cf = build_corner_functions(rig, self.kin, self.table)
+            self.accel = build_corner_accelerations(rig, self.kin)
         self.steer_gain = self._steer_gain() if rig == "road" else 0.0
         self.params = self._params(stroke_design)
         self.p_index = {v.name: i for i, v in enumerate(self.params)}
@@ -356,26 +404,22 @@ class CarAssembly:
             s = sd = sdd = 0
             F_long = 0
         road = self._road_prm(p)
+        rack = ca.vertcat(s, sd, sdd)
+        ch = self.chassis_kin(qc, qcd) if self.kinematics == "table" else None
         blocks, cys, alpha_dots, vs = [], [], [], []
         for i, c in enumerate(CORNERS):
-            geom = ca.DM(self.geoms[c])
-            v = self.kin.solve_unrolled(travels[i], s, geom, ca.DM(self.guess_C[c]), self.pivots[c])
-            vs.append(v)
             inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], F_long if c[0] == "f" else 0)
-            M_b, Q_b, ad, yc = self.cf.dyn(
-                qc,
-                qcd,
-                travels[i],
-                traveld[i],
-                v,
-                ca.vertcat(s, sd, sdd),
-                geom,
-                ca.DM(self.pre[c]),
-                self._corner_prm(p, c),
-                inp,
-                alpha_r[i],
-                road,
-            )
+            v = self._corner_kinematics(c, travels[i], s)
+            vs.append(v)
+            if self.kinematics == "table":
+                prm = self._corner_prm(p, c)
+                M_b, Q_b, ad, yc = self.cf[c].dyn(ch, travels[i], traveld[i], v, rack,
+                                                  ca.DM(self.cgeom[c]), prm, inp, alpha_r[i],
+                                                  self._hroad(c, ch, v, prm, road))
+            else:
+                M_b, Q_b, ad, yc = self.cf.dyn(qc, qcd, travels[i], traveld[i], v, rack,
+                                               ca.DM(self.geoms[c]), ca.DM(self.pre[c]),
+                                               self._corner_prm(p, c), inp, alpha_r[i], road)
             blocks.append((M_b, Q_b))
             cys.append(yc)
             alpha_dots.append(ad)
@@ -383,8 +427,9 @@ class CarAssembly:
         blk_args = []
         for M_b, Q_b in blocks:
             blk_args += [M_b, Q_b]
-        udd = self.eom(qc, qcd, travels, chassis_prm, *blk_args)
-        M = self.eom_M(qc, qcd, travels, chassis_prm, *blk_args)
+        lead = [qc, qcd, travels, chassis_prm] + ([ch] if self.kinematics == "table" else [])
+        udd = self.eom(*lead, *blk_args)
+        M = self.eom_M(*lead, *blk_args)
         xdot = [qd, udd]
         if self.rig == "road":
             xdot += [ca.vertcat(*alpha_dots), sd, sdd]
@@ -392,25 +437,32 @@ class CarAssembly:
         corner_y = ca.horzcat(*cys).T  # (4, 7)
         out = {"xdot": xdot, "udd": udd, "corner_y": corner_y, "M": M}
         if ref is not None:
-            rack = ca.vertcat(s, sd, sdd)
-            az = [
-                self.accel(
-                    qc,
-                    qcd,
-                    udd[:nc],
-                    travels[i],
-                    traveld[i],
-                    udd[nc + i],
-                    vs[i],
-                    rack,
-                    ca.DM(self.geoms[c]),
-                    ca.DM(self.pre[c]),
-                )
-                for i, c in enumerate(CORNERS)
-            ]
+            if self.kinematics == "table":
+                az = [self.accel[c](ch, udd[:nc], travels[i], traveld[i], udd[nc + i], vs[i],
+                                    rack, ca.DM(self.cgeom[c]))
+                      for i, c in enumerate(CORNERS)]
+            else:
+                az = [self.accel(qc, qcd, udd[:nc], travels[i], traveld[i], udd[nc + i], vs[i],
+                                 rack, ca.DM(self.geoms[c]), ca.DM(self.pre[c]))
+                      for i, c in enumerate(CORNERS)]
             s = self._signals(q, qd, udd, corner_y, U, ref, az)
             out["y"] = ca.vertcat(*[o.expr(s) for o in self.output_table])
         return out
+
+    def _corner_kinematics(self, c, travel, rack):
+        """The corner's kinematics at ``travel`` and rack travel ``rack`` (MX): the packed
+        table outputs (``"table"``) or the dependent coordinates of the loop-closure Newton
+        (``"closure"``)."""
+        if self.kinematics == "table":
+            return self.ktab[c].function()(travel, rack)
+        return self.kin.solve_unrolled(travel, rack, ca.DM(self.geoms[c]),
+                                       ca.DM(self.guess_C[c]), self.pivots[c])
+
+    def _hroad(self, c, ch, kin, prm, road):
+        """The road heights the tabulated road corner ``c`` reads (empty on the poster)."""
+        if self.rig != "road":
+            return ca.MX(0, 1)
+        return road_heights(self.cf[c], self.road_h, ch, kin, prm, road)
 
     def _signals(self, q, qd, udd, cy, U, ref, az):
         """The signals the output expressions read (``cy``: corner outputs,
@@ -442,27 +494,50 @@ class CarAssembly:
         force = ca.vertcat(0, 0, -m * C["gravity"])
         if self.rig == "road":
             force = add_drag(force, qcd[:3], C)
-        kin.add_body(m, I, r_c, R_c, force=force)
-        M = ca.SX.zeros(n, n)
-        Q = ca.SX.zeros(n)
-        M[:nc, :nc] = kin.M
-        Q[:nc] = kin.Q
         blk = []
-        for i in range(4):
-            Mb = ca.SX.sym(f"M_{CORNERS[i]}", nc + 1, nc + 1)
-            Qb = ca.SX.sym(f"Q_{CORNERS[i]}", nc + 1)
-            blk += [Mb, Qb]
-            idx = list(range(nc)) + [nc + i]
-            for a, ia in enumerate(idx):
-                Q[ia] += Qb[a]
-                for b, ib in enumerate(idx):
-                    M[ia, ib] += Mb[a, b]
+        if self.kinematics == "table":
+            # the chassis body and the corners in the quasi-speeds (u_c, w_c, dt_i/dt) of
+            # corner_tabulated, mapped once onto the generalised speeds
+            ch = ca.SX.sym("ch", chassis_sparsity(self.rig))
+            Ch = unpack_chassis(ch, nc)
+            u_c, w_c = Ch["u_c"], Ch["w_c"]
+            chassis = ca.SX.zeros(7, 7)
+            chassis[:3, :3] = m * ca.SX.eye(3)
+            chassis[3:6, 3:6] = I
+            q_chassis = ca.vertcat(Ch["R_c"].T @ force - m * ca.cross(w_c, u_c),
+                                   -ca.cross(w_c, I @ w_c), 0)
+            blocks = [(chassis, q_chassis)]
+            for i in range(4):
+                Mb = ca.SX.sym(f"M_{CORNERS[i]}", 7, 7)
+                Qb = ca.SX.sym(f"Q_{CORNERS[i]}", 7)
+                blk += [Mb, Qb]
+                blocks.append((Mb, Qb))
+            Mq, Qq = assemble_quasi_blocks(Ch, blocks, nc)  # the chassis: no travel of its own
+            M = ca.vertcat(Mq[:nc, :], Mq[nc + 1 :, :])
+            M = ca.horzcat(M[:, :nc], M[:, nc + 1 :])
+            Q = ca.vertcat(Qq[:nc], Qq[nc + 1 :])
+            lead, lead_names = [qc, qcd, travels, cp, ch], ["qc", "qcd", "travels",
+                                                            "chassis_prm", "ch"]
+        else:
+            kin.add_body(m, I, r_c, R_c, force=force)
+            M = ca.SX.zeros(n, n)
+            Q = ca.SX.zeros(n)
+            M[:nc, :nc] = kin.M
+            Q[:nc] = kin.Q
+            for i in range(4):
+                Mb = ca.SX.sym(f"M_{CORNERS[i]}", nc + 1, nc + 1)
+                Qb = ca.SX.sym(f"Q_{CORNERS[i]}", nc + 1)
+                blk += [Mb, Qb]
+                idx = list(range(nc)) + [nc + i]
+                for a, ia in enumerate(idx):
+                    Q[ia] += Qb[a]
+                    for b, ib in enumerate(idx):
+                        M[ia, ib] += Mb[a, b]
+            lead, lead_names = [qc, qcd, travels, cp], ["qc", "qcd", "travels", "chassis_prm"]
         add_arb_forces(Q, nc, travels, C)
         udd = cholesky_solve(M, Q)
-        ins = [qc, qcd, travels, cp] + blk
-        in_names = ["qc", "qcd", "travels", "chassis_prm"] + [
-            f"{k}_{c}" for c in CORNERS for k in ("M", "Q")
-        ]
+        ins = lead + blk
+        in_names = lead_names + [f"{k}_{c}" for c in CORNERS for k in ("M", "Q")]
         self.eom = ca.Function("car_eom", ins, ca.cse([udd]), in_names, ["udd"], FUNCTION_OPTS)
         self.eom_M = ca.Function("car_mass", ins, [M], in_names, ["M"])
         # chassis energy for the energy function
@@ -481,9 +556,12 @@ class CarAssembly:
         s = x[2 * n + 4] if self.rig == "road" else 0
         out = []
         for i, c in enumerate(CORNERS):
-            geom = ca.DM(self.geoms[c])
-            v = self.kin.solve_unrolled(x[nc + i], s, geom, ca.DM(self.guess_C[c]), self.pivots[c])
-            out.append(self.cf.stroke(x[nc + i], v, geom, self._corner_prm(p, c)))
+            v = self._corner_kinematics(c, x[nc + i], s)
+            if self.kinematics == "table":
+                out.append(self.cf[c].stroke(v, ca.DM(self.cgeom[c]), self._corner_prm(p, c)))
+            else:
+                out.append(self.cf.stroke(x[nc + i], v, ca.DM(self.geoms[c]),
+                                          self._corner_prm(p, c)))
         return ca.vertcat(*out)
 
     def functions(self) -> dict:
@@ -514,24 +592,20 @@ class CarAssembly:
         s = x[2 * n + 4] if self.rig == "road" else 0
         sd = x[2 * n + 5] if self.rig == "road" else 0
         road = self._road_prm(p)  # the table's pieces fitted once for the four corners
+        rack = ca.vertcat(s, sd, 0)
+        ch = self.chassis_kin(q[:nc], qd[:nc]) if self.kinematics == "table" else None
         for i, c in enumerate(CORNERS):
-            geom = ca.DM(self.geoms[c])
-            v = self.kin.solve_unrolled(q[nc + i], s, geom, ca.DM(self.guess_C[c]), self.pivots[c])
+            v = self._corner_kinematics(c, q[nc + i], s)
             inp = ca.vertcat(U[f"F_susp_{c}"], U[f"z_road_{c}"], 0)
-            Ti, Vi = self.cf.energy(
-                q[:nc],
-                qd[:nc],
-                q[nc + i],
-                qd[nc + i],
-                v,
-                ca.vertcat(s, sd, 0),
-                geom,
-                ca.DM(self.pre[c]),
-                self._corner_prm(p, c),
-                inp,
-                0,
-                road,
-            )
+            if self.kinematics == "table":
+                prm = self._corner_prm(p, c)
+                Ti, Vi = self.cf[c].energy(ch, q[nc + i], qd[nc + i], v, rack,
+                                           ca.DM(self.cgeom[c]), prm, inp, 0,
+                                           self._hroad(c, ch, v, prm, road))
+            else:
+                Ti, Vi = self.cf.energy(q[:nc], qd[:nc], q[nc + i], qd[nc + i], v, rack,
+                                        ca.DM(self.geoms[c]), ca.DM(self.pre[c]),
+                                        self._corner_prm(p, c), inp, 0, road)
             T += Ti
             V += Vi
         m.energy = ca.Function("car_energy", [x, u, p], [T, V], ["x", "u", "p"], ["T", "V"])

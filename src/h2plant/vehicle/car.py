@@ -148,6 +148,7 @@ def car(
     data: CarData | None = None,
     static_susp_force: dict | None = None,
     stroke_design: dict | None = None,
+    kinematics: str = "table",
 ) -> CarModel:
     """Build the car on a rig.
 
@@ -162,6 +163,9 @@ def car(
         equilibrium with that force. Default 0.
     stroke_design : ``{"front": m, "rear": m}`` cylinder/damper extension Z at the design
         ride height (the ``stroke_*`` outputs are Z). Default 0 (stroke = travel of the mounts).
+    kinematics : ``"table"`` (default, the model: the five-link kinematics tabulated at build
+        time with their exact derivatives, :mod:`.kinematics_table`) or ``"closure"`` (the
+        reference: the loop-closure Newton and the velocity maps in every evaluation).
     """
     if rig not in RIGS:
         raise ValueError(f"rig = {rig!r}: expected one of {', '.join(RIGS)}")
@@ -170,7 +174,7 @@ def car(
     data = data or load_car_data()
     static_susp_force = {"front": 0.0, "rear": 0.0, **(static_susp_force or {})}
     stroke_design = {"front": 0.0, "rear": 0.0, **(stroke_design or {})}
-    a = CarAssembly(rig, arb, data, stroke_design)
+    a = CarAssembly(rig, arb, data, stroke_design, kinematics)
     preloads = _eq.spring_preloads(a, static_susp_force)
     a.params = [v.with_start(preloads[v.name]) if v.name in preloads else v for v in a.params]
     return CarModel(

@@ -251,6 +251,7 @@ class CornerFunctions:
     energy: ca.Function  # same inputs -> (T, V)
     nc: int
     stroke: ca.Function = None  # (t, v, geom, prm) -> stroke [m], the kinematics alone
+    road_points: tuple = None  # tabulated road corners: where they read the road
 
 
 def build_corner_functions(

@@ -183,6 +183,28 @@ def road_height_slope(x, rp, coefs, table=None):
     return h, hx
 
 
+def road_height_function(table=None) -> ca.Function:
+    """``(x, road) -> (h, dh/dx)``: :func:`road_height_slope` as one MX Function of the road
+    vector ``road`` (the ``ROAD_PRM`` values, then the table's pieces), so that the model
+    passes the road to it by reference instead of copying its pieces into every caller. The
+    bump is one SX function of ``x`` and the bump parameters (its slope by AD), the table the
+    table's own function (:meth:`RoadTable.with_slope`)."""
+    nr = len(ROAD_PRM)
+    ncoef = table.ncoef if table is not None else 0
+    xs, rps = ca.SX.sym("x"), ca.SX.sym("rp", nr)
+    hb = road_height(xs, rps, ca.SX(0, 1), None)
+    bump = ca.Function("road_bump", [xs, rps], [hb, ca.jacobian(hb, xs)], ["x", "rp"],
+                       ["h", "h_x"])
+    x, road = ca.MX.sym("x"), ca.MX.sym("road", nr + ncoef)
+    h, hx = bump(x, road[:nr])
+    if ncoef:
+        lo, hi = table.grid
+        ht, htx = table.with_slope(ca.fmin(ca.fmax(x, lo), hi), road[nr:])
+        h, hx = h + ht, hx + ca.if_else(ca.logic_and(x >= lo, x <= hi), htx, 0)
+    return ca.Function("road_h", [x, road], [h, hx], ["x", "road"], ["h", "h_x"],
+                       {"never_inline": True})
+
+
 class RoadTable:
     """The not-a-knot cubic interpolating spline of heights on a fixed uniform grid (C2), with
     the heights as model parameters.
