@@ -102,8 +102,15 @@ def plant_functions(
     z = ca.densify(ev(x, p)) if ev is not None else ca.MX(0, 1)
     w_inv, ws_inv, g_inv, G_inv = invariant_expressions(spec, x, p, ref)
 
+    # The right-hand side, the hot path, expanded into one SX function: every model function
+    # inlined (one flat graph, common subexpressions shared across the corners and components,
+    # no argument copies between functions); the table look-ups, which need CasADi's parametric
+    # indices, stay calls. The other functions keep the MX graph with its calls, so that their
+    # derivatives (the Jacobian, the directional derivatives) stay compact: they are the same
+    # function, so they agree with this one to rounding.
+    ode = ca.Function(prefix + "ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]).expand()
     return {
-        "ode": ca.Function(prefix + "ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]),
+        "ode": ode,
         "jac": ca.Function(prefix + "jac", [x, u, p], [jac], ["x", "u", "p"], ["jac_xdot_x"]),
         "out": ca.Function(prefix + "out", [x, u, p, ref], [y], ["x", "u", "p", "ref"], ["y"]),
         "init": ca.Function(

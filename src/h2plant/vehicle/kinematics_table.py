@@ -369,28 +369,29 @@ def _evaluation_function(ta: _Axis, sa: _Axis | None, nfields: int) -> ca.Functi
         sc, eta, in_s, gs = ca.SX(0), ca.SX(0), ca.SX(1), 0.0
     dt, ds = t - tc, s - sc
 
-    def horner(coefs, x, deriv):
-        """sum_k coefs[k] x^k differentiated ``deriv`` times, by Horner."""
-        n = len(coefs) - 1
-        if deriv > n:
-            return ca.SX(0)
-        acc = ca.SX(0)
-        for k in range(n, deriv - 1, -1):
-            fac = float(np.prod(np.arange(k - deriv + 1, k + 1))) if deriv else 1.0
-            acc = acc * x + fac * coefs[k]
-        return acc
+    def horner(coefs, x, order):
+        """``[p, p', p''/2]`` of ``sum_k coefs[k] x^k``, the orders above ``order`` left 0, in
+        one pass (Horner's scheme with repeated synthetic division: one multiply-add per
+        coefficient and order; SX folds the products of the leading zeros)."""
+        b = [coefs[-1], ca.SX(0), ca.SX(0)]
+        for ck in reversed(coefs[:-1]):
+            for r in range(order, 0, -1):
+                b[r] = b[r] * x + b[r - 1]
+            b[0] = b[0] * x + ck
+        return b
 
     D = []  # per field: f, f_t, f_s, f_tt, f_ts, f_ss
     for f_i in range(nfields):
         C = [[c[f_i * per + i * (ns + 1) + j] for j in range(ns + 1)] for i in range(nt + 1)]
-        # inner polynomials in eta (and their eta-derivatives), then outer in xi
-        a = [[horner(C[i], eta, d) for i in range(nt + 1)] for d in range(3)]
-        f, fx, fe = horner(a[0], xi, 0), horner(a[0], xi, 1), horner(a[1], xi, 0)
-        fxx, fxe, fee = horner(a[0], xi, 2), horner(a[1], xi, 1), horner(a[2], xi, 0)
+        # inner polynomials in eta with their eta-derivatives, then outer ones in xi
+        rows = [horner(C[i], eta, min(2, ns)) for i in range(nt + 1)]
+        f, fx, fxx2 = horner([r[0] for r in rows], xi, 2)
+        fe, fxe, _ = horner([r[1] for r in rows], xi, 1)
+        fee2, _, _ = horner([r[2] for r in rows], xi, 0)
         ft, fs = gt * fx, gs * fe
         D.append((f + ft * dt + fs * ds,  # linear continuation beyond the box
-                  ft, fs, in_t * gt * gt * fxx, in_t * in_s * gt * gs * fxe,
-                  in_s * gs * gs * fee))
+                  ft, fs, in_t * (2 * gt * gt) * fxx2, in_t * in_s * gt * gs * fxe,
+                  in_s * (2 * gs * gs) * fee2))
 
     def field(r, idx):
         return ca.vertcat(*[D[i][r] for i in idx])
