@@ -218,9 +218,18 @@ def _conservative_params(m):
     return p
 
 
+#: Agreement of the model's equations (Kane's projection on the tabulated kinematics) with
+#: Lagrange's on the exact closure: rounding on the poster, whose tables reproduce the closure
+#: to 1e-13 m; on the road the steered corners' tables over travel and rack agree to about
+#: 1e-9 m and rad (tests/test_kinematics_table.py), measured here as 6e-11 of the largest
+#: acceleration and 7e-12 of the largest mass-matrix entry.
+LAGRANGE_TOL = {"poster": (1e-10, 1e-12), "road": (1e-9, 1e-10)}  # (accelerations, M)
+
+
 @pytest.mark.parametrize("rig", ["poster", "road"])
 def test_projected_equations_equal_lagrange(rig, poster, road):
     m = poster if rig == "poster" else road
+    tol_udd, tol_M = LAGRANGE_TOL[rig]
     n = m.n_coords
     f_lag = _lagrangian_accelerations(m)
     p = _conservative_params(m)
@@ -231,8 +240,8 @@ def test_projected_equations_equal_lagrange(rig, poster, road):
         udd_lag, M_lag = f_lag(x[:n], x[n : 2 * n], p)
         M_kane = np.array(m.mass_matrix(x, m.u0, p))
         scale = np.abs(udd_kane).max()
-        assert np.abs(udd_kane - np.array(udd_lag).ravel()).max() <= 1e-10 * scale
-        assert np.abs(M_kane - np.array(M_lag)).max() <= 1e-12 * np.abs(M_kane).max()
+        assert np.abs(udd_kane - np.array(udd_lag).ravel()).max() <= tol_udd * scale
+        assert np.abs(M_kane - np.array(M_lag)).max() <= tol_M * np.abs(M_kane).max()
 
 
 # --------------------------------------------------------------------------------------------

@@ -294,9 +294,11 @@ class KinematicsTable:
 
     # -- numeric evaluation (tests, diagnostics) -----------------------------------------------
     def evaluate(self, t: float, s: float = 0.0) -> dict:
-        """The packed kinematics (:data:`KIN_LAYOUT`) at one point, numpy: the same numbers as
-        :meth:`function` (its generated code is this evaluation)."""
-        return {k: np.array(v).ravel() for k, v in unpack_kin(self.function()(t, s)).items()}
+        """The packed kinematics (:data:`KIN_LAYOUT`) at one point, numpy (``R`` 3 x 3, the
+        rest vectors): the same numbers as :meth:`function` (its generated code is this
+        evaluation)."""
+        return {k: np.array(v) if k == "R" else np.array(v).ravel()
+                for k, v in unpack_kin(self.function()(t, s)).items()}
 
     # -- symbolic evaluation -------------------------------------------------------------------
     def function(self) -> ca.Function:
