@@ -7,13 +7,19 @@ generated source inside the FMU (``sources/<id>_casadi.c``, a comment ``/* name:
 each definition) maps each ``f<N>`` back to the model function it implements (``corner_h_jac``,
 ``valve_group_valve_group_drop``, ...). Those are then grouped:
 
-* loop-closure Newton: ``corner_closure`` and ``corner_hJ`` (the unrolled Newton), or
-  ``corner_h_jac``, ``corner_newton``, ``corner_guess`` and CasADi's QR
-  and Newton helpers (``qr``, ``house``, ``qr_trs``, ``qr_mv``, ``qr_solve``, ``newton``, ...);
+* the five-link kinematics tables (``corner_kinematics_*``, ``kinematics_eval_*``:
+  :mod:`h2plant.vehicle.kinematics_table`); for FMUs built on the exact closure (the reference
+  formulation) the loop-closure Newton: ``corner_closure`` and ``corner_hJ`` (the unrolled
+  Newton), or ``corner_h_jac``, ``corner_newton``, ``corner_guess`` and CasADi's QR and Newton
+  helpers (``qr``, ``house``, ``qr_trs``, ``qr_mv``, ``qr_solve``, ``newton``, ...);
 * corner dynamics (mass matrix, forces; ``corner_poster`` / ``corner_road``) and the chassis
   equations (``car_eom``);
 * hydraulics (valve groups, lines, volumes, accumulators, cylinders, the algebraic solves);
-* the rest of the generated ODE (``ode`` and the functions it inlines);
+* the rest of the generated ODE (``ode`` and the functions it inlines). The FMU's ODE entry
+  point ``h2g_ode`` is one flat SX function (h2plant.fmu.codegen): the corners, the chassis
+  and the hydraulics are all in it, so for a breakdown among them count instructions of the
+  model's functions instead (``benchmarks/rhs_instructions.py`` on the Python side, or a build
+  whose ODE is not expanded);
 * the solver: ``lu_factor``, ``lu_solve`` (dense LU of I/(h gamma) - J), ``ros_step``,
   ``erk_step`` (DOPRI5) and the rest of ``c_src/``;
 * libm (``sin``, ``exp``, ``pow``, ...) as called from the model.
@@ -43,6 +49,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
+TABLES = ("corner_kinematics_", "kinematics_eval_")
 NEWTON = ("corner_h_jac", "corner_newton", "corner_guess", "corner_hJ", "corner_closure")
 CASADI_HELPERS_NEWTON = ("qr", "house", "qr_trs", "qr_mv", "qr_solve", "qr_colcomb", "qr_sparsities",
                          "newton", "norm_inf", "sq", "copy", "axpy", "fill", "clear", "dot")
@@ -75,6 +82,8 @@ def function_names(source: str, prefix: str) -> dict[str, str]:
 def group_of(symbol: str, model_fn: str | None, prefix: str) -> str:
     """The group of one sampled symbol (see the module docstring)."""
     if model_fn is not None:
+        if model_fn.startswith(TABLES):
+            return "five-link kinematics tables"
         if model_fn.startswith(NEWTON):  # corner_closure_1, ... for other pivot orders
             return "loop-closure Newton"
         if model_fn in CORNER or model_fn.startswith(("corner_", "car_")):
