@@ -56,6 +56,8 @@ COMMANDS: dict[str, Command] = {
         "design the semi-active controllers and run them in closed loop on the FMUs",
     ),
     "sweep": Command("h2plant.sweep.cli", "parameter studies on the FMUs, local or on Dask"),
+    "calibrate": Command("h2plant.calibrate.cli",
+                         "calibrate the assumed data to the paper's figures and claims"),
 }
 
 

@@ -332,21 +332,6 @@ def residual_oscillation(r: RunResult, name: str = "z_body", after: float = 1.5)
     return 0.5 * float(y.max() - y.min()) if y.size > 1 else float("nan")
 
 
-#: Bands of the bump peaks read off the paper's figures. The figures use MATLAB's automatic
-#: axis limits (round limits on the tick spacing that just contain the data): Fig. 14 spans
-#: -10..10 m/s² with ticks every 5, so its largest |acceleration| lies in (5, 10]; Fig. 13
-#: spans -0.1..0.15 m with ticks every 0.05, so its largest displacement lies in (0.10, 0.15].
-BUMP_AZ_BAND = (5.0, 10.0)  # [m/s²]
-BUMP_Z_BAND = (0.10, 0.15)  # [m]
-WHY_BUMP_Z = (
-    "the body rises less than the bump is high, so it does not overshoot while the wheels "
-    "cross it; likely (not established by a parameter study) the paper's car has a softer or "
-    "less damped heave: its spring rates, cylinder areas and accumulator volumes are not "
-    "published, ours are assumed in model/vehicle/ and model/hydraulics/"
-)
-WHY_BUMP_AZ = "the peak acceleration follows the heave stiffness and damping (see the row above)"
-
-
 def _bump_measures(results) -> dict:
     R = _by(results, "bump")
     if not R:
@@ -365,7 +350,7 @@ def _judge_bump(m: dict) -> list[Check]:
         return []
     lost = _failed_of(m, "bump")
     rows = []
-    pk, pz = b["peak_az"], b["peak_z"]
+    pk = b["peak_az"]
     names = _h2(pk)
     claims = (
         "bump: at {lo} the displacement oscillates more than at {hi}",
@@ -400,34 +385,88 @@ def _judge_bump(m: dict) -> list[Check]:
     else:
         rows += [_missing(c.format(lo="a low current", hi="a high current"), pk, (), 2, lost,
                           " (the paper: H2_0.3A and H2_1.6A)") for c in claims]
-    rows.append(_band_check("vertical acceleration", "m/s²", "Fig. 14", pk, BUMP_AZ_BAND, ".1f",
-                            WHY_BUMP_AZ, lost))
-    rows.append(_band_check("vertical displacement", "m", "Fig. 13", pz, BUMP_Z_BAND, ".3f",
-                            WHY_BUMP_Z, lost))
     return rows
-
-
-def _band_check(what, unit, fig, peaks, band, fmt, why, failed=()) -> Check:
-    """The paper's two-sided band on the largest peak over the cases: ``lo < max <= hi``
-    (not judged when no run completed: ``failed`` names the failed ones)."""
-    lo, hi = band
-    claim = f"bump: largest {what} peak in {lo:g}-{hi:g} {unit} (paper {fig})"
-    if not peaks:
-        return Check(claim, f"not judged: needs a completed run; {_runs_of(list(failed))} "
-                     "failed" if failed else "not judged: needs a run, which did not run", None)
-    ok = lo < max(peaks.values()) <= hi
-    # the displacement row names its unit once at the end, the acceleration row in the claim
-    tail = " m" if unit == "m" else ""
-    return Check(
-        claim,
-        "peaks " + ", ".join(f"{c} {v:{fmt}}" for c, v in _ordered(peaks).items()) + tail,
-        ok,
-        "" if ok else why,
-    )
 
 
 def check_bump(results) -> list[Check]:
     return _judge_bump(_bump_measures(results))
+
+
+# -- the paper's figures read off their axes ---------------------------------------------------
+
+#: Within this fraction of the tick spacing of an end of its band a value counts as on that
+#: end: "the smallest value lies in [lower, lower + tick)" asks for a curve that really dips
+#: below ``lower + tick`` (0 in Figs. 11 and 12), not one that touches it to rounding.
+BAND_RESOLUTION = 1e-3
+
+#: Why the model misses a figure's band, by figure: filled in by the calibration study's
+#: report (model/calibration/paper.toml, ``why``), so that the claims say what the study found.
+WHY_BAND_DEFAULT = "see the calibration report (docs/calibration/report.md)"
+
+
+def paper_figures() -> dict:
+    """``{experiment name: (PaperFigure, ...)}`` of every scenario in ``model/scenarios``."""
+    from .spec import load_scenario, scenario_names
+
+    out = {}
+    for name in scenario_names():
+        for e in load_scenario(name).experiments:
+            if e.paper_figures:
+                out[e.name] = e.paper_figures
+    return out
+
+
+def _figure_measures(results) -> dict:
+    """``{figure: {"experiment", "output", "axis", "tick", "cases": {case: [min, max]}}}``: the
+    extremes of each plotted curve over the figure's time axis."""
+    figs = paper_figures()
+    out = {}
+    for exp, specs in figs.items():
+        R = _by(results, exp)
+        for f in specs:
+            cases = {}
+            for c in f.cases:
+                if c in R:
+                    r = R[c]
+                    y = r[f.output][r.t <= f.t_end + 1e-9]
+                    cases[c] = [float(y.min()), float(y.max())]
+            if cases:
+                out[f.figure] = {"experiment": exp, "output": f.output,
+                                 "axis": [f.lower, f.upper], "tick": f.tick, "cases": cases}
+    return out
+
+
+def _judge_figures(m: dict, why: dict | None = None) -> list[Check]:
+    """Two claims per figure: its largest value in ``(upper - tick, upper]`` and its smallest in
+    ``[lower, lower + tick)`` (MATLAB's automatic limits; :class:`~.spec.PaperFigure`), each
+    with the resolution :data:`BAND_RESOLUTION`; ``why``: figure -> why the model misses it."""
+    rows = []
+    figs = paper_figures()
+    need = {f.figure: (exp, f) for exp, specs in figs.items() for f in specs}
+    for fig, (exp, f) in need.items():
+        fm = m.get("figures", {}).get(fig)
+        lo, hi = f.lower, f.upper
+        res = BAND_RESOLUTION * f.tick
+        label = f"{fig} ({exp}, {f.output}, axis {lo:g} to {hi:g}, tick {f.tick:g})"
+        claims = (f"{label}: largest value in ({hi - f.tick:g}, {hi:g}]",
+                  f"{label}: smallest value in [{lo:g}, {lo + f.tick:g})")
+        have = (fm or {}).get("cases", {})
+        missing = [c for c in f.cases if c not in have]
+        if missing:
+            for claim in claims:
+                rows.append(_missing(claim, have, missing, 0, _failed_of(m, exp)))
+            continue
+        top = max(have, key=lambda c: have[c][1])
+        bot = min(have, key=lambda c: have[c][0])
+        vmax, vmin = have[top][1], have[bot][0]
+        ok_max = hi - f.tick + res < vmax <= hi
+        ok_min = lo <= vmin < lo + f.tick - res
+        reason = (why or {}).get(fig, WHY_BAND_DEFAULT)
+        rows.append(Check(claims[0], f"largest {vmax:.4g} ({top})", ok_max,
+                          "" if ok_max else reason))
+        rows.append(Check(claims[1], f"smallest {vmin:.4g} ({bot})", ok_min,
+                          "" if ok_min else reason))
+    return rows
 
 
 def measures(results, failures=()) -> dict:
@@ -440,7 +479,7 @@ def measures(results, failures=()) -> dict:
     experiment whose every run failed has its (empty) entry, and its claims their "not
     judged" rows."""
     m = {"wrap": _wrap_measures(results), **_curving_measures(results),
-         **_bump_measures(results)}
+         **_bump_measures(results), "figures": _figure_measures(results)}
     failed: dict[str, list[str]] = {}
     for f in failures:
         failed.setdefault(f.experiment, []).append(f.case)
@@ -460,7 +499,19 @@ def measures(results, failures=()) -> dict:
 def judge(m: dict) -> list[Check]:
     """The claims' rows from :func:`measures`."""
     return (_judge_wrap(m.get("wrap", {}), m.get("failed")) + _judge_curving(m)
-            + _judge_bump(m))
+            + _judge_bump(m) + _judge_figures(m, why_bands()))
+
+
+def why_bands() -> dict:
+    """Figure -> why the model misses its band, from the calibration study's definition
+    (``model/calibration/paper.toml``, ``[why]``; empty without it)."""
+    from ..modeldata import load_toml, model_dir
+
+    path = model_dir() / "calibration" / "paper.toml"
+    if not path.is_file():
+        return {}
+    doc = load_toml(path)
+    return dict(doc.data.get("why", {}))
 
 
 def all_checks(results, failures=()) -> list[Check]:
@@ -516,6 +567,7 @@ PAPER_FIGURES = {
     "curving_15deg_understeer.png": "curving_15deg/understeer.png",
     "bump_z_body.png": "bump/z_body.png",
     "bump_az_body.png": "bump/az_body.png",
+    **{f"paper_axes_fig{n}.png": f"paper_axes/fig{n}.png" for n in (10, 11, 12, 13, 14)},
 }
 MEASURES_FILE = "measures.json"  # in the results folder, and in docs/figures/
 

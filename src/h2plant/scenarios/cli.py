@@ -176,7 +176,7 @@ def _cases(sc, currents, only):
 
 def _figures(sc, results, out: Path) -> list[Path]:
     from .analysis import wrap_amplitudes
-    from .figures import experiment_figure, wrap_amplitude_figure
+    from .figures import experiment_figure, paper_axes_figure, wrap_amplitude_figure
     from .spec import parse_case
 
     labels = {r.case: parse_case(r.case).label for r in results}
@@ -191,6 +191,9 @@ def _figures(sc, results, out: Path) -> list[Path]:
                     rs, e, p.output, p.label, labels, out / e.name / f"{p.output}.png"
                 )
             )
+        for f in e.paper_figures:
+            name = f.figure.lower().replace(". ", "").replace(" ", "_")  # "Fig. 10" -> fig10
+            paths.append(paper_axes_figure(rs, e, f, labels, out / "paper_axes" / f"{name}.png"))
     amps = wrap_amplitudes(results)
     if len(amps) > 1:
         paths.append(wrap_amplitude_figure(amps, labels, out / "wrap_amplitude.png"))

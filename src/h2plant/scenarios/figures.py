@@ -5,7 +5,8 @@ every case, legend labels as in the paper (``0.3 A`` ... ``1.6 A``, ``Ref Car wi
 ``Ref Car without ARB``) beside the axes so that it hides no curve, the experiment title above.
 The H2 currents differ in line style as well as colour; where their curves lie on top of each
 other (less than 2 % of the plotted range apart), a panel below shows each H2 curve minus
-their mean. Plus the wrap roll amplitude against frequency for every car.
+their mean. Plus the wrap roll amplitude against frequency for every car, and each of the
+paper's figures redrawn on the paper's own axes (:func:`paper_axes_figure`).
 """
 
 from __future__ import annotations
@@ -140,6 +141,51 @@ def wrap_amplitude_figure(amps: dict, labels: dict, path: Path):
     ax.set_ylabel("Body roll amplitude [rad]")
     ax.set_title("Wrap excitation, amplitude 0.02 m: roll amplitude", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def paper_axes_figure(results, experiment, fig_spec, labels: dict, path: Path):
+    """The curves of one of the paper's figures (``fig_spec``, a
+    :class:`~h2plant.scenarios.spec.PaperFigure`) on the paper's axes: its limits, its ticks,
+    its time window. The bands where the paper's axes put the curves' largest and smallest
+    values (the last tick interval at each end) are shaded; a curve that leaves the axes is
+    drawn to the frame's edge (clipped), and its extreme is written in the corner."""
+    import numpy as np
+
+    plt = _plt()
+    f = fig_spec
+    fig, ax = plt.subplots(figsize=(7.6, 4.2), constrained_layout=True)
+    ax.axhspan(f.upper - f.tick, f.upper, color="tab:green", alpha=0.10, lw=0)
+    ax.axhspan(f.lower, f.lower + f.tick, color="tab:green", alpha=0.10, lw=0)
+    k = 0
+    rs = [r for r in results if r.case in f.cases]
+    rs.sort(key=lambda r: list(f.cases).index(r.case))
+    hi_v, lo_v = -np.inf, np.inf
+    for r in rs:
+        colour, ls = _style(r.case, k)
+        k += r.case not in STYLE
+        m = r.t <= f.t_end + 1e-9
+        y = r[f.output][m]
+        hi_v, lo_v = max(hi_v, float(y.max())), min(lo_v, float(y.min()))
+        ax.plot(r.t[m], y, color=colour, linestyle=ls,
+                linewidth=1.4 if r.case.startswith("H2") else 1.2,
+                label=labels.get(r.case, r.case))
+    ax.set_xlim(0.0, f.t_end)
+    ax.set_ylim(f.lower, f.upper)
+    ax.set_yticks(np.arange(f.lower, f.upper + 0.5 * f.tick, f.tick))
+    ax.grid(True, alpha=0.3)
+    ax.set_xlabel("Time [s]")
+    ax.set_ylabel(f.output)
+    ax.set_title(f"{experiment.title}: {f.output} on the axes of the paper's {f.figure}",
+                 fontsize=9)
+    if np.isfinite(hi_v):
+        ax.text(0.99, 0.02, f"our extremes: {lo_v:.4g} .. {hi_v:.4g}; shaded: where the "
+                "paper's axes put them", transform=ax.transAxes, ha="right", va="bottom",
+                fontsize=7)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -286,6 +286,19 @@ def read_csv(path: str | Path, experiment: str | None = None) -> RunResult:
     )
 
 
+class _Silent:
+    """A stream that writes nothing (progress of a quiet run)."""
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return False
+
+
 def _base(params, variant: str) -> dict:
     return params.for_variant(variant) if params else {}
 
@@ -348,6 +361,7 @@ def run_scenario(
     params=None,
     failures: list | None = None,
     check: bool = True,
+    quiet: bool = False,
 ) -> list[RunResult]:
     """Run all (or the chosen) experiments x cases; write CSVs; return the results.
 
@@ -364,6 +378,8 @@ def run_scenario(
         it as a :class:`RunFailure`, written as ``<experiment>/<case>.failed.txt``
         (:func:`write_failure`) and the other runs go on. Not given: the first failure raises
         (RuntimeError or ValueError with the FMU's message).
+    quiet : bool
+        No progress lines (a caller that reports its own progress: ``h2plant calibrate``).
     """
     import shutil
     import tempfile
@@ -419,7 +435,8 @@ def run_scenario(
             for c in cases
         ]
         jobs = min(jobs or os.cpu_count() or 1, len(tasks))
-        progress = Progress(len(tasks), f"{scenario.name} runs")
+        progress = Progress(len(tasks), f"{scenario.name} runs",
+                            stream=_Silent() if quiet else None)
         if jobs == 1:
             for task in tasks:
                 r = _job(task)

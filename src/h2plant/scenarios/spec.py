@@ -123,6 +123,34 @@ class Plot:
 
 
 @dataclass(frozen=True)
+class PaperFigure:
+    """One of the paper's figures of an experiment, read off its axes.
+
+    The paper's plots use MATLAB's automatic axis limits: the nearest multiples of the tick
+    spacing that enclose every plotted curve. So the largest value of the curves lies in
+    ``(upper - tick, upper]`` and the smallest in ``[lower, lower + tick)``: two claims per
+    figure (:func:`h2plant.scenarios.analysis.judge`)."""
+
+    figure: str  # "Fig. 10"
+    output: str  # the plotted signal (an FMU output or a derived signal)
+    cases: tuple[str, ...]  # the curves the figure plots
+    lower: float  # axis limits [unit of output]
+    upper: float
+    tick: float  # tick spacing of the axis
+    t_end: float  # [s] the figure's time axis ends here (it starts at 0)
+
+    @property
+    def max_band(self) -> tuple[float, float]:
+        """``(lo, hi)``: the largest value lies in ``(lo, hi]``."""
+        return (self.upper - self.tick, self.upper)
+
+    @property
+    def min_band(self) -> tuple[float, float]:
+        """``(lo, hi)``: the smallest value lies in ``[lo, hi)``."""
+        return (self.lower, self.lower + self.tick)
+
+
+@dataclass(frozen=True)
 class Experiment:
     name: str
     title: str
@@ -130,6 +158,7 @@ class Experiment:
     output_interval: float  # [s]
     inputs: tuple[Signal, ...]
     parameters: dict = field(default_factory=dict)  # name -> SI value
+    paper_figures: tuple[PaperFigure, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -198,11 +227,50 @@ def _experiment(sec: Section) -> Experiment:
                 raise ps.error(key, ps.data[key], "one of the parameters " + ", ".join(dims))
             params[key] = ps.quantity(key, dims[key])
         ps.finish()
+    figures = []
+    for f in sec.sections("paper_figure", default=[]):
+        figures.append(_paper_figure(f, dur))
     title = sec.string("title", default=name)
     sec.finish()
     return Experiment(
-        name=name, title=title, duration=dur, output_interval=dt, inputs=sigs, parameters=params
+        name=name, title=title, duration=dur, output_interval=dt, inputs=sigs, parameters=params,
+        paper_figures=tuple(figures),
     )
+
+
+def _paper_figure(sec: Section, duration: float) -> PaperFigure:
+    """``[[experiment.paper_figure]]``: ``figure``, ``output``, ``cases``, ``axis = [lower,
+    upper]``, ``tick`` and ``t_end`` (in the output's and the time's units as given, SI)."""
+    figure = sec.string("figure")
+    output = sec.string("output")
+    cases = []
+    for c in sec.strings("cases"):
+        try:
+            cases.append(parse_case(c).name)
+        except CaseError as exc:
+            raise sec.error("cases", c, exc.expected) from None
+    if not cases:
+        raise sec.error("cases", [], "the cases the figure plots")
+    axis = sec._get("axis")
+    ok = (isinstance(axis, list) and len(axis) == 2
+          and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                  for v in axis) and axis[0] < axis[1])
+    if not ok:
+        raise sec.error("axis", axis, "[lower, upper]: two finite numbers, lower < upper")
+    tick = sec._get("tick")
+    if (not isinstance(tick, (int, float)) or isinstance(tick, bool) or not math.isfinite(tick)
+            or not 0 < tick <= axis[1] - axis[0]):
+        raise sec.error("tick", tick, f"a positive tick spacing at most the axis span "
+                        f"{axis[1] - axis[0]:g}")
+    t_end = sec.quantity("t_end", "time", positive=True)
+    if t_end > duration * (1 + 1e-9):
+        raise sec.error("t_end", t_end, f"at most the experiment's duration {duration:g} s")
+    if not sec.source:
+        raise sec.error("source", None, "where the axis is read (e.g. \"Delannoy et al. 2005, "
+                        "Fig. 10\")")
+    sec.finish()
+    return PaperFigure(figure, output, tuple(cases), float(axis[0]), float(axis[1]),
+                       float(tick), t_end)
 
 
 def load_scenario(name_or_path) -> Scenario:
