@@ -3,8 +3,9 @@
 For each accuracy scenario of ``benchmarks/accuracy.py`` (wrap 1 and 5 Hz, the sleeping
 policeman, entry curving, ISO 8608 class C on both rigs; the Kinetic H2 variants and the
 reference cars) both FMUs ``--a`` and ``--b`` run the same inputs at the same settings, once at
-tight solver tolerances (so that what differs is the right-hand side, not the solvers' errors)
-and once at the defaults, and every output of B is compared with A's::
+tight solver tolerances (rtol = atol = 1e-11, so that what differs is the right-hand side, not
+the solvers' errors: A at 1e-10 against A at 1e-11 is reported beside it, the solvers' own
+floor) and once at the defaults, and every output of B is compared with A's::
 
     max |y_B - y_A| / max(max y_A - min y_A, 1e-4 nominal)
 
@@ -32,7 +33,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-TIGHT = {"rtol": 1e-10, "atol": 1e-10}  # the FMU's default method (AUTO/ROS34PW2) at 1e-10
+TIGHT = {"rtol": 1e-11, "atol": 1e-11}  # the FMU's default method (AUTO/ROS34PW2) at 1e-11
+FLOOR = {"rtol": 1e-10, "atol": 1e-10}  # A at 1e-10 against A at 1e-11: the solvers' own floor
 BOUND = 1e-6
 SWING_FLOOR = 1e-4  # of the nominal: the scale of an output the scenario barely moves
 #: (case of accuracy.py, variant, communication step [s])
@@ -84,9 +86,10 @@ def main(argv=None) -> int:
     runs = [r for r in RUNS if a.case is None or r[0] in a.case]
     if not runs:
         ap.error(f"--case {a.case}: expected some of {', '.join(sorted({r[0] for r in RUNS}))}")
-    lines = ["| case | variant | dt [ms] | tight (rtol 1e-10): worst output, of its swing | "
-             "defaults: worst output, of its swing | doStep CPU A / B at the defaults [s] |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| case | variant | dt [ms] | B vs A, rtol 1e-11: worst output, of its swing | "
+             "A at 1e-10 vs A at 1e-11 (the solvers' floor) | B vs A at the defaults | "
+             "doStep CPU A / B at the defaults [s] |",
+             "|---|---|---|---|---|---|---|"]
     worst_tight = 0.0
     t0 = time.time()
     for name, variant, dt in runs:
@@ -98,22 +101,27 @@ def main(argv=None) -> int:
         spec, t, u, p = accuracy.setup(case, fb, dt)
         names = [v.name for v in spec.outputs]
         nominal = {v.name: float(v.nominal) for v in spec.outputs}
-        cells, cpu = [], []
-        for values in (TIGHT, {}):
+        cells, cpu, tight_a = [], [], None
+        for values in (TIGHT, FLOOR, {}):
             settings = {**case.values, **values}
             ra = accuracy.run_fmu(fa, spec, t, u, settings, "hold", names)
+            if values is FLOOR:  # A against A: how far the solver itself is from converged
+                e, which = compare(tight_a.y, ra.y, names, nominal)
+                cells.append(f"{e:.1e} ({which})")
+                continue
             rb = accuracy.run_fmu(fb, spec, t, u, settings, "hold", names)
             e, which = compare(ra.y, rb.y, names, nominal)
             cells.append(f"{e:.1e} ({which})")
             if values is TIGHT:
+                tight_a = ra
                 worst_tight = max(worst_tight, e)
             else:
                 cpu = [ra.seconds, rb.seconds]
         lines.append(f"| {name} | {variant} | {dt * 1e3:g} | {cells[0]} | {cells[1]} | "
-                     f"{cpu[0]:.2f} / {cpu[1]:.2f} |")
+                     f"{cells[2]} | {cpu[0]:.2f} / {cpu[1]:.2f} |")
         print(lines[-1], flush=True)
     verdict = "met" if worst_tight <= a.bound else "NOT met"
-    summary = (f"Largest difference at tight tolerances: {worst_tight:.1e} of the swing, bound "
+    summary = (f"Largest difference at rtol 1e-11: {worst_tight:.1e} of the swing, bound "
                f"{a.bound:g}: {verdict}. At the defaults the differences are the solvers' own "
                "error (step sequences differ when the right-hand side changes in its last "
                "digits), bounded by the accuracy of the defaults (benchmarks/RESULTS.md).")

@@ -70,27 +70,52 @@ def test_second_derivatives_are_the_exact_acceleration_bias(tables):
         assert np.abs(k["rho_ss"][:2] - v_ss[:2]).max() < 1e-5 * np.abs(v_ss[:2]).max()
 
 
+def _piece_poly(tab, piece, field):
+    """The monomial coefficients c[i, j] of one field of one piece (xi, eta in [0, 1])."""
+    from h2plant.vehicle.kinematics_table import FIELDS
+
+    return tab.coef[piece, FIELDS.index(field)]
+
+
 def test_pieces_join_with_continuous_value_and_slope(tables):
-    """At every piece boundary the two neighbouring pieces give the same value and first
-    derivatives to rounding (1e-12; before the pieces matched slopes, 1e-11 to 1e-9: the
-    equilibrium solve at rest did not converge on a boundary)."""
+    """Where two pieces meet, their polynomials take the same value and first derivatives to
+    rounding (1e-12; before the pieces matched slopes, 1e-11 to 1e-9: the equilibrium solve at
+    rest did not converge on a boundary). Compared on the pieces' own coefficients, at the
+    shared end: xi = 1 of the lower piece against xi = 0 of the upper one, along the whole
+    edge (eta on a grid)."""
+    from h2plant.vehicle.kinematics_table import FIELDS
+
+    eta = np.linspace(0.0, 1.0, 7)
     for key, tab in tables.items():
-        ta = tab.t_axis
-        s = 0.013 if tab.rack else 0.0
-        for k in range(1, ta.pieces):
-            b = ta.lo + k * ta.width
-            lo, hi = tab.evaluate(np.nextafter(b, -1.0), s), tab.evaluate(b, s)
-            for name in ("rho", "rho_t", "rho_s", "ang", "Om_t", "Om_s"):
-                assert np.abs(lo[name] - hi[name]).max() <= 1e-12 * (1 + np.abs(hi[name]).max()), \
-                    f"{key}: {name} jumps at travel {b:+.2f} m"
-        if tab.rack:
-            sa = tab.s_axis
-            for k in range(1, sa.pieces):
-                b = sa.lo + k * sa.width
-                lo, hi = tab.evaluate(0.021, np.nextafter(b, -1.0)), tab.evaluate(0.021, b)
-                for name in ("rho", "rho_t", "rho_s", "ang", "Om_t", "Om_s"):
-                    assert np.abs(lo[name] - hi[name]).max() <= 1e-12 * (
-                        1 + np.abs(hi[name]).max()), f"{name} jumps at rack {b:+.3f} m"
+        ta, sa = tab.t_axis, tab.s_axis
+        ns = sa.pieces if sa else 1
+        for field in FIELDS:
+            for i in range(ta.pieces - 1):
+                for j in range(ns):
+                    lo, hi = (_piece_poly(tab, i * ns + j, field),
+                              _piece_poly(tab, (i + 1) * ns + j, field))
+                    nt1, ns1 = lo.shape
+                    pe = eta[:, None] ** np.arange(ns1)  # (eta, j)
+                    d_xi = np.arange(nt1)[:, None]
+                    # value and d/dxi (scaled by the same width) at the shared edge
+                    v_lo, v_hi = pe @ lo.sum(0), pe @ hi[0]
+                    s_lo, s_hi = pe @ (d_xi * lo).sum(0), pe @ hi[1]
+                    scale = 1.0 + np.abs(v_hi).max()
+                    assert np.abs(v_lo - v_hi).max() <= 1e-12 * scale, (key, field, i, j)
+                    assert np.abs(s_lo - s_hi).max() <= 1e-12 * scale, (key, field, i, j)
+            if sa:  # the edges across the rack
+                for i in range(ta.pieces):
+                    for j in range(ns - 1):
+                        lo, hi = (_piece_poly(tab, i * ns + j, field),
+                                  _piece_poly(tab, i * ns + j + 1, field))
+                        nt1, ns1 = lo.shape
+                        px = eta[:, None] ** np.arange(nt1)
+                        d_eta = np.arange(ns1)[None, :]
+                        v_lo, v_hi = px @ lo.sum(1), px @ hi[:, 0]
+                        s_lo, s_hi = px @ (d_eta * lo).sum(1), px @ hi[:, 1]
+                        scale = 1.0 + np.abs(v_hi).max()
+                        assert np.abs(v_lo - v_hi).max() <= 1e-12 * scale, (key, field, i, j)
+                        assert np.abs(s_lo - s_hi).max() <= 1e-12 * scale, (key, field, i, j)
 
 
 def test_velocities_are_the_time_derivatives_of_the_positions(tables):
@@ -112,18 +137,73 @@ def test_velocities_are_the_time_derivatives_of_the_positions(tables):
             assert np.abs(om - k[f"Om_{name}"]).max() < 1e-7
 
 
-def test_beyond_the_box_the_table_continues_linearly_and_never_fails(tables):
+def test_beyond_the_box_the_table_continues_linearly(tables):
+    """Out of the box in one coordinate the table is its first-order Taylor continuation from
+    the edge: values, first derivatives (the cross term included) exact for it, the second
+    derivative across the edge 0."""
     tab = tables["fl_rack"]
-    lo, hi = TRAVEL_RANGE
-    edge = tab.evaluate(hi, 0.0)
-    out = tab.evaluate(hi + 0.05, 0.0)
-    assert np.allclose(out["rho"], edge["rho"] + 0.05 * edge["rho_t"], atol=1e-15)
-    assert np.allclose(out["rho_t"], edge["rho_t"], atol=1e-15)
+    hi = TRAVEL_RANGE[1]
+    s_in = 0.021
+    edge = tab.evaluate(hi, s_in)
+    out = tab.evaluate(hi + 0.05, s_in)
+    assert np.abs(out["rho"] - (edge["rho"] + 0.05 * edge["rho_t"])).max() < 1e-14
+    assert np.abs(out["rho_t"] - edge["rho_t"]).max() < 1e-14
+    assert np.abs(out["rho_s"] - (edge["rho_s"] + 0.05 * edge["rho_ts"])).max() < 1e-14
     assert np.abs(out["rho_tt"]).max() == 0.0
-    # far outside, infinite or NaN: finite piece indices (no out-of-table read), no exception
-    for t, s in ((-1e300, 1e300), (np.inf, -np.inf), (np.nan, 0.0), (0.0, np.nan),
-                 (lo - 1.0, RACK_RANGE[1] + 1.0)):
-        tab.evaluate(t, s)
+    # the derivatives outside are the derivatives of the values outside
+    h = 1e-6
+    for t, s in ((hi + 0.03, s_in), (0.013, RACK_RANGE[1] + 0.02)):
+        k = tab.evaluate(t, s)
+        for name, dt, ds in (("t", h, 0.0), ("s", 0.0, h)):
+            up, dn = tab.evaluate(t + dt, s + ds), tab.evaluate(t - dt, s - ds)
+            d = (up["rho"] - dn["rho"]) / (2 * h)
+            assert np.abs(d - k[f"rho_{name}"]).max() < 1e-8, (t, s, name)
+
+
+def test_generated_table_never_reads_outside_its_table(tables, tmp_path):
+    """The piece's coefficients are a raw pointer offset in the generated C: for NaN, infinite
+    and huge inputs the offset must stay inside the table however the compiler treats NaN
+    (C99, gnu89 with CasADi's pre-C99 fmin/fmax, -ffast-math). Compiled with AddressSanitizer
+    where gcc has it; every run must exit 0."""
+    import shutil
+    import subprocess
+
+    cc = shutil.which("gcc")
+    if cc is None:
+        pytest.fail("gcc is needed (ci/install.sh installs it)")
+    f = tables["fl_rack"].function()
+    cg = ca.CodeGenerator("tab.c", {"with_header": True})
+    cg.add(f)
+    cg.generate(str(tmp_path) + "/")
+    name = f.name()
+    (tmp_path / "drv.c").write_text(f"""
+#include <math.h>
+#include <stdio.h>
+#include <float.h>
+#include "tab.h"
+int main(void) {{
+  const double vals[] = {{NAN, INFINITY, -INFINITY, 1e300, -1e300, DBL_MAX, -DBL_MAX, 0.3, -0.3}};
+  double t, s, out[{f.nnz_out(0)}], w[{f.sz_w()}];
+  const double *arg[{f.sz_arg()}]; double *res[{f.sz_res()}];
+  long long iw[{max(1, f.sz_iw())}]; int i, j; double acc = 0;
+  for (i = 0; i < 9; ++i) for (j = 0; j < 9; ++j) {{
+    t = vals[i]; s = vals[j]; arg[0] = &t; arg[1] = &s; res[0] = out;
+    if ({name}(arg, res, iw, w, 0)) return 2;
+    acc += out[0] == out[0] ? 0 : 1;
+  }}
+  printf("%g\\n", acc);
+  return 0;
+}}""")
+    asan = subprocess.run([cc, "-fsanitize=address", "-x", "c", "-", "-o", str(tmp_path / "a")],
+                          input="int main(void){return 0;}", capture_output=True,
+                          text=True).returncode == 0
+    for flags in (["-std=c99", "-O1"], ["-std=gnu89", "-O1"], ["-std=c99", "-O1", "-ffast-math"]):
+        exe = tmp_path / "drv"
+        cmd = [cc, *flags, *(["-fsanitize=address", "-g"] if asan else []), "-I", str(tmp_path),
+               str(tmp_path / "tab.c"), str(tmp_path / "drv.c"), "-lm", "-o", str(exe)]
+        subprocess.run(cmd, check=True, capture_output=True)
+        r = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, (flags, r.returncode, r.stderr[-2000:])
 
 
 @pytest.fixture(scope="module", params=["poster", "road"])

@@ -259,7 +259,7 @@ class CarAssembly:
             RoadTable(r.table_start, r.table_spacing, r.table_points) if rig == "road" else None
         )
         self.geoms = {c: data.corners[c].flat() for c in CORNERS}
-        self.pre = {c: self.kin.preconditioner(data.corners[c]) for c in CORNERS}
+        # the closure's static pivot orders (its unrolled Newton solve; tests and the reference)
         self.pivots = {c: self.kin.pivot_order(data.corners[c]) for c in CORNERS}
         max_rack = data.max_rack_travel
         self.guess_C = {c: self.kin.fit_guess(data.corners[c], max_rack) for c in CORNERS}
@@ -281,7 +281,8 @@ class CarAssembly:
                                  build_tabulated_corner_accelerations(rig, sp, suffix))
                 self.cf[c], self.accel[c] = sets[key]
             self.road_h = road_height_function(self.table) if rig == "road" else None
-        else:
+        else:  # the reference: the closure's Newton solve and velocity maps in every evaluation
+            self.pre = {c: self.kin.preconditioner(data.corners[c]) for c in CORNERS}
             self.cf = build_corner_functions(rig, self.kin, self.table)
             self.accel = build_corner_accelerations(rig, self.kin)
         self.steer_gain = self._steer_gain() if rig == "road" else 0.0

@@ -116,7 +116,7 @@ def corner_geometry_vector(corner) -> list[float]:
 class _Relative:
     """The carrier's motion from the chassis's and the tabulated kinematics (SX)."""
 
-    def __init__(self, C, Kt, t, td, rack, cgeom):
+    def __init__(self, C, Kt, td, rack, cgeom):
         sd, sdd = rack[1], rack[2]
         rho = Kt["rho"]
         self.rho = rho
@@ -235,7 +235,7 @@ def build_tabulated_corner_functions(rig: str, kin_sparsity: ca.Sparsity | None 
     alpha_r = ca.SX.sym("alpha_r")
     hroad = ca.SX.sym("hroad", HROAD_SIZE if rig == "road" else 0)
 
-    rel = _Relative(C, Kt, t, td, rack, cgeom)
+    rel = _Relative(C, Kt, td, rack, cgeom)
     m_w, g = P["unsprung_mass"], P["gravity"]
     I_diag = ca.vertcat(P["unsprung_Ixx"], P["unsprung_Iyy"], P["unsprung_Izz"])
     J = rel.R_rel @ ca.diag(I_diag) @ rel.R_rel.T  # inertia, chassis components
@@ -358,7 +358,7 @@ def build_tabulated_corner_accelerations(rig: str, kin_sparsity: ca.Sparsity | N
     Kt = unpack_kin(kin)
     rack = ca.SX.sym("rack", 3)
     cgeom = ca.SX.sym("cgeom", CGEOM_SIZE)
-    rel = _Relative(C, Kt, t, td, rack, cgeom)
+    rel = _Relative(C, Kt, td, rack, cgeom)
     w_c = C["w_c"]
     a_c = C["U_c"] @ qcdd + C["b_c"]  # chassis CoG, chassis components
     al_c = C["W_c"] @ qcdd + C["al0_c"]

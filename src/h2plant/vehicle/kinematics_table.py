@@ -48,16 +48,21 @@ from .data import CornerGeometry
 
 #: Tabulated box [m]: travel (beyond every stop: the bump and rebound stops engage within
 #: about -0.09..+0.08 m of travel at the default data, model/vehicle/audi_a6.toml) and rack
-#: travel (the rack's declared travel is +-max_rack_travel = 0.08 m; 0.1 m leaves room for an
-#: underdamped rack's overshoot).
+#: travel. The rack follows the steer command (at most +-max_rack_travel = 0.08 m) through a
+#: second-order lag whose damping ratio steering.rack_zeta is at least 0.7 (its declared
+#: range): a lock-to-lock step overshoots by at most 4.6 % of its 0.16 m, to 0.087 m, inside
+#: the box. Beyond the box the tables continue linearly (first derivatives exact, second
+#: derivatives those of the edge), a far cruder kinematics than inside.
 TRAVEL_RANGE = (-0.2, 0.2)
 RACK_RANGE = (-0.1, 0.1)
 #: Piece widths [m] and polynomial degrees per direction. Chosen by measurement
-#: (:func:`table_accuracy`; tests/test_kinematics_table.py): over the travel a degree-9 piece of
-#: 4 cm reproduces the exact closure to about 1e-13 m and its velocity map to 1e-11; over
-#: travel and rack (the steered corners on the road rig) degree 7 x 7 on 4 x 2 cm pieces to
-#: about 1e-11 m in the working range (|travel| <= 0.12 m), 1e-9 m and rad at the lock and
-#: full-rebound corner of the box, where the tie rod turns the carrier fastest.
+#: (:func:`table_accuracy`; tests/test_kinematics_table.py holds the bounds): over the travel a
+#: degree-9 piece of 4 cm reproduces the exact closure to about 1e-13 m and its velocity map to
+#: 1e-11 over |travel| <= 0.12 m, 1e-11 m and 1e-9 over the whole box; over travel and rack (the
+#: steered corners on the road rig) degree 7 x 7 on 4 x 2 cm pieces to about 3e-9 m and rad,
+#: 1e-7 (velocity maps) and 1e-6 rad/m (angular velocity per rack rate) over |travel| <= 0.12
+#: m and |rack| <= 0.08 m, and to a few 1e-6 m (1e-3 rad/m) in the box's corners of full
+#: rebound and lock, beyond the stops, where the tie rod turns the carrier fastest.
 PIECE_TRAVEL = 0.04
 PIECE_RACK = 0.02
 DEGREE_TRAVEL_1D = 9
@@ -204,9 +209,6 @@ class _Axis:
     def width(self) -> float:
         return (self.hi - self.lo) / self.pieces
 
-    def centre(self, k: int) -> float:
-        return self.lo + (k + 0.5) * self.width
-
 
 def _axis(rng, width, degree) -> _Axis:
     lo, hi = rng
@@ -232,7 +234,6 @@ class KinematicsTable:
     def __init__(self, kin, corner: CornerGeometry, guess_C, rack: bool):
         self.corner = corner
         self.rack = bool(rack)
-        self.fields = FIELDS
         self.t_axis = _axis(TRAVEL_RANGE, PIECE_TRAVEL,
                             DEGREE_TRAVEL_2D if self.rack else DEGREE_TRAVEL_1D)
         self.s_axis = _axis(RACK_RANGE, PIECE_RACK, DEGREE_RACK) if self.rack else None
@@ -276,7 +277,7 @@ class KinematicsTable:
         data = {(0, 0): v, (1, 0): Bu * wt, (0, 1): Bs_ * ws, (1, 1): v_ts * wt * ws}
         per = len(Ft) * len(Fs)
         order = np.array([(dt, ds) for _, dt in Ft for _, ds in Fs])
-        nf = len(self.fields)
+        nf = len(FIELDS)
         coef = np.empty((ta.pieces * n_s_pieces, nf, ta.degree + 1, (sa.degree if sa else 0) + 1))
         for p in range(ta.pieces * n_s_pieces):
             rows = slice(p * per, (p + 1) * per)
@@ -295,8 +296,8 @@ class KinematicsTable:
     # -- numeric evaluation (tests, diagnostics) -----------------------------------------------
     def evaluate(self, t: float, s: float = 0.0) -> dict:
         """The packed kinematics (:data:`KIN_LAYOUT`) at one point, numpy (``R`` 3 x 3, the
-        rest vectors): the same numbers as :meth:`function` (its generated code is this
-        evaluation)."""
+        rest vectors), by CasADi's evaluation of :meth:`function` (the generated C of the same
+        graph gives the same numbers to rounding)."""
         return {k: np.array(v) if k == "R" else np.array(v).ravel()
                 for k, v in unpack_kin(self.function()(t, s)).items()}
 
@@ -333,11 +334,16 @@ class KinematicsTable:
 
 
 def _piece_index(x, axis: _Axis):
-    """The piece of ``axis`` that holds the MX scalar ``x`` clamped to the axis: an integer in
-    ``0 .. pieces - 1`` for any ``x``, NaN and infinities included (``fmin``/``fmax`` return
-    their non-NaN operand, the bounds are the second operands)."""
-    xc = ca.fmin(ca.fmax(x, axis.lo), axis.hi)
-    return ca.fmax(ca.fmin(ca.floor((xc - axis.lo) * (1.0 / axis.width)), axis.pieces - 1), 0)
+    """The piece of ``axis`` that holds the MX scalar ``x`` clamped to the axis: the number of
+    inner piece boundaries at or below ``x``, a sum of comparisons. Each comparison is 0 or 1
+    whatever the compiler makes of NaN (C99 ``fmin``/``fmax``, CasADi's pre-C99 fallbacks,
+    ``-ffast-math``): the index is an integer in ``0 .. pieces - 1`` for any ``x``, NaN and
+    infinities included, so the table slice it selects (a raw pointer offset in the generated
+    C) never leaves the table (tests/test_kinematics_table.py compiles and calls it)."""
+    k = ca.MX(0.0)
+    for j in range(1, axis.pieces):
+        k = k + (x >= axis.lo + j * axis.width)
+    return k
 
 
 _EVAL: dict = {}
@@ -390,9 +396,12 @@ def _evaluation_function(ta: _Axis, sa: _Axis | None, nfields: int) -> ca.Functi
         f, fx, fxx2 = horner([r[0] for r in rows], xi, 2)
         fe, fxe, _ = horner([r[1] for r in rows], xi, 1)
         fee2, _, _ = horner([r[2] for r in rows], xi, 0)
-        ft, fs = gt * fx, gs * fe
-        D.append((f + ft * dt + fs * ds,  # linear continuation beyond the box
-                  ft, fs, in_t * (2 * gt * gt) * fxx2, in_t * in_s * gt * gs * fxe,
+        ft, fs, fts = gt * fx, gs * fe, gt * gs * fxe
+        # beyond the box, the first-order continuation from its edge in each coordinate out:
+        # F = f + f_t dt + f_s ds + f_ts dt ds (dt, ds: the distance out of the box, 0 inside);
+        # its first derivatives are exact, the second ones those of the edge (0 across it)
+        D.append((f + ft * dt + fs * ds + fts * dt * ds,
+                  ft + fts * ds, fs + fts * dt, in_t * (2 * gt * gt) * fxx2, fts,
                   in_s * (2 * gs * gs) * fee2))
 
     def field(r, idx):
