@@ -149,7 +149,8 @@ def _calibrate(args, study, out, fmus, where, assumed, start, workers, client, t
         ev.base = {k: v for k, v in chosen.items() if k not in {p.name for p in params}}
         prog = Progress(budget, f"calibration stage {st.name}: candidates")
         res = search_stage(ev, params, st.targets, {p.name: chosen[p.name] for p in params},
-                           budget, ref_only=st.ref_only, log=write_history(hist_path, st.name),
+                           budget, ref_only=st.ref_only, relations=study.relations_of(st.name),
+                           log=write_history(hist_path, st.name),
                            progress=prog)
         chosen.update(res.values)
         stage_names.update(res.values)
@@ -161,6 +162,8 @@ def _calibrate(args, study, out, fmus, where, assumed, start, workers, client, t
                          keep=out / "runs")
     chosen = {**chosen, **_rounded({k: v for k, v in chosen.items() if k in stage_names})}
     final = final_ev.evaluate(chosen, tuple(study.calibrate) + tuple(study.validate))
+    for r in study.relations:
+        final.margins[f"relation {r.key}"] = r.margin(chosen)
     checks = judge(final.measures)
     write_params(out / "calibrated.toml", chosen, study,
                  f"written by `h2plant calibrate {args.study} --out {args.out}`")

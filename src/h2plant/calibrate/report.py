@@ -76,6 +76,13 @@ def report_markdown(study, assumed: dict, chosen: dict, stages: list, final, che
         for k in keys:
             text, ok = _margin_cell(final.margins, k)
             out.append(f"| {k} | {text} | {'yes' if ok else '**no**'} |")
+    if study.relations:
+        out += ["", "## Relations between the data", "", "| relation | range | at the chosen set "
+                "| holds | why |", "|---|---|---|---|---|"]
+        for r in study.relations:
+            v = chosen[r.numerator] / chosen[r.denominator]
+            out.append(f"| `{r.key}` | {r.low:g} - {r.high:g} | {v:.3f} | "
+                       f"{'yes' if r.low <= v <= r.high else '**no**'} | {r.why} |")
     cf = final.comfort
     if cf:
         tol = study.comfort.tyre_load_tolerance

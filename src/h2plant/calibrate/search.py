@@ -51,7 +51,7 @@ def shortfall(margins: dict) -> float:
 
 
 def search_stage(evaluator, params, targets, start: dict, budget: int, *, ref_only=False,
-                 seed: int = 0, log=None, progress=None) -> StageResult:
+                 relations=(), seed: int = 0, log=None, progress=None) -> StageResult:
     """Search one stage (see the module docstring). ``params``: the stage's
     :class:`~h2plant.calibrate.spec.Parameter` s; ``start``: their assumed values (clipped
     into the ranges); ``log(record)``: called with every candidate's record (JSON-able)."""
@@ -74,6 +74,8 @@ def search_stage(evaluator, params, targets, start: dict, budget: int, *, ref_on
         vals = values_of(u)
         tic = time.perf_counter()
         ev = evaluator.evaluate(vals, targets, cases_filter)
+        for r in relations:  # the study's relations between the stage's data
+            ev.margins[f"relation {r.key}"] = r.margin({**evaluator.base, **vals})
         sf = shortfall(ev.margins)
         J = sf + PULL * float(np.sum((u - u0) ** 2))
         rec = {"values": vals, "margins": {k: (float(v) if np.isfinite(v) else None)

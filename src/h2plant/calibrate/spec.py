@@ -53,6 +53,25 @@ class Comfort:
 
 
 @dataclass(frozen=True)
+class Relation:
+    """``low <= numerator / denominator <= high`` (two parameters of one stage)."""
+
+    numerator: str
+    denominator: str
+    low: float
+    high: float
+    why: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.numerator} / {self.denominator}"
+
+    def margin(self, values: dict) -> float:
+        r = values[self.numerator] / values[self.denominator]
+        return min(r - self.low, self.high - r) / (self.high - self.low)
+
+
+@dataclass(frozen=True)
 class Stage:
     name: str
     targets: tuple[str, ...]
@@ -70,6 +89,11 @@ class Study:
     parameters: tuple[Parameter, ...]
     stages: tuple[Stage, ...] = ()
     why: dict = field(default_factory=dict)
+    relations: tuple[Relation, ...] = ()
+
+    def relations_of(self, stage: str) -> tuple[Relation, ...]:
+        names = {p.name for p in self.stage(stage)}
+        return tuple(r for r in self.relations if {r.numerator, r.denominator} <= names)
 
     def stage(self, name: str) -> tuple[Parameter, ...]:
         return tuple(p for p in self.parameters if p.stage == name)
@@ -157,6 +181,23 @@ def load_study(name_or_path: str | Path = "paper") -> Study:
         stages.append(Stage(name, targets, cases == "ref", budget))
     if not stages:
         raise ModelDataError(path, "stage", [], "at least one [[stage]]")
+    rels = []
+    pnames = {p.name for p in params}
+    for sec in doc.sections("relation", default=[]):
+        num, den = sec.string("numerator"), sec.string("denominator")
+        for key, n in (("numerator", num), ("denominator", den)):
+            if n not in pnames:
+                raise sec.error(key, n, "a [[parameter]] of the study")
+        stage_of = {p.name: p.stage for p in params}
+        if stage_of[num] != stage_of[den]:
+            raise sec.error("denominator", den, f"a parameter of the same stage as {num}")
+        rng = sec._get("range")
+        if not (isinstance(rng, list) and len(rng) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in rng)
+                and 0 < rng[0] < rng[1]):
+            raise sec.error("range", rng, "[low, high] with 0 < low < high")
+        rels.append(Relation(num, den, float(rng[0]), float(rng[1]), sec.string("why")))
+        sec.finish()
     why = {}
     if doc.has("why"):
         ws = doc.section("why")
@@ -165,7 +206,7 @@ def load_study(name_or_path: str | Path = "paper") -> Study:
         ws.finish()
     doc.finish()
     return Study(path, title, cal, val, Comfort(roads, tuple(currents), tol), tuple(params),
-                 tuple(stages), why)
+                 tuple(stages), why, tuple(rels))
 
 
 def check_against_fmus(study: Study, fmus: dict[str, Path]) -> dict[str, tuple[str, ...]]:
