@@ -112,7 +112,7 @@ def test_scenario_keeps_the_finished_runs_when_one_fails(fmu_dir, short_bump, tm
     monkeypatch.setattr(runner, "run_case", run_case)
     monkeypatch.setattr(runner, "start_values", start_values)
     params = tmp_path / "fitted.toml"
-    params.write_text('"accumulator.p0" = 1.2e6\nv0 = 11.0\n"road.bump_height" = 0.5\n')
+    params.write_text('"accumulator.p0" = 1.2e6\nv0 = 11.0\n"road.bump_height" = 0.11\n')
     out = tmp_path / "out"
     (out / "bump").mkdir(parents=True)
     (out / "bump" / "H2_1.0A.csv").write_text("an earlier run's result\n")
@@ -121,7 +121,7 @@ def test_scenario_keeps_the_finished_runs_when_one_fails(fmu_dir, short_bump, tm
     err = capsys.readouterr().err
     assert code == 1 and not _errors(err), err
     assert "reusing the up-to-date FMUs H2Road, RefRoad" in err  # nothing rebuilt
-    assert f"--params {params}: road.bump_height = 0.5 is replaced by the value of experiment " \
+    assert f"--params {params}: road.bump_height = 0.11 is replaced by the value of experiment " \
         "bump (0.1)" in err
     failed = [line for line in err.splitlines() if " failed: " in line]
     assert failed == ["h2plant scenario: run bump/H2_1.0A failed: doStep at t = 0.2950 s "
@@ -138,7 +138,7 @@ def test_scenario_keeps_the_finished_runs_when_one_fails(fmu_dir, short_bump, tm
     assert not (out / "bump" / "H2_1.0A.csv").exists()  # the earlier result is not passed off
     summary = (out / "summary_short_bump.md").read_text()
     assert f"FMU parameters from `{params}`" in summary and "`v0` = 11," in summary
-    assert "`road.bump_height` = 0.5 (not used: replaced by the value of experiment bump (0.1))" \
+    assert "`road.bump_height` = 0.11 (not used: replaced by the value of experiment bump (0.1))" \
         in summary
     assert "; `accumulator.p0` is set only in H2Road (the other variants in use lack it)." \
         in summary
@@ -210,7 +210,7 @@ def test_scenario_claims_are_results_unless_check(fmu_dir, short_bump, tmp_path)
     ('"accumulator.V0" = 6e-4', "Ref_ARB", "field 'accumulator.V0' = 6e-4: expected a "
      "parameter of RefRoad"),
     ('"road.bump_height" = 0.7', "Ref_ARB", "field 'road.bump_height' = 0.7: expected a value "
-     "in the range of road.bump_height in RefRoad: [-0.5, 0.5] m"),
+     "in the range of road.bump_height in RefRoad: [-0.12, 0.12] m"),
     ('"accumulator.V00" = 6e-4', "H2_1.0A", "(similar: accumulator.V0"),
     ('solver = 4.5', "H2_1.0A", "expected an integer: solver is an Integer parameter"),
 ])
@@ -235,7 +235,7 @@ def test_scenario_value_out_of_range_is_shown_as_typed(fmu_dir, short_bump, tmp_
     assert r.returncode == 2, r.stderr
     (err,) = _errors(r.stderr)
     assert "experiment bump, case H2_1.0A: road.bump_height = 0.7 m is outside its range: " \
-        "expected a value in [-0.5, 0.5] m" in err and "0.69999" not in err
+        "expected a value in [-0.12, 0.12] m" in err and "0.69999" not in err
 
 
 def test_run_scenario_records_a_step_the_fmu_discards(built_fmus, short_bump, tmp_path):

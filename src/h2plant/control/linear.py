@@ -351,6 +351,9 @@ def _turn_solve(spec, u0, p, ref, x_straight, ay):
                 hist.append(math.inf)
                 break
             Rk = Rk.ravel()
+            if not (np.all(np.isfinite(Rk)) and np.all(np.isfinite(Jk))):
+                hist.append(math.inf)  # left the tabulated kinematics' box: no steady turn here
+                break
             hist.append(float(np.abs(Rk).max()))
             if hist[-1] < 1e-12 or (len(hist) > 2 and hist[-1] > 0.5 * hist[-2]
                                     and hist[-1] < TRIM_TOL):
