@@ -104,23 +104,32 @@ def test_transient_difference_must_reach_5_percent_of_the_steady_roll(bump, ok):
     assert bool(row.why) is (not ok)
 
 
-@pytest.mark.parametrize("az, z, ok_az, ok_z", [
-    (8.0, 0.12, True, True),
-    (4.9, 0.12, False, True),  # below the band: the paper's Fig. 14 reaches past 5 m/s²
-    (10.5, 0.12, False, True),  # above it
-    (8.0, 0.09, True, False),  # the body must rise above the 0.1 m bump, as in Fig. 13
-    (8.0, 0.16, True, False),
+@pytest.mark.parametrize("z_max, z_min, ok_max, ok_min", [
+    (0.12, -0.07, True, True),
+    (0.09, -0.07, False, True),  # the body must rise above 0.10 m (the axis runs to 0.15)
+    (0.16, -0.07, False, True),  # beyond the axis
+    (0.12, -0.04, True, False),  # the smallest must lie in [-0.10, -0.05)
+    (0.12, -0.05 + 1e-6, True, False),  # on the band's end to within its resolution
 ])
-def test_bump_peak_bands_are_two_sided(az, z, ok_az, ok_z):
-    t = np.linspace(0.0, 3.0, 3001)
-    shape = np.exp(-((t - 0.5) / 0.1) ** 2)
-    rs = [_Run("bump", c, t, z_body=k * z * shape, az_body=k * az * shape)
-          for c, k in (("H2_0.3A", 0.9), ("H2_1.6A", 1.0), ("Ref_ARB", 0.95))]
-    rows = analysis.check_bump(rs)
-    (r_az,) = [r for r in rows if "acceleration peak in" in r.claim]
-    (r_z,) = [r for r in rows if "displacement peak in" in r.claim]
-    assert (r_az.ok, r_z.ok) == (ok_az, ok_z)
-    assert "5-10 m/s²" in r_az.claim and "0.1-0.15 m" in r_z.claim
+def test_figure_bands_are_read_off_the_paper_axes(z_max, z_min, ok_max, ok_min):
+    """Fig. 13 (axis -0.1..0.15 m, tick 0.05): the largest plotted value in (0.10, 0.15], the
+    smallest in [-0.10, -0.05), over every plotted curve and the figure's 0-3 s."""
+    t = np.linspace(0.0, 4.0, 4001)
+    up = np.exp(-((t - 0.5) / 0.1) ** 2)
+    down = np.exp(-((t - 1.5) / 0.1) ** 2)
+    late = np.exp(-((t - 3.5) / 0.05) ** 2)  # after the figure's time axis: not plotted
+    rs = [_Run("bump", c, t, z_body=k * (z_max * up + z_min * down) + 1.0 * late,
+               az_body=8.0 * k * up)
+          for c, k in (("H2_0.3A", 0.9), ("H2_0.6A", 0.92), ("H2_1.0A", 0.95),
+                       ("H2_1.6A", 0.97), ("Ref_ARB", 1.0))]
+    m = {"figures": analysis._figure_measures(rs)}
+    rows = [r for r in analysis._judge_figures(m, {"Fig. 13 min": "a reason"})
+            if r.claim.startswith("Fig. 13")]
+    assert [r.ok for r in rows] == [ok_max, ok_min]
+    assert "largest value in (0.1, 0.15]" in rows[0].claim
+    assert "smallest value in [-0.1, -0.05)" in rows[1].claim
+    assert rows[1].why == ("" if ok_min else "a reason")
+    assert rows[0].why == ("" if ok_max else analysis.WHY_BAND_DEFAULT)
 
 
 def test_readme_block_round_trip():

@@ -101,7 +101,7 @@ def run(args) -> int:
     except ModelDataError as exc:
         raise UserError(str(exc)) from None
     assumed = _assumed(study, fmus, where)
-    start = dict(assumed)
+    start = {**assumed, **{p.name: p.start for p in study.parameters if p.start is not None}}
     if args.start is not None:
         try:
             given = load_params(args.start)
@@ -150,6 +150,7 @@ def _calibrate(args, study, out, fmus, where, assumed, start, workers, client, t
         prog = Progress(budget, f"calibration stage {st.name}: candidates")
         res = search_stage(ev, params, st.targets, {p.name: chosen[p.name] for p in params},
                            budget, ref_only=st.ref_only, relations=study.relations_of(st.name),
+                           out_of_reach=study.out_of_reach,
                            log=write_history(hist_path, st.name),
                            progress=prog)
         chosen.update(res.values)
@@ -161,6 +162,7 @@ def _calibrate(args, study, out, fmus, where, assumed, start, workers, client, t
     final_ev = Evaluator(study, fmus, where, workers=workers, client=client,
                          keep=out / "runs")
     chosen = {**chosen, **_rounded({k: v for k, v in chosen.items() if k in stage_names})}
+    final_ev._road_cache = ev._road_cache  # the comfort runs of the chosen set are in it
     final = final_ev.evaluate(chosen, tuple(study.calibrate) + tuple(study.validate))
     for r in study.relations:
         final.margins[f"relation {r.key}"] = r.margin(chosen)
@@ -174,7 +176,8 @@ def _calibrate(args, study, out, fmus, where, assumed, start, workers, client, t
     (out / "report.md").write_text(report_markdown(study, assumed, chosen, stages, final,
                                                    checks, time.perf_counter() - tic, cmd))
     met = all(v >= 0 for k, v in final.margins.items()
-              if any(k == t or k.startswith(t + " ") for t in study.calibrate))
+              if any(k == t or k.startswith(t + " ") for t in study.calibrate)
+              and k not in study.out_of_reach)
     print(f"calibration {'meets' if met else 'does NOT meet'} every calibration target; "
           f"report: {out / 'report.md'}", file=sys.stderr)
     return 1 if final.failures or (args.check and not met) else 0

@@ -71,6 +71,7 @@ class Evaluator:
         self.base = dict(base or {})
         self.keep = keep  # folder for the CSVs of the last evaluation (the chosen set's)
         self.cache: dict[str, Evaluation] = {}
+        self._road_cache: dict[tuple, dict] = {}  # (road, variant, values) -> its KPI row
 
     # -- the paper's experiments --------------------------------------------------------------
     def _paper(self, values: dict, need: dict, out: Path, failures: list):
@@ -118,20 +119,28 @@ class Evaluator:
             labels.append((road, "Ref"))
         kpis = ["wk_rms_az", "tyre_load_rms_rel"]
         blobs = {v: FmuBlob.read(v, self.fmus[v]) for v in ("H2Poster", "RefPoster")}
-        tasks = []
+        tasks, rows, keys = [], {}, {}
         for i, e in enumerate(exps):
             p = {k: v for k, v in values.items() if e.variant in self.where.get(k, ())}
+            keys[i] = (labels[i][0], e.variant, values_hash(p))
+            if keys[i] in self._road_cache:  # the same car on the same road (the reference
+                rows[f"{i}"] = self._road_cache[keys[i]]  # car while the H2 stage searches)
+                continue
             tasks.append((f"{i}", i, p))
-        rows: dict[str, dict] = {}
 
         def on_result(h, row):
             rows[h] = row
 
         kp = [kpis] * len(exps)
-        if self.client is not None:
+        if not tasks:
+            pass
+        elif self.client is not None:
             run_dask(tasks, blobs, exps, kp, on_result, client=self.client)
         else:
             run_local(tasks, blobs, exps, kp, on_result, workers=self.workers)
+        for i, k in keys.items():
+            if rows.get(f"{i}", {}).get("status") == "ok":
+                self._road_cache[k] = rows[f"{i}"]
         out: dict = {}
         for i, (road, key) in enumerate(labels):
             r = rows.get(f"{i}", {})
@@ -140,7 +149,7 @@ class Evaluator:
                 continue
             out.setdefault(road, {})[key if key == "Ref" else f"{key:g}"] = (
                 float(r["wk_rms_az"]), float(r["tyre_load_rms_rel"]))
-        return out, len(exps)
+        return out, len(tasks)
 
     # -- one candidate --------------------------------------------------------------------------
     def evaluate(self, values: dict, keys, cases_filter=None) -> Evaluation:

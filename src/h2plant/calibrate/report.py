@@ -54,16 +54,17 @@ def report_markdown(study, assumed: dict, chosen: dict, stages: list, final, che
            "a claim relative to what it compares, comfort relative to the reference car's "
            "Wk RMS and tyre load).", ""]
     out += ["## The data moved, each inside its plausible range", "",
-            "| parameter | assumed | range | calibrated | change | why the range |",
-            "|---|---|---|---|---|---|"]
+            "| parameter | assumed | range | search began at | calibrated | change | why the "
+            "range |", "|---|---|---|---|---|---|---|"]
     for name, p in p_by.items():
         a, c = assumed[name], chosen.get(name, assumed[name])
         at = ""
         if np.isclose(c, p.low, rtol=1e-6) or np.isclose(c, p.high, rtol=1e-6):
             at = " (at the bound)"
         change = f"{100 * (c - a) / a:+.0f} %" if a else ("0" if c == a else f"from 0 to {_fmt(c)}")
-        out.append(f"| `{name}` | {_fmt(a)} | {_fmt(p.low)} - {_fmt(p.high)} | {_fmt(c)}{at} | "
-                   f"{change} | {p.why} |")
+        began = "assumed" if p.start is None else f"{_fmt(p.start)} ({p.start_why})"
+        out.append(f"| `{name}` | {_fmt(a)} | {_fmt(p.low)} - {_fmt(p.high)} | {began} | "
+                   f"{_fmt(c)}{at} | {change} | {p.why} |")
     out += ["", "## Stages", "", "| stage | targets | candidates | met | wall time |",
             "|---|---|---|---|---|"]
     for st, res in stages:
@@ -115,9 +116,10 @@ def report_markdown(study, assumed: dict, chosen: dict, stages: list, final, che
         if bound:
             out.append("Data at the ends of their ranges (they would have to leave them to go "
                        "further): " + ", ".join(f"`{n}`" for n in bound) + ".")
-        out.append("Why, per figure or target, as written into the study's `[why]` for the "
-                   "claims tables: " + "; ".join(f"{k}: {v}" for k, v in study.why.items())
-                   if study.why else "No `[why]` written yet.")
+    if study.out_of_reach:
+        out += ["", "Out of reach (declared in the study's `[out_of_reach]` from an earlier run, "
+                "not searched on, still judged above and in the claims):", ""]
+        out += [f"- {k}: {v}" for k, v in study.out_of_reach.items()]
     if final.failures:
         out += ["", "## Runs that failed at the chosen set", ""]
         out += [f"- {w}: {msg}" for w, msg in final.failures]

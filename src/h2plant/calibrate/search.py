@@ -6,7 +6,8 @@ towards the assumed values::
 
     J(u) = sum_i max(0, -m_i(u))^2 + PULL * |u - u_assumed|^2
 
-(a target whose runs failed counts as a shortfall of :data:`FAILED_SHORTFALL`). The search
+(a target whose runs failed counts as a shortfall of :data:`FAILED_SHORTFALL`; a margin the
+study declares out of reach is left out). The search
 starts from the assumed values, then a scrambled Sobol' sample of the box (the largest basin
 first), then Nelder-Mead from the best point found, within the stage's budget of candidates.
 It stops at the first candidate that meets every target, so the result is as close to the
@@ -42,16 +43,21 @@ class _Met(Exception):
     """Raised inside the optimiser at the first candidate meeting every target."""
 
 
-def shortfall(margins: dict) -> float:
-    """``sum max(0, -m)^2`` over the margins, a failed target (-inf) as FAILED_SHORTFALL."""
+def shortfall(margins: dict, out_of_reach=()) -> float:
+    """``sum max(0, -m)^2`` over the margins, a failed target (-inf) as FAILED_SHORTFALL; the
+    margins named in ``out_of_reach`` (the study's: no data in the ranges meet them) are left
+    out."""
     total = 0.0
-    for m in margins.values():
+    for k, m in margins.items():
+        if k in out_of_reach:
+            continue
         total += FAILED_SHORTFALL**2 if not np.isfinite(m) else max(0.0, -m) ** 2
     return total
 
 
 def search_stage(evaluator, params, targets, start: dict, budget: int, *, ref_only=False,
-                 relations=(), seed: int = 0, log=None, progress=None) -> StageResult:
+                 relations=(), out_of_reach=(), seed: int = 0, log=None,
+                 progress=None) -> StageResult:
     """Search one stage (see the module docstring). ``params``: the stage's
     :class:`~h2plant.calibrate.spec.Parameter` s; ``start``: their assumed values (clipped
     into the ranges); ``log(record)``: called with every candidate's record (JSON-able)."""
@@ -76,7 +82,7 @@ def search_stage(evaluator, params, targets, start: dict, budget: int, *, ref_on
         ev = evaluator.evaluate(vals, targets, cases_filter)
         for r in relations:  # the study's relations between the stage's data
             ev.margins[f"relation {r.key}"] = r.margin({**evaluator.base, **vals})
-        sf = shortfall(ev.margins)
+        sf = shortfall(ev.margins, out_of_reach)
         J = sf + PULL * float(np.sum((u - u0) ** 2))
         rec = {"values": vals, "margins": {k: (float(v) if np.isfinite(v) else None)
                                            for k, v in ev.margins.items()},

@@ -4,9 +4,11 @@
 (``validate``), each a key of :data:`h2plant.calibrate.targets.TARGETS`; ``[comfort]`` the
 roads, the constant currents and the tyre-load tolerance of the comfort claim;
 ``[[parameter]]`` each datum the study may move: its FMU parameter name, the search ``stage``,
-its plausible ``range`` [SI], ``why`` a real car's value lies there, and ``scale`` (``"lin"`` or
-``"log"``); ``[why]`` (optional) figure or target -> why the model misses it, as the study found
-(the claims tables of ``h2plant paper`` quote it).
+its plausible ``range`` [SI], ``why`` a real car's value lies there, ``scale`` (``"lin"`` or
+``"log"``) and optionally ``start`` (where the search begins instead of the assumed value) with
+``start_why``; ``[out_of_reach]`` (optional) margin -> why no data in the ranges can meet it, as
+an earlier run of the study found: the search does not chase it, the report and the claims
+tables of ``h2plant paper`` still judge it ("no") and quote the reason.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ class Parameter:
     why: str
     scale: str = "lin"
     variants: tuple[str, ...] = ()  # the FMU variants it is set in; () = all that have it
+    start: float | None = None  # where the search begins (None: the assumed value)
+    start_why: str = ""
 
     def to_unit(self, value: float) -> float:
         """``value`` in the unit interval of the range (0 at low, 1 at high)."""
@@ -88,7 +92,7 @@ class Study:
     comfort: Comfort
     parameters: tuple[Parameter, ...]
     stages: tuple[Stage, ...] = ()
-    why: dict = field(default_factory=dict)
+    out_of_reach: dict = field(default_factory=dict)  # margin key -> why
     relations: tuple[Relation, ...] = ()
 
     def relations_of(self, stage: str) -> tuple[Relation, ...]:
@@ -157,9 +161,17 @@ def load_study(name_or_path: str | Path = "paper") -> Study:
         if scale == "log" and rng[0] <= 0:
             raise sec.error("range", rng, "a positive range for scale = \"log\"")
         why = sec.string("why")
+        start, start_why = None, ""
+        if sec.has("start"):
+            start = sec._get("start")
+            if (isinstance(start, bool) or not isinstance(start, (int, float))
+                    or not rng[0] <= start <= rng[1]):
+                raise sec.error("start", start, f"a number in the range [{rng[0]:g}, {rng[1]:g}]")
+            start = float(start)
+            start_why = sec.string("start_why")
         sec.finish()
         params.append(Parameter(name, stage, float(rng[0]), float(rng[1]), why, scale,
-                                variants))
+                                variants, start, start_why))
     if not params:
         raise ModelDataError(path, "parameter", [], "at least one [[parameter]]")
     stages = []
@@ -199,8 +211,8 @@ def load_study(name_or_path: str | Path = "paper") -> Study:
         rels.append(Relation(num, den, float(rng[0]), float(rng[1]), sec.string("why")))
         sec.finish()
     why = {}
-    if doc.has("why"):
-        ws = doc.section("why")
+    if doc.has("out_of_reach"):
+        ws = doc.section("out_of_reach")
         for k in ws.keys():
             why[k] = ws.string(k)
         ws.finish()

@@ -399,8 +399,9 @@ def check_bump(results) -> list[Check]:
 #: below ``lower + tick`` (0 in Figs. 11 and 12), not one that touches it to rounding.
 BAND_RESOLUTION = 1e-3
 
-#: Why the model misses a figure's band, by figure: filled in by the calibration study's
-#: report (model/calibration/paper.toml, ``why``), so that the claims say what the study found.
+#: Why the model misses a figure's band where the calibration study does not say
+#: (model/calibration/paper.toml, ``[out_of_reach]``, says it for the bands it found out of
+#: reach).
 WHY_BAND_DEFAULT = "see the calibration report (docs/calibration/report.md)"
 
 
@@ -461,11 +462,11 @@ def _judge_figures(m: dict, why: dict | None = None) -> list[Check]:
         vmax, vmin = have[top][1], have[bot][0]
         ok_max = hi - f.tick + res < vmax <= hi
         ok_min = lo <= vmin < lo + f.tick - res
-        reason = (why or {}).get(fig, WHY_BAND_DEFAULT)
+        why = why or {}
         rows.append(Check(claims[0], f"largest {vmax:.4g} ({top})", ok_max,
-                          "" if ok_max else reason))
+                          "" if ok_max else why.get(f"{fig} max", WHY_BAND_DEFAULT)))
         rows.append(Check(claims[1], f"smallest {vmin:.4g} ({bot})", ok_min,
-                          "" if ok_min else reason))
+                          "" if ok_min else why.get(f"{fig} min", WHY_BAND_DEFAULT)))
     return rows
 
 
@@ -503,15 +504,16 @@ def judge(m: dict) -> list[Check]:
 
 
 def why_bands() -> dict:
-    """Figure -> why the model misses its band, from the calibration study's definition
-    (``model/calibration/paper.toml``, ``[why]``; empty without it)."""
+    """``"Fig. N max"``/``"Fig. N min"`` -> why the model misses that band, from the calibration
+    study's definition (``model/calibration/paper.toml``, ``[out_of_reach]``; empty without
+    it)."""
     from ..modeldata import load_toml, model_dir
 
     path = model_dir() / "calibration" / "paper.toml"
     if not path.is_file():
         return {}
     doc = load_toml(path)
-    return dict(doc.data.get("why", {}))
+    return dict(doc.data.get("out_of_reach", {}))
 
 
 def all_checks(results, failures=()) -> list[Check]:
