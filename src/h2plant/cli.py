@@ -56,6 +56,9 @@ COMMANDS: dict[str, Command] = {
         "design the semi-active controllers and run them in closed loop on the FMUs",
     ),
     "sweep": Command("h2plant.sweep.cli", "parameter studies on the FMUs, local or on Dask"),
+    "identify": Command(
+        "h2plant.identify.cli", "fit FMU parameters to measured rig data, with uncertainties"
+    ),
 }
 
 

@@ -179,8 +179,8 @@ def _prepare(spec: PlantSpec, work: Path, jac_dense: bool, guid: str | None = No
 
 # Modules of src/h2plant that do not define what an FMU contains (tools around the model):
 # left out of expected_guid so that editing them does not make the FMUs stale.
-_NOT_MODEL = ("cli.py", "scenarios/", "control/", "ride/", "sweep/", "fmu/cli.py", "fmu/sim.py",
-              "reference.py", "hydraulics/plots.py", "vehicle/kinematics_report.py")
+_NOT_MODEL = ("cli.py", "scenarios/", "control/", "ride/", "sweep/", "identify/", "fmu/cli.py",
+              "fmu/sim.py", "reference.py", "hydraulics/plots.py", "vehicle/kinematics_report.py")
 #: model/ folders that hold no FMU data (experiments, campaigns, standards' tables).
 _NOT_MODEL_DATA = ("scenarios", "control", "roads", "ride")
 

@@ -1,0 +1,417 @@
+"""A whole identification: spec -> FMU -> measurements -> multi-start fit -> the analysis at
+the optimum (final central-difference Jacobian, uncertainty, solver check, what would identify
+the rest); and the experiment design of a planned test.
+
+Phases and their FMU runs (``T`` tests, ``n`` parameters):
+
+1. the fit: per start, residual evaluations (``T`` runs each) and forward (``n T``) or
+   central (``2 n T``) Jacobians;
+2. at the optimum, one batch: a central-difference Jacobian (``2 n T`` runs, every output
+   recorded), the point itself, and the point at ``check_rtol`` (``T`` runs: the solver-bias
+   and finite-difference noise checks);
+3. if a combination is not identified: candidate 4-poster tests (``2 n + 1`` runs each).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import estimator as est
+from . import uncertainty as unc_mod
+from .spec import IdentifySpec, check_fmu, fd_step_for, load_spec
+
+# Assumed noise of a sensor the spec does not list, by unit, when ranking extra sensors
+# (report.md says which were assumed): typical rig instrumentation of the class the issue
+# names (0.1 m/s2 accelerometers, 0.5 mm displacement, 10 kPa pressure transducers); a post
+# load cell about 50 N; an inclinometer or laser pair about 1 mrad; velocities 10 mm/s.
+# An output of the same unit in [outputs] sets it instead.
+SENSOR_NOISE = {"m/s2": 0.1, "m": 5e-4, "Pa": 1e4, "N": 50.0, "rad": 1e-3, "m/s": 0.01,
+                "rad/s": 0.005}
+CANDIDATE_DURATION = 4.0  # [s] length of a candidate extra test (at most the longest test)
+CANDIDATE_KINDS = ("heave", "pitch", "roll", "warp", "independent")
+
+
+@dataclass
+class Prepared:
+    spec: IdentifySpec
+    fmu: Path
+    md: object
+    measurements: list
+    tests: list
+    scaling: est.Scaling
+    design: bool = False
+
+
+def prepare(spec_path, fmu: Path | None = None, *, fmu_dir=None, params_file=None,
+            design: bool = False) -> Prepared:
+    """Read and check everything before any run: the spec, the FMU (built if missing or
+    stale), every measurement file and the communication grids. Raises ModelDataError /
+    ValueError naming the file, key or column."""
+    from fmpy import read_model_description
+
+    from .data import load_measurement
+    from .fitted import read_params
+    from .runs import make_test
+
+    spec = load_spec(spec_path)
+    held = read_params(params_file) if params_file is not None else None
+    if fmu is None:
+        from ..scenarios.runner import ensure_fmus
+        from ..scenarios.runner import fmu_dir as default_dir
+
+        fmu = ensure_fmus([spec.variant], default_dir(fmu_dir))[spec.variant]
+    md = read_model_description(str(fmu))
+    spec = check_fmu(spec, md, held, held_source=str(params_file) if params_file else "")
+    meas = []
+    names = set()
+    for f in spec.measurements:
+        name = f.stem
+        k = 2
+        while name in names:
+            name = f"{f.stem}_{k}"
+            k += 1
+        names.add(name)
+        m = load_measurement(f, md, spec.outputs, design=design, name=name)
+        if design:
+            m.outputs.update({o: np.zeros(m.time.size) for o in spec.outputs})
+        meas.append(m)
+    if not design:
+        missing = [o for o in spec.outputs if not any(o in m.outputs for m in meas)]
+        if missing:
+            from ..modeldata import ModelDataError
+
+            raise ModelDataError(spec.file, f"outputs.{missing[0]}", spec.outputs[missing[0]],
+                                 "an output that at least one measurement file has as a "
+                                 "column (files: " + ", ".join(str(m.file.name) for m in meas)
+                                 + ")")
+        empty = [m for m in meas if not m.outputs]
+        if empty:
+            from ..modeldata import ModelDataError
+
+            raise ModelDataError(empty[0].file, "<header>", "no [outputs] column",
+                                 "at least one column of the spec's [outputs] ("
+                                 + ", ".join(spec.outputs) + ")")
+    start = {**spec.hold, **spec.solver.fmu_values()}
+    tests = [make_test(m, spec.solver.communication_step, list(m.outputs), start,
+                       spec.solver.inputs) for m in meas]
+    return Prepared(spec, Path(fmu), md, meas, tests, est.Scaling.of(spec.parameters), design)
+
+
+@dataclass
+class Analysis:
+    """The optimum (or, for a design, the planned point) and everything derived there."""
+
+    theta: np.ndarray
+    active: np.ndarray
+    jac: est.Jacobian
+    r: np.ndarray | None  # weighted residuals at theta (None for a design)
+    traces: list  # per test: (output names, y) of every output at theta
+    unc: unc_mod.Uncertainty
+    h: float
+    r_check: np.ndarray | None = None
+    check_rtol: float | None = None
+    bias: np.ndarray | None = None  # solver bias in standard errors
+    fd_ratio: np.ndarray | None = None  # FD difference / (2 x integration error)
+    integration_error: dict = field(default_factory=dict)  # output -> RMS (y - y_check)/sigma
+    remaining: np.ndarray | None = None
+    # per weak combination: [(output, rel. std error, noise, noise assumed?)]
+    sensors: list = field(default_factory=list)
+    candidates: list = field(default_factory=list)  # per weak combination: [(test, rel)]
+    per_test: list = field(default_factory=list)  # design: expected se with each test alone
+    candidate_runs: int = 0
+
+
+@dataclass
+class Outcome:
+    prep: Prepared
+    starts: list
+    best: est.StartResult | None
+    analysis: Analysis | None
+    wall: float
+    runs: dict  # phase -> FMU runs
+    run_seconds: float  # summed wall time of the runs on the workers
+    slots: int
+    where: str
+    converged: bool
+    message: str = ""
+
+
+def _active(theta, scaling, hint=None) -> np.ndarray:
+    lb, ub = scaling.bounds
+    tol = 1e-9 * np.maximum(1.0, np.abs(theta))
+    a = np.where(theta <= lb + tol, -1, np.where(theta >= ub - tol, 1, 0))
+    if hint is not None:
+        a = np.where(np.asarray(hint) != 0, np.asarray(hint), a)
+    return a.astype(int)
+
+
+def _scaled_columns(scaling, theta) -> np.ndarray:
+    p = scaling.params(theta)
+    return np.where(scaling.log, 1.0, p / scaling.unit)
+
+
+def _output_jacobian(jac: est.Jacobian, base_traces, test_outputs, name, h) -> np.ndarray | None:
+    """d y_name / d theta stacked over the tests that do not measure ``name`` (unweighted),
+    from the traces of the Jacobian's runs; None if no test can add it."""
+    n = len(jac.scheme)
+    blocks = []
+    for ti, (names, y0) in enumerate(base_traces):
+        if name in test_outputs[ti] or name not in names:
+            continue
+        j = names.index(name)
+        col = np.empty((y0.shape[0], n))
+        for i in range(n):
+            pl = jac.evaluations[jac.plus[i]].traces[ti][1][:, j] if jac.plus[i] is not None \
+                else None
+            mi = jac.evaluations[jac.minus[i]].traces[ti][1][:, j] if jac.minus[i] is not None \
+                else None
+            if pl is not None and mi is not None:
+                col[:, i] = (pl - mi) / (2 * h)
+            elif pl is not None:
+                col[:, i] = (pl - y0[:, j]) / h
+            else:
+                col[:, i] = (y0[:, j] - mi) / h
+        blocks.append(col)
+    return np.vstack(blocks) if blocks else None
+
+
+def _sensor_suggestions(prep, an: Analysis) -> list:
+    """Per weak combination, the unmeasured outputs ranked by the relative standard error the
+    combination would have with that sensor added (same tests)."""
+    if not an.unc.weak:
+        return []
+    mv = {x.name: x for x in prep.md.modelVariables}
+    given = {}
+    for o, sd in prep.spec.outputs.items():
+        u = getattr(mv[o], "unit", None) or ""
+        given.setdefault(u, sd)
+    g = _scaled_columns(prep.scaling, an.theta)
+    Js = an.jac.J * g
+    test_outputs = [set(m.outputs) for m in prep.measurements]
+    cand = []
+    for name in an.traces[0][0]:
+        u = getattr(mv.get(name), "unit", None) or ""
+        if name in prep.spec.outputs and all(name in t for t in test_outputs):
+            continue
+        if u in ("m3/s", "A") or u not in SENSOR_NOISE and u not in given:
+            continue  # line flows and effective currents: not rig sensors
+        sd = given.get(u, SENSOR_NOISE.get(u))
+        Jo = _output_jacobian(an.jac, an.traces, test_outputs, name, an.h)
+        if Jo is None:
+            continue
+        cand.append((name, Jo * g / sd, sd, u not in given))
+    out = []
+    for c in an.unc.weak:
+        rank = sorted(((name, unc_mod.added_information(Js, an.unc.s2, Jo, c.vector), sd, assumed)
+                       for name, Jo, sd, assumed in cand), key=lambda x: x[1])
+        out.append(rank[:5])
+    return out
+
+
+def _candidate_suggestions(prep, an: Analysis, *, workers, dask, stream) -> list:
+    """Per weak combination, candidate extra 4-poster tests ranked by the relative standard
+    error the combination would have with that test added (expected, at the stated noise)."""
+    from ..sweep.runs import FmuBlob
+    from .data import Measurement
+    from .programme import poster_programme
+    from .runs import Runner, make_test
+
+    if not an.unc.weak or "poster" not in prep.spec.variant.lower():
+        return []
+    h_data = float(prep.tests[0].t[1] - prep.tests[0].t[0])
+    dur = min(CANDIDATE_DURATION, max(t.duration for t in prep.tests))
+    ins = {x.name for x in prep.md.modelVariables if x.causality == "input"}
+    cands, metas = [], []
+    for k, kind in enumerate(CANDIDATE_KINDS):
+        rms = 0.008 if kind == "independent" else 0.004
+        t, inputs = poster_programme(dur, h_data, kind=kind, rms=rms, seed=100 + k,
+                                     current_period=dur / 4)
+        inputs = {n: v for n, v in inputs.items() if n in ins}
+        label = (f"{kind} random posts (0.5-18 Hz, {rms * 1e3:.0f} mm RMS"
+                 + (" each, independent" if kind == "independent" else "") +
+                 f", currents 0.3/0.6/1.0/1.6 A), {dur:g} s")
+        m = Measurement(Path(f"<candidate {kind}>"), kind, t, inputs,
+                        {o: np.zeros(t.size) for o in prep.spec.outputs})
+        cands.append(m)
+        metas.append(label)
+    start = {**prep.spec.hold, **prep.spec.solver.fmu_values()}
+    tests = [make_test(m, None, list(m.outputs), start, prep.spec.solver.inputs) for m in cands]
+    g = _scaled_columns(prep.scaling, an.theta)
+    Js = an.jac.J * g
+    out = [[] for _ in an.unc.weak]
+    blob = FmuBlob.read(prep.spec.variant, prep.fmu)
+    with Runner(blob, tests, workers=workers, dask=dask) as runner:
+        for i, m in enumerate(cands):
+            sub = est.FmuProblem(prep.scaling, _OneTest(runner, i), [m], prep.spec.outputs)
+            try:
+                jc = est.fd_jacobian(sub, an.theta, an.h, "central")
+            except RuntimeError as exc:
+                stream.write(f"candidate test {m.name}: {exc}\n")
+                continue
+            for k, c in enumerate(an.unc.weak):
+                out[k].append((metas[i], unc_mod.added_information(Js, an.unc.s2,
+                                                                   jc.J * g, c.vector)))
+        runs = runner.runs
+    for lst in out:
+        lst.sort(key=lambda x: x[1])
+    an.candidate_runs = runs
+    return out
+
+
+class _OneTest:
+    """A Runner view that runs only test ``i`` (as if it were test 0)."""
+
+    def __init__(self, runner, i):
+        self.runner, self.i = runner, i
+
+    @property
+    def slots(self):
+        return self.runner.slots
+
+    def run(self, jobs):
+        return self.runner.run([(self.i, p, o, out) for _, p, o, out in jobs])
+
+
+def analyse_point(prep, problem, theta, active, *, check: bool, stream) -> Analysis:
+    """Phase 2: the batch of runs at ``theta`` and the analysis."""
+    spec = prep.spec
+    h = (spec.fit.fd_step if spec.fit.fd_step is not None and spec.fit.jacobian == "central"
+         else fd_step_for("central", spec.solver.rtol))
+    extra = [(theta, None)]
+    if check:
+        ratio = spec.solver.check_rtol / spec.solver.rtol
+        extra.append((theta, {"rtol": spec.solver.check_rtol,
+                              "atol": max(spec.solver.atol * ratio, 1e-14)}))
+    jac = est.fd_jacobian(problem, theta, h, "central", outputs=("*",), extra=extra)
+    base = jac.extra[0]
+    if base.traces is None:
+        raise RuntimeError(f"the run at the optimum failed: {base.message}")
+    r = None if prep.design else base.r
+    unc = unc_mod.analyse(jac.J, r, theta, prep.scaling, active,
+                          confidence=spec.fit.confidence, max_rel_error=spec.fit.max_rel_error,
+                          design=prep.design)
+    an = Analysis(theta, active, jac, r, base.traces, unc, h)
+    if check:
+        chk = jac.extra[1]
+        if chk.r is None:
+            stream.write(f"the check run at rtol {spec.solver.check_rtol:g} failed: "
+                         f"{chk.message}\n")
+        else:
+            an.r_check, an.check_rtol = chk.r, spec.solver.check_rtol
+            delta = chk.r - base.r
+            an.bias = unc_mod.solver_bias(jac.J, base.r, chk.r, unc, active)
+            nd = float(np.linalg.norm(delta))
+            fd = []
+            for i in range(len(jac.scheme)):
+                a = jac.evaluations[jac.plus[i]].r if jac.plus[i] is not None else base.r
+                b = jac.evaluations[jac.minus[i]].r if jac.minus[i] is not None else base.r
+                fd.append(float(np.linalg.norm(a - b)) / (2 * nd) if nd > 0 else math.inf)
+            an.fd_ratio = np.array(fd)
+            for b in problem.blocks:
+                key = b.output
+                seg = delta[b.start:b.stop]
+                prev = an.integration_error.get(key, (0.0, 0))
+                an.integration_error[key] = (prev[0] + float(seg @ seg), prev[1] + seg.size)
+            an.integration_error = {k: math.sqrt(s / n) for k, (s, n) in
+                                    an.integration_error.items()}
+    if r is not None:
+        an.remaining = unc_mod.remaining_step(jac.J, r, unc, active)
+    return an
+
+
+def run_fit(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outcome:
+    """Fit (phase 1), analyse the best start (phase 2), suggest (phase 3)."""
+    from ..sweep.runs import FmuBlob
+    from .runs import Runner
+
+    stream = stream or sys.stderr
+    spec = prep.spec
+    tic = time.perf_counter()
+    blob = FmuBlob.read(spec.variant, prep.fmu)
+    runs = {}
+    with Runner(blob, prep.tests, workers=workers, dask=dask) as runner:
+        problem = est.FmuProblem(prep.scaling, runner, prep.measurements, spec.outputs)
+        dof = problem.n_residuals - len(spec.parameters)
+        h = spec.fit.fd_step or fd_step_for(spec.fit.jacobian, spec.solver.rtol)
+        thetas = est.start_points(prep.scaling, spec.fit.starts, spec.fit.seed)
+        stream.write(f"{spec.title}: {len(spec.parameters)} parameters, "
+                     f"{len(prep.tests)} test(s), {problem.n_residuals} residuals, "
+                     f"{len(thetas)} start(s) on {runner.where}\n")
+        bar = est.fit_progress(len(thetas) * spec.fit.max_evaluations, dof,
+                               runs=lambda: runner.runs, stream=stream)
+        starts = est.least_squares_fit(problem, thetas, scheme=spec.fit.jacobian, h=h,
+                                       tolerance=spec.fit.tolerance,
+                                       max_evaluations=spec.fit.max_evaluations,
+                                       progress=bar)
+        bar.finish()
+        runs["fit"] = runner.runs
+        good = [s for s in starts if s.theta is not None]
+        if not good:
+            msgs = "; ".join(dict.fromkeys(s.message for s in starts))
+            return Outcome(prep, starts, None, None, time.perf_counter() - tic, runs,
+                           runner.run_seconds, runner.slots, runner.where, False,
+                           f"no start produced a fit: {msgs}")
+        best = min(good, key=lambda s: s.chi2)
+        active = _active(best.theta, prep.scaling, best.active)
+        stream.write(f"analysis at the optimum: {2 * len(spec.parameters) + 2} runs per test "
+                     "(central differences, the point, the solver check)\n")
+        an = analyse_point(prep, problem, best.theta, active, check=True, stream=stream)
+        runs["analysis"] = runner.runs - runs["fit"]
+        an.sensors = _sensor_suggestions(prep, an)
+        run_seconds = runner.run_seconds
+        slots, where = runner.slots, runner.where
+    if an.unc.weak and spec.fit.suggest_tests:
+        stream.write(f"{len(an.unc.weak)} combination(s) not identified: ranking candidate "
+                     "extra tests\n")
+        an.candidates = _candidate_suggestions(prep, an, workers=workers, dask=dask,
+                                               stream=stream)
+        runs["suggestions"] = an.candidate_runs
+    converged = best.status in (1, 2, 3, 4, 5)  # scipy's gtol/ftol/xtol, or ours (5)
+    msg = best.message
+    return Outcome(prep, starts, best, an, time.perf_counter() - tic, runs, run_seconds,
+                   slots, where, converged, msg)
+
+
+def run_design(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outcome:
+    """Expected uncertainty of a planned test programme at the parameters' starts."""
+    from ..sweep.runs import FmuBlob
+    from .runs import Runner
+
+    stream = stream or sys.stderr
+    tic = time.perf_counter()
+    blob = FmuBlob.read(prep.spec.variant, prep.fmu)
+    runs = {}
+    theta = prep.scaling.theta(prep.scaling.start)
+    with Runner(blob, prep.tests, workers=workers, dask=dask) as runner:
+        problem = est.FmuProblem(prep.scaling, runner, prep.measurements, prep.spec.outputs)
+        stream.write(f"{prep.spec.title}: expected uncertainty of {len(prep.spec.parameters)} "
+                     f"parameters from {len(prep.tests)} planned test(s): "
+                     f"{(2 * len(prep.spec.parameters) + 1) * len(prep.tests)} runs on "
+                     f"{runner.where}\n")
+        an = analyse_point(prep, problem, theta, np.zeros(theta.size, int), check=False,
+                           stream=stream)
+        runs["design"] = runner.runs
+        an.sensors = _sensor_suggestions(prep, an)
+        run_seconds, slots, where = runner.run_seconds, runner.slots, runner.where
+    # each test alone
+    for b0 in range(len(prep.tests)):
+        rows = np.concatenate([np.arange(b.start, b.stop) for b in problem.blocks
+                               if b.test == b0])
+        u = unc_mod.analyse(an.jac.J[rows], None, theta, prep.scaling, design=True,
+                            confidence=prep.spec.fit.confidence,
+                            max_rel_error=prep.spec.fit.max_rel_error)
+        an.per_test.append(u.std_error)
+    if an.unc.weak and prep.spec.fit.suggest_tests:
+        stream.write(f"{len(an.unc.weak)} combination(s) not identified: ranking candidate "
+                     "extra tests\n")
+        an.candidates = _candidate_suggestions(prep, an, workers=workers, dask=dask,
+                                               stream=stream)
+        runs["suggestions"] = an.candidate_runs
+    return Outcome(prep, [], None, an, time.perf_counter() - tic, runs, run_seconds, slots,
+                   where, True, "")
