@@ -115,6 +115,7 @@ class Analysis:
     unc: unc_mod.Uncertainty
     h: float
     r_check: np.ndarray | None = None
+    check_traces: list | None = None  # per test: (names, y) at check_rtol
     check_rtol: float | None = None
     bias: np.ndarray | None = None  # solver bias in standard errors
     fd_ratio: np.ndarray | None = None  # FD difference / (2 x integration error)
@@ -183,9 +184,11 @@ def _output_jacobian(jac: est.Jacobian, base_traces, test_outputs, name, h) -> n
 
 def _sensor_suggestions(prep, an: Analysis) -> list:
     """Per weak combination, the unmeasured outputs ranked by the relative standard error the
-    combination would have with that sensor added (same tests)."""
-    if not an.unc.weak:
-        return []
+    combination would have with that sensor added (same tests). An output whose sensitivity
+    along the combination does not clear its own finite-difference noise floor (from the
+    check run) is left out: its apparent information would be integration noise."""
+    if not an.unc.weak or an.check_traces is None:
+        return [[] for _ in an.unc.weak]
     mv = {x.name: x for x in prep.md.modelVariables}
     given = {}
     for o, sd in prep.spec.outputs.items():
@@ -199,17 +202,27 @@ def _sensor_suggestions(prep, an: Analysis) -> list:
         u = getattr(mv.get(name), "unit", None) or ""
         if name in prep.spec.outputs and all(name in t for t in test_outputs):
             continue
-        if u in ("m3/s", "A") or u not in SENSOR_NOISE and u not in given:
+        if u in ("m3/s", "A") or (u not in SENSOR_NOISE and u not in given):
             continue  # line flows and effective currents: not rig sensors
         sd = given.get(u, SENSOR_NOISE.get(u))
         Jo = _output_jacobian(an.jac, an.traces, test_outputs, name, an.h)
         if Jo is None:
             continue
-        cand.append((name, Jo * g / sd, sd, u not in given))
+        delta = np.concatenate([
+            (an.check_traces[ti][1][:, names.index(name)] - y[:, names.index(name)]) / sd
+            for ti, (names, y) in enumerate(an.traces)
+            if name not in test_outputs[ti] and name in names])
+        floor = unc_mod.jacobian_noise_floor(delta, an.h, g)
+        cand.append((name, Jo * g / sd, f"{sd:g} {u}".strip(), u not in given, floor))
     out = []
     for c in an.unc.weak:
-        rank = sorted(((name, unc_mod.added_information(Js, an.unc.s2, Jo, c.vector), sd, assumed)
-                       for name, Jo, sd, assumed in cand), key=lambda x: x[1])
+        rank = []
+        for name, Jo, sd, assumed, floor in cand:
+            if np.linalg.norm(Jo @ c.vector) <= unc_mod.FLOOR_FACTOR * floor:
+                continue
+            rank.append((name, unc_mod.added_information(Js, an.unc.s2, Jo, c.vector), sd,
+                         assumed))
+        rank.sort(key=lambda x: x[1])
         out.append(rank[:5])
     return out
 
@@ -250,13 +263,22 @@ def _candidate_suggestions(prep, an: Analysis, *, workers, dask, stream) -> list
         for i, m in enumerate(cands):
             sub = est.FmuProblem(prep.scaling, _OneTest(runner, i), [m], prep.spec.outputs)
             try:
-                jc = est.fd_jacobian(sub, an.theta, an.h, "central")
+                jc = est.fd_jacobian(sub, an.theta, an.h, "central",
+                                     extra=[(an.theta, None), (an.theta,
+                                                               _check_overrides(prep.spec))])
             except RuntimeError as exc:
                 stream.write(f"candidate test {m.name}: {exc}\n")
                 continue
+            base, chk = jc.extra
+            if base.r is None or chk.r is None:
+                stream.write(f"candidate test {m.name}: {base.message or chk.message}\n")
+                continue
+            floor = unc_mod.jacobian_noise_floor(chk.r - base.r, an.h, g)
             for k, c in enumerate(an.unc.weak):
-                out[k].append((metas[i], unc_mod.added_information(Js, an.unc.s2,
-                                                                   jc.J * g, c.vector)))
+                Jc = jc.J * g
+                reliable = np.linalg.norm(Jc @ c.vector) > unc_mod.FLOOR_FACTOR * floor
+                rel = unc_mod.added_information(Js, an.unc.s2, Jc, c.vector)
+                out[k].append((metas[i], rel if reliable else math.inf))
         runs = runner.runs
     for lst in out:
         lst.sort(key=lambda x: x[1])
@@ -278,48 +300,52 @@ class _OneTest:
         return self.runner.run([(self.i, p, o, out) for _, p, o, out in jobs])
 
 
-def analyse_point(prep, problem, theta, active, *, check: bool, stream) -> Analysis:
-    """Phase 2: the batch of runs at ``theta`` and the analysis."""
+def _check_overrides(spec) -> dict:
+    ratio = spec.solver.check_rtol / spec.solver.rtol
+    return {"rtol": spec.solver.check_rtol, "atol": max(spec.solver.atol * ratio, 1e-14)}
+
+
+def analyse_point(prep, problem, theta, active, *, stream) -> Analysis:
+    """Phase 2: one batch of runs at ``theta`` (a central-difference Jacobian, the point, the
+    point at ``check_rtol``; every output recorded) and the analysis."""
     spec = prep.spec
     h = (spec.fit.fd_step if spec.fit.fd_step is not None and spec.fit.jacobian == "central"
          else fd_step_for("central", spec.solver.rtol))
-    extra = [(theta, None)]
-    if check:
-        ratio = spec.solver.check_rtol / spec.solver.rtol
-        extra.append((theta, {"rtol": spec.solver.check_rtol,
-                              "atol": max(spec.solver.atol * ratio, 1e-14)}))
+    extra = [(theta, None), (theta, _check_overrides(spec))]
     jac = est.fd_jacobian(problem, theta, h, "central", outputs=("*",), extra=extra)
-    base = jac.extra[0]
+    base, chk = jac.extra
     if base.traces is None:
         raise RuntimeError(f"the run at the optimum failed: {base.message}")
     r = None if prep.design else base.r
+    g = _scaled_columns(prep.scaling, theta)
+    floor = None
+    if chk.r is None:
+        stream.write(f"the check run at rtol {spec.solver.check_rtol:g} failed: "
+                     f"{chk.message}\n")
+    else:
+        floor = unc_mod.jacobian_noise_floor(chk.r - base.r, h, g)
     unc = unc_mod.analyse(jac.J, r, theta, prep.scaling, active,
                           confidence=spec.fit.confidence, max_rel_error=spec.fit.max_rel_error,
-                          design=prep.design)
+                          design=prep.design, noise_floor=floor)
     an = Analysis(theta, active, jac, r, base.traces, unc, h)
-    if check:
-        chk = jac.extra[1]
-        if chk.r is None:
-            stream.write(f"the check run at rtol {spec.solver.check_rtol:g} failed: "
-                         f"{chk.message}\n")
-        else:
-            an.r_check, an.check_rtol = chk.r, spec.solver.check_rtol
-            delta = chk.r - base.r
+    if chk.r is not None:
+        an.r_check, an.check_rtol, an.check_traces = chk.r, spec.solver.check_rtol, chk.traces
+        delta = chk.r - base.r
+        if not prep.design:
             an.bias = unc_mod.solver_bias(jac.J, base.r, chk.r, unc, active)
-            nd = float(np.linalg.norm(delta))
-            fd = []
-            for i in range(len(jac.scheme)):
-                a = jac.evaluations[jac.plus[i]].r if jac.plus[i] is not None else base.r
-                b = jac.evaluations[jac.minus[i]].r if jac.minus[i] is not None else base.r
-                fd.append(float(np.linalg.norm(a - b)) / (2 * nd) if nd > 0 else math.inf)
-            an.fd_ratio = np.array(fd)
-            for b in problem.blocks:
-                key = b.output
-                seg = delta[b.start:b.stop]
-                prev = an.integration_error.get(key, (0.0, 0))
-                an.integration_error[key] = (prev[0] + float(seg @ seg), prev[1] + seg.size)
-            an.integration_error = {k: math.sqrt(s / n) for k, (s, n) in
-                                    an.integration_error.items()}
+        nd = float(np.linalg.norm(delta))
+        fd = []
+        for i in range(len(jac.scheme)):
+            a = jac.evaluations[jac.plus[i]].r if jac.plus[i] is not None else base.r
+            b = jac.evaluations[jac.minus[i]].r if jac.minus[i] is not None else base.r
+            fd.append(float(np.linalg.norm(a - b)) / (2 * nd) if nd > 0 else math.inf)
+        an.fd_ratio = np.array(fd)
+        acc = {}
+        for blk in problem.blocks:
+            seg = delta[blk.start:blk.stop]
+            s_, n_ = acc.get(blk.output, (0.0, 0))
+            acc[blk.output] = (s_ + float(seg @ seg), n_ + seg.size)
+        an.integration_error = {k: math.sqrt(s_ / n_) for k, (s_, n_) in acc.items()}
     if r is not None:
         an.remaining = unc_mod.remaining_step(jac.J, r, unc, active)
     return an
@@ -361,7 +387,7 @@ def run_fit(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outcome:
         active = _active(best.theta, prep.scaling, best.active)
         stream.write(f"analysis at the optimum: {2 * len(spec.parameters) + 2} runs per test "
                      "(central differences, the point, the solver check)\n")
-        an = analyse_point(prep, problem, best.theta, active, check=True, stream=stream)
+        an = analyse_point(prep, problem, best.theta, active, stream=stream)
         runs["analysis"] = runner.runs - runs["fit"]
         an.sensors = _sensor_suggestions(prep, an)
         run_seconds = runner.run_seconds
@@ -392,10 +418,9 @@ def run_design(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outco
         problem = est.FmuProblem(prep.scaling, runner, prep.measurements, prep.spec.outputs)
         stream.write(f"{prep.spec.title}: expected uncertainty of {len(prep.spec.parameters)} "
                      f"parameters from {len(prep.tests)} planned test(s): "
-                     f"{(2 * len(prep.spec.parameters) + 1) * len(prep.tests)} runs on "
+                     f"{(2 * len(prep.spec.parameters) + 2) * len(prep.tests)} runs on "
                      f"{runner.where}\n")
-        an = analyse_point(prep, problem, theta, np.zeros(theta.size, int), check=False,
-                           stream=stream)
+        an = analyse_point(prep, problem, theta, np.zeros(theta.size, int), stream=stream)
         runs["design"] = runner.runs
         an.sensors = _sensor_suggestions(prep, an)
         run_seconds, slots, where = runner.run_seconds, runner.slots, runner.where

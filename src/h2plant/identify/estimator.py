@@ -294,7 +294,8 @@ def fd_jacobian(problem: Problem, theta, h: float, scheme: str, r0: np.ndarray |
             J[:, i] = (evs[plus[i]].r - r0) / h
         else:
             J[:, i] = (r0 - evs[minus[i]].r) / h
-    return Jacobian(J, kinds, np.full(n, h), evs, plus, minus, extra_evs)
+    return Jacobian(J, kinds, np.full(n, h), evaluations=evs, extra=extra_evs, plus=plus,
+                    minus=minus)
 
 
 # -- the fit -------------------------------------------------------------------------------

@@ -80,7 +80,9 @@ def write_identifiability(out: Path, unc) -> Path:
     rows = []
     for k in range(len(unc.singular)):
         rows.append([k + 1, _g(unc.singular[k], 6), _g(unc.combo_rel_error[k], 4),
-                     "yes" if unc.combo_rel_error[k] <= unc.max_rel_error else "no"]
+                     "yes" if unc.combo_rel_error[k] <= unc.max_rel_error and not any(
+                         c.at_floor and c.singular_value == unc.singular[k] for c in unc.weak)
+                     else "no"]
                     + [_g(v, 4) for v in unc.vectors[:, k]])
     return _write_csv(out / "identifiability.csv",
                       ["k", "singular_value", "rel_std_error", "identified",
@@ -121,18 +123,23 @@ def _load() -> str:
 def _identifiability_lines(prep, an) -> list[str]:
     unc = an.unc
     names = unc.names
+    floor = ("" if unc.noise_floor is None else
+             f" and sigma_k is above {3:g} x the Jacobian's noise floor "
+             f"{unc.noise_floor:.3g} (the integration error of the runs over the "
+             "finite-difference step: a singular value near it may be mostly noise)")
     L = ["Singular values of the Jacobian with every column scaled by its parameter's "
          "magnitude (`d r / d ln p`); the combination along each right singular vector is "
-         f"known to the relative standard error s / sigma_k (identified when at most "
-         f"{_pct(unc.max_rel_error)}, `[fit] max_rel_error`).", ""]
+         f"known to the relative standard error s / sigma_k (identified when that is at most "
+         f"{_pct(unc.max_rel_error)}, `[fit] max_rel_error`{floor}).", ""]
     rows = []
     for k in range(len(unc.singular)):
         v = unc.vectors[:, k]
         order = np.argsort(-np.abs(v))
         direction = " ".join(f"{v[i]:+.2f} ln {names[i]}" for i in order if abs(v[i]) >= 0.1)
+        ok = unc.combo_rel_error[k] <= unc.max_rel_error and not any(
+            c.at_floor and c.singular_value == unc.singular[k] for c in unc.weak)
         rows.append([k + 1, _g(unc.singular[k], 4), _pct(unc.combo_rel_error[k]),
-                     "yes" if unc.combo_rel_error[k] <= unc.max_rel_error else "**no**",
-                     direction])
+                     "yes" if ok else "**no**", direction])
     L += _table(["k", "sigma_k", "s / sigma_k", "identified", "direction"], rows)
     L += ["", "Per parameter:", ""]
     L += [f"- `{n}`: {unc.verdict[i]}" for i, n in enumerate(names)]
@@ -147,12 +154,16 @@ def _identifiability_lines(prep, an) -> list[str]:
                  f"{_pct(c.rel_std_error)}" + (f"; only `{c.determined}` is determined."
                                                if c.determined else "."))
         L.append("")
+        if an.sensors and not an.sensors[k]:
+            L.append("No other output of the FMU adds information on it above the "
+                     "finite-difference noise floor.")
+            L.append("")
         if an.sensors and an.sensors[k]:
             L.append("Adding one more sensor to the same tests (relative standard error of "
                      "this combination with it; noise as stated, or assumed where marked):")
             L.append("")
             for name, rel, sd, assumed in an.sensors[k]:
-                L.append(f"- `{name}` at {sd:g} SI{' (assumed)' if assumed else ''}: "
+                L.append(f"- `{name}` at {sd}{' (assumed)' if assumed else ''}: "
                          f"{_pct(rel)}" + (" - identifies it" if rel <= unc.max_rel_error
                                            else ""))
             L.append("")
@@ -161,17 +172,23 @@ def _identifiability_lines(prep, an) -> list[str]:
                      "this combination at the stated noise):")
             L.append("")
             for label, rel in an.candidates[k]:
-                L.append(f"- {label}: {_pct(rel)}" + (" - identifies it"
-                                                      if rel <= unc.max_rel_error else ""))
+                L.append(f"- {label}: " + (_pct(rel) if math.isfinite(rel) else
+                                           "no information on it above the Jacobian's "
+                                           "noise floor")
+                         + (" - identifies it" if rel <= unc.max_rel_error else ""))
             L.append("")
         best = min([x[1] for x in (an.sensors[k] if an.sensors else [])] +
                    [x[1] for x in (an.candidates[k] if an.candidates else [])] + [math.inf])
         if not best <= unc.max_rel_error:
-            L.append("None of these brings it below the threshold: the model lets these "
-                     "parameters act only through that combination in tests of this kind; "
-                     "fix one of them (`[hold]`) from another source, or design a test that "
-                     "exercises what separates them (e.g. a pressure excursion below the "
-                     "accumulator precharge for `accumulator.p0`).")
+            hint = ""
+            if "accumulator.p0" in [names[i] for i in c.members]:
+                hint = (" (for `accumulator.p0`: a test that takes an accumulator's pressure "
+                        "below its precharge, where the gas reaches its stop; above it the "
+                        "gas acts only through p0 V0^gamma)")
+            L.append("None of these brings it below the threshold: in tests of this kind "
+                     "the model lets these parameters act only through that combination. "
+                     "Hold one of them (`[hold]`) at a value from another source, or plan a "
+                     f"test that exercises what separates them{hint}.")
             L.append("")
     return L
 

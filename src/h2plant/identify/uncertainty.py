@@ -27,6 +27,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 RCOND = 1e-12  # singular values below this times the largest count as zero (no information)
+# A finite-difference Jacobian carries the integration error of the runs it differences: its
+# columns are uncertain by about |delta| / h (delta: the weighted difference between a run at
+# the fit's tolerance and one at check_rtol; h: the step). A singular value within FLOOR_FACTOR
+# of that floor may be mostly noise: the combination is then not called identified whatever
+# s / sigma_k says (its true standard error can be far larger).
+FLOOR_FACTOR = 3.0
 PARTICIPATION = 0.9  # a weak combination names the parameters carrying 90 % of its v_k^2
 
 
@@ -36,8 +42,9 @@ class Combination:
 
     singular_value: float
     rel_std_error: float  # s / sigma_k (inf if sigma_k = 0)
-    vector: np.ndarray  # v_k over all parameters (d ln p)
-    members: list  # indices of the parameters that carry it
+    at_floor: bool = False  # sigma_k within FLOOR_FACTOR of the Jacobian's noise floor
+    vector: np.ndarray = None  # v_k over all parameters (d ln p)
+    members: list = field(default_factory=list)  # indices of the parameters that carry it
     determined: str = ""  # for two members: the product the data do determine
 
     def describe(self, names) -> str:
@@ -70,6 +77,7 @@ class Uncertainty:
     identifiable: list = field(default_factory=list)  # bool per parameter
     max_rel_error: float = 0.1
     marginal_se: np.ndarray | None = None  # [SI] from the full inverse, for bound parameters
+    noise_floor: float | None = None  # the Jacobian's noise floor in singular-value units
 
     @property
     def rel_std_error(self) -> np.ndarray:
@@ -103,7 +111,7 @@ def _t(q: float, dof: int) -> float:
 
 
 def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error=0.1,
-            design: bool = False) -> Uncertainty:
+            design: bool = False, noise_floor: float | None = None) -> Uncertainty:
     """Covariance, intervals, correlation and identifiability.
 
     Parameters
@@ -121,6 +129,10 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
         Identifiability threshold on a combination's relative standard error.
     design : bool
         Expected uncertainty of a planned test: ``s^2 = 1`` (the stated noise), no data.
+    noise_floor : float, optional
+        The finite-difference Jacobian's noise in singular-value units (``|delta| / h``
+        times the largest column scale); singular values within ``FLOOR_FACTOR`` of it are
+        not trusted (see :data:`FLOOR_FACTOR`).
     """
     J = np.asarray(J, float)
     m, n = J.shape
@@ -191,8 +203,9 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
     with np.errstate(divide="ignore"):
         rel = np.where(sv > RCOND * (sv.max() if sv.size else 0), s / sv, np.inf)
     weak = []
+    floor = FLOOR_FACTOR * noise_floor if noise_floor else 0.0
     for k in range(n):
-        if rel[k] <= max_rel_error:
+        if rel[k] <= max_rel_error and sv[k] > floor:
             continue
         v = V[:, k] * (1 if V[np.argmax(np.abs(V[:, k])), k] > 0 else -1)
         order = np.argsort(-v ** 2)
@@ -202,7 +215,7 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
             acc += v[i] ** 2
             if acc >= PARTICIPATION:
                 break
-        c = Combination(float(sv[k]), float(rel[k]), v, members)
+        c = Combination(float(sv[k]), float(rel[k]), bool(sv[k] <= floor), v, members)
         if len(members) == 2:
             a, b = members
             # invariant along v: ln p_a + (-v_a / v_b) ln p_b is what the data determine
@@ -219,12 +232,14 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
         elif mine:
             c = mine[0]
             others = [scaling.names[j] for j in c.members if j != i]
+            known = (f"at the Jacobian's noise floor, so known to {_pct(c.rel_std_error)} "
+                     "or worse" if c.at_floor else f"known to {_pct(c.rel_std_error)}")
             if not others:
-                verdict.append("not identifiable: no measurable effect on the given outputs "
-                               f"(relative standard error {_pct(c.rel_std_error)})")
+                verdict.append(f"not identifiable: no measurable effect on the given outputs "
+                               f"({known})")
             else:
                 txt = (f"not identifiable: trades off against {', '.join(others)}"
-                       f" (that combination known to {_pct(c.rel_std_error)})")
+                       f" (that combination {known})")
                 if c.determined:
                     txt += f"; only {c.determined} is determined"
                 verdict.append(txt)
@@ -236,7 +251,8 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
             verdict.append(f"identified to {_pct(rel_se[i])}")
             ident.append(True)
     return Uncertainty(list(scaling.names), p, theta, se, lo, hi, status, cov, corr, chi2, dof,
-                       s2, confidence, sv, V, rel, weak, verdict, ident, max_rel_error, marginal)
+                       s2, confidence, sv, V, rel, weak, verdict, ident, max_rel_error, marginal,
+                       noise_floor)
 
 
 def _pct(x: float) -> str:
@@ -275,6 +291,13 @@ def remaining_step(J, r, unc: Uncertainty, active=None) -> np.ndarray:
         step = -np.linalg.lstsq(J[:, free], np.asarray(r, float), rcond=None)[0]
         out[free] = step / np.sqrt(np.diag(unc.cov_theta)[free])
     return out
+
+
+def jacobian_noise_floor(delta: np.ndarray, h: float, g: np.ndarray) -> float:
+    """Noise of a central-difference Jacobian in singular-value units: the weighted
+    integration error ``|delta|`` of one run over the step ``h``, times the largest column
+    scale ``g`` (``d theta / d ln p``)."""
+    return float(np.linalg.norm(delta)) / h * float(np.max(np.abs(g)))
 
 
 def added_information(Js, s2, extra_Js, v) -> float:
