@@ -143,15 +143,6 @@ class Outcome:
     message: str = ""
 
 
-def _active(theta, scaling, hint=None) -> np.ndarray:
-    lb, ub = scaling.bounds
-    tol = 1e-9 * np.maximum(1.0, np.abs(theta))
-    a = np.where(theta <= lb + tol, -1, np.where(theta >= ub - tol, 1, 0))
-    if hint is not None:
-        a = np.where(np.asarray(hint) != 0, np.asarray(hint), a)
-    return a.astype(int)
-
-
 def _scaled_columns(scaling, theta) -> np.ndarray:
     p = scaling.params(theta)
     return np.where(scaling.log, 1.0, p / scaling.unit)
@@ -305,9 +296,10 @@ def _check_overrides(spec) -> dict:
     return {"rtol": spec.solver.check_rtol, "atol": max(spec.solver.atol * ratio, 1e-14)}
 
 
-def analyse_point(prep, problem, theta, active, *, stream) -> Analysis:
+def analyse_point(prep, problem, theta, *, stream) -> Analysis:
     """Phase 2: one batch of runs at ``theta`` (a central-difference Jacobian, the point, the
-    point at ``check_rtol``; every output recorded) and the analysis."""
+    point at ``check_rtol``; every output recorded) and the analysis. A fitted parameter is
+    on a bound if it lies there and the cost's gradient pushes it outward."""
     spec = prep.spec
     h = (spec.fit.fd_step if spec.fit.fd_step is not None and spec.fit.jacobian == "central"
          else fd_step_for("central", spec.solver.rtol))
@@ -317,6 +309,9 @@ def analyse_point(prep, problem, theta, active, *, stream) -> Analysis:
     if base.traces is None:
         raise RuntimeError(f"the run at the optimum failed: {base.message}")
     r = None if prep.design else base.r
+    lb, ub = prep.scaling.bounds
+    active = (np.zeros(theta.size, int) if prep.design else
+              est.active_bounds(theta, lb, ub, jac.J, r))
     g = _scaled_columns(prep.scaling, theta)
     floor = None
     if chk.r is None:
@@ -384,10 +379,9 @@ def run_fit(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outcome:
                            runner.run_seconds, runner.slots, runner.where, False,
                            f"no start produced a fit: {msgs}")
         best = min(good, key=lambda s: s.chi2)
-        active = _active(best.theta, prep.scaling, best.active)
         stream.write(f"analysis at the optimum: {2 * len(spec.parameters) + 2} runs per test "
                      "(central differences, the point, the solver check)\n")
-        an = analyse_point(prep, problem, best.theta, active, stream=stream)
+        an = analyse_point(prep, problem, best.theta, stream=stream)
         runs["analysis"] = runner.runs - runs["fit"]
         an.sensors = _sensor_suggestions(prep, an)
         run_seconds = runner.run_seconds
@@ -420,7 +414,7 @@ def run_design(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outco
                      f"parameters from {len(prep.tests)} planned test(s): "
                      f"{(2 * len(prep.spec.parameters) + 2) * len(prep.tests)} runs on "
                      f"{runner.where}\n")
-        an = analyse_point(prep, problem, theta, np.zeros(theta.size, int), stream=stream)
+        an = analyse_point(prep, problem, theta, stream=stream)
         runs["design"] = runner.runs
         an.sensors = _sensor_suggestions(prep, an)
         run_seconds, slots, where = runner.run_seconds, runner.slots, runner.where

@@ -300,6 +300,21 @@ def fd_jacobian(problem: Problem, theta, h: float, scheme: str, r0: np.ndarray |
 
 # -- the fit -------------------------------------------------------------------------------
 
+BOUND_RTOL = 1e-6  # a theta this close to a bound (relative to the bounds' width) is on it
+
+
+def active_bounds(theta, lb, ub, J=None, r=None) -> np.ndarray:
+    """-1 / +1 for a parameter on its lower / upper bound, 0 otherwise. With ``J`` and
+    ``r`` only those the cost's gradient pushes outward count (a minimum that happens to sit
+    at a bound with zero slope is free)."""
+    theta = np.asarray(theta, float)
+    tol = BOUND_RTOL * (ub - lb)
+    a = np.where(theta - lb <= tol, -1, np.where(ub - theta <= tol, 1, 0))
+    if J is not None and r is not None:
+        grad = np.asarray(J).T @ np.asarray(r)  # d(chi2/2)/d theta
+        a = np.where((a == -1) & (grad > 0), -1, np.where((a == 1) & (grad < 0), 1, 0))
+    return a.astype(int)
+
 
 def fit_progress(total: int, dof: int, runs=lambda: 0, stream=None):
     """The sweep's progress bar (:class:`h2plant.sweep.driver.Progress`) counting residual
@@ -505,7 +520,7 @@ def least_squares_fit(problem: Problem, theta0s, *, scheme="forward", h=1e-3,
                                 max_nfev=max_evaluations)
         except _Converged as conv:
             r = obj.cache[conv.theta.tobytes()]
-            active = np.where(conv.theta <= lb, -1, np.where(conv.theta >= ub, 1, 0))
+            active = active_bounds(conv.theta, lb, ub)
             res = StartResult(k, th0, conv.theta, float(r @ r), obj.nfev, obj.njev, 5,
                               conv.why, active, time.perf_counter() - tic)
         except FitFailed as exc:

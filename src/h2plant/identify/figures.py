@@ -75,7 +75,9 @@ def residual_spectra(out: Path, problem, r) -> Path:
         dt = float(np.median(np.diff(m.time)))
         fs = 1.0 / dt
         fs_all.append(fs)
-        f, pxx = welch(seg, fs=fs, nperseg=min(1024, seg.size), detrend="constant")
+        # segments of at most 1024 samples, at least 16 of them where the test allows
+        nper = int(max(64, min(1024, seg.size // 16)))
+        f, pxx = welch(seg, fs=fs, nperseg=min(nper, seg.size), detrend="constant")
         label = b.output if len(problem.measurements) == 1 else f"{m.name}: {b.output}"
         ax.loglog(f[1:], pxx[1:], lw=0.8, color=f"C{k % 10}", label=label)
     fs = float(np.median(fs_all))

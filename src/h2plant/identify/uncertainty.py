@@ -81,7 +81,8 @@ class Uncertainty:
 
     @property
     def rel_std_error(self) -> np.ndarray:
-        return self.std_error / np.abs(self.estimate)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return self.std_error / np.abs(self.estimate)
 
     @property
     def noise_spread(self) -> float:
@@ -223,7 +224,8 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
             c.determined = f"{scaling.names[a]} * {scaling.names[b]}^{expo:.3g}"
         weak.append(c)
     verdict, ident = [], []
-    rel_se = se / np.abs(p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel_se = se / np.abs(p)
     for i in range(n):
         mine = [c for c in weak if i in c.members]
         if active[i] != 0:
