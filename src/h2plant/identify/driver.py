@@ -126,6 +126,7 @@ class Analysis:
     candidates: list = field(default_factory=list)  # per weak combination: [(test, rel)]
     per_test: list = field(default_factory=list)  # design: expected se with each test alone
     candidate_runs: int = 0
+    asymmetry: np.ndarray | None = None  # per column, see estimator.column_asymmetry
 
 
 @dataclass
@@ -148,7 +149,7 @@ def _scaled_columns(scaling, theta) -> np.ndarray:
     return np.where(scaling.log, 1.0, p / scaling.unit)
 
 
-def _output_jacobian(jac: est.Jacobian, base_traces, test_outputs, name, h) -> np.ndarray | None:
+def _output_jacobian(jac: est.Jacobian, base_traces, test_outputs, name) -> np.ndarray | None:
     """d y_name / d theta stacked over the tests that do not measure ``name`` (unweighted),
     from the traces of the Jacobian's runs; None if no test can add it."""
     n = len(jac.scheme)
@@ -163,6 +164,7 @@ def _output_jacobian(jac: est.Jacobian, base_traces, test_outputs, name, h) -> n
                 else None
             mi = jac.evaluations[jac.minus[i]].traces[ti][1][:, j] if jac.minus[i] is not None \
                 else None
+            h = jac.steps[i]
             if pl is not None and mi is not None:
                 col[:, i] = (pl - mi) / (2 * h)
             elif pl is not None:
@@ -196,20 +198,21 @@ def _sensor_suggestions(prep, an: Analysis) -> list:
         if u in ("m3/s", "A") or (u not in SENSOR_NOISE and u not in given):
             continue  # line flows and effective currents: not rig sensors
         sd = given.get(u, SENSOR_NOISE.get(u))
-        Jo = _output_jacobian(an.jac, an.traces, test_outputs, name, an.h)
+        Jo = _output_jacobian(an.jac, an.traces, test_outputs, name)
         if Jo is None:
             continue
         delta = np.concatenate([
             (an.check_traces[ti][1][:, names.index(name)] - y[:, names.index(name)]) / sd
             for ti, (names, y) in enumerate(an.traces)
             if name not in test_outputs[ti] and name in names])
-        floor = unc_mod.jacobian_noise_floor(delta, an.h, g)
+        floor = unc_mod.jacobian_noise_floor(delta, an.jac.steps, g)
         cand.append((name, Jo * g / sd, f"{sd:g} {u}".strip(), u not in given, floor))
     out = []
     for c in an.unc.weak:
         rank = []
         for name, Jo, sd, assumed, floor in cand:
-            if np.linalg.norm(Jo @ c.vector) <= unc_mod.FLOOR_FACTOR * floor:
+            if (np.linalg.norm(Jo @ c.vector)
+                    <= unc_mod.FLOOR_FACTOR * unc_mod.combination_floor(floor, c.vector)):
                 continue
             rank.append((name, unc_mod.added_information(Js, an.unc.s2, Jo, c.vector), sd,
                          assumed))
@@ -254,7 +257,7 @@ def _candidate_suggestions(prep, an: Analysis, *, workers, dask, stream) -> list
         for i, m in enumerate(cands):
             sub = est.FmuProblem(prep.scaling, _OneTest(runner, i), [m], prep.spec.outputs)
             try:
-                jc = est.fd_jacobian(sub, an.theta, an.h, "central",
+                jc = est.fd_jacobian(sub, an.theta, an.jac.steps, "central",
                                      extra=[(an.theta, None), (an.theta,
                                                                _check_overrides(prep.spec))])
             except RuntimeError as exc:
@@ -264,10 +267,11 @@ def _candidate_suggestions(prep, an: Analysis, *, workers, dask, stream) -> list
             if base.r is None or chk.r is None:
                 stream.write(f"candidate test {m.name}: {base.message or chk.message}\n")
                 continue
-            floor = unc_mod.jacobian_noise_floor(chk.r - base.r, an.h, g)
+            floor = unc_mod.jacobian_noise_floor(chk.r - base.r, jc.steps, g)
             for k, c in enumerate(an.unc.weak):
                 Jc = jc.J * g
-                reliable = np.linalg.norm(Jc @ c.vector) > unc_mod.FLOOR_FACTOR * floor
+                reliable = (np.linalg.norm(Jc @ c.vector) > unc_mod.FLOOR_FACTOR
+                            * unc_mod.combination_floor(floor, c.vector))
                 rel = unc_mod.added_information(Js, an.unc.s2, Jc, c.vector)
                 out[k].append((metas[i], rel if reliable else math.inf))
         runs = runner.runs
@@ -309,32 +313,32 @@ def analyse_point(prep, problem, theta, *, stream) -> Analysis:
     if base.traces is None:
         raise RuntimeError(f"the run at the optimum failed: {base.message}")
     r = None if prep.design else base.r
-    lb, ub = prep.scaling.bounds
-    active = (np.zeros(theta.size, int) if prep.design else
-              est.active_bounds(theta, lb, ub, jac.J, r))
     g = _scaled_columns(prep.scaling, theta)
-    floor = None
+    nd = None
     if chk.r is None:
         stream.write(f"the check run at rtol {spec.solver.check_rtol:g} failed: "
                      f"{chk.message}\n")
     else:
-        floor = unc_mod.jacobian_noise_floor(chk.r - base.r, h, g)
+        nd = float(np.linalg.norm(chk.r - base.r))
+        refined = est.refine_central(problem, jac, theta, base.r, nd, outputs=("*",))
+        if refined:
+            stream.write(f"finite differences: {refined} column(s) run again at a smaller "
+                         "step (nonlinear over the first)\n")
+    lb, ub = prep.scaling.bounds
+    active = (np.zeros(theta.size, int) if prep.design else
+              est.active_bounds(theta, lb, ub, jac.J, r))
+    noise_cols = None if nd is None else nd / jac.steps * np.abs(g)
     unc = unc_mod.analyse(jac.J, r, theta, prep.scaling, active,
                           confidence=spec.fit.confidence, max_rel_error=spec.fit.max_rel_error,
-                          design=prep.design, noise_floor=floor)
+                          design=prep.design, noise_floor=noise_cols)
     an = Analysis(theta, active, jac, r, base.traces, unc, h)
+    an.asymmetry = est.column_asymmetry(jac, base.r)
     if chk.r is not None:
         an.r_check, an.check_rtol, an.check_traces = chk.r, spec.solver.check_rtol, chk.traces
         delta = chk.r - base.r
         if not prep.design:
             an.bias = unc_mod.solver_bias(jac.J, base.r, chk.r, unc, active)
-        nd = float(np.linalg.norm(delta))
-        fd = []
-        for i in range(len(jac.scheme)):
-            a = jac.evaluations[jac.plus[i]].r if jac.plus[i] is not None else base.r
-            b = jac.evaluations[jac.minus[i]].r if jac.minus[i] is not None else base.r
-            fd.append(float(np.linalg.norm(a - b)) / (2 * nd) if nd > 0 else math.inf)
-        an.fd_ratio = np.array(fd)
+        an.fd_ratio = est.fd_ratio(jac, base.r, nd)
         acc = {}
         for blk in problem.blocks:
             seg = delta[blk.start:blk.stop]

@@ -195,24 +195,29 @@ class Jacobian:
     minus: list = field(default_factory=list)
 
 
-def fd_jacobian(problem: Problem, theta, h: float, scheme: str, r0: np.ndarray | None = None,
-                *, outputs=None, extra=()) -> Jacobian:
-    """``d r / d theta`` by finite differences with the relative step ``h`` (theta units).
+def fd_jacobian(problem: Problem, theta, h, scheme: str, r0: np.ndarray | None = None,
+                *, outputs=None, extra=(), columns=None) -> Jacobian:
+    """``d r / d theta`` by finite differences with the relative step ``h`` (theta units; one
+    for all columns or one per column).
 
     ``central`` uses ``theta +- h`` (one-sided, first order, for a parameter within ``h`` of a
     bound); ``forward`` uses ``theta + h`` and ``r0`` (``theta - h`` at an upper bound). All
     perturbed points are evaluated in one batch (in parallel), with the ``extra`` points
     ``[(theta, overrides)]`` if any (their Evaluations in ``Jacobian.extra``). A perturbed run
-    the FMU refuses is retried on the other side; RuntimeError if both fail.
+    the FMU refuses is retried on the other side; RuntimeError if both fail. ``columns``: the
+    parameters to differentiate (default all); the result has one column per entry.
     """
     theta = np.asarray(theta, float)
     lb, ub = problem.scaling.bounds
-    n = theta.size
+    cols = list(range(theta.size)) if columns is None else list(columns)
+    hs = np.broadcast_to(np.asarray(h, float), theta.shape)
+    n = len(cols)
     pts, plus, minus, kinds = [], [], [], []
     need_r0 = False
-    for i in range(n):
-        up_ok = theta[i] + h <= ub[i]
-        dn_ok = theta[i] - h >= lb[i]
+    for c in cols:
+        hc = hs[c]
+        up_ok = theta[c] + hc <= ub[c]
+        dn_ok = theta[c] - hc >= lb[c]
         if scheme == "central" and up_ok and dn_ok:
             kinds.append("central")
         elif up_ok and (scheme == "forward" or not dn_ok):
@@ -224,12 +229,12 @@ def fd_jacobian(problem: Problem, theta, h: float, scheme: str, r0: np.ndarray |
         p_i = m_i = None
         if kinds[-1] in ("central", "forward"):
             e = theta.copy()
-            e[i] += h
+            e[c] += hc
             p_i = len(pts)
             pts.append(e)
         if kinds[-1] in ("central", "backward"):
             e = theta.copy()
-            e[i] -= h
+            e[c] -= hc
             m_i = len(pts)
             pts.append(e)
         plus.append(p_i)
@@ -257,15 +262,15 @@ def fd_jacobian(problem: Problem, theta, h: float, scheme: str, r0: np.ndarray |
             m_bad = minus[i] is not None and evs[minus[i]].r is None
             msg = evs[plus[i] if p_bad else minus[i]].message
             if p_bad and m_bad:
-                raise RuntimeError(f"finite differences of {problem.scaling.names[i]}: runs "
-                                   f"on both sides failed ({msg})")
+                raise RuntimeError(f"finite differences of {problem.scaling.names[cols[i]]}: "
+                                   f"runs on both sides failed ({msg})")
             if kinds[i] == "central":  # keep the good side
                 kinds[i] = "backward" if p_bad else "forward"
                 plus[i] = None if p_bad else plus[i]
                 minus[i] = minus[i] if p_bad else None
                 continue
             e = theta.copy()
-            e[i] += -h if p_bad else h
+            e[cols[i]] += -hs[cols[i]] if p_bad else hs[cols[i]]
             again.append(e)
             where.append((i, p_bad, msg))
         if r0 is None:
@@ -278,8 +283,8 @@ def fd_jacobian(problem: Problem, theta, h: float, scheme: str, r0: np.ndarray |
             r0 = b.r
         for (i, p_bad, msg), ev in zip(where, evs2):
             if ev.r is None:
-                raise RuntimeError(f"finite differences of {problem.scaling.names[i]}: runs "
-                                   f"on both sides failed ({msg}; {ev.message})")
+                raise RuntimeError(f"finite differences of {problem.scaling.names[cols[i]]}: "
+                                   f"runs on both sides failed ({msg}; {ev.message})")
             evs.append(ev)
             if p_bad:
                 plus[i], minus[i], kinds[i] = None, len(evs) - 1, "backward"
@@ -288,14 +293,85 @@ def fd_jacobian(problem: Problem, theta, h: float, scheme: str, r0: np.ndarray |
     m = problem.n_residuals
     J = np.empty((m, n))
     for i in range(n):
+        hc = hs[cols[i]]
         if kinds[i] == "central":
-            J[:, i] = (evs[plus[i]].r - evs[minus[i]].r) / (2 * h)
+            J[:, i] = (evs[plus[i]].r - evs[minus[i]].r) / (2 * hc)
         elif kinds[i] == "forward":
-            J[:, i] = (evs[plus[i]].r - r0) / h
+            J[:, i] = (evs[plus[i]].r - r0) / hc
         else:
-            J[:, i] = (r0 - evs[minus[i]].r) / h
-    return Jacobian(J, kinds, np.full(n, h), evaluations=evs, extra=extra_evs, plus=plus,
-                    minus=minus)
+            J[:, i] = (r0 - evs[minus[i]].r) / hc
+    return Jacobian(J, kinds, np.array([hs[c] for c in cols]), evaluations=evs,
+                    extra=extra_evs, plus=plus, minus=minus)
+
+
+def replace_columns(jac: Jacobian, sub: Jacobian, columns) -> None:
+    """Put the columns of ``sub`` (computed for ``columns``) into ``jac`` in place, with
+    their runs (for the traces) and steps."""
+    off = len(jac.evaluations)
+    jac.evaluations.extend(sub.evaluations)
+    for k, c in enumerate(columns):
+        jac.J[:, c] = sub.J[:, k]
+        jac.scheme[c] = sub.scheme[k]
+        jac.steps[c] = sub.steps[k]
+        jac.plus[c] = None if sub.plus[k] is None else off + sub.plus[k]
+        jac.minus[c] = None if sub.minus[k] is None else off + sub.minus[k]
+
+
+# Central differences at one relative step for every parameter can be far outside the linear
+# range of a parameter the data fix to 0.01 %: measured on H2Poster (docs/identify.md), the
+# chamber-line bore's column at h = 1e-2 was 31 % off a tight reference and its standard error
+# 13 % too large. The one-sided differences of the same runs, (r+ - r0)/h and (r0 - r-)/h,
+# disagree by h r'': where they differ by more than ASYMMETRY_MAX of the column, the step is cut
+# by REFINE and the column run again, as long as the difference stays FD_RATIO_MIN times above
+# twice the integration error (the check run's).
+ASYMMETRY_MAX = 0.05
+REFINE = 4.0
+FD_RATIO_MIN = 10.0
+MAX_REFINEMENTS = 2
+
+
+def column_asymmetry(jac: Jacobian, r0) -> np.ndarray:
+    """Per central column: |(r+ - r0) - (r0 - r-)| / |r+ - r-| (0 for one-sided columns)."""
+    out = np.zeros(len(jac.scheme))
+    for i, kind in enumerate(jac.scheme):
+        if kind != "central":
+            continue
+        rp, rm = jac.evaluations[jac.plus[i]].r, jac.evaluations[jac.minus[i]].r
+        d = float(np.linalg.norm(rp - rm))
+        out[i] = float(np.linalg.norm(rp - 2 * r0 + rm)) / d if d > 0 else 0.0
+    return out
+
+
+def fd_ratio(jac: Jacobian, r0, noise: float) -> np.ndarray:
+    """Per column: the norm of the difference it is made of over twice the integration
+    error ``noise`` (the norm of one run's weighted error)."""
+    out = np.empty(len(jac.scheme))
+    for i in range(len(jac.scheme)):
+        a = jac.evaluations[jac.plus[i]].r if jac.plus[i] is not None else r0
+        b = jac.evaluations[jac.minus[i]].r if jac.minus[i] is not None else r0
+        out[i] = float(np.linalg.norm(a - b)) / (2 * noise) if noise > 0 else math.inf
+    return out
+
+
+def refine_central(problem: Problem, jac: Jacobian, theta, r0, noise: float, *,
+                   outputs=None) -> int:
+    """Cut the step of the central columns whose one-sided differences disagree (nonlinear
+    over +-h) while the integration noise allows (module constants); ``jac`` is updated in
+    place. Returns the number of columns run again."""
+    done = 0
+    for _ in range(MAX_REFINEMENTS):
+        asym = column_asymmetry(jac, r0)
+        ratio = fd_ratio(jac, r0, noise)
+        todo = [i for i in range(len(jac.scheme)) if jac.scheme[i] == "central"
+                and asym[i] > ASYMMETRY_MAX and ratio[i] / REFINE >= FD_RATIO_MIN]
+        if not todo:
+            break
+        steps = jac.steps.copy()
+        steps[todo] /= REFINE
+        sub = fd_jacobian(problem, theta, steps, "central", outputs=outputs, columns=todo)
+        replace_columns(jac, sub, todo)
+        done += len(todo)
+    return done
 
 
 # -- the fit -------------------------------------------------------------------------------

@@ -124,9 +124,9 @@ def _identifiability_lines(prep, an) -> list[str]:
     unc = an.unc
     names = unc.names
     floor = ("" if unc.noise_floor is None else
-             f" and sigma_k is above {3:g} x the Jacobian's noise floor "
-             f"{unc.noise_floor:.3g} (the integration error of the runs over the "
-             "finite-difference step: a singular value near it may be mostly noise)")
+             " and sigma_k is above 3 x the Jacobian's noise floor along v_k (the "
+             "integration error of the runs over the finite-difference steps: a singular value "
+             "near it may be mostly noise)")
     L = ["Singular values of the Jacobian with every column scaled by its parameter's "
          "magnitude (`d r / d ln p`); the combination along each right singular vector is "
          f"known to the relative standard error s / sigma_k (identified when that is at most "
@@ -138,9 +138,10 @@ def _identifiability_lines(prep, an) -> list[str]:
         direction = " ".join(f"{v[i]:+.2f} ln {names[i]}" for i in order if abs(v[i]) >= 0.1)
         ok = unc.combo_rel_error[k] <= unc.max_rel_error and not any(
             c.at_floor and c.singular_value == unc.singular[k] for c in unc.weak)
-        rows.append([k + 1, _g(unc.singular[k], 4), _pct(unc.combo_rel_error[k]),
-                     "yes" if ok else "**no**", direction])
-    L += _table(["k", "sigma_k", "s / sigma_k", "identified", "direction"], rows)
+        rows.append([k + 1, _g(unc.singular[k], 4),
+                     "" if unc.noise_floor is None else _g(unc.noise_floor[k], 3),
+                     _pct(unc.combo_rel_error[k]), "yes" if ok else "**no**", direction])
+    L += _table(["k", "sigma_k", "noise floor", "s / sigma_k", "identified", "direction"], rows)
     L += ["", "Per parameter:", ""]
     L += [f"- `{n}`: {unc.verdict[i]}" for i, n in enumerate(names)]
     if not unc.weak:
@@ -280,8 +281,10 @@ def write_report(out: Path, outcome, problem, *, figures=()) -> Path:
                  "cause, in standard errors (the optimum a fit at the tight tolerance would "
                  "find, to first order):")
         L.append("")
-        L += _table(["parameter", "bias / std error", "FD difference / integration error"],
-                    [[f"`{nm}`", f"{an.bias[i]:+.3g}", _g(an.fd_ratio[i], 3)]
+        L += _table(["parameter", "bias / std error", "FD step", "one-sided asymmetry",
+                     "FD difference / integration error"],
+                    [[f"`{nm}`", f"{an.bias[i]:+.3g}", _g(an.jac.steps[i], 3),
+                      _g(an.asymmetry[i], 2), _g(an.fd_ratio[i], 3)]
                      for i, nm in enumerate(unc.names)])
         worst = float(np.max(np.abs(an.bias)))
         L.append("")
@@ -292,7 +295,9 @@ def write_report(out: Path, outcome, problem, *, figures=()) -> Path:
         L.append("Integration error, RMS over sigma per output: "
                  + ", ".join(f"`{k}` {v:.2g}" for k, v in an.integration_error.items()) + ".")
         fdmin = float(np.min(an.fd_ratio))
-        L.append(f"Finite differences: central at the relative step {an.h:g} (fit iterations: "
+        L.append(f"Finite differences at the optimum: central, relative step {an.h:g} cut by 4 "
+                 "where the one-sided differences of a column disagree by more than 5 % "
+                 "(nonlinear over the step; fit iterations: "
                  f"{spec.fit.jacobian}); the smallest ratio of a difference to twice the "
                  f"integration error is {fdmin:.3g}, so the Jacobian's integration-noise error "
                  f"is below {_pct(1 / fdmin) if fdmin > 0 else 'inf'}"

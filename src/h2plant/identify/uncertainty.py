@@ -77,7 +77,7 @@ class Uncertainty:
     identifiable: list = field(default_factory=list)  # bool per parameter
     max_rel_error: float = 0.1
     marginal_se: np.ndarray | None = None  # [SI] from the full inverse, for bound parameters
-    noise_floor: float | None = None  # the Jacobian's noise floor in singular-value units
+    noise_floor: np.ndarray | None = None  # per singular value: the Jacobian's noise along it
 
     @property
     def rel_std_error(self) -> np.ndarray:
@@ -130,10 +130,10 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
         Identifiability threshold on a combination's relative standard error.
     design : bool
         Expected uncertainty of a planned test: ``s^2 = 1`` (the stated noise), no data.
-    noise_floor : float, optional
-        The finite-difference Jacobian's noise in singular-value units (``|delta| / h``
-        times the largest column scale); singular values within ``FLOOR_FACTOR`` of it are
-        not trusted (see :data:`FLOOR_FACTOR`).
+    noise_floor : ndarray, shape (n,), optional
+        The finite-difference Jacobian's noise per column of ``d r / d ln p``
+        (:func:`jacobian_noise_floor`); a singular value within ``FLOOR_FACTOR`` of the floor
+        along its singular vector is not trusted (see :data:`FLOOR_FACTOR`).
     """
     J = np.asarray(J, float)
     m, n = J.shape
@@ -204,9 +204,10 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
     with np.errstate(divide="ignore"):
         rel = np.where(sv > RCOND * (sv.max() if sv.size else 0), s / sv, np.inf)
     weak = []
-    floor = FLOOR_FACTOR * noise_floor if noise_floor else 0.0
+    floors = np.array([FLOOR_FACTOR * combination_floor(noise_floor, V[:, k])
+                       if noise_floor is not None else 0.0 for k in range(n)])
     for k in range(n):
-        if rel[k] <= max_rel_error and sv[k] > floor:
+        if rel[k] <= max_rel_error and sv[k] > floors[k]:
             continue
         v = V[:, k] * (1 if V[np.argmax(np.abs(V[:, k])), k] > 0 else -1)
         order = np.argsort(-v ** 2)
@@ -216,7 +217,7 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
             acc += v[i] ** 2
             if acc >= PARTICIPATION:
                 break
-        c = Combination(float(sv[k]), float(rel[k]), bool(sv[k] <= floor), v, members)
+        c = Combination(float(sv[k]), float(rel[k]), bool(sv[k] <= floors[k]), v, members)
         if len(members) == 2:
             a, b = members
             # invariant along v: ln p_a + (-v_a / v_b) ln p_b is what the data determine
@@ -254,7 +255,7 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
             ident.append(True)
     return Uncertainty(list(scaling.names), p, theta, se, lo, hi, status, cov, corr, chi2, dof,
                        s2, confidence, sv, V, rel, weak, verdict, ident, max_rel_error, marginal,
-                       noise_floor)
+                       floors / FLOOR_FACTOR if noise_floor is not None else None)
 
 
 def _pct(x: float) -> str:
@@ -295,11 +296,16 @@ def remaining_step(J, r, unc: Uncertainty, active=None) -> np.ndarray:
     return out
 
 
-def jacobian_noise_floor(delta: np.ndarray, h: float, g: np.ndarray) -> float:
-    """Noise of a central-difference Jacobian in singular-value units: the weighted
-    integration error ``|delta|`` of one run over the step ``h``, times the largest column
-    scale ``g`` (``d theta / d ln p``)."""
-    return float(np.linalg.norm(delta)) / h * float(np.max(np.abs(g)))
+def jacobian_noise_floor(delta: np.ndarray, steps, g: np.ndarray) -> np.ndarray:
+    """Noise of each column of a central-difference Jacobian scaled to ``d r / d ln p``: the
+    weighted integration error ``|delta|`` of one run over the column's step, times its scale
+    ``g`` (``d theta / d ln p``)."""
+    return float(np.linalg.norm(delta)) / np.asarray(steps, float) * np.abs(g)
+
+
+def combination_floor(noise_cols, v) -> float:
+    """The noise floor of ``J_s v`` from per-column floors (independent columns)."""
+    return float(np.sqrt(np.sum((np.asarray(noise_cols) * np.asarray(v)) ** 2)))
 
 
 def added_information(Js, s2, extra_Js, v) -> float:
