@@ -20,8 +20,10 @@ scale +6 % and the front spring rate -5 % off their defaults):
    per millisecond, compiled), each against a tight reference (central differences at rtol
    1e-9): cost and column errors, and what each does to the standard errors;
 3. the solver settings: the linearised bias of the fit's rtol 1e-6 against 1e-8 (what every
-   report gives) checked by an actual refit at 1e-8, and the linearised bias of looser
-   settings (rtol 1e-5, 1e-4);
+   report gives) and of looser settings (rtol 1e-5, 1e-4), checked directly: chi2 along the
+   best-determined parameter at 13 points at rtol 1e-6 and 1e-8, the minima of parabolas
+   through them (a refit cannot resolve a tenth of a standard error against the cost's
+   integration jitter);
 4. interval coverage over noise seeds: ``--coverage-seeds`` real fits (from the defaults) of a
    ``--coverage-duration`` s programme, each with its own noise;
 5. dask: the same 4 s fit on a LocalCluster of ``--workers`` workers against local processes.
@@ -230,7 +232,7 @@ def main(argv=None) -> int:
     ap.add_argument("--coverage-duration", type=float, default=4.0)
     ap.add_argument("--skip-casadi", action="store_true")
     ap.add_argument("--skip-dask", action="store_true")
-    ap.add_argument("--skip-refit", action="store_true")
+    ap.add_argument("--skip-refit", action="store_true", help="skip the chi2 line scans")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS_identify.md")
     ap.add_argument("--no-docs", action="store_true")
     args = ap.parse_args(argv)
@@ -320,6 +322,16 @@ def main(argv=None) -> int:
         jc = est.fd_jacobian(prob, theta, 1e-2, "central")
         jac["FD central, h = 1e-2, rtol 1e-6"] = (jc.J, time.perf_counter() - tic,
                                                   runner.runs - n0, runner.run_seconds - s0)
+        # the analysis's own: central at 1e-2, steps cut where nonlinear (needs the noise)
+        n0, s0 = runner.runs, runner.run_seconds
+        tic = time.perf_counter()
+        e8 = prob.evaluate([theta], overrides={"rtol": 1e-8, "atol": 1e-8})[0]
+        nd = float(np.linalg.norm(e8.r - base.r))
+        ja = est.fd_jacobian(prob, theta, 1e-2, "central")
+        est.refine_central(prob, ja, theta, base.r, nd)
+        jac["FD central, adaptive steps (" + ", ".join(f"{h:g}" for h in ja.steps)
+            + "), rtol 1e-6: the analysis at the optimum"] = (
+            ja.J, time.perf_counter() - tic, runner.runs - n0, runner.run_seconds - s0)
         n0, s0 = runner.runs, runner.run_seconds
         tic = time.perf_counter()
         jf = est.fd_jacobian(prob, theta, 1e-3, "forward", base.r)
@@ -375,31 +387,51 @@ def main(argv=None) -> int:
         judge(label, J, wall, nruns, cpu)
     R["jacobian_reference"] = {"wall": ref_cost[0], "runs": ref_cost[1], "cpu": ref_cost[2]}
     if not args.skip_casadi:
+        from h2plant.plant import variant
+        from h2plant.reference import simulate_reference
+
+        _say("CVODES (CasADi, compiled ODE), states only, restarting every 1 ms")
+        spec_v = variant("H2Poster").spec
+        in_names = [v.name for v in spec_v.inputs]
+        test = prep.tests[0]
+        u_all = np.tile(np.array([v.start for v in spec_v.inputs], float), (test.t.size, 1))
+        for j, n in enumerate(test.input_names):
+            u_all[:, in_names.index(n)] = test.u[:, j]
+        vals = {**prep.spec.hold, **prep.scaling.as_dict(theta)}
+        n1 = int(round(1.0 / (test.t[1] - test.t[0])))
+        simulate_reference(spec_v, test.t[:21], u_all[:21], vals, method="cvodes", rtol=1e-6,
+                           atol=1e-6, restart="every")  # compiles (cached) before timing
+        tic = time.perf_counter()
+        simulate_reference(spec_v, test.t[:n1 + 1], u_all[:n1 + 1], vals, method="cvodes",
+                           rtol=1e-6, atol=1e-6, restart="every")
+        R["cvodes_states_per_s"] = time.perf_counter() - tic
         for m in (2, 4, 8):
             _say(f"CasADi forward sensitivities, RK4 with {m} substeps per step")
             J, secs = casadi_jacobian(prep, theta, m)
             judge(f"CasADi sensitivities, RK4 {m} substeps per ms (1 core)", J, secs, 0, secs)
 
-    # -- 3b. an actual refit at rtol 1e-8 ----------------------------------------------------
+    # -- 3b. chi2 along the best-determined parameter at rtol 1e-6 and 1e-8 ----------------
+    # (a refit cannot resolve a shift of a tenth of a standard error: the cost's own
+    # integration jitter is of that size; a parabola through 13 points averages it out)
     if not args.skip_refit:
-        _say("refit at rtol 1e-8 from the optimum")
-        spec8 = _write_spec(work, [str(main_csv)], "spec_1e-8.toml")
-        spec8.write_text(spec8.read_text().replace("rtol = 1e-6\natol = 1e-6",
-                                                   "rtol = 1e-8\natol = 1e-8\ncheck_rtol = 1e-9"))
-        prep8 = driver.prepare(spec8, fmu)
-        with Runner(blob, prep8.tests, workers=args.workers) as runner:
-            prob8 = _problem(prep8, runner)
-            tic = time.perf_counter()
-            (res8,) = est.least_squares_fit(prob8, [theta], scheme="forward",
-                                            h=est_fd_step(1e-8), tolerance=0.01,
-                                            max_evaluations=30)
-            R["refit_wall"] = time.perf_counter() - tic
-            R["refit_runs"] = runner.runs
-        p8 = prep8.scaling.params(res8.theta)
+        k = int(np.argmin(np.array([R["estimates"][n]["rel_se"] for n in names])))
         se_th = np.sqrt(np.diag(u_fit.cov_theta))
-        R["refit_shift"] = ((res8.theta - theta) / se_th).tolist()
-        R["refit_estimates"] = p8.tolist()
-        R["refit_message"] = res8.message
+        al = np.linspace(-3.0, 3.0, 13)
+        unit = np.zeros(len(names))
+        unit[k] = se_th[k]
+        scan = {}
+        with Runner(blob, prep.tests, workers=args.workers) as runner:
+            prob = _problem(prep, runner)
+            for label, ov in (("rtol 1e-6", None), ("rtol 1e-8", {"rtol": 1e-8,
+                                                                 "atol": 1e-8})):
+                _say(f"chi2 along {names[k]} at {label}")
+                evs = prob.evaluate([theta + a * unit for a in al], overrides=ov)
+                c = np.array([float(e.r @ e.r) for e in evs])
+                q = np.polyfit(al, c, 2)
+                scan[label] = {"min": float(-q[1] / (2 * q[0])), "curv": float(q[0]),
+                               "jitter": float(np.std(c - np.polyval(q, al), ddof=3))}
+            R["scan_runs"] = runner.runs
+        R["scan"] = {"parameter": names[k], **scan}
 
     # -- 4. coverage over noise seeds --------------------------------------------------------
     cov = {"seeds": args.coverage_seeds, "duration": args.coverage_duration, "hits": 0,
@@ -459,12 +491,6 @@ def main(argv=None) -> int:
     return 0
 
 
-def est_fd_step(rtol):
-    from h2plant.identify.spec import fd_step_for
-
-    return fd_step_for("forward", rtol)
-
-
 def _pct(x):
     return f"{100 * x:.3g} %"
 
@@ -499,6 +525,10 @@ def tables(R) -> list[str]:
         L.append(f"| {label} | {x['wall']:.1f} | {x['runs']} | {x['cpu']:.1f} | "
                  + ", ".join(_pct(c) for c in x["col_err"]) + " | "
                  + ", ".join(f"{s:.3f}" for s in x["se_ratio"]) + " |")
+    if "cvodes_states_per_s" in R:
+        L += ["", "CasADi's CVODES on the same ODE (compiled, rtol 1e-6, restarting at every "
+              "1 ms input sample), the states alone without sensitivities: "
+              f"{R['cvodes_states_per_s']:.1f} s per simulated second (1 core)."]
     L += ["", "Solver settings: the optimum's shift, in standard errors, if the fit ran at "
           "another setting (linearised, from one run per setting):", "",
           "| setting | V0 | bore | CES | spring | one 16 s run [s] |", "|---|---|---|---|---|---|"]
@@ -506,11 +536,19 @@ def tables(R) -> list[str]:
         L.append(f"| {k} | " + " | ".join(f"{v:+.3f}" for v in b)
                  + f" | {R['run_wall'].get(k, float('nan')):.1f} |")
     L.append(f"| rtol 1e-6 (the fit) | 0 | 0 | 0 | 0 | {R['run_wall']['rtol 1e-6 (fit)']:.1f} |")
-    if "refit_shift" in R:
-        L += ["", "An actual refit at rtol 1e-8 (from the rtol 1e-6 optimum, "
-              f"{R['refit_runs']} runs, {R['refit_wall']:.0f} s) moved the estimates by "
-              + ", ".join(f"{v:+.3f}" for v in R["refit_shift"])
-              + " standard errors (V0, bore, CES, spring)."]
+    if "scan" in R:
+        sc = R["scan"]
+        a, b = sc["rtol 1e-6"], sc["rtol 1e-8"]
+        L += ["", f"Checked directly on the best-determined parameter, `{sc['parameter']}`: "
+              "chi2 at 13 points over +-3 standard errors from the optimum, a parabola through "
+              f"them ({sc.get('runs', R.get('scan_runs', 0))} runs). Its minimum lies at "
+              f"{a['min']:+.3f} standard errors at rtol 1e-6 and {b['min']:+.3f} at 1e-8: the "
+              f"fit's tolerance moves the estimate by {b['min'] - a['min']:+.3f} standard "
+              "errors (the linearised estimate above: "
+              f"{R['bias_linear']['rtol 1e-8'][list(TRUTH).index(sc['parameter'])]:+.3f}). "
+              "The cost's integration jitter about the parabola (RMS, chi2 units): "
+              f"{a['jitter']:.3f} at 1e-6, {b['jitter']:.3f} at 1e-8 (curvature "
+              f"{a['curv']:.3f} and {b['curv']:.3f} per squared standard error)."]
     c = R["coverage"]
     if c["n"]:
         z = np.array(c["z"])

@@ -34,6 +34,8 @@ BOUNDS = {"accumulator.V0": (4e-4, 1.6e-3), "chamber_line.bore": (0.010, 0.025),
 class Analytic(est.Problem):
     """r(theta) = (model(p(theta)) - y) / sigma for a numpy model ``f(p) -> y``."""
 
+    slots = 1  # parallel evaluations the estimator may use (starts run in threads if > 1)
+
     def __init__(self, params, f, y, sigma):
         self.scaling = est.Scaling.of(params)
         self.f, self.y, self.sigma = f, np.asarray(y, float), sigma
@@ -142,6 +144,7 @@ def test_multi_start_finds_the_global_minimum_a_single_start_misses():
     rng = np.random.default_rng(5)
     y = np.sin(5.0 * t) + 0.05 * rng.standard_normal(t.size)
     prob = Analytic([FitParameter("w", 0.5, 8.0, 1.2)], lambda p: np.sin(p[0] * t), y, 0.05)
+    prob.slots = 3  # starts in parallel threads, as on a pool of workers
     pts = est.start_points(prob.scaling, 8, seed=3)
     assert len(pts) == 8 and pts[0] == pytest.approx(1.0)  # the start first (theta = p/|start|)
     res = est.least_squares_fit(prob, pts, scheme="central", h=1e-6, tolerance=1e-6,
