@@ -329,6 +329,49 @@ def test_fitted_toml_round_trips_with_its_header(tmp_path):
         read_params(p)
 
 
+def test_params_file_gives_starts_and_held_values(tmp_path, built_fmus):
+    """--params FILE: values of fitted parameters become starts (unless the spec has one),
+    the others are held, and the spec's [hold] wins over the file."""
+    from fmpy import read_model_description
+
+    from h2plant.identify.fitted import read_params, write_fitted
+    from h2plant.identify.spec import check_fmu, load_spec
+
+    body = SPEC.replace('"accumulator.V0" = [4e-4, 1.6e-3]',
+                        '"accumulator.V0" = { bounds = [4e-4, 1.6e-3], start = 5e-4 }')
+    body += '[hold]\n"oil.density" = 870.0\n'
+    p = _spec(tmp_path, body)
+    f = write_fitted(tmp_path / "fitted.toml", {"accumulator.V0": 9e-4, "ces.area_scale": 1.2},
+                     held={"oil.density": 850.0, "front.spring_rate": 48000.0})
+    md = read_model_description(str(built_fmus["H2Poster"]))
+    spec = check_fmu(load_spec(p), md, read_params(f), held_source=str(f))
+    starts = {q.name: q.start for q in spec.parameters}
+    assert starts == {"accumulator.V0": 5e-4, "ces.area_scale": 1.2}
+    assert spec.hold == {"oil.density": 870.0, "front.spring_rate": 48000.0}
+    bad = write_fitted(tmp_path / "bad.toml", {"ces.area_scale": 3.0})  # outside the bounds
+    with pytest.raises(ModelDataError, match=r"bad\.toml: field 'ces\.area_scale' = 3\.0"):
+        check_fmu(load_spec(p), md, read_params(bad), held_source=str(bad))
+
+
+def test_parquet_and_csv_measurements_read_the_same(tmp_path, built_fmus):
+    from fmpy import read_model_description
+
+    from h2plant.identify.data import load_measurement, write_measurement
+
+    md = read_model_description(str(built_fmus["H2Poster"]))
+    t = np.arange(50) * 2e-3
+    cols = {"z_road_fl": 1e-3 * np.sin(30 * t), "p_acc_a": 2e6 + 1e3 * np.cos(t),
+            "roll": 0 * t}
+    a = load_measurement(write_measurement(tmp_path / "m.csv", t, cols), md, {"p_acc_a": 1e4})
+    b = load_measurement(write_measurement(tmp_path / "m.parquet", t, cols), md,
+                         {"p_acc_a": 1e4})
+    for m in (a, b):
+        assert list(m.inputs) == ["z_road_fl"] and list(m.outputs) == ["p_acc_a"]
+        assert m.unused == ("roll",)  # an output column not in [outputs]: not fitted
+    np.testing.assert_allclose(a.outputs["p_acc_a"], b.outputs["p_acc_a"], rtol=1e-9)
+    np.testing.assert_array_equal(b.time, t)
+
+
 # -- on the FMU ----------------------------------------------------------------------------
 
 
