@@ -9,7 +9,7 @@ Phases and their FMU runs (``T`` tests, ``n`` parameters):
 2. at the optimum, one batch: a central-difference Jacobian (``2 n T`` runs, every output
    recorded), the point itself, and the point at ``check_rtol`` (``T`` runs: the solver-bias
    and finite-difference noise checks);
-3. if a combination is not identified: candidate 4-poster tests (``2 n + 1`` runs each).
+3. if a combination is not identified: candidate 4-poster tests (``2 n + 2`` runs each).
 """
 
 from __future__ import annotations
