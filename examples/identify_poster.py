@@ -10,7 +10,7 @@ What it shows: how rig data go into ``h2plant identify`` and what comes out. It
 3. writes ``examples/identify_poster.toml`` next to the data and runs ``h2plant identify`` on it;
 4. compares the estimates and their 95 % intervals with the truth.
 
-Run from any folder (about 3-6 minutes on 2 cores)::
+Run from any folder (a few minutes on 2 cores: about 260 s of CPU, 110 FMU runs)::
 
     python examples/identify_poster.py --out results/identify_poster
 

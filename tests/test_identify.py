@@ -308,7 +308,8 @@ def test_cli_reports_a_bad_spec_in_one_line_with_exit_code_2(tmp_path, built_fmu
     out = tmp_path / "out"
     code = main(["identify", str(p), "--out", str(out), "--fmu-dir",
                  str(built_fmus["H2Poster"].parent)])
-    err = capsys.readouterr().err.strip().splitlines()
+    # (lines before it, if any, are the FMU check's: a stale FMU is rebuilt first)
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error" in ln]
     assert code == 2 and len(err) == 1 and err[0].startswith("h2plant identify: error: ")
     assert "accumulator.V0" in err[0] and "0.5 is outside" in err[0]
     assert not out.exists()  # refused before anything was made
