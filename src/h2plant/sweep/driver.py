@@ -8,54 +8,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..progress import Progress
 from .design import design
 from .spec import SweepSpec, check_parameters
 from .store import ResultStore, input_hash
-
-
-class Progress:
-    """A progress bar with ETA on stderr (``[####  ] 12/40 runs 30 s, ETA 1:10``); plain lines
-    when stderr is not a terminal (at most one every ``every`` seconds, and the last)."""
-
-    def __init__(self, total: int, label: str = "runs", stream=None, every: float = 5.0):
-        self.total, self.done, self.failed, self.label = total, 0, 0, label
-        self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = self._last = time.monotonic()
-        self.every = every
-        self._shown = 0
-        self._emit(force=True)
-
-    @staticmethod
-    def _clock(s: float) -> str:
-        s = int(round(s))
-        return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else \
-            f"{s // 60}:{s % 60:02d}"
-
-    def text(self) -> str:
-        el = time.monotonic() - self.t0
-        eta = (el / self.done * (self.total - self.done)) if self.done else None
-        frac = self.done / self.total if self.total else 1.0
-        bar = "#" * int(round(30 * frac))
-        fail = f", {self.failed} failed" if self.failed else ""
-        return (f"[{bar:<30}] {self.done}/{self.total} {self.label}{fail}  "
-                f"{self._clock(el)} elapsed, ETA {self._clock(eta) if eta is not None else '?'}")
-
-    def _emit(self, force=False):
-        msg = self.text()
-        if self.tty:
-            pad = max(0, self._shown - len(msg))
-            self._shown = len(msg)
-            self.stream.write("\r" + msg + " " * pad + ("\n" if self.done == self.total else ""))
-        elif force or self.done == self.total or time.monotonic() - self._last >= self.every:
-            self.stream.write(msg + "\n")
-            self._last = time.monotonic()
-        self.stream.flush()
-
-    def step(self, ok: bool = True):
-        self.done += 1
-        self.failed += 0 if ok else 1
-        self._emit()
 
 
 @dataclass
@@ -67,10 +23,17 @@ class SweepReport:
     elapsed: float
     store: ResultStore
     hashes: tuple = ()  # the input hashes of the spec's runs
+    new: tuple = ()  # the input hashes of the runs made by this call (the others were stored)
 
     def rows(self) -> list[dict]:
         """The stored rows of this spec's runs (the folder may hold others)."""
         return [self.store.rows[h] for h in self.hashes if h in self.store.rows]
+
+    def failed_rows(self) -> list[tuple[dict, bool]]:
+        """``[(row, made now)]`` of this spec's failed runs, in run order: ``made now`` is
+        False for a run stored as failed by an earlier sweep into the same folder."""
+        new = set(self.new)
+        return [(r, r["input_hash"] in new) for r in self.rows() if r["status"] != "ok"]
 
 
 def plan(spec: SweepSpec, fmus: dict):
@@ -111,7 +74,7 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
     todo = [t for t in tasks if store.status_of(t[0]) not in skip]
     meta = {t[0]: (t[2], t[3]) for t in todo}
     stream = stream or sys.stderr
-    if len(todo) < len(tasks):
+    if todo and len(todo) < len(tasks):  # (nothing to do: the command says so)
         stream.write(f"{out}/results.parquet holds {len(tasks) - len(todo)} of the "
                      f"{len(tasks)} runs: running the other {len(todo)}\n")
     tic = time.monotonic()
@@ -119,7 +82,8 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
     if todo:
         blobs = {v: FmuBlob.read(v, fmus[v]) for v in spec.variants}
         kpis = [spec.kpis_of(e) for e in spec.experiments]
-        bar = Progress(len(todo), "runs", stream=stream)
+        # in a log at most one line every 5 s: a sweep of thousands of runs stays readable
+        bar = Progress(len(todo), "runs", stream=stream, every=5.0)
 
         def on_result(h, row):
             nonlocal failed
@@ -127,7 +91,7 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
             full = {**m, **params, **row, "input_hash": h}
             store.add(full)
             failed += row["status"] != "ok"
-            bar.step(row["status"] == "ok")
+            bar.step(m["experiment"], ok=row["status"] == "ok")
             if on_row is not None:
                 on_row(full)
 
@@ -152,18 +116,29 @@ def run_sweep(spec: SweepSpec, fmus: dict, out, *, workers: int, dask=None,
     else:
         store.close()
     return SweepReport(len(tasks), len(tasks) - len(todo), len(todo), failed,
-                       time.monotonic() - tic, store, tuple(t[0] for t in tasks))
+                       time.monotonic() - tic, store, tuple(t[0] for t in tasks),
+                       tuple(t[0] for t in todo))
 
 
-def analyse(spec: SweepSpec, out) -> list[Path]:
+def analyse(spec: SweepSpec, out, hashes=None, header: str = "") -> list[Path]:
     """Sensitivity table (``sensitivity.csv``, ``sensitivity.md``) and figures from the
-    stored results; returns the files written."""
+    stored results; returns the files written.
+
+    ``hashes``: the input hashes of the spec's runs (:attr:`SweepReport.hashes`); given, only
+    those rows are analysed (the folder may hold runs of another spec or of other
+    ``--params``). ``header``: a line for the top of ``sensitivity.md``."""
     from . import figures, sensitivity
     from .store import read_results
 
     out = Path(out)
     table = read_results(out)
+    if hashes is not None:
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        table = table.filter(pc.is_in(table.column("input_hash"),
+                                      value_set=pa.array(list(hashes), pa.string())))
     rows = sensitivity.analyse(spec, table)
-    written = sensitivity.write(rows, spec, out)
+    written = sensitivity.write(rows, spec, out, header=header)
     written += figures.draw(spec, table, rows, out)
     return written
