@@ -9,7 +9,8 @@ Everything wrong is a :class:`~h2plant.modeldata.ModelDataError` naming the file
 (and row), the value and what was expected: an unknown column (with the closest names), a
 column given twice, a value that is not a finite number, a time that does not increase, an
 input outside the FMU's declared range, a sample step that the communication step does not
-divide.
+divide; a file with a header and no data rows is :class:`NoDataRows` ("file F has no data
+rows").
 """
 
 from __future__ import annotations
@@ -58,6 +59,14 @@ class Measurement:
         return float(self.time[-1] - self.time[0])
 
 
+class NoDataRows(ValueError):
+    """A measurement file with a header (or a Parquet schema) and no sample."""
+
+    def __init__(self, path):
+        super().__init__(f"file {path} has no data rows: expected one row per sample (time, "
+                         "then the inputs and outputs) below the header")
+
+
 def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
     """Header names and an (n, ncol) float array; ModelDataError on unparsable cells."""
     if path.suffix.lower() == ".parquet":
@@ -69,6 +78,8 @@ def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
             raise ModelDataError(path, "<file>", type(exc).__name__, f"a Parquet file ({exc})") \
                 from None
         names = list(table.column_names)
+        if table.num_rows == 0:
+            raise NoDataRows(path)
         cols = []
         for nm in names:
             try:
@@ -86,6 +97,8 @@ def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
                              "names>' and one row per sample")
     names = [h.strip() for h in next(csv.reader([lines[0]]))]
     rows = list(csv.reader(lines[1:]))
+    if not rows:
+        raise NoDataRows(path)
     try:
         data = np.array(rows, dtype=float)
         if data.ndim != 2 or data.shape[1] != len(names):

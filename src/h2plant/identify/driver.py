@@ -9,7 +9,9 @@ Phases and their FMU runs (``T`` tests, ``n`` parameters):
 2. at the optimum, one batch: a central-difference Jacobian (``2 n T`` runs, every output
    recorded), the point itself, and the point at ``check_rtol`` (``T`` runs: the solver-bias
    and finite-difference noise checks);
-3. if a combination is not identified: candidate 4-poster tests (``2 n + 2`` runs each).
+3. if a combination is not identified: the unmeasured outputs that would add information on
+   it, each confirmed by a directional difference at ``check_rtol`` (``2 T`` runs per
+   combination, :func:`_confirm_sensors`); candidate 4-poster tests (``2 n + 2`` runs each).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cli import RunError
 from . import estimator as est
 from . import uncertainty as unc_mod
 from .spec import IdentifySpec, check_fmu, fd_step_for, load_spec
@@ -33,6 +36,12 @@ from .spec import IdentifySpec, check_fmu, fd_step_for, load_spec
 # An output of the same unit in [outputs] sets it instead.
 SENSOR_NOISE = {"m/s2": 0.1, "m": 5e-4, "Pa": 1e4, "N": 50.0, "rad": 1e-3, "m/s": 0.01,
                 "rad/s": 0.005}
+# A suggested sensor's sensitivity along a weak combination must agree to this (relative)
+# with a directional difference at check_rtol (_confirm_sensors): the two differ by the
+# finite-difference truncation (a few per cent, docs/identify.md) when the sensitivity is the
+# model's, by about all of it when it is the solver's error.
+CONFIRM_RTOL = 0.25
+MAX_SENSORS = 5  # sensors named per weak combination
 CANDIDATE_DURATION = 4.0  # [s] length of a candidate extra test (at most the longest test)
 CANDIDATE_KINDS = ("heave", "pitch", "roll", "warp", "independent")
 
@@ -123,6 +132,9 @@ class Analysis:
     remaining: np.ndarray | None = None
     # per weak combination: [(output, rel. std error, noise, noise assumed?)]
     sensors: list = field(default_factory=list)
+    # per weak combination: {output: |a - b| / |b|} of the sensors tried (_confirm_sensors)
+    sensor_checks: list = field(default_factory=list)
+    sensor_step: float | None = None
     candidates: list = field(default_factory=list)  # per weak combination: [(test, rel)]
     per_test: list = field(default_factory=list)  # design: expected se with each test alone
     candidate_runs: int = 0
@@ -145,8 +157,7 @@ class Outcome:
 
 
 def _scaled_columns(scaling, theta) -> np.ndarray:
-    p = scaling.params(theta)
-    return np.where(scaling.log, 1.0, p / scaling.unit)
+    return scaling.column_scale(theta)
 
 
 def _output_jacobian(jac: est.Jacobian, base_traces, test_outputs, name) -> np.ndarray | None:
@@ -206,18 +217,90 @@ def _sensor_suggestions(prep, an: Analysis) -> list:
             for ti, (names, y) in enumerate(an.traces)
             if name not in test_outputs[ti] and name in names])
         floor = unc_mod.jacobian_noise_floor(delta, an.jac.steps, g)
-        cand.append((name, Jo * g / sd, f"{sd:g} {u}".strip(), u not in given, floor))
+        cand.append((name, Jo * g / sd, f"{sd:g} {u}".strip(), u not in given, floor, sd))
     out = []
     for c in an.unc.weak:
         rank = []
-        for name, Jo, sd, assumed, floor in cand:
-            if (np.linalg.norm(Jo @ c.vector)
+        for name, Jo, sd, assumed, floor, noise in cand:
+            along = Jo @ c.vector  # d y / d s along the combination, in units of its noise
+            if (np.linalg.norm(along)
                     <= unc_mod.FLOOR_FACTOR * unc_mod.combination_floor(floor, c.vector)):
                 continue
             rank.append((name, unc_mod.added_information(Js, an.unc.s2, Jo, c.vector), sd,
-                         assumed))
+                         assumed, along, noise))
         rank.sort(key=lambda x: x[1])
-        out.append(rank[:5])
+        out.append(rank)
+    return out
+
+
+def _stacked(traces, test_outputs, name) -> np.ndarray:
+    """Output ``name`` of ``traces`` (per test: names, y) over the tests that do not measure
+    it, in the order of :func:`_output_jacobian`."""
+    return np.concatenate([y[:, names.index(name)] for ti, (names, y) in enumerate(traces)
+                           if name not in test_outputs[ti] and name in names])
+
+
+def _confirm_sensors(prep, problem, an: Analysis, ranked, *, stream) -> list:
+    """Keep the suggested sensors whose sensitivity along their weak combination is confirmed
+    by a directional difference at ``check_rtol``; drop the others (integration noise).
+
+    The ranking's sensitivities come from the Jacobian's runs at the fit's tolerance. Along a
+    combination the data barely see, an unmeasured output's difference can be the solver's
+    error rather than the model's response. Per weak combination, two more runs per test at
+    ``check_rtol`` (``theta +- h`` along the combination, ``h`` the central step for
+    ``check_rtol``; one-sided from the check run at ``theta`` where a bound is nearer) give the
+    directional derivative ``b`` of every output; a sensor is named only if the ranking's
+    ``a`` agrees, ``|a - b| <= CONFIRM_RTOL |b|``. ``an.sensor_checks`` gets, per combination,
+    ``{output: |a - b| / |b|}`` for every candidate tried (kept or not), ``an.sensor_step`` the
+    step."""
+    from .spec import fd_step_for
+
+    an.sensor_checks = [{} for _ in an.unc.weak]
+    out = [[] for _ in an.unc.weak]
+    if an.check_traces is None:
+        return out
+    spec = prep.spec
+    test_outputs = [set(m.outputs) for m in prep.measurements]
+    g = _scaled_columns(prep.scaling, an.theta)
+    lb, ub = prep.scaling.bounds
+    h = fd_step_for("central", spec.solver.check_rtol)
+    an.sensor_step = h
+    ov = _check_overrides(spec)
+    for k, (c, rank) in enumerate(zip(an.unc.weak, ranked)):
+        if not rank:
+            continue
+        d = g * c.vector  # d theta per unit of the combination
+        pts, sides = [], []
+        for sign in (1.0, -1.0):
+            th = an.theta + sign * h * d
+            if np.all(th >= lb) and np.all(th <= ub):
+                pts.append(th)
+                sides.append(sign)
+        if not pts:
+            continue
+        evs = problem.evaluate(pts, outputs=("*",), overrides=[ov] * len(pts))
+        if any(e.traces is None for e in evs):
+            bad = next(e for e in evs if e.traces is None)
+            stream.write(f"sensor check of combination {k + 1}: {bad.message}\n")
+            continue
+        plus = evs[sides.index(1.0)].traces if 1.0 in sides else an.check_traces
+        minus = evs[sides.index(-1.0)].traces if -1.0 in sides else an.check_traces
+        width = h * len(sides)
+        for name, rel, sd_text, assumed, along, sd in rank:
+            b = (_stacked(plus, test_outputs, name) - _stacked(minus, test_outputs, name)) \
+                / (width * sd)
+            nb = float(np.linalg.norm(b))
+            miss = float(np.linalg.norm(along - b)) / nb if nb > 0 else math.inf
+            an.sensor_checks[k][name] = miss
+            if miss <= CONFIRM_RTOL:
+                out[k].append((name, rel, sd_text, assumed))
+        dropped = [n for n, *_ in rank if an.sensor_checks[k].get(n, math.inf) > CONFIRM_RTOL]
+        if dropped:
+            stream.write(f"combination {k + 1}: {len(dropped)} suggested sensor(s) not "
+                         f"confirmed at rtol {spec.solver.check_rtol:g} (integration noise): "
+                         + ", ".join(dropped[:6]) + ("..." if len(dropped) > 6 else "")
+                         + "\n")
+        out[k] = out[k][:MAX_SENSORS]
     return out
 
 
@@ -260,7 +343,7 @@ def _candidate_suggestions(prep, an: Analysis, *, workers, dask, stream) -> list
                 jc = est.fd_jacobian(sub, an.theta, an.jac.steps, "central",
                                      extra=[(an.theta, None), (an.theta,
                                                                _check_overrides(prep.spec))])
-            except RuntimeError as exc:
+            except RunError as exc:
                 stream.write(f"candidate test {m.name}: {exc}\n")
                 continue
             base, chk = jc.extra
@@ -311,7 +394,7 @@ def analyse_point(prep, problem, theta, *, stream) -> Analysis:
     jac = est.fd_jacobian(problem, theta, h, "central", outputs=("*",), extra=extra)
     base, chk = jac.extra
     if base.traces is None:
-        raise RuntimeError(f"the run at the optimum failed: {base.message}")
+        raise RunError(f"the run at the optimum failed: {base.message}")
     r = None if prep.design else base.r
     g = _scaled_columns(prep.scaling, theta)
     nd = None
@@ -386,8 +469,9 @@ def run_fit(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outcome:
         stream.write(f"analysis at the optimum: {2 * len(spec.parameters) + 2} runs per test "
                      "(central differences, the point, the solver check)\n")
         an = analyse_point(prep, problem, best.theta, stream=stream)
+        an.sensors = _confirm_sensors(prep, problem, an, _sensor_suggestions(prep, an),
+                                      stream=stream)
         runs["analysis"] = runner.runs - runs["fit"]
-        an.sensors = _sensor_suggestions(prep, an)
         run_seconds = runner.run_seconds
         slots, where = runner.slots, runner.where
     if an.unc.weak and spec.fit.suggest_tests:
@@ -419,8 +503,9 @@ def run_design(prep: Prepared, *, workers: int, dask=None, stream=None) -> Outco
                      f"{(2 * len(prep.spec.parameters) + 2) * len(prep.tests)} runs on "
                      f"{runner.where}\n")
         an = analyse_point(prep, problem, theta, stream=stream)
+        an.sensors = _confirm_sensors(prep, problem, an, _sensor_suggestions(prep, an),
+                                      stream=stream)
         runs["design"] = runner.runs
-        an.sensors = _sensor_suggestions(prep, an)
         run_seconds, slots, where = runner.run_seconds, runner.slots, runner.where
     # each test alone
     for b0 in range(len(prep.tests)):

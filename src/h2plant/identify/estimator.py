@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..cli import RunError
+
 FAIL_FACTOR = 1e3  # a trial point the FMU refuses costs this times the best cost so far
 # Near the optimum the cost carries the integration error of the FMU's adaptive solver, and a
 # forward-difference Jacobian a few per cent of error: Gauss-Newton then predicts decreases of
@@ -72,6 +74,23 @@ class Scaling:
         theta = np.asarray(theta, float)
         p = np.where(self.log, np.exp(np.where(self.log, theta, 0.0)), theta * self.unit)
         return np.clip(p, self.low, self.high)  # exp/ln round-off must not leave the bounds
+
+    def natural(self, p) -> np.ndarray:
+        """The magnitude each parameter is judged against [SI], for relative errors and the
+        identifiability's column scaling: ``|p|`` for a log-scaled one; for a linear one
+        ``max(|p|, |start|)``, or the bounds' width if both are 0 (a parameter whose value is
+        near zero, a small offset say, is not unidentifiable for it: its error is judged
+        against its natural size, not against |p|)."""
+        p = np.asarray(p, float)
+        lin = np.maximum(np.abs(p), np.abs(self.start))
+        lin = np.where(lin > 0, lin, self.high - self.low)
+        return np.where(self.log, np.abs(p), lin)
+
+    def column_scale(self, theta) -> np.ndarray:
+        """``d theta`` per relative unit of each parameter's natural size (:meth:`natural`):
+        the scale that turns ``d r / d theta`` into ``d r / d (p / p_natural)`` (``d r / d ln
+        p`` for log-scaled parameters)."""
+        return np.where(self.log, 1.0, self.natural(self.params(theta)) / self.unit)
 
     def dp_dtheta(self, theta) -> np.ndarray:
         return np.where(self.log, self.params(theta), self.unit)
@@ -204,7 +223,7 @@ def fd_jacobian(problem: Problem, theta, h, scheme: str, r0: np.ndarray | None =
     bound); ``forward`` uses ``theta + h`` and ``r0`` (``theta - h`` at an upper bound). All
     perturbed points are evaluated in one batch (in parallel), with the ``extra`` points
     ``[(theta, overrides)]`` if any (their Evaluations in ``Jacobian.extra``). A perturbed run
-    the FMU refuses is retried on the other side; RuntimeError if both fail. ``columns``: the
+    the FMU refuses is retried on the other side; RunError if both fail. ``columns``: the
     parameters to differentiate (default all); the result has one column per entry.
     """
     theta = np.asarray(theta, float)
@@ -249,7 +268,7 @@ def fd_jacobian(problem: Problem, theta, h, scheme: str, r0: np.ndarray | None =
     if base_needed:
         base = evs.pop()
         if base.r is None:
-            raise RuntimeError(f"the run at the Jacobian's base point failed: {base.message}")
+            raise RunError(f"the run at the Jacobian's base point failed: {base.message}")
         r0 = base.r
     # a refused perturbed point: one-sided on the other side (first order), running that
     # side if it is not there yet (forward/backward) and the base point if needed
@@ -262,7 +281,7 @@ def fd_jacobian(problem: Problem, theta, h, scheme: str, r0: np.ndarray | None =
             m_bad = minus[i] is not None and evs[minus[i]].r is None
             msg = evs[plus[i] if p_bad else minus[i]].message
             if p_bad and m_bad:
-                raise RuntimeError(f"finite differences of {problem.scaling.names[cols[i]]}: "
+                raise RunError(f"finite differences of {problem.scaling.names[cols[i]]}: "
                                    f"runs on both sides failed ({msg})")
             if kinds[i] == "central":  # keep the good side
                 kinds[i] = "backward" if p_bad else "forward"
@@ -279,11 +298,11 @@ def fd_jacobian(problem: Problem, theta, h, scheme: str, r0: np.ndarray | None =
         if r0 is None:
             b = evs2.pop()
             if b.r is None:
-                raise RuntimeError(f"the run at the Jacobian's base point failed: {b.message}")
+                raise RunError(f"the run at the Jacobian's base point failed: {b.message}")
             r0 = b.r
         for (i, p_bad, msg), ev in zip(where, evs2):
             if ev.r is None:
-                raise RuntimeError(f"finite differences of {problem.scaling.names[cols[i]]}: "
+                raise RunError(f"finite differences of {problem.scaling.names[cols[i]]}: "
                                    f"runs on both sides failed ({msg}; {ev.message})")
             evs.append(ev)
             if p_bad:
@@ -393,31 +412,38 @@ def active_bounds(theta, lb, ub, J=None, r=None) -> np.ndarray:
 
 
 def fit_progress(total: int, dof: int, runs=lambda: 0, stream=None):
-    """The sweep's progress bar (:class:`h2plant.sweep.driver.Progress`) counting residual
-    evaluations, with the best chi2/dof so far and the FMU runs done (``runs()``)."""
-    from ..sweep.driver import Progress
+    """A progress bar (:class:`h2plant.progress.Progress`) counting residual evaluations
+    (trial points, at most ``total``), with the best chi2/dof so far and the FMU runs done
+    (``runs()``) as its note; thread-safe (the starts of a multi-start call it from their
+    threads). :meth:`FitProgress.finish` writes the last line with the evaluations done (a
+    fit usually stops before its budget ``total``)."""
+    from ..progress import Progress
 
-    class FitProgress(Progress):
+    class FitProgress:
         def __init__(self):
             self.best = math.inf
+            self.evaluations = 0
             self.lock = threading.Lock()
-            super().__init__(total, "evaluations", stream=stream, every=10.0)
+            # no ETA: the budget is an upper bound, the fit usually stops well before it
+            self.bar = Progress(total, "evaluations", stream=stream, every=10.0, eta=False)
 
-        def text(self) -> str:
+        def note(self) -> str:
             cost = (f"chi2/dof {self.best / max(dof, 1):.5g}" if math.isfinite(self.best)
                     else "chi2/dof ?")
-            return f"{super().text()}  {cost}, {runs()} FMU runs"
+            return f"{cost}, {runs()} FMU runs"
 
         def step(self, best=math.inf):
             with self.lock:
                 self.best = min(self.best, best)
-                if self.done < self.total:
-                    super().step()
+                self.evaluations += 1
+                if self.bar.done < self.bar.total - 1:  # the last step is finish()'s
+                    self.bar.step(self.note())
 
         def finish(self):
             with self.lock:
-                self.total = self.done
-                self._emit(force=True)
+                self.bar.total = self.evaluations
+                self.bar.done = self.evaluations - 1
+                self.bar.step(self.note())
 
     return FitProgress()
 
@@ -440,7 +466,7 @@ class StartResult:
         return self.theta is not None and self.status > 0
 
 
-class FitFailed(RuntimeError):
+class FitFailed(RunError):
     """No start produced a fit (its first run failed, or every start failed)."""
 
 
@@ -602,7 +628,7 @@ def least_squares_fit(problem: Problem, theta0s, *, scheme="forward", h=1e-3,
         except FitFailed as exc:
             res = StartResult(k, th0, None, math.inf, obj.nfev, obj.njev, -10, str(exc),
                               seconds=time.perf_counter() - tic)
-        except RuntimeError as exc:  # finite differences: both sides refused
+        except RunError as exc:  # finite differences: both sides refused, dead workers
             res = StartResult(k, th0, None, math.inf, obj.nfev, obj.njev, -11, str(exc),
                               seconds=time.perf_counter() - tic)
         else:

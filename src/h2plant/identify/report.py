@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .driver import CONFIRM_RTOL
 from .fitted import write_fitted
 
 
@@ -157,16 +158,33 @@ def _identifiability_lines(prep, an) -> list[str]:
         L.append("")
         if an.sensors and not an.sensors[k]:
             L.append("No other output of the FMU adds information on it above the "
-                     "finite-difference noise floor.")
+                     "finite-difference noise floor, confirmed at the check tolerance.")
             L.append("")
+        checks = an.sensor_checks[k] if k < len(an.sensor_checks) else {}
         if an.sensors and an.sensors[k]:
+            conf = ""
+            if an.check_rtol is not None and an.sensor_step is not None:
+                conf = (f"; each confirmed by a directional difference at rtol "
+                        f"{an.check_rtol:g}, step {an.sensor_step:.3g}, which its "
+                        "sensitivity matches to within "
+                        f"{100 * max(checks[x[0]] for x in an.sensors[k]):.2g} %")
             L.append("Adding one more sensor to the same tests (relative standard error of "
-                     "this combination with it; noise as stated, or assumed where marked):")
+                     "this combination with it; noise as stated, or assumed where marked"
+                     f"{conf}):")
             L.append("")
             for name, rel, sd, assumed in an.sensors[k]:
                 L.append(f"- `{name}` at {sd}{' (assumed)' if assumed else ''}: "
                          f"{_pct(rel)}" + (" - identifies it" if rel <= unc.max_rel_error
                                            else ""))
+            L.append("")
+        named = {x[0] for x in an.sensors[k]} if an.sensors else set()
+        refused = sorted((m, n) for n, m in checks.items()
+                         if n not in named and m > CONFIRM_RTOL)
+        if refused:
+            L.append(f"Not named: {len(refused)} output(s) whose apparent sensitivity along "
+                     f"it was not confirmed at rtol {an.check_rtol:g} (integration noise; "
+                     "mismatch " + ", ".join(f"`{n}` {_pct(m)}" for m, n in refused[:5])
+                     + (", ..." if len(refused) > 5 else "") + ").")
             L.append("")
         if an.candidates and an.candidates[k]:
             L.append("Adding one more 4-poster test (expected relative standard error of "

@@ -24,6 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..cli import RunError
+from ..sweep.runs import RunFailed, _fail  # the sweep's: the FMU refused a run (its messages)
+
 
 @dataclass(frozen=True)
 class TestRun:
@@ -87,16 +90,6 @@ def make_test(meas, step: float | None, outputs, start: dict, inputs_mode: str) 
         u = np.zeros((m + 1, 0))
         slopes = None
     return TestRun(meas.name, t, names, u, slopes, index, tuple(outputs), dict(start))
-
-
-class RunFailed(RuntimeError):
-    """The FMU refused a run (initialisation or a step); the message is the FMU's."""
-
-
-def _fail(inst, what: str, status: int):
-    msgs = "; ".join(dict.fromkeys(inst.log.messages(2))) or "no message logged"
-    kind = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}.get(status, f"status {status}")
-    raise RunFailed(f"{what} returned {kind}: {msgs}")
 
 
 def _step_loop(inst, test: TestRun, names) -> np.ndarray:
@@ -216,7 +209,29 @@ def _dask_task(blob, test, params, overrides, outputs):
 
 
 class Runner:
-    """Runs :class:`TestRun` s on an FMU in parallel; :meth:`run` is thread-safe.
+    """Runs :class:`TestRun` s on an FMU in parallel and returns whole output traces.
+
+    :meth:`run` takes a batch of jobs and returns when all of them are done, in order; it is
+    thread-safe, so that the starts of a multi-start (one thread each) share the workers.
+
+    Local processes (``dask=None``): a :class:`concurrent.futures.ProcessPoolExecutor` of
+    ``workers`` processes, each given the FMU's bytes and the tests once at start-up (its
+    initializer) and holding one FMU instance that is reset between runs
+    (:func:`h2plant.sweep.runs.acquire`). The workers are started in the constructor, before
+    the caller starts any thread (forking a process that has threads is unsafe) and so that
+    the first timed runs do not pay for their start-up. A worker that dies (killed, out of
+    memory) breaks the pool: the runs of the batch that had not returned are submitted again
+    to a new pool, at most ``MAX_RESTARTS`` times, then :class:`h2plant.cli.RunError`.
+
+    This pool is the fit's own rather than :func:`h2plant.sweep.execute.run_local`, whose tasks
+    are a sweep's (an experiment and a KPI table per run, results through a callback in
+    completion order, one caller): a fit needs the traces back, batch by batch, from several
+    threads at once. Its restart rule is the sweep's.
+
+    Dask (``dask`` = "local", an address or a Client): the client of
+    :func:`h2plant.sweep.execute.open_client`; the FMU's bytes and each test are scattered to
+    every worker once (broadcast) and every run is one task (``retries=2`` if its worker
+    dies).
 
     Parameters
     ----------
@@ -288,7 +303,7 @@ class Runner:
                 return
             self._restarts += 1
             if self._restarts > self.MAX_RESTARTS:
-                raise RuntimeError(f"worker processes died {self._restarts} times; giving up")
+                raise RunError(f"worker processes died {self._restarts} times; giving up")
             for proc in list((getattr(self._pool, "_processes", None) or {}).values()):
                 proc.kill()
             self._pool.shutdown(wait=False, cancel_futures=True)

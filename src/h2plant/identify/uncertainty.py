@@ -11,7 +11,9 @@ With ``J = d r / d theta`` of the weighted residuals ``r = (y - y_meas) / sigma`
 - log-scaled parameters get intervals symmetric in ``ln p``; linear ones symmetric in ``p``;
   an interval that crosses a bound is cut there (and says so);
 - identifiability: the singular values ``sigma_k`` of ``J`` with each column scaled by its
-  parameter's magnitude (``d r / d ln p``); the combination along the right singular vector
+  parameter's natural size (``d r / d ln p``; for a linear parameter ``max(|p|, |start|)``, or
+  the bounds' width when both are 0, so that a parameter whose value is near zero is not
+  judged unidentifiable for that alone); the combination along the right singular vector
   ``v_k`` is known to the relative standard error ``s / sigma_k``. A combination known worse
   than ``max_rel_error`` is not identified by the given signals; its parameters are named, and
   for two of them the product that *is* determined is given (``p_a p_b^c``).
@@ -78,11 +80,15 @@ class Uncertainty:
     max_rel_error: float = 0.1
     marginal_se: np.ndarray | None = None  # [SI] from the full inverse, for bound parameters
     noise_floor: np.ndarray | None = None  # per singular value: the Jacobian's noise along it
+    natural: np.ndarray | None = None  # [SI] the size relative errors refer to (Scaling.natural)
 
     @property
     def rel_std_error(self) -> np.ndarray:
+        """Standard error over the parameter's natural size (|estimate|; for a linear
+        parameter near zero, its start's magnitude or the bounds' width)."""
+        ref = np.abs(self.estimate) if self.natural is None else self.natural
         with np.errstate(divide="ignore", invalid="ignore"):
-            return self.std_error / np.abs(self.estimate)
+            return self.std_error / ref
 
     @property
     def noise_spread(self) -> float:
@@ -196,7 +202,7 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
     corr[~np.isfinite(corr)] = np.nan
     np.fill_diagonal(corr, 1.0)
     # identifiability: columns scaled to d r / d ln p
-    g = np.where(scaling.log, 1.0, p / scaling.unit)
+    g = scaling.column_scale(theta)
     Js = J * g
     _, sv, Vt = np.linalg.svd(Js, full_matrices=False)
     V = Vt.T
@@ -225,8 +231,9 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
             c.determined = f"{scaling.names[a]} * {scaling.names[b]}^{expo:.3g}"
         weak.append(c)
     verdict, ident = [], []
+    natural = scaling.natural(p)
     with np.errstate(divide="ignore", invalid="ignore"):
-        rel_se = se / np.abs(p)
+        rel_se = se / natural
     for i in range(n):
         mine = [c for c in weak if i in c.members]
         if active[i] != 0:
@@ -255,7 +262,7 @@ def analyse(J, r, theta, scaling, active=None, *, confidence=0.95, max_rel_error
             ident.append(True)
     return Uncertainty(list(scaling.names), p, theta, se, lo, hi, status, cov, corr, chi2, dof,
                        s2, confidence, sv, V, rel, weak, verdict, ident, max_rel_error, marginal,
-                       floors / FLOOR_FACTOR if noise_floor is not None else None)
+                       floors / FLOOR_FACTOR if noise_floor is not None else None, natural)
 
 
 def _pct(x: float) -> str:
