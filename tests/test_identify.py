@@ -97,7 +97,7 @@ def test_interval_coverage_over_noise_seeds_of_a_nonlinear_model():
 
     rng = np.random.default_rng(7)
     hits = n = 0
-    s2 = []
+    s2, z = [], []
     for _ in range(300):
         y = f(truth) + sigma * rng.standard_normal(t.size)
         res, u = _fit_analytic(Analytic(params, f, y, sigma))
@@ -105,9 +105,15 @@ def test_interval_coverage_over_noise_seeds_of_a_nonlinear_model():
         hits += int(np.sum((u.ci_low <= truth) & (truth <= u.ci_high)))
         n += 3
         s2.append(u.s2)
+        z.append((u.estimate - truth) / u.std_error)
     rate = hits / n
     assert 0.93 <= rate <= 0.97, rate
     assert np.mean(s2) == pytest.approx(1.0, abs=0.03)  # the noise scale checks out
+    # the errors in standard errors: N(0, 1) per parameter (300 draws: mean +- 0.06 and
+    # std +- 0.04 at one sigma; the tolerances are about 3 sigma)
+    z = np.array(z)
+    np.testing.assert_allclose(z.mean(axis=0), 0.0, atol=0.2)
+    np.testing.assert_allclose(z.std(axis=0, ddof=1), 1.0, atol=0.13)
 
 
 def test_a_parameter_pushed_beyond_its_bound_gets_a_one_sided_interval():
@@ -121,6 +127,23 @@ def test_a_parameter_pushed_beyond_its_bound_gets_a_one_sided_interval():
     assert u.ci_high[0] == 2.5 and u.ci_low[0] < 2.5  # from the bound inwards only
     assert "at upper bound" in u.verdict[0]
     assert u.status[1] == "free" and math.isfinite(u.std_error[1])
+
+
+@pytest.mark.parametrize("start", [0.0, 0.3])
+def test_a_linear_parameter_whose_value_is_near_zero_is_identified(start):
+    """y = a t + b with b = 0 in truth, known to about 1e-3: identified, its relative error
+    taken against its natural size (max(|b|, |start|), or the bounds' width [-1, 1] when it
+    starts at 0), not against |b| ~ 1e-4 (which called it not identifiable)."""
+    t = np.linspace(0, 1, 100)
+    rng = np.random.default_rng(8)
+    y = 2.0 * t + 0.0 + 0.005 * rng.standard_normal(t.size)
+    params = [FitParameter("a", 0.5, 5.0, 1.0), FitParameter("b", -1.0, 1.0, start)]
+    res, u = _fit_analytic(Analytic(params, lambda p: p[0] * t + p[1], y, 0.005))
+    assert res.ok and abs(u.estimate[1]) < 3 * u.std_error[1] < 0.01
+    assert not u.weak and all(u.identifiable), u.verdict
+    natural = start if start else 2.0
+    assert u.rel_std_error[1] == pytest.approx(u.std_error[1] / natural, rel=1e-12)
+    assert u.verdict[1].startswith("identified")
 
 
 def test_parameters_that_enter_only_as_a_product_are_named_not_identifiable():
@@ -154,6 +177,24 @@ def test_multi_start_finds_the_global_minimum_a_single_start_misses():
     assert abs(prob.scaling.params(single.theta)[0] - 5.0) > 1.0  # a local minimum
     assert prob.scaling.params(best.theta)[0] == pytest.approx(5.0, abs=1e-3)
     assert best.chi2 < 0.1 * single.chi2
+
+
+def test_fit_progress_counts_evaluations_with_the_cost_and_runs():
+    """The fit's bar (h2plant.progress.Progress) in a log: at most a line every 10 s (so only
+    the last one here), with the best chi2/dof so far and the FMU runs; finish() closes it at
+    the evaluations done (the budget, 40, is an upper bound)."""
+    import io
+
+    buf = io.StringIO()
+    runs = iter(range(0, 100, 3))
+    bar = est.fit_progress(40, dof=100, runs=lambda: next(runs), stream=buf)
+    for chi2 in (500.0, 150.0, 200.0, 101.0, 120.0):
+        bar.step(chi2)
+    bar.finish()
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == "evaluations: 40 to do"
+    assert len(lines) == 2, lines
+    assert lines[1].startswith("[5/5] evaluations") and "chi2/dof 1.01, 15 FMU runs" in lines[1]
 
 
 def test_solver_bias_is_the_gauss_newton_step_in_standard_errors():
@@ -316,7 +357,8 @@ def test_cli_reports_a_bad_spec_in_one_line_with_exit_code_2(tmp_path, built_fmu
 
 
 def test_fitted_toml_round_trips_with_its_header(tmp_path):
-    from h2plant.identify.fitted import read_params, write_fitted
+    from h2plant.identify.fitted import write_fitted
+    from h2plant.paramfile import load_params
 
     vals = {"accumulator.V0": 8.9245123456789e-4, "front.spring_rate": 47512.25,
             "gravity": 9.81}
@@ -324,10 +366,11 @@ def test_fitted_toml_round_trips_with_its_header(tmp_path):
                      comments={"gravity": "+- 1 %"}, held={"ces.time_constant": 0.012})
     text = p.read_text()
     assert text.startswith("# written by a test\n") and '"accumulator.V0" = ' in text
-    assert read_params(p) == {**vals, "ces.time_constant": 0.012}  # the same floats
+    # read as every command's --params FILE reads it: the same floats
+    assert load_params(p) == {**vals, "ces.time_constant": 0.012}
     p.write_text('"a.b" = "x"\n')
-    with pytest.raises(ModelDataError, match="a finite number"):
-        read_params(p)
+    with pytest.raises(ModelDataError, match="a number in SI units"):
+        load_params(p)
 
 
 def test_params_file_gives_starts_and_held_values(tmp_path, built_fmus):
@@ -335,8 +378,9 @@ def test_params_file_gives_starts_and_held_values(tmp_path, built_fmus):
     the others are held, and the spec's [hold] wins over the file."""
     from fmpy import read_model_description
 
-    from h2plant.identify.fitted import read_params, write_fitted
+    from h2plant.identify.fitted import write_fitted
     from h2plant.identify.spec import check_fmu, load_spec
+    from h2plant.paramfile import load_params as read_params
 
     body = SPEC.replace('"accumulator.V0" = [4e-4, 1.6e-3]',
                         '"accumulator.V0" = { bounds = [4e-4, 1.6e-3], start = 5e-4 }')
@@ -373,6 +417,87 @@ def test_parquet_and_csv_measurements_read_the_same(tmp_path, built_fmus):
     np.testing.assert_array_equal(b.time, t)
 
 
+def test_a_measurement_file_without_data_rows_says_so(tmp_path, built_fmus):
+    from fmpy import read_model_description
+
+    from h2plant.identify.data import load_measurement, write_measurement
+
+    md = read_model_description(str(built_fmus["H2Poster"]))
+    csv_file = tmp_path / "m.csv"
+    csv_file.write_text("time,z_road_fl,p_acc_a\n# a comment, no samples\n")
+    pq_file = write_measurement(tmp_path / "m.parquet", np.zeros(0),
+                                {"z_road_fl": np.zeros(0), "p_acc_a": np.zeros(0)})
+    for f in (csv_file, pq_file):
+        with pytest.raises(ValueError) as err:
+            load_measurement(f, md, {"p_acc_a": 1e4})
+        assert str(err.value).startswith(f"file {f} has no data rows"), str(err.value)
+
+
+@pytest.mark.parametrize("body, key, expected", [
+    ('[hold]\nrtol = 1e-7\n[solver]\nrtol = 1e-6\n', "hold.rtol",
+     "the solver setting once: [solver] rtol = 1e-06 sets it too"),
+    ('[hold]\nsolver = 5\n[solver]\nmethod = 4\n', "hold.solver", "[solver] method = 4"),
+    ('[hold]\nsolver = 4.5\n', "hold.solver", "an integer"),
+])
+def test_solver_settings_given_twice_or_not_integer_are_refused(tmp_path, built_fmus, body,
+                                                                 key, expected):
+    from fmpy import read_model_description
+
+    from h2plant.identify.spec import check_fmu, load_spec
+
+    md = read_model_description(str(built_fmus["H2Poster"]))
+    p = _spec(tmp_path, SPEC + body)
+    with pytest.raises(ModelDataError) as err:
+        check_fmu(load_spec(p), md)
+    msg = str(err.value)
+    assert str(p) in msg and f"'{key}'" in msg and expected in msg, msg
+
+
+def test_solver_settings_as_held_values_become_the_fits(tmp_path, built_fmus):
+    """A [hold] rtol (alone) is the fit's rtol, and the check run's is 100 times tighter; a
+    --params file's rtol yields to the spec's (noted), and its `solver` must be an integer."""
+    from fmpy import read_model_description
+
+    from h2plant.identify import driver
+    from h2plant.identify.spec import check_fmu, load_spec
+
+    md = read_model_description(str(built_fmus["H2Poster"]))
+    spec = check_fmu(load_spec(_spec(tmp_path, SPEC + "[hold]\nrtol = 1e-7\nsolver = 4\n")),
+                     md)
+    assert spec.solver.rtol == 1e-7 and spec.solver.method == 4 and spec.hold == {}
+    assert spec.solver.check_rtol == pytest.approx(1e-9)
+    assert spec.solver.fmu_values() == {"rtol": 1e-7, "atol": 1e-6, "solver": 4}
+    (tmp_path / "s2.toml").write_text(SPEC + "[solver]\nrtol = 1e-5\n")
+    f = tmp_path / "p.toml"
+    f.write_text('rtol = 1e-7\n"oil.density" = 860.0\n')
+    prep = driver.prepare(tmp_path / "s2.toml", built_fmus["H2Poster"], params_file=f)
+    assert prep.spec.solver.rtol == 1e-5 and prep.spec.hold == {"oil.density": 860.0}
+    assert prep.spec.notes == (f"--params {f}: rtol = 1e-07 is replaced by the spec's rtol = "
+                               "1e-05",)
+    assert prep.tests[0].start == {"oil.density": 860.0, "rtol": 1e-5, "atol": 1e-6}
+    f.write_text("solver = 2.5\n")
+    with pytest.raises(ModelDataError, match=r"field 'solver' = 2\.5: expected an integer"):
+        driver.prepare(tmp_path / "s2.toml", built_fmus["H2Poster"], params_file=f)
+
+
+def test_start_values_the_fmu_refuses_are_a_usage_error_before_any_run(tmp_path, built_fmus,
+                                                                       capsys):
+    """A precharge above the static pressure: the FMU refuses to initialise; a trial
+    initialisation finds it before the fit (exit 2, one line naming spec, test and reason)."""
+    from h2plant.cli import main
+
+    p = _spec(tmp_path, SPEC + '[hold]\n"accumulator.p0" = 3.0e6\n')
+    out = tmp_path / "out"
+    code = main(["identify", str(p), "--out", str(out), "--fmu-dir",
+                 str(built_fmus["H2Poster"].parent)])
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines() if "error" in ln]
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"h2plant identify: error: {p}: test m (m.csv): H2Poster refuses "
+                             "to initialise with the fit's start values"), err[0]
+    assert "p0" in err[0]  # the FMU's reason
+    assert not out.exists()
+
+
 # -- on the FMU ----------------------------------------------------------------------------
 
 
@@ -402,21 +527,35 @@ def rig_data(tmp_path_factory, built_fmus):
     return folder
 
 
-def test_fit_recovers_four_parameters_within_their_intervals(rig_data, built_fmus, capsys):
+@pytest.fixture(scope="module")
+def fit_run(rig_data, built_fmus):
+    """``h2plant identify`` of the four parameters on ``rig_data``: (exit code, stderr, out)."""
+    import contextlib
+    import io
+
+    from h2plant.cli import main
+
+    spec = _write_spec(rig_data, ["rig.csv"], list(TRUTH),
+                       extra="[fit]\nsuggest_tests = false\n")
+    out = rig_data / "fit"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["identify", str(spec), "--out", str(out), "--workers", "2", "--fmu-dir",
+                     str(built_fmus["H2Poster"].parent)])
+    return code, err.getvalue(), out
+
+
+def test_fit_recovers_four_parameters_within_their_intervals(fit_run):
     """Three hydraulic parameters and one mechanical, each started 3-6 % off the truth (the
     FMU defaults), recovered to within three standard errors, the 95 % interval holding the
     truth; chi2/dof within the noise band; the solver check small; every output written."""
     import csv
 
-    from h2plant.cli import main
-    from h2plant.identify.fitted import read_params
+    from h2plant.paramfile import load_params
 
-    spec = _write_spec(rig_data, ["rig.csv"], list(TRUTH),
-                       extra="[fit]\nsuggest_tests = false\n")
-    out = rig_data / "fit"
-    code = main(["identify", str(spec), "--out", str(out), "--workers", "2", "--fmu-dir",
-                 str(built_fmus["H2Poster"].parent)])
-    assert code == 0, capsys.readouterr().err
+    code, err, out = fit_run
+    assert code == 0, err
+    assert "evaluations: " in err and " FMU runs" in err  # the progress bar
     with open(out / "estimates.csv") as fh:
         rows = {r["parameter"]: r for r in csv.DictReader(fh)}
     assert list(rows) == list(TRUTH)
@@ -431,7 +570,7 @@ def test_fit_recovers_four_parameters_within_their_intervals(rig_data, built_fmu
         assert float(rows[n]["ci_low"]) <= truth <= float(rows[n]["ci_high"]), n
         assert 1e-4 < se / e < 0.02  # the issue's 0.03-0.12 % is for 16 s; 1 s is ~4x wider
         assert rows[n]["verdict"].startswith("identified")
-    fitted = read_params(out / "fitted.toml")
+    fitted = load_params(out / "fitted.toml")
     assert fitted == {n: float(rows[n]["estimate"]) for n in TRUTH}
     report = (out / "report.md").read_text()
     for section in ("## Result", "## Estimates", "## Residuals against the noise",
@@ -447,10 +586,14 @@ def test_fit_recovers_four_parameters_within_their_intervals(rig_data, built_fmu
         assert (out / f).is_file(), f
 
 
+SEEDS = 8
+
+
 def test_interval_coverage_over_noise_seeds_on_the_fmu(rig_data, built_fmus):
-    """Real refits of the same 0.5 s programme with 6 noise seeds (two parameters, both
-    intervals per seed): the 95 % intervals hold the truth in at least 10 of 12 cases (the
-    rate over many seeds and four parameters: benchmarks/RESULTS_identify.md)."""
+    """Real refits of the same 0.5 s programme with 8 noise seeds (two parameters, both
+    intervals per seed): the errors over the standard errors (z) have mean 0 and spread 1
+    within their sampling tolerance, and the 95 % intervals hold the truth in at least 13 of
+    16 cases (the rate over many seeds and four parameters: benchmarks/RESULTS_identify.md)."""
     from fmpy import read_model_description
 
     from h2plant.identify.data import Measurement
@@ -472,8 +615,9 @@ def test_interval_coverage_over_noise_seeds_on_the_fmu(rig_data, built_fmus):
     test = make_test(base, None, list(outs), {"rtol": 1e-6, "atol": 1e-6}, "linear")
     rng = np.random.default_rng(123)
     hits = 0
+    z = []
     with Runner(FmuBlob.read("H2Poster", fmu), [test], workers=2) as runner:
-        for _ in range(6):
+        for _ in range(SEEDS):
             noisy = {o: clean[o] + s * rng.standard_normal(t.size) for o, s in outs.items()}
             m = Measurement(base.file, "c", t, inputs, noisy)
             prob = est.FmuProblem(sc, runner, [m], outs)
@@ -485,7 +629,15 @@ def test_interval_coverage_over_noise_seeds_on_the_fmu(rig_data, built_fmus):
             u = unc_mod.analyse(jac.J, r, res.theta, sc,
                                 est.active_bounds(res.theta, *sc.bounds, jac.J, r))
             hits += int(np.sum((u.ci_low <= truth) & (truth <= u.ci_high)))
-    assert hits >= 10, hits
+            z.append((u.estimate - truth) / u.std_error)
+    z = np.array(z)
+    # the errors in standard errors are N(0, 1): over 2 x 8 draws (the two of a seed
+    # correlated, |rho| <= 0.5 here) the mean is 0 +- 0.31 and the std 1 +- 0.19 at one
+    # sigma; the tolerances are about 3 sigma. Too small intervals (std of z well above 1) or
+    # a bias of the fit (mean off 0) fail.
+    assert abs(z.mean()) < 0.9, z
+    assert 0.45 < z.std(ddof=1) < 1.6, z
+    assert hits >= 13, (hits, z)  # 95 % of 16: 15.2 expected, P(<= 12) < 1 %
 
 
 def test_accumulator_volume_and_precharge_are_reported_not_identifiable(rig_data, built_fmus):
@@ -519,7 +671,7 @@ def test_accumulator_volume_and_precharge_are_reported_not_identifiable(rig_data
     assert expo == pytest.approx(1.4, rel=0.05)  # p0 V0^gamma, gamma = 1.4
 
 
-def test_design_predicts_the_fit_standard_errors(rig_data, built_fmus):
+def test_design_predicts_the_fit_standard_errors(rig_data, built_fmus, fit_run):
     """The expected standard errors of --design at the truth, for the inputs of the test the
     fit used, agree with the fit's own (which scale by s = sqrt(chi2/dof) ~ 1)."""
     import csv
@@ -537,9 +689,9 @@ def test_design_predicts_the_fit_standard_errors(rig_data, built_fmus):
     out = rig_data / "design4"
     assert main(["identify", "--design", str(spec), "--out", str(out), "--workers", "2",
                  "--fmu-dir", str(built_fmus["H2Poster"].parent), "--no-figures"]) == 0
-    fit = rig_data / "fit" / "estimates.csv"
-    if not fit.is_file():
-        pytest.skip("needs the fit of test_fit_recovers_four_parameters_within_their_intervals")
+    code, err, fit_out = fit_run
+    assert code == 0, err
+    fit = fit_out / "estimates.csv"
     with open(out / "design.csv") as fh:
         des = {r["parameter"]: float(r["expected_std_error"]) for r in csv.DictReader(fh)}
     with open(fit) as fh:
@@ -571,3 +723,41 @@ def test_dask_runs_give_the_local_runs_traces(rig_data, built_fmus):
         assert x["status"] == y["status"] == "ok"
         np.testing.assert_array_equal(x["y"], y["y"])  # bitwise: same FMU, same inputs
     assert not np.array_equal(a[0]["y"], a[1]["y"])
+
+
+def test_suggested_sensors_are_confirmed_and_predict_the_design_with_them(rig_data, built_fmus):
+    """The front spring rate from the accumulator pressure alone at 1 MPa noise (made
+    unidentified by a 1e-6 threshold): every named sensor's sensitivity is confirmed at
+    check_rtol to 25 %, and the expected standard error the best one promises is what
+    --design gives with that sensor added to [outputs] at the noise the suggestion used. For
+    the accumulator's V0/p0 pair, which no output separates (the gas acts through p0 V0^gamma
+    only), no sensor is named: what the Jacobian's runs suggested was integration noise."""
+    import io
+
+    from h2plant.identify import driver
+
+    fmu = built_fmus["H2Poster"]
+    extra = "[fit]\nsuggest_tests = false\nmax_rel_error = 1e-6\n"
+    spec = _write_spec(rig_data, ["rig.csv"], ["front.spring_rate"],
+                       outputs={"p_acc_a": 1e6}, extra=extra)
+    log = io.StringIO()
+    an = driver.run_design(driver.prepare(spec, fmu, design=True), workers=2,
+                           stream=log).analysis
+    assert len(an.unc.weak) == 1
+    named = an.sensors[0]
+    assert named, (an.sensor_checks, log.getvalue())
+    assert all(an.sensor_checks[0][n] <= driver.CONFIRM_RTOL for n, *_ in named)
+    name, rel, sd_text, assumed = named[0]
+    assert rel < 0.5 * an.unc.rel_std_error[0]  # it adds real information
+    sd = float(sd_text.split()[0])
+    spec2 = _write_spec(rig_data, ["rig.csv"], ["front.spring_rate"],
+                        outputs={"p_acc_a": 1e6, name: sd}, extra=extra)
+    an2 = driver.run_design(driver.prepare(spec2, fmu, design=True), workers=2,
+                            stream=io.StringIO()).analysis
+    assert an2.unc.rel_std_error[0] == pytest.approx(rel, rel=0.03)
+
+    bounds = {"accumulator.V0": (4e-4, 1.6e-3), "accumulator.p0": (0.6e6, 1.8e6)}
+    spec3 = _write_spec(rig_data, ["rig.csv"], bounds, extra="[fit]\nsuggest_tests = false\n")
+    an3 = driver.run_design(driver.prepare(spec3, fmu, design=True), workers=2,
+                            stream=io.StringIO()).analysis
+    assert len(an3.unc.weak) == 1 and an3.sensors == [[]], (an3.sensors, an3.sensor_checks)

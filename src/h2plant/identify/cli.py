@@ -34,8 +34,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = __doc__.split("\n", 1)[1].strip()
     parser.epilog = (
+        "The measurement files a spec lists (relative to the spec) must exist first: to try\n"
+        "the command without rig data, make synthetic data and a spec beside them with\n"
+        "  python examples/identify_poster.py --out results/identify_poster\n"
+        "(it runs the fit too, a few minutes on 2 cores), then fit them again with\n"
+        "  h2plant identify results/identify_poster/identify_poster.toml --out "
+        "results/identify_poster/fit2\n"
+        "\n"
         "examples:\n"
-        "  h2plant identify examples/identify_poster.toml --out results/identify\n"
         "  h2plant identify SPEC.toml --out DIR --workers 2\n"
         "  h2plant identify SPEC.toml --out DIR --dask tcp://scheduler:8786\n"
         "  h2plant identify --design PLAN.toml --out DIR\n"
@@ -71,7 +77,7 @@ def _write_failure(out: Path, outcome) -> Path:
 
 
 def run(args) -> int:
-    from ..cli import UserError, check_output_dir, new_output_dir
+    from ..cli import RunError, UserError, check_output_dir, new_output_dir
     from ..scenarios.runner import status
 
     check_output_dir(args.out)
@@ -85,13 +91,15 @@ def run(args) -> int:
     # everything checked (spec, FMU names and ranges, every file) before any run
     prep = driver.prepare(args.spec, fmu_dir=args.fmu_dir, params_file=args.params,
                           design=args.design)
+    for note in prep.spec.notes:
+        status(note)
     with new_output_dir(args.out) as out:
         try:
             if args.design:
                 outcome = driver.run_design(prep, workers=workers, dask=args.dask)
             else:
                 outcome = driver.run_fit(prep, workers=workers, dask=args.dask)
-        except RuntimeError as exc:  # a run the FMU refused where no retry helps
+        except RunError as exc:  # a run the FMU refused where no retry helps, dead workers
             status(f"h2plant identify: run failed: {exc}")
             (out / "report.md").write_text(f"# Identification: {prep.spec.title}\n\n"
                                            f"**A run failed at run time**: {exc}\n")

@@ -64,18 +64,21 @@ def prepare(spec_path, fmu: Path | None = None, *, fmu_dir=None, params_file=Non
     ValueError naming the file, key or column."""
     from fmpy import read_model_description
 
+    from ..paramfile import check_params, load_params
     from .data import load_measurement
-    from .fitted import read_params
     from .runs import make_test
+    from .spec import parameter_table
 
     spec = load_spec(spec_path)
-    held = read_params(params_file) if params_file is not None else None
+    held = load_params(params_file) if params_file is not None else None
     if fmu is None:
         from ..scenarios.runner import ensure_fmus
         from ..scenarios.runner import fmu_dir as default_dir
 
         fmu = ensure_fmus([spec.variant], default_dir(fmu_dir))[spec.variant]
     md = read_model_description(str(fmu))
+    if held is not None:  # names, Integer parameters, declared ranges: the commands' rules
+        check_params(params_file, held, {spec.variant: parameter_table(md)})
     spec = check_fmu(spec, md, held, held_source=str(params_file) if params_file else "")
     meas = []
     names = set()
@@ -109,7 +112,38 @@ def prepare(spec_path, fmu: Path | None = None, *, fmu_dir=None, params_file=Non
     start = {**spec.hold, **spec.solver.fmu_values()}
     tests = [make_test(m, spec.solver.communication_step, list(m.outputs), start,
                        spec.solver.inputs) for m in meas]
-    return Prepared(spec, Path(fmu), md, meas, tests, est.Scaling.of(spec.parameters), design)
+    scaling = est.Scaling.of(spec.parameters)
+    check_initialisation(spec, Path(fmu), tests, scaling.as_dict(scaling.theta(scaling.start)),
+                         params_file)
+    return Prepared(spec, Path(fmu), md, meas, tests, scaling, design)
+
+
+def check_initialisation(spec, fmu: Path, tests, starts: dict, params_file=None) -> None:
+    """Initialise the FMU once per test with the start values of the fit (the parameters'
+    starts, the held values, the solver settings and the test's inputs at its first sample),
+    as the first run would: values the FMU refuses together (``accumulator.p0`` above
+    ``circuit.p_static``, say) are a usage error before any run (ValueError naming the spec,
+    the test and the FMU's reason) instead of a fit whose every run fails. Milliseconds per
+    test."""
+    from ..fmu.sim import FmuInstance
+
+    inst = FmuInstance(fmu, name=spec.variant)
+    try:
+        for test, m_file in zip(tests, spec.measurements):
+            values = {**test.start, **starts}
+            values.update({nm: float(test.u[0, i]) for i, nm in enumerate(test.input_names)})
+            inst.fmu.reset()
+            try:
+                inst.initialize(start_time=float(test.t[0]), values=values)
+            except ValueError as exc:  # FmuError: the FMU's own reason
+                why = " ".join(str(exc).split()).removeprefix(f"{spec.variant}: ")
+                src = ", --params " + str(params_file) if params_file is not None else ""
+                raise ValueError(f"{spec.file}: test {test.name} ({m_file.name}): "
+                                 f"{spec.variant} refuses to initialise with the fit's start "
+                                 f"values (the parameters' starts, [hold], [solver]{src}): "
+                                 f"{why}") from None
+    finally:
+        inst.free()
 
 
 @dataclass

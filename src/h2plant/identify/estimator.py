@@ -78,12 +78,12 @@ class Scaling:
     def natural(self, p) -> np.ndarray:
         """The magnitude each parameter is judged against [SI], for relative errors and the
         identifiability's column scaling: ``|p|`` for a log-scaled one; for a linear one
-        ``max(|p|, |start|)``, or the bounds' width if both are 0 (a parameter whose value is
-        near zero, a small offset say, is not unidentifiable for it: its error is judged
-        against its natural size, not against |p|)."""
+        ``max(|p|, |start|)``, or the bounds' width if it starts at 0 (an offset centred on
+        zero). A parameter whose value is near zero is not unidentifiable for that alone:
+        its error is judged against its natural size, not against ``|p|``."""
         p = np.asarray(p, float)
-        lin = np.maximum(np.abs(p), np.abs(self.start))
-        lin = np.where(lin > 0, lin, self.high - self.low)
+        lin = np.where(self.start != 0, np.maximum(np.abs(p), np.abs(self.start)),
+                       self.high - self.low)
         return np.where(self.log, np.abs(p), lin)
 
     def column_scale(self, theta) -> np.ndarray:

@@ -12,16 +12,13 @@ whose values are floats in SI units, under a comment header that says which fit 
     # held during the fit (not estimated)
     "ces.time_constant" = 0.012
 
-Values are written with 17 significant digits, so reading the file back gives the same
-floats.
+Values are written with 17 significant digits, so reading the file back
+(:func:`h2plant.paramfile.load_params`, the one reader of such files) gives the same floats.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-
-from ..modeldata import ModelDataError
 
 
 def _key(name: str) -> str:
@@ -46,27 +43,3 @@ def write_fitted(path, values: dict, *, header=(), comments: dict | None = None,
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(path)
     return path
-
-
-def read_params(path) -> dict:
-    """The name -> value table of a ``fitted.toml`` (ModelDataError naming the file and key
-    for anything that is not a finite number)."""
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"--params {path}: no such file")
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelDataError(path, "<file>", str(exc), "valid TOML") from None
-    out = {}
-    for k, v in data.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ModelDataError(path, k, v, "a finite number (an FMU parameter value, SI)")
-        out[k] = float(v)
-    return out

@@ -128,6 +128,7 @@ class IdentifySpec:
     hold: dict = field(default_factory=dict)  # parameter name -> value [SI]
     fit: FitOptions = FitOptions()
     solver: SolverOptions = SolverOptions()
+    notes: tuple = ()  # lines for stderr: values of --params FILE the spec replaces
 
     @property
     def names(self) -> list[str]:
@@ -307,26 +308,82 @@ def _range(x) -> tuple[float, float]:
     return lo, hi
 
 
+#: FMU solver parameters -> their [solver] key.
+SOLVER_PARAMETERS = {"rtol": "rtol", "atol": "atol", "solver": "method"}
+
+
+def parameter_table(md) -> dict:
+    """``{name: h2plant.paramfile.ParamInfo}`` of the parameters of an fmpy
+    modelDescription (what :func:`h2plant.paramfile.check_params` checks a file against)."""
+    from ..paramfile import ParamInfo
+
+    out = {}
+    for x in md.modelVariables:
+        if x.causality == "parameter":
+            lo, hi = _range(x)
+            out[x.name] = ParamInfo(x.name, x.type, getattr(x, "unit", None) or "", lo, hi)
+    return out
+
+
+def _solver_from_hold(spec: IdentifySpec, held_file: dict, held_source: str):
+    """The FMU's solver parameters given as held values: a ``[hold]`` one that ``[solver]``
+    also sets is refused (which would win is not obvious); else it becomes the [solver]
+    setting, so that the check run, the step rules and the report use it. A ``--params FILE``
+    one becomes the [solver] setting unless the spec sets it ([solver] or [hold]), which wins
+    over the file as [hold] does for parameters (noted on stderr).
+
+    Returns the solver options, ``[hold]`` and the file's values without them, and notes."""
+    sv = spec.solver
+    hold = dict(spec.hold)
+    held_file = dict(held_file)
+    notes = []
+    for name, key in SOLVER_PARAMETERS.items():
+        if name in hold:
+            v = hold.pop(name)
+            if getattr(sv, key) is not None:
+                raise ModelDataError(spec.file, f"hold.{name}", v,
+                                     f"the solver setting once: [solver] {key} = "
+                                     f"{getattr(sv, key)!r} sets it too; keep one of them "
+                                     "(the fit's solver settings belong in [solver])")
+            if name == "solver" and not float(v).is_integer():
+                raise ModelDataError(spec.file, f"hold.{name}", v,
+                                     "an integer: solver is an Integer parameter")
+            sv = replace(sv, **{key: int(v) if name == "solver" else float(v)})
+        if name in held_file:
+            v = held_file.pop(name)
+            if getattr(sv, key) is not None:
+                if getattr(sv, key) != v:
+                    notes.append(f"--params {held_source}: {name} = {v:g} is replaced by "
+                                 f"the spec's {name} = {getattr(sv, key)!r}")
+                continue
+            sv = replace(sv, **{key: int(v) if name == "solver" else float(v)})
+    return sv, hold, held_file, tuple(notes)
+
+
 def check_fmu(spec: IdentifySpec, md, held_file: dict | None = None,
               held_source: str = "--params") -> IdentifySpec:
     """Check every name and value of ``spec`` against the FMU's modelDescription ``md``
     (fmpy's), and fill in the defaults that need it (starts, solver tolerances).
 
-    ``held_file``: parameter values read from a ``fitted.toml`` (``--params FILE``): those of
-    fitted parameters become their starts (unless the spec gives one), the others are held
-    (the spec's ``[hold]`` wins over the file).
+    ``held_file``: parameter values of a params file (``--params FILE``, read by
+    :func:`h2plant.paramfile.load_params`): those of fitted parameters become their starts
+    (unless the spec gives one), the others are held (the spec's ``[hold]`` wins over the
+    file). The FMU's solver parameters (``rtol``, ``atol``, ``solver``) are the fit's solver
+    settings wherever they are given: in ``[hold]`` they may not repeat a ``[solver]`` key
+    (refused), from the file they yield to the spec (:attr:`IdentifySpec.notes` says so).
 
     Returns
     -------
     IdentifySpec
         With every ``start`` set and ``hold`` merged.
     """
+    sv, own_hold, held_file, notes = _solver_from_hold(spec, held_file or {}, held_source)
+    spec = replace(spec, solver=sv, hold=own_hold, notes=notes)
     mv = {x.name: x for x in md.modelVariables}
     params = sorted(x.name for x in md.modelVariables if x.causality == "parameter")
     outputs = sorted(x.name for x in md.modelVariables if x.causality == "output")
     listing = f"`h2plant sweep --list-parameters {spec.variant}` lists them"
     fitted = []
-    held_file = dict(held_file or {})
     for p in spec.parameters:
         key = f"parameters.{p.name}"
         x = mv.get(p.name)
@@ -366,6 +423,9 @@ def check_fmu(spec: IdentifySpec, md, held_file: dict | None = None,
         if x is None or x.causality != "parameter":
             raise ModelDataError(*where, v, f"a parameter of the FMU {spec.variant}"
                                  f"{_close(k, params)}; {listing}")
+        if x.type == "Integer" and not float(v).is_integer():
+            raise ModelDataError(*where, v, f"an integer: {k} is an Integer parameter of "
+                                 f"{spec.variant}")
         lo, hi = _range(x)
         if not lo <= v <= hi:
             raise ModelDataError(*where, v, f"a value in the range of {k} in {spec.variant}: "
