@@ -356,6 +356,43 @@ def test_cli_reports_a_bad_spec_in_one_line_with_exit_code_2(tmp_path, built_fmu
     assert not out.exists()  # refused before anything was made
 
 
+def test_help_states_the_exit_rule_and_that_the_data_must_exist_first(capsys):
+    from h2plant.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["identify", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "exit status: 0 = the command did its job" in text and "2 = usage error" in text
+    assert "The measurement files a spec lists (relative to the spec) must exist first" in text
+    assert "python examples/identify_poster.py --out results/identify_poster" in text
+
+
+def test_a_run_time_failure_is_exit_1_with_a_report_and_a_bug_keeps_its_traceback(
+        tmp_path, built_fmus, monkeypatch, capsys):
+    from h2plant.cli import RunError, main
+    from h2plant.identify import driver
+
+    p = _spec(tmp_path)
+
+    def failing(*a, **k):
+        raise RunError("worker processes died 4 times; giving up")
+
+    monkeypatch.setattr(driver, "run_fit", failing)
+    out = tmp_path / "out"
+    args = ["identify", str(p), "--out", str(out), "--fmu-dir",
+            str(built_fmus["H2Poster"].parent)]
+    assert main(args) == 1
+    assert "run failed: worker processes died" in capsys.readouterr().err
+    assert "worker processes died 4 times" in (out / "report.md").read_text()
+
+    def buggy(*a, **k):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(driver, "run_fit", buggy)
+    with pytest.raises(RuntimeError, match="a bug"):
+        main(args[:3] + [str(tmp_path / "out2")] + args[4:])
+
+
 def test_fitted_toml_round_trips_with_its_header(tmp_path):
     from h2plant.identify.fitted import write_fitted
     from h2plant.paramfile import load_params

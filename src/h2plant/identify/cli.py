@@ -18,22 +18,29 @@ rig is booked (DIR/design.md, design.csv).
 
 Exit code 0 when the fit converged and everything was written, 1 when a run failed at run time
 or the fit did not converge (what was written is kept, the reason is on stderr and in
-report.md), 2 on a bad spec, file or option (before any run).
+report.md), 2 on a bad spec, file or option, or start values the FMU refuses to initialise
+with (before any run).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..cli import positive_int
+    from ..cli import exit_status_epilog, positive_int
 
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.description = __doc__.split("\n", 1)[1].strip()
     parser.epilog = (
+        textwrap.fill(exit_status_epilog(None, check=False) + " A fit that does not converge "
+                      "is 1 as well (what it found is written, the reason is in report.md); "
+                      "start values the FMU refuses to initialise with are 2 (one trial "
+                      "initialisation per test before the fit).", 90)
+        + "\n\n"
         "The measurement files a spec lists (relative to the spec) must exist first: to try\n"
         "the command without rig data, make synthetic data and a spec beside them with\n"
         "  python examples/identify_poster.py --out results/identify_poster\n"
