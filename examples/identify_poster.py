@@ -10,7 +10,9 @@ What it shows: how rig data go into ``h2plant identify`` and what comes out. It
 3. writes ``examples/identify_poster.toml`` next to the data and runs ``h2plant identify`` on it;
 4. compares the estimates and their 95 % intervals with the truth.
 
-Run from any folder (a few minutes on 2 cores: about 260 s of CPU, 110 FMU runs)::
+Run from any folder (a few minutes on 2 cores: 136 FMU runs, 553 s of worker time, 286 s
+wall, measured on a loaded machine after the merge of main; report.md's Cost section gives
+yours)::
 
     python examples/identify_poster.py --out results/identify_poster
 

@@ -15,7 +15,8 @@
     "p_acc_a" = 1.0e4
 
     [hold]                # optional: parameters held at other values than the FMU's defaults
-    "ces.time_constant" = 0.012
+    "ces.time_constant" = 0.012   # (rtol, atol, solver here are the fit's solver settings:
+                                  # not in [solver] as well; see check_fmu)
 
     [fit]                 # optional: the estimator (defaults below)
     starts = 1            # multi-start: the start point + (starts - 1) Latin hypercube points
