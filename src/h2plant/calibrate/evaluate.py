@@ -122,7 +122,7 @@ class Evaluator:
         tasks, rows, keys = [], {}, {}
         for i, e in enumerate(exps):
             p = {k: v for k, v in values.items() if e.variant in self.where.get(k, ())}
-            keys[i] = (labels[i][0], e.variant, values_hash(p))
+            keys[i] = (labels[i], e.variant, values_hash(p))  # road and current: the key
             if keys[i] in self._road_cache:  # the same car on the same road (the reference
                 rows[f"{i}"] = self._road_cache[keys[i]]  # car while the H2 stage searches)
                 continue
