@@ -161,3 +161,27 @@ def test_calibrate_cli_refuses_bad_input_before_any_run(tmp_path, capsys):
         cli.main(["calibrate", "paper", "--out", str(tmp_path / "o"), "--stage", "wheels"])
     assert e.value.code == 2
     assert "invalid choice: 'wheels'" in capsys.readouterr().err
+
+
+def test_the_model_defaults_are_the_committed_calibration():
+    """model/ holds what `h2plant calibrate paper --out docs/calibration` chose (to its
+    3 significant digits), and the named set of the former data differs from it only where the
+    calibration moved a datum."""
+    from h2plant.fmu.table import variable_table
+    from h2plant.paramfile import load_params, resolve
+    from h2plant.plant import VARIANTS
+
+    root = Path(__file__).resolve().parents[1]
+    chosen = load_params(root / "docs" / "calibration" / "calibrated.toml")
+    before = load_params(resolve("assumed_2026_12"))
+    study = spec.load_study("paper")
+    assert set(chosen) == set(before) == set(study.names)
+    starts = {}
+    for v in ("H2Poster", "RefPoster"):
+        for r in variable_table(VARIANTS[v]()):
+            if r.causality == "parameter":
+                starts.setdefault(r.name, r.start)
+    for name, value in chosen.items():
+        assert starts[name] == pytest.approx(value, rel=1e-12), name
+    moved = {k for k in chosen if not np.isclose(chosen[k], before[k], rtol=1e-9)}
+    assert {"chamber_line.length", "front.spring_rate", "accumulator.V0"} <= moved

@@ -3,7 +3,8 @@
 Writes ``DIR/calibrated.toml`` (the chosen data, the ``--params FILE`` format every command
 reads), ``DIR/report.md`` (the data moved, every target's margin and verdict, calibration and
 validation apart, the comfort roads, what was not met), ``DIR/history.jsonl`` (every
-candidate), ``DIR/history.png``, ``DIR/runs/`` (the chosen set's runs, CSV) and
+candidate), ``DIR/history.png``, ``DIR/runs/`` (the chosen set's runs, CSV; not with
+``--no-runs``) and
 ``DIR/paper_axes/`` (the paper's figures redrawn on its axes at the chosen set).
 """
 
@@ -44,6 +45,9 @@ def add_arguments(p) -> None:
     p.add_argument("--start", type=Path, default=None, metavar="FILE",
                    help="start from these values (a params file, e.g. an earlier "
                         "calibrated.toml) instead of the assumed ones")
+    p.add_argument("--no-runs", action="store_true",
+                   help="do not keep the chosen set's runs (DIR/runs, CSV, about 100 MB); the "
+                        "figures are drawn from them first")
     p.add_argument("--check", action="store_true",
                    help="exit 1 when a calibration target is not met at the chosen set")
     p.add_argument("--fmu-dir", type=Path, default=None,
@@ -57,8 +61,8 @@ def add_arguments(p) -> None:
 
 
 def _assumed(study, fmus: dict, where: dict) -> dict:
-    """The study's parameters at the FMUs' start values (the model's assumed data), each read
-    from the first variant it is set in."""
+    """The study's parameters before the calibration: the study's ``assumed_set`` where it
+    has them, else the FMUs' start values (each read from the first variant it is set in)."""
     from fmpy import read_model_description
 
     starts = {}
@@ -66,7 +70,13 @@ def _assumed(study, fmus: dict, where: dict) -> dict:
         md = read_model_description(str(path))
         starts[v] = {x.name: float(x.start) for x in md.modelVariables
                      if x.causality == "parameter" and x.start is not None}
-    return {p.name: starts[where[p.name][0]][p.name] for p in study.parameters}
+    out = {p.name: starts[where[p.name][0]][p.name] for p in study.parameters}
+    if study.assumed_set:  # the data before the calibration (the defaults are its result)
+        from ..paramfile import load_params, resolve
+
+        given = load_params(resolve(study.assumed_set))
+        out.update({k: v for k, v in given.items() if k in out})
+    return out
 
 
 #: Significant digits of the calibrated values (what the model files and calibrated.toml hold:
@@ -170,6 +180,10 @@ def _calibrate(args, study, out, fmus, where, assumed, start, workers, client, t
     write_params(out / "calibrated.toml", chosen, study,
                  f"written by `h2plant calibrate {args.study} --out {args.out}`")
     _figures(out)
+    if args.no_runs:
+        import shutil
+
+        shutil.rmtree(out / "runs", ignore_errors=True)
     history_figure(read_history(hist_path), out / "history.png")
     cmd = "h2plant calibrate " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["calibrate"] \
         else f"h2plant calibrate {args.study} --out {args.out}"
@@ -178,8 +192,10 @@ def _calibrate(args, study, out, fmus, where, assumed, start, workers, client, t
     met = all(v >= 0 for k, v in final.margins.items()
               if any(k == t or k.startswith(t + " ") for t in study.calibrate)
               and k not in study.out_of_reach)
-    print(f"calibration {'meets' if met else 'does NOT meet'} every calibration target; "
-          f"report: {out / 'report.md'}", file=sys.stderr)
+    off = [k for k in study.out_of_reach if k in final.margins and not final.margins[k] >= 0]
+    print(f"calibration {'meets' if met else 'does NOT meet'} every calibration target"
+          + (f" within reach ({', '.join(off)} out of reach: report)" if off else "")
+          + f"; report: {out / 'report.md'}", file=sys.stderr)
     return 1 if final.failures or (args.check and not met) else 0
 
 

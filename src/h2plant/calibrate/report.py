@@ -106,11 +106,18 @@ def report_markdown(study, assumed: dict, chosen: dict, stages: list, final, che
                 out.append(f"| {road} | {wr:.3f} | {tr:.3f} | {k} A | {wk:.3f} | {ty:.3f} | "
                            f"{'yes' if wk <= wr else '**no**'} |")
     missed = [k for k in study.calibrate if not _margin_cell(final.margins, k)[1]]
+    declared = [k for k, v in final.margins.items() if k in study.out_of_reach and not v >= 0]
+    searched = [k for k, v in final.margins.items() if k not in study.out_of_reach
+                and not v >= 0 and any(k == t or k.startswith(t + " ") for t in study.calibrate)]
     out += ["", "## Not met, and what it would take", ""]
     if not missed:
         out.append("Every calibration target holds.")
     else:
-        out.append("Calibration targets missed at the chosen set: " + ", ".join(missed) + ".")
+        out.append("Calibration targets missed at the chosen set: " + ", ".join(missed) + "; "
+                   + (f"of their margins, {', '.join(searched)} missed although searched on, "
+                      if searched else "every margin the search chased holds, ")
+                   + (f"{', '.join(declared)} out of reach (below)." if declared else
+                      "none declared out of reach."))
         bound = [n for n, p in p_by.items() if n in chosen and (
             np.isclose(chosen[n], p.low, rtol=1e-6) or np.isclose(chosen[n], p.high, rtol=1e-6))]
         if bound:

@@ -1,7 +1,9 @@
 """The calibration study's definition: ``model/calibration/<name>.toml``.
 
 ``[study]`` names the calibration targets (``calibrate``) and the validation targets
-(``validate``), each a key of :data:`h2plant.calibrate.targets.TARGETS`; ``[comfort]`` the
+(``validate``), and optionally ``assumed_set``, the named parameter set of the data before the
+calibration (the report's "assumed" column and the search's pull; default: the FMUs' start
+values), each target a key of :data:`h2plant.calibrate.targets.TARGETS`; ``[comfort]`` the
 roads, the constant currents and the tyre-load tolerance of the comfort claim;
 ``[[parameter]]`` each datum the study may move: its FMU parameter name, the search ``stage``,
 its plausible ``range`` [SI], ``why`` a real car's value lies there, ``scale`` (``"lin"`` or
@@ -94,6 +96,7 @@ class Study:
     stages: tuple[Stage, ...] = ()
     out_of_reach: dict = field(default_factory=dict)  # margin key -> why
     relations: tuple[Relation, ...] = ()
+    assumed_set: str = ""  # model/parameter_sets/<name>.toml: the data before calibration
 
     def relations_of(self, stage: str) -> tuple[Relation, ...]:
         names = {p.name for p in self.stage(stage)}
@@ -120,6 +123,13 @@ def load_study(name_or_path: str | Path = "paper") -> Study:
     doc = load_toml(path)
     st = doc.section("study")
     title = st.string("title")
+    assumed_set = st.string("assumed_set", default="")
+    if assumed_set:
+        from ..paramfile import named_sets
+
+        if assumed_set not in named_sets():
+            raise st.error("assumed_set", assumed_set, "a set of model/parameter_sets: "
+                           + ", ".join(named_sets()))
     cal = tuple(st.strings("calibrate"))
     val = tuple(st.strings("validate"))
     for key, names in (("calibrate", cal), ("validate", val)):
@@ -210,6 +220,11 @@ def load_study(name_or_path: str | Path = "paper") -> Study:
             raise sec.error("range", rng, "[low, high] with 0 < low < high")
         rels.append(Relation(num, den, float(rng[0]), float(rng[1]), sec.string("why")))
         sec.finish()
+    if doc.has("missed"):  # validation bands the chosen set misses, why (claims tables)
+        ms = doc.section("missed")
+        for k in ms.keys():
+            ms.string(k)
+        ms.finish()
     why = {}
     if doc.has("out_of_reach"):
         ws = doc.section("out_of_reach")
@@ -218,7 +233,7 @@ def load_study(name_or_path: str | Path = "paper") -> Study:
         ws.finish()
     doc.finish()
     return Study(path, title, cal, val, Comfort(roads, tuple(currents), tol), tuple(params),
-                 tuple(stages), why, tuple(rels))
+                 tuple(stages), why, tuple(rels), assumed_set)
 
 
 def check_against_fmus(study: Study, fmus: dict[str, Path]) -> dict[str, tuple[str, ...]]:

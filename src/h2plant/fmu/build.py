@@ -262,7 +262,7 @@ _NOT_MODEL = ("cli.py", "scenarios/", "control/", "ride/", "sweep/", "identify/"
               "fmu/sim.py", "fmu/find.py", "reference.py", "hydraulics/plots.py",
               "vehicle/kinematics_report.py", "progress.py", "paramfile.py")
 #: model/ folders that hold no FMU data (experiments, campaigns, standards' tables).
-_NOT_MODEL_DATA = ("scenarios", "control", "roads", "ride", "calibration")
+_NOT_MODEL_DATA = ("scenarios", "control", "roads", "ride", "calibration", "parameter_sets")
 
 
 def guid_inputs() -> list[Path]:

@@ -505,15 +505,15 @@ def judge(m: dict) -> list[Check]:
 
 def why_bands() -> dict:
     """``"Fig. N max"``/``"Fig. N min"`` -> why the model misses that band, from the calibration
-    study's definition (``model/calibration/paper.toml``, ``[out_of_reach]``; empty without
-    it)."""
+    study's definition (``model/calibration/paper.toml``: ``[out_of_reach]``, and ``[missed]``
+    for validation bands the chosen set misses; empty without it)."""
     from ..modeldata import load_toml, model_dir
 
     path = model_dir() / "calibration" / "paper.toml"
     if not path.is_file():
         return {}
     doc = load_toml(path)
-    return dict(doc.data.get("out_of_reach", {}))
+    return {**doc.data.get("missed", {}), **doc.data.get("out_of_reach", {})}
 
 
 def all_checks(results, failures=()) -> list[Check]:
