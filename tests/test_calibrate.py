@@ -176,12 +176,10 @@ def test_the_model_defaults_are_the_committed_calibration():
     before = load_params(resolve("assumed_2026_12"))
     study = spec.load_study("paper")
     assert set(chosen) == set(before) == set(study.names)
-    starts = {}
-    for v in ("H2Poster", "RefPoster"):
-        for r in variable_table(VARIANTS[v]()):
-            if r.causality == "parameter":
-                starts.setdefault(r.name, r.start)
-    for name, value in chosen.items():
-        assert starts[name] == pytest.approx(value, rel=1e-12), name
+    starts = {v: {r.name: r.start for r in variable_table(VARIANTS[v]())
+                  if r.causality == "parameter"} for v in ("H2Poster", "RefPoster")}
+    for p in study.parameters:  # read where the study sets it (the bars: the reference car)
+        v = p.variants[0].replace("Road", "Poster") if p.variants else "H2Poster"
+        assert starts[v][p.name] == pytest.approx(chosen[p.name], rel=1e-12), p.name
     moved = {k for k in chosen if not np.isclose(chosen[k], before[k], rtol=1e-9)}
     assert {"chamber_line.length", "front.spring_rate", "accumulator.V0"} <= moved

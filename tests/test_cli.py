@@ -325,9 +325,7 @@ def test_summary_with_other_currents():
     bump = [_result("bump", c, t, z_body=np.exp(-t) * np.sin(8 * t), az_body=np.sin(8 * t))
             for c in ("Ref_ARB", "H2_0.8A")]
     rows = analysis.check_bump(bump)
-    # the peak bands (Figs. 13-14) are two-sided: 1 m/s² and 0.8 m are outside them
-    assert [r.ok for r in rows] == [None, None, None, False, False]
-    assert all(r.why for r in rows[3:])
+    assert [r.ok for r in rows] == [None, None, None]  # the peaks: Figs. 13-14's bands
     assert "1 more H2 current(s)" in rows[0].measured
     text = analysis.summary_markdown(rows)
     assert text.count("not judged") == 3 + 3  # measured and verdict columns
@@ -354,22 +352,26 @@ def test_claims_that_needed_a_failed_run_say_it_failed():
                   az_body=7 * np.sin(8 * t))
     lost = [RunFailure("bump", "H2_1.6A", "doStep at t = 1.7270 s returned status 2")]
     rows = analysis.all_checks([ref], lost)
-    assert [r.measured for r in rows if r.ok is None] == [
+    assert [r.measured for r in rows if r.ok is None and r.claim.startswith("bump")] == [
         "not judged: needs 2 more H2 current(s) (the paper: H2_0.3A and H2_1.6A); the run of "
         "H2_1.6A failed"] * 3
+    figs = [r for r in rows if r.claim.startswith(("Fig. 13", "Fig. 14"))]
+    assert len(figs) == 4 and all(r.ok is None and "H2_1.6A" in r.measured for r in figs)
     assert analysis.all_checks([ref])[0].measured.endswith(", which did not run")
     # an experiment whose every run failed: its claims are still listed, naming the runs
     wrap = [RunFailure("wrap_1Hz", c, "refused") for c in ("Ref_ARB", "H2_1.0A")]
     m = analysis.measures([], wrap)
     assert m["failed"] == {"wrap_1Hz": ["H2_1.0A", "Ref_ARB"]} and analysis.wrap_table(m) == {}
-    (row,) = analysis.judge(m)
+    row, *figs = analysis.judge(m)  # the wrap claim, then every figure's bands, not judged
     assert (row.ok, row.measured) == (None, "not judged: needs Ref_ARB and an H2 case; the runs "
                                             "of H2_1.0A, Ref_ARB failed")
+    assert len(figs) == 10 and all(r.ok is None for r in figs)
+    assert all("Ref_ARB" in r.measured for r in figs if r.claim.startswith("Fig. 10"))
     rows = analysis.all_checks([], [RunFailure("bump", "H2_1.0A", "x"),
                                     RunFailure("curving_5deg", "Ref_noARB", "x")])
     assert all(r.ok is None and r.measured.startswith("not judged: needs ") for r in rows)
-    assert "not judged: needs a completed run; the run of H2_1.0A failed" in \
-        [r.measured for r in rows]
+    assert all("the run of H2_1.0A failed" in r.measured for r in rows
+               if r.claim.startswith(("Fig. 13", "Fig. 14")))
     assert [r.measured for r in rows if "without ARB in" in r.claim] == [
         "not judged: needs Ref_noARB; the run of Ref_noARB failed"]
 
@@ -513,11 +515,11 @@ def test_update_docs_writes_only_what_changes(tmp_path):
         (out / rel).write_bytes(b"png %d" % k)
     m = {"wrap": {"1": {"H2_0.3A": 2e-4, "Ref_ARB": 2e-3}}}
     changed, same = update_docs(root, out, m)
-    assert len(changed) == 8 and same == []
+    assert len(changed) == len(analysis.PAPER_FIGURES) + 2 and same == []  # + README, json
     stamp = {p: p.stat().st_mtime_ns for p in changed}
     time.sleep(0.01)
     changed, same = update_docs(root, out, m)
-    assert changed == [] and len(same) == 8
+    assert changed == [] and len(same) == len(analysis.PAPER_FIGURES) + 2
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
     (out / "bump" / "z_body.png").write_bytes(b"another figure")
     changed, _ = update_docs(root, out, m)
@@ -594,8 +596,8 @@ def test_claim_rows_come_in_one_order_whatever_order_the_runs_finished_in():
     ay = [c.claim for c in fresh if "v^2/R" in c.claim]
     assert ay == ["curving 5 deg (H2_1.0A): steady lateral acceleration = v^2/R",
                   "curving 5 deg (Ref_ARB): steady lateral acceleration = v^2/R"]
-    peaks = [c.measured for c in fresh if "acceleration peak in" in c.claim][0]
-    assert peaks == "peaks H2_0.3A 6.5, H2_0.35A 6.4, H2_1.6A 8.0, Ref_ARB 6.0"
+    peaks = [c.measured for c in fresh if "bump: peak vertical acceleration" in c.claim][0]
+    assert peaks == "0.3 A 6.50, 1.6 A 8.00 m/s²"
 
 
 def test_claims_not_judged_read_as_english():

@@ -65,10 +65,8 @@ def curving_results(built_fmus, tmp_path_factory):
 
 # Claims the model misses today, each with its reason in the claim row (README's claims table):
 # asserted as misses, so that a model change that makes one hold shows up here.
-KNOWN_MISSES = (
-    "H2 currents differ in the transient (by at least 5 % of the steady roll)",
-    "largest vertical displacement peak in 0.1-0.15 m",
-)
+KNOWN_MISSES = ()  # none of the claims of check_wrap(1 Hz), check_curving, check_bump since
+# the calibration (docs/calibration/report.md); the figure bands are judged in test_paper_claims
 
 
 def _assert_judged(checks):
@@ -94,7 +92,7 @@ def bump_results(built_fmus, tmp_path_factory):
 
 def test_sleeping_policeman_claims(bump_results):
     checks = analysis.check_bump(bump_results)
-    assert len(checks) == 5
+    assert len(checks) == 3  # oscillation, settling, peak acceleration (the peaks: Figs. 13-14)
     _assert_judged(checks)
 
 
@@ -125,7 +123,7 @@ def test_claims_are_judged_on_the_cases_that_ran(wrap_results, bump_results):
     (row,) = analysis.check_wrap(only_ref)
     assert row.ok is None and "an H2 case" in row.measured
     rows = analysis.check_bump([r for r in bump_results if r.case != "H2_1.6A"])
-    assert [r.ok for r in rows] == [None, None, None, True, False]
+    assert [r.ok for r in rows] == [None, None, None]
     assert "1 more H2 current(s)" in rows[0].measured
 
 
