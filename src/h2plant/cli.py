@@ -59,6 +59,8 @@ COMMANDS: dict[str, Command] = {
     "identify": Command(
         "h2plant.identify.cli", "fit FMU parameters to measured rig data, with uncertainties"
     ),
+    "calibrate": Command("h2plant.calibrate.cli",
+                         "calibrate the assumed data to the paper's figures and claims"),
 }
 
 
