@@ -36,7 +36,8 @@ def cache_dir() -> Path:
     return path
 
 
-def compiled(f: ca.Function, jacobian: bool = True, flags=DEFAULT_FLAGS) -> ca.Function:
+def compiled(f: ca.Function, jacobian: bool = True, flags=DEFAULT_FLAGS,
+             hessian: bool = False) -> ca.Function:
     """``f`` compiled to a shared library (cached), with its Jacobian if ``jacobian``.
 
     Parameters
@@ -44,6 +45,8 @@ def compiled(f: ca.Function, jacobian: bool = True, flags=DEFAULT_FLAGS) -> ca.F
     f : casadi.Function with numeric-only evaluation in mind (no free symbols).
     jacobian : also generate ``jac_<name>`` (full Jacobian of all outputs w.r.t. all inputs).
     flags : C compiler flags.
+    hessian : also generate ``jac_jac_<name>`` (the Jacobian of the Jacobian), so that an
+        optimiser's second derivatives through ``f`` run compiled too (implies ``jacobian``).
 
     Returns
     -------
@@ -56,8 +59,11 @@ def compiled(f: ca.Function, jacobian: bool = True, flags=DEFAULT_FLAGS) -> ca.F
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         cg.add(f)
-        if jacobian:
-            cg.add(f.jacobian())
+        if jacobian or hessian:
+            jac = f.jacobian()
+            cg.add(jac)
+            if hessian:
+                cg.add(jac.jacobian())
         code = cg.dump()
         key = hashlib.sha1((code + " ".join(flags) + ca.__version__).encode()).hexdigest()[:16]
         so = cache_dir() / f"{name}_{key}.so"

@@ -113,6 +113,25 @@ def _check_noise(noise, names):
     return out
 
 
+def _delay_steps(delay, dt):
+    """``(n, f)``: a sensor delay of ``(n + f) dt`` with ``0 <= f < 1``."""
+    if not (math.isfinite(delay) and 0 <= delay <= 1.0):
+        raise ValueError(f"delay = {delay!r}: expected a sensor delay in [0, 1] s")
+    q = delay / dt
+    n = int(math.floor(q + 1e-9))
+    f = q - n
+    return n, (0.0 if f < 1e-9 else f)
+
+
+def _delayed(hist, n, f):
+    """The sample ``(n + f)`` steps old from the history list (newest last; trimmed here)."""
+    if f == 0.0:
+        return hist.pop(0) if n else hist.pop()
+    y = (1 - f) * hist[-1 - n] + f * hist[-2 - n]
+    hist.pop(0)
+    return y
+
+
 def closed_loop(fmu, controller, excitation, *, noise=None, delay: float = 0.0, seed: int = 0,
                 record=None, start_values=None, speed_control=(2000.0, 600.0),
                 unzip_dir=None, case: str | None = None) -> ClosedLoopResult:
@@ -125,7 +144,9 @@ def closed_loop(fmu, controller, excitation, *, noise=None, delay: float = 0.0, 
         ``outputs``, ``reset()``, ``step(t, y)``).
     excitation : a :class:`~h2plant.control.manoeuvres.Excitation`.
     noise : ``{sensor name: standard deviation}`` of white noise added to the samples.
-    delay : sensor delay [s], a multiple of ``controller.dt``.
+    delay : sensor delay [s] (>= 0). A delay between two samples is read by linear
+        interpolation between them (the noisy samples), as a sensor sampled faster than the
+        controller would give it.
     seed : seed of the noise.
     record : extra FMU outputs to record.
     start_values : FMU parameters set before initialisation (after the excitation's).
@@ -140,10 +161,7 @@ def closed_loop(fmu, controller, excitation, *, noise=None, delay: float = 0.0, 
                          f"not a whole number of controller steps of {dt} s")
     if not (math.isfinite(delay) and delay >= 0):
         raise ValueError(f"delay = {delay!r}: expected a delay >= 0 s")
-    n_delay = int(round(delay / dt))
-    if abs(n_delay * dt - delay) > 1e-12:
-        raise ValueError(f"delay = {delay!r} s: expected a multiple of the controller's "
-                         f"dt = {dt} s")
+    n_delay, frac = _delay_steps(delay, dt)
     noise = _check_noise(noise, controller.inputs)
     inst = FmuInstance(fmu, unzip_dir=unzip_dir, name=case or "closed-loop")
     try:
@@ -176,6 +194,8 @@ def closed_loop(fmu, controller, excitation, *, noise=None, delay: float = 0.0, 
         in_names = list(controller.outputs) + list(ex_inputs)
         if rig == "road":
             in_names.append("F_drive")
+        if hasattr(controller, "attach_preview"):  # a controller with road preview
+            controller.attach_preview(excitation)
         controller.reset()
         I0 = np.asarray(controller.step(0.0, np.zeros(len(controller.inputs))), float)
         controller.reset()
@@ -199,7 +219,7 @@ def closed_loop(fmu, controller, excitation, *, noise=None, delay: float = 0.0, 
         U = np.empty((n + 1, nc))
         raw.get()
         Y[0] = raw.y
-        hist = [Y[0, i_sens].copy()] * (n_delay + 1)
+        hist = [Y[0, i_sens].copy()] * (n_delay + 1 + (frac > 0))
         if rig == "road":
             kp, ki = speed_control
             f_hold = float(inst.get(["F_drive_eq"])[0])
@@ -210,7 +230,7 @@ def closed_loop(fmu, controller, excitation, *, noise=None, delay: float = 0.0, 
         for k in range(n):
             sample = Y[k, i_sens] + (sd * rng.standard_normal(sd.size) if noise else 0.0)
             hist.append(sample)
-            y_ctrl = hist.pop(0) if n_delay else hist.pop()
+            y_ctrl = _delayed(hist, n_delay, frac)
             I = controller.step(t[k], y_ctrl)
             U[k] = I
             raw.u[:nc] = I
@@ -254,6 +274,9 @@ class Case:
     dt: float = 0.002
     seed: int = 0
     speed_control: tuple = (2000.0, 600.0)  # (kp [N s/m], ki [N/m]) of the road rig's PI
+    start_values: dict = field(default_factory=dict)  # FMU parameters of this run's plant
+    condition: str = "nominal"  # robustness condition the run belongs to
+    label: str = ""  # name in the tables (default: the current or the controller)
 
 
 class _Passive:
@@ -273,17 +296,56 @@ class _Passive:
         return np.zeros(0)
 
 
-def _run(case: Case, unzip_dir: str | None):
+#: FMU start values every closed-loop run of the campaign sets first. Issue 26 (speed) adds
+#: ``solver_preset`` to the FMUs; the campaign sets it here, once that preset's indicators are
+#: shown to stay within 0.5 % of trace: ``{"solver_preset": 1}``. Empty today (trace defaults).
+CAMPAIGN_START_VALUES: dict = {}
+
+
+class CurrentSchedule:
+    """Plays a precomputed schedule of the eight currents (open loop), e.g. the clairvoyant
+    bound's, through :func:`closed_loop`: row k of ``currents`` (n, 8) [A] over [t_k, t_k+1)."""
+
+    name = "schedule"
+    inputs: list = []
+
+    def __init__(self, dt, currents):
+        from .controllers import VALVES
+
+        self.dt = float(dt)
+        self.currents = np.asarray(currents, float)
+        if self.currents.ndim != 2 or self.currents.shape[1] != 8:
+            raise ValueError(f"currents: shape {self.currents.shape}: expected (n, 8)")
+        self.outputs = list(VALVES)
+        self._k = 0
+
+    def reset(self):
+        self._k = 0
+
+    def step(self, t, y):
+        k = min(int(round(t / self.dt)), self.currents.shape[0] - 1)
+        return self.currents[k]
+
+
+def make_controller(case: Case):
+    """The controller of a case: ``passive`` (no valves), ``schedule`` (options
+    ``currents``), or a design of :func:`~h2plant.control.controllers.design`."""
     from .controllers import design
 
+    if case.controller == "passive":
+        return _Passive(case.dt)
+    if case.controller == "schedule":
+        return CurrentSchedule(case.dt, case.options["currents"])
+    return design(case.controller, case.variant, case.dt, **case.options)
+
+
+def _run(case: Case, unzip_dir: str | None):
     try:
-        if case.controller == "passive":
-            ctrl = _Passive(case.dt)
-        else:
-            ctrl = design(case.controller, case.variant, case.dt, **case.options)
+        ctrl = make_controller(case)
         return closed_loop(case.fmu, ctrl, case.excitation, noise=case.noise, delay=case.delay,
                            seed=case.seed, unzip_dir=unzip_dir, case=case.name,
-                           speed_control=case.speed_control)
+                           speed_control=case.speed_control,
+                           start_values={**CAMPAIGN_START_VALUES, **case.start_values})
     except Exception as exc:  # noqa: BLE001 - a failed case is recorded, the others go on
         return ClosedLoopResult(case=case.name, controller=case.controller,
                                 excitation=case.excitation.name, variant=case.variant,

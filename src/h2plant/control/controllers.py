@@ -65,6 +65,9 @@ DEFAULTS = {
                "c_ground": 10000.0, "highpass": 0.3},
     "lqr": {"w_acc": 1.0, "w_tyre": 64.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005},
+    "mpc": {"w_acc": 1.0, "w_tyre": 64.0, "w_travel": 1.0, "r_force": 3.0,
+            "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.2, "step": 0.01,
+            "preview": False, "solver": "daqp", "lag_compensation": True},
 }
 HANDLING_DEFAULTS = {"steer_rate_full": 0.05, "ay_full": 3.0}
 
@@ -231,6 +234,51 @@ class Hybrid(_ForceController):
         return self._realise(F, vel)
 
 
+class KalmanEstimator:
+    """Current estimator of the design model's state from the production sensors.
+
+    The design model (:mod:`h2plant.control.design_model`, car and road states) discretised at
+    ``dt`` (zero-order hold on its force input ``F_act``); the road-velocity white noise of the
+    ISO 8608 class at the speed, intensity ``v (2 pi n0)^2 Gd(n0)`` (one-sided PSD of dz/dt per
+    Hz), per step ``q / dt``; the sensors ``az_corner_*`` and ``stroke_vel_*`` with white noise
+    of the given standard deviations. python-control's ``dlqe`` gives the a-priori covariance;
+    :meth:`update` is the measurement update ``x_k|k = x_k|k-1 + L (y_k - C x_k|k-1 - D u)``
+    and :meth:`predict` the time update with the force the valves made.
+    """
+
+    def __init__(self, model, dt, *, road_class="C", speed=20.0, accel_noise, vel_noise):
+        import control
+
+        from ..ride.iso8608 import road_psd
+
+        out = model.outputs
+        rows = [out.index(n) for n in ACC + VEL]
+        sys_d = control.c2d(control.ss(model.A, np.hstack([model.B, model.G]), model.C[rows],
+                                       np.zeros((8, 8))), dt, method="zoh")
+        self.Ad, self.Bd, self.Gd = sys_d.A, sys_d.B[:, :4], sys_d.B[:, 4:]
+        self.Cm, self.Dm = model.C[rows], model.D[rows]
+        n0 = 0.1
+        q = speed * (2 * math.pi * n0) ** 2 * float(road_psd(n0, road_class)) / 2.0
+        QN = q / dt * np.eye(4)
+        self.RN = np.diag([accel_noise**2] * 4 + [vel_noise**2] * 4)
+        _, P, _ = control.dlqe(self.Ad, self.Gd, self.Cm, QN, self.RN)  # a-priori covariance
+        self.L = P @ self.Cm.T @ np.linalg.inv(self.Cm @ P @ self.Cm.T + self.RN)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = np.zeros(self.Ad.shape[0])  # a-priori estimate x_k|k-1
+        self.u = np.zeros(4)  # the force input of the last step [N]
+
+    def update(self, ym) -> np.ndarray:
+        """The a-posteriori estimate from the sensor sample ``ym`` (8: accelerations, rates)."""
+        return self.x + self.L @ (ym - self.Cm @ self.x - self.Dm @ self.u)
+
+    def predict(self, x_post, F_act) -> None:
+        """Time update with the design-model force ``F_act`` [N] held over the step."""
+        self.u = np.asarray(F_act, float)
+        self.x = self.Ad @ x_post + self.Bd @ self.u
+
+
 class ClippedLQR(_ForceController):
     """Clipped-optimal LQR with a Kalman estimator (see the module docstring)."""
 
@@ -240,71 +288,55 @@ class ClippedLQR(_ForceController):
                  vel_noise, road_class="C", speed=20.0, **kw):
         import control
 
-        from ..ride.iso8608 import road_psd
-
         w_acc, w_tyre, w_travel = (_check_positive(n, v) for n, v in
                                    (("w_acc", w_acc), ("w_tyre", w_tyre), ("w_travel", w_travel)))
         r_force = _check_positive("r_force", r_force, allow_zero=False)
         accel_noise = _check_positive("accel_noise", accel_noise, allow_zero=False)
         vel_noise = _check_positive("vel_noise", vel_noise, allow_zero=False)
         speed = _check_positive("speed", speed, allow_zero=False)
-        out = model.outputs
-        rows = {n: out.index(n) for n in out}
-        # cost outputs: body accelerations at the mounts, dynamic tyre loads, strokes
-        zc = ([rows[f"az_corner_{c}"] for c in CORNERS], [rows[f"Fz_tyre_{c}"] for c in CORNERS],
-              [rows[f"stroke_{c}"] for c in CORNERS])
-        scale = [np.full(4, math.sqrt(w_acc)),
-                 math.sqrt(w_tyre) * 10.0 / model.static_tyre_load,  # 10 % of static: 1 m/s2
-                 np.full(4, math.sqrt(w_travel) / 0.02)]  # 20 mm of travel: 1 m/s2
-        Cz = np.vstack([model.C[i] * s[:, None] for i, s in zip(zc, scale)])
-        Dz = np.vstack([model.D[i] * s[:, None] for i, s in zip(zc, scale)])
+        Cz, Dz = cost_outputs(model, w_acc, w_tyre, w_travel)
         Ru = (r_force / 1000.0) ** 2 * np.eye(4)  # 1 kN of force weighs as 1 m/s2 (r = 1)
-        sys_c = control.ss(model.A, np.hstack([model.B, model.G]),
-                           np.vstack([Cz, model.C[[rows[n] for n in ACC + VEL]]]),
-                           np.zeros((Cz.shape[0] + 8, 8)))
-        sys_d = control.c2d(sys_c, dt, method="zoh")
-        Ad, Bd, Gd = sys_d.A, sys_d.B[:, :4], sys_d.B[:, 4:]
-        Q = Cz.T @ Cz
-        N = Cz.T @ Dz
-        R = Dz.T @ Dz + Ru
-        K, _, _ = control.dlqr(Ad, Bd, Q, R, N)
-        # Kalman estimator: road velocity white noise of the ISO 8608 class at the speed,
-        # intensity v (2 pi n0)^2 Gd(n0) (one-sided PSD of dz/dt per Hz), per step q / dt
-        n0 = 0.1
-        q = speed * (2 * math.pi * n0) ** 2 * float(road_psd(n0, road_class)) / 2.0
-        Cm = model.C[[rows[n] for n in ACC + VEL]]
-        Dm = model.D[[rows[n] for n in ACC + VEL]]
-        QN = q / dt * np.eye(4)
-        RN = np.diag([accel_noise**2] * 4 + [vel_noise**2] * 4)
-        _, P, _ = control.dlqe(Ad, Gd, Cm, QN, RN)  # P: a-priori error covariance
-        L = P @ Cm.T @ np.linalg.inv(Cm @ P @ Cm.T + RN)  # filter (measurement-update) gain
-        self.K, self.L, self.Ad, self.Bd, self.Cm, self.Dm = K, L, Ad, Bd, Cm, Dm
+        self.est = KalmanEstimator(model, dt, road_class=road_class, speed=speed,
+                                   accel_noise=accel_noise, vel_noise=vel_noise)
+        Ad, Bd = self.est.Ad, self.est.Bd
+        K, _, _ = control.dlqr(Ad, Bd, Cz.T @ Cz, Dz.T @ Dz + Ru, Cz.T @ Dz)
+        self.K, self.L, self.Ad, self.Bd = K, self.est.L, Ad, Bd
+        self.Cm, self.Dm = self.est.Cm, self.est.Dm
         self.c_min = model.c_min
         super().__init__(dt, model, vmap, highpass=0.3, **kw)
 
     def reset(self):
         super().reset()
-        self._x = np.zeros(self.Ad.shape[0])
-        self._u = np.zeros(4)
+        self.est.reset()
 
     def _currents(self, t, y):
-        ym = y[:8]
         vel = y[4:8]
-        # current estimator: a-priori x_k|k-1 corrected with y_k, then the LQR force
-        innov = ym - self.Cm @ self._x - self.Dm @ self._u
-        x = self._x + self.L @ innov
-        F_act = -self.K @ x
-        F_dem = -self.c_min * vel + F_act
+        x = self.est.update(y[:8])  # a-priori x_k|k-1 corrected with y_k
+        F_dem = -self.c_min * vel - self.K @ x
         I = self._realise(F_dem, vel)
         # what the valves actually make, for the estimator's input
         F_real = np.array(self.vmap.forces(vel, [I[i] for i, _ in self._valve_of]))
-        F_real += self.c_min * vel
-        self._u = F_real
-        self._x = self.Ad @ x + self.Bd @ F_real
+        self.est.predict(x, F_real + self.c_min * vel)
         return I
 
 
-NAMES = ("constant", "skyhook", "groundhook", "hybrid", "lqr")
+def cost_outputs(model, w_acc, w_tyre, w_travel):
+    """``(Cz, Dz)``: the weighted outputs of the ride cost on the design model: the body
+    accelerations at the mounts (1 m/s2 weighs 1), the dynamic tyre loads (10 % of the static
+    load weighs 1) and the strokes (20 mm weighs 1), times the square roots of the weights."""
+    out = model.outputs
+    rows = {n: out.index(n) for n in out}
+    zc = ([rows[f"az_corner_{c}"] for c in CORNERS], [rows[f"Fz_tyre_{c}"] for c in CORNERS],
+          [rows[f"stroke_{c}"] for c in CORNERS])
+    scale = [np.full(4, math.sqrt(w_acc)),
+             math.sqrt(w_tyre) * 10.0 / model.static_tyre_load,  # 10 % of static: 1 m/s2
+             np.full(4, math.sqrt(w_travel) / 0.02)]  # 20 mm of travel: 1 m/s2
+    Cz = np.vstack([model.C[i] * s[:, None] for i, s in zip(zc, scale)])
+    Dz = np.vstack([model.D[i] * s[:, None] for i, s in zip(zc, scale)])
+    return Cz, Dz
+
+
+NAMES = ("constant", "skyhook", "groundhook", "hybrid", "lqr", "mpc")
 
 
 def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -> Controller:
@@ -316,8 +348,11 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     variant : ``"H2Poster"`` or ``"H2Road"`` (the road variant adds the handling assist).
     dt : sample time [s] (> 0).
     options : the design's gains (defaults in :data:`DEFAULTS`), plus ``handling`` (bool),
-        ``steer_rate_full`` [rad/s] and ``ay_full`` [m/s2] for the handling assist, and for
-        ``lqr`` the ``road_class`` and ``speed`` [m/s] its Kalman filter assumes.
+        ``steer_rate_full`` [rad/s] and ``ay_full`` [m/s2] for the handling assist, for
+        ``lqr`` and ``mpc`` the ``road_class`` and ``speed`` [m/s] their Kalman filter assumes,
+        for ``mpc`` the valve lag ``time_constant`` [s] (default the plant's), and
+        ``plant_params`` ``{parameter: value}`` of the plant the model-based designs are built
+        on (default the nominal one).
     """
 
     if name not in NAMES:
@@ -331,7 +366,10 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     for k in ("steer_rate_full", "ay_full"):
         if k in options:
             kw[k] = options.pop(k)
-    extra = {k: options.pop(k) for k in ("road_class", "speed") if k in options and name == "lqr"}
+    plant_params = options.pop("plant_params", None)
+    extra = {k: options.pop(k) for k in ("road_class", "speed", "time_constant")
+             if k in options and name in ("lqr", "mpc") and (k != "time_constant" or
+                                                           name == "mpc")}
     allowed = DEFAULTS[name]
     unknown = [k for k in options if k not in allowed]
     if unknown:
@@ -340,22 +378,28 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     gains = {**allowed, **options}
     if name == "constant":
         return ConstantCurrent(dt, gains["current"], **kw)
-    model = _design_model_cached(POSTER_OF[variant])
+    model = _design_model_cached(POSTER_OF[variant], plant_params)
+    if name == "mpc" and "time_constant" not in extra and plant_params \
+            and "ces.time_constant" in plant_params:
+        extra["time_constant"] = float(plant_params["ces.time_constant"])
     vmap = _valve_map_cached()
+    from .mpc import MPC
+
     cls = {"skyhook": Skyhook, "groundhook": Groundhook, "hybrid": Hybrid,
-           "lqr": ClippedLQR}[name]
+           "lqr": ClippedLQR, "mpc": MPC}[name]
     return cls(dt, model, vmap, **gains, **extra, **kw)
 
 
 _CACHE: dict = {}
 
 
-def _design_model_cached(variant):
+def _design_model_cached(variant, params=None):
     from .design_model import design_model
 
-    if ("model", variant) not in _CACHE:
-        _CACHE[("model", variant)] = design_model(variant)
-    return _CACHE[("model", variant)]
+    key = ("model", variant, tuple(sorted((params or {}).items())))
+    if key not in _CACHE:
+        _CACHE[key] = design_model(variant, params=params)
+    return _CACHE[key]
 
 
 def _valve_map_cached():

@@ -54,11 +54,13 @@ class DesignModel:
     inputs: list[str]
     outputs: list[str]
     K_h: np.ndarray  # (4, 4) circuit stiffness [N/m], F = -K_h dZ
-    m_line: np.ndarray  # (4,) oil-column inertia in the stroke coordinate [kg]
+    m_line: np.ndarray  # (4,) oil-column inertia in the stroke coordinate [kg] (diagonal)
     c_min: np.ndarray  # (4,) linear passive damping [N s/m]
+    M_line: np.ndarray  # (4, 4) oil-column inertia matrix in the strokes [kg]
     motion_ratio: np.ndarray  # (4,) dZ / d(travel) at the design pose
     mounts: np.ndarray  # (4, 3) upper mount positions, chassis frame, from the CoG [m]
     static_tyre_load: np.ndarray  # (4,) [N]
+    y_eq: np.ndarray | None = None  # (len(outputs),) the outputs at the equilibrium [SI]
 
     def ss(self, outputs=None):
         """python-control StateSpace from ``[F_act_*, w_*]`` to the chosen outputs."""
@@ -123,8 +125,65 @@ def line_inertia(circuit, params=None) -> np.ndarray:
     return np.full(4, m)
 
 
+def line_inertia_matrix(circuit, params=None) -> np.ndarray:
+    """Oil-column inertia matrix ``M_line`` (4 x 4) [kg] in the cylinder strokes, from the
+    netlist: the kinetic energy of the oil in every line, ``1/2 L_h q^2`` with ``L_h = rho l / A``
+    (paper eq. 16-17) and ``q`` the line's flow at quasi-static chambers (oil incompressible).
+
+    A chamber line carries its chamber's displacement flow (``-A_reb Zdot`` into a rebound
+    chamber, ``+A_comp Zdot`` into a compression chamber); a junction's line to a volume
+    (accumulator) carries the sum of its chamber lines' flows (eq. 24). So the accumulator lines
+    couple the two cylinders whose chambers share a junction (front and rear on one side in
+    the Kinetic H2 circuit): ``M_line = sum_lines L_h q q^T`` with ``q`` the flow per unit
+    stroke rate. Its diagonal is :func:`line_inertia`.
+    """
+    P = dict(zip([v.name for v in circuit.params], np.array(circuit.p0, float)))
+    P.update(params or {})
+    nl = circuit.netlist
+    rho = P[f"{nl.fluid.name}.density"]
+    corner = {c: i for i, c in enumerate(CORNERS)}
+    chamber = {}  # node -> (corner index, displaced flow into the chamber per unit stroke rate)
+    for cyl in nl.cylinders:
+        name = cyl.component.name
+        A_comp = np.pi * P[f"{name}.bore"] ** 2 / 4
+        A_reb = A_comp - np.pi * P[f"{name}.rod_diameter"] ** 2 / 4
+        chamber[cyl.reb_node] = (corner[cyl.name], -A_reb)
+        chamber[cyl.comp_node] = (corner[cyl.name], A_comp)
+
+    def inertance(branch):
+        L = 0.0
+        for e in branch.elements:
+            comp = e.component
+            if getattr(comp, "kind", "") == "line":
+                L += rho * P[f"{comp.name}.length"] / (np.pi * P[f"{comp.name}.bore"] ** 2 / 4)
+        return L
+
+    q_junction = {j: np.zeros(4) for j in nl.junctions}  # flow out of the junction to chambers
+    M = np.zeros((4, 4))
+    for b in nl.branches:
+        ends = [n for n in (b.a, b.c) if n in chamber]
+        if ends:
+            k, a = chamber[ends[0]]
+            q = np.zeros(4)
+            q[k] = a
+            other = b.c if ends[0] == b.a else b.a
+            if other in q_junction:
+                q_junction[other] += q
+            M += inertance(b) * np.outer(q, q)
+    for b in nl.branches:
+        if b.a in chamber or b.c in chamber:
+            continue
+        j = [n for n in (b.a, b.c) if n in q_junction]
+        if len(j) != 1:
+            raise ValueError(f"{circuit.name}: branch {b.name!r} joins {b.a!r} and {b.c!r}: "
+                             "expected a line between one junction and a volume")
+        q = q_junction[j[0]]  # the junction's other branch carries the chamber lines' sum
+        M += inertance(b) * np.outer(q, q)
+    return M
+
+
 def design_model(variant: str = "H2Poster", *, v_ref: float = 0.1, current: float = 0.3,
-                 params: dict | None = None) -> DesignModel:
+                 params: dict | None = None, line_coupling: bool = True) -> DesignModel:
     """Build the design model of a poster variant (``"H2Poster"`` or ``"RefPoster"``).
 
     Parameters
@@ -180,20 +239,22 @@ def design_model(variant: str = "H2Poster", *, v_ref: float = 0.1, current: floa
         raise RuntimeError("strokes depend directly on the inputs: not a mechanical model")
     if plant.suspension == "h2":
         K_h = circuit_stiffness(circuit, hyd_params)
-        m_line = line_inertia(circuit, hyd_params)
+        M_line = line_inertia_matrix(circuit, hyd_params)
+        if not line_coupling:
+            M_line = np.diag(np.diag(M_line))
         vmap = ValveForceMap(circuit, hyd_params)
         c_min = np.full(4, -float(vmap.force(v_ref, current)) / v_ref)
     else:
         K_h = np.zeros((4, 4))
-        m_line = np.zeros(4)
+        M_line = np.zeros((4, 4))
         F0 = np.asarray(circuit.static_force(), float).ravel()
         c_min = np.array([-(circuit.steady_state({c: v_ref})[1][i] - F0[i]) / v_ref
                           for i, c in enumerate(CORNERS)])
-    # F_susp = -K_h Z - c_min Zdot - m_line Zddot + F_act (deviations), with
+    # F_susp = -K_h Z - c_min Zdot - M_line Zddot + F_act (deviations), with
     # Zddot = CZd dx/dt = CZd (Ac x + BF F_susp + BR z_road): an algebraic loop, solved exactly
     BF, BR = Bc[:, iF], Bc[:, iR]
     K_fb = -K_h @ CZ - np.diag(c_min) @ CZd  # (4, nx)
-    Mz = np.diag(m_line)
+    Mz = M_line
     S = np.linalg.inv(np.eye(4) + Mz @ CZd @ BF)
     Fx = S @ (K_fb - Mz @ CZd @ Ac)  # F_susp = Fx x + Fa F_act + Fr z_road
     Fa = S
@@ -218,7 +279,7 @@ def design_model(variant: str = "H2Poster", *, v_ref: float = 0.1, current: floa
     return DesignModel(
         A=A_aug, B=B_aug, G=G_aug, C=C_aug, D=D_act,
         states=list(xn) + [f"z_road_{c}" for c in CORNERS],
-        inputs=[f"F_act_{c}" for c in CORNERS], outputs=list(yn), K_h=K_h, m_line=m_line,
-        c_min=c_min,
-        motion_ratio=-mr, mounts=mounts, static_tyre_load=Fz0,
+        inputs=[f"F_act_{c}" for c in CORNERS], outputs=list(yn), K_h=K_h,
+        m_line=np.diag(M_line).copy(), c_min=c_min, M_line=M_line,
+        motion_ratio=-mr, mounts=mounts, static_tyre_load=Fz0, y_eq=y_eq,
     )

@@ -161,6 +161,76 @@ def load_campaign(path=None) -> dict:
             angle=s.quantity("angle", "angle"), start=s.quantity("start", "time", nonnegative=True),
             rise_time=s.quantity("rise_time", "time", positive=True)))
         s.finish()
-    doc.finish()
     out["excitations"] = {e.name: e for e in ex}
+    m = doc.section("mpc")
+    out["mpc"] = {"horizon": m.quantity("horizon", "time", positive=True, maximum=0.5),
+                  "step": m.quantity("step", "time", positive=True, maximum=0.1),
+                  "preview": m.boolean("preview")}
+    m.finish()
+    cv = doc.section("clairvoyant")
+    out["clairvoyant"] = {"roads": cv.strings("roads"),
+                          "duration": cv.quantity("duration", "time", positive=True),
+                          "max_iterations": int(cv.quantity("max_iterations", "dimensionless",
+                                                            positive=True)),
+                          "share_target": cv.quantity("share_target", "dimensionless",
+                                                      positive=True, maximum=1.0),
+                          "gain_target": cv.quantity("gain_target", "dimensionless",
+                                                     positive=True, maximum=1.0)}
+    cv.finish()
+    for name in out["clairvoyant"]["roads"]:
+        if name not in out["excitations"] or not hasattr(out["excitations"][name],
+                                                         "road_class"):
+            raise cv.error("roads", name, "names of the campaign's ISO roads")
+    out["robustness"] = _robustness(doc.section("robustness"), out["excitations"])
+    doc.finish()
     return out
+
+
+def _robustness(sec, excitations) -> dict:
+    """The ``[robustness]`` section: road, noise factor, delay [s], parameter corners."""
+    from ..plant import variant
+    from ..units import dimensions, to_si
+
+    name = sec.string("excitation")
+    if name not in excitations:
+        raise sec.error("excitation", name, "one of " + ", ".join(excitations))
+    out = {"excitation": name,
+           "noise_factor": sec.quantity("noise_factor", "dimensionless", positive=True),
+           "delay": sec.quantity("delay", "time", nonnegative=True, maximum=1.0)}
+    units = {v.name: v for v in variant("H2Poster").spec.params}
+    params = []
+    for p in sec.sections("parameter"):
+        pname = p.string("name")
+        if pname not in units:
+            raise p.error("name", pname, "a parameter of the H2 variants")
+        var = units[pname]
+        dim = next((d for d in dimensions() if _si_unit_ok(var.unit, d, to_si)), None)
+        if dim is None:
+            raise p.error("name", pname, f"a parameter with a known unit (has {var.unit!r})")
+        lo, hi = p.quantity("low", dim), p.quantity("high", dim)
+        if not (var.min <= lo < hi <= var.max):
+            raise p.error("low", lo, f"low < high inside the parameter's range "
+                                     f"[{var.min:g}, {var.max:g}] {var.unit}")
+        params.append((pname, lo, hi))
+        p.finish()
+    corners = sec.section("corners")
+    names = corners.strings("names")
+    for c in names:
+        if len(c) != len(params) or set(c) - {"l", "h"}:
+            raise corners.error("names", c, f"{len(params)} letters l or h, one per parameter")
+    corners.finish()
+    out["corners"] = {c: {pn: (lo if ch == "l" else hi) for ch, (pn, lo, hi) in zip(c, params)}
+                      for c in names}
+    out["parameters"] = params
+    sec.finish()
+    return out
+
+
+def _si_unit_ok(unit, dim, to_si) -> bool:
+    """Whether ``unit`` (a variable's SI unit) is the SI unit of dimension ``dim``."""
+    from ..units import UnitError
+
+    try:
+        return to_si(1.0, unit, dim) == 1.0
+    except UnitError:
+        return False

@@ -1,7 +1,13 @@
 """The closed-loop campaign: every controller, the constant currents and the reference car on
-the ISO roads and the road manoeuvres; indicators, figures and ``summary.md``.
+the ISO roads and the road manoeuvres; the robustness runs; the clairvoyant bound; indicators,
+figures and ``summary.md``.
 
 Used by ``h2plant control --out DIR`` (:mod:`h2plant.control.cli`).
+
+Comfort gain (:func:`comfort_gain`, the targets' metric): a run's least relative Wk-weighted
+RMS acceleration gain over the constant currents of the same plant and road whose tyre-load
+RMS is at most 5 % above the run's own (``1 - Wk / Wk_constant``); a controller's share of
+the clairvoyant bound is its gain over the bound's, both on the reduced plant.
 """
 
 from __future__ import annotations
@@ -16,7 +22,11 @@ import numpy as np
 from ..vehicle import CORNERS
 from .controllers import NAMES
 
-CONTROLLERS = tuple(n for n in NAMES if n != "constant")
+#: The campaign's controllers: every design, and the MPC with road preview (not causal).
+CONTROLLERS = tuple(n for n in NAMES if n != "constant") + ("mpc_preview",)
+#: Designs and options of the campaign's controller names that are not design names.
+RECIPES = {"mpc_preview": ("mpc", {"preview": True})}
+PREVIEW = ("mpc_preview",)  # not causal: the targets judge the others
 TARGET_ROAD = "iso_C_20"
 TARGET_STEER = "step_steer"
 TRACE_SIGNALS = ["az_body", "roll", "pitch", "z_body"] + [f"stroke_{c}" for c in CORNERS] + [
@@ -27,13 +37,39 @@ TRACE_SIGNALS = ["az_body", "roll", "pitch", "z_body"] + [f"stroke_{c}" for c in
 class Row:
     case: str
     excitation: str
-    kind: str  # "constant", "controller" or "reference"
+    kind: str  # "constant", "controller", "reference" or "clairvoyant"
     label: str
     kpis: dict
     status: str
     message: str
     cpu: float
     sim_time: float
+    condition: str = "nominal"
+
+
+def _md(text) -> str:
+    """A Markdown table cell: pipes escaped (``peak |roll|``)."""
+    return str(text).replace("|", "\\|")
+
+
+def md_row(cells) -> str:
+    return "| " + " | ".join(_md(c) for c in cells) + " |"
+
+
+def md_cells(line: str) -> int:
+    """Cells of a Markdown table row (escaped pipes do not split)."""
+    body = line.strip()
+    if not (body.startswith("|") and body.endswith("|")):
+        return 0
+    n, i = 0, 1
+    while i < len(body):
+        if body[i] == "\\":
+            i += 2
+            continue
+        if body[i] == "|":
+            n += 1
+        i += 1
+    return n
 
 
 def stop_limits(fmu) -> dict:
@@ -51,46 +87,137 @@ def stop_limits(fmu) -> dict:
     return out
 
 
-def build_cases(fmus: dict, campaign: dict, *, controllers=CONTROLLERS, currents=None,
-                excitations=None, duration_scale: float = 1.0):
-    """The campaign's cases (see the module docstring); ``duration_scale`` < 1 shortens runs."""
+def _campaign_noise(campaign, factor=1.0):
+    return {**{f"az_corner_{c}": factor * campaign["noise"]["accel"] for c in CORNERS},
+            **{f"stroke_vel_{c}": factor * campaign["noise"]["vel"] for c in CORNERS}}
+
+
+def _shorten(ex, duration_scale, dt):
     from dataclasses import replace
 
-    from .closed_loop import Case
     from .manoeuvres import IsoRoad, SteerRamp
+
+    if duration_scale == 1.0:
+        return ex
+    d = max(dt, round(ex.duration * duration_scale / dt) * dt)
+    kw = {"duration": d}
+    if isinstance(ex, IsoRoad):
+        kw["taper"] = min(ex.taper, 0.25 * d)
+    if isinstance(ex, SteerRamp):
+        kw["start"] = min(ex.start, 0.2 * d)
+    return replace(ex, **kw)
+
+
+def controller_case(name, label, fmu, ex, variant, campaign, *, seed, noise=None, delay=None,
+                    start_values=None, condition="nominal", plant_params=None):
+    """The :class:`~h2plant.control.closed_loop.Case` of a campaign controller name."""
+    from .closed_loop import Case
+
+    design_name, opts = RECIPES.get(label, (label, {}))
+    opts = dict(opts)
+    if design_name in ("lqr", "mpc") and hasattr(ex, "road_class"):
+        opts.update(road_class=ex.road_class, speed=ex.speed)
+    if design_name == "mpc":
+        opts.update(horizon=campaign["mpc"]["horizon"], step=campaign["mpc"]["step"])
+    if plant_params:
+        opts["plant_params"] = dict(plant_params)
+    return Case(name, str(fmu), ex, design_name, variant, opts,
+                noise=_campaign_noise(campaign) if noise is None else noise,
+                delay=campaign["delay"] if delay is None else delay, dt=campaign["dt"],
+                seed=seed, speed_control=campaign["speed_control"],
+                start_values=dict(start_values or {}), condition=condition, label=label)
+
+
+def build_cases(fmus: dict, campaign: dict, *, controllers=CONTROLLERS, currents=None,
+                excitations=None, duration_scale: float = 1.0, params=None,
+                robustness: bool = False):
+    """The campaign's cases (see the module docstring); ``duration_scale`` < 1 shortens runs.
+
+    ``params``: ``{variant: {FMU parameter: value}}`` set in every run of that variant (and in
+    the model-based designs); ``robustness``: add the runs of :func:`robustness_cases`.
+    """
+    from .closed_loop import Case
 
     currents = list(campaign["currents"] if currents is None else currents)
     dt = campaign["dt"]
-    noise = {**{f"az_corner_{c}": campaign["noise"]["accel"] for c in CORNERS},
-             **{f"stroke_vel_{c}": campaign["noise"]["vel"] for c in CORNERS}}
     sc = campaign["speed_control"]
+    params = params or {}
     cases = []
     for k, (name, ex) in enumerate(campaign["excitations"].items()):
         seed = 100 + k  # sensor-noise seed: fixed per excitation, the same for every controller
         if excitations is not None and name not in excitations:
             continue
-        if duration_scale != 1.0:
-            d = max(dt, round(ex.duration * duration_scale / dt) * dt)
-            kw = {"duration": d}
-            if isinstance(ex, IsoRoad):
-                kw["taper"] = min(ex.taper, 0.25 * d)
-            if isinstance(ex, SteerRamp):
-                kw["start"] = min(ex.start, 0.2 * d)
-            ex = replace(ex, **kw)
+        ex = _shorten(ex, duration_scale, dt)
         road = ex.rig == "road"
         h2, ref = ("H2Road", "RefRoad") if road else ("H2Poster", "RefPoster")
         for I in currents:
             cases.append(Case(f"{name}/H2_{I:g}A", str(fmus[h2]), ex, "constant", h2,
-                              {"current": I}, dt=dt, speed_control=sc))
+                              {"current": I}, dt=dt, speed_control=sc,
+                              start_values=params.get(h2, {})))
         for ctrl in controllers:
-            opts = {}
-            if ctrl == "lqr" and hasattr(ex, "road_class"):
-                opts = {"road_class": ex.road_class, "speed": ex.speed}
-            cases.append(Case(f"{name}/{ctrl}", str(fmus[h2]), ex, ctrl, h2, opts, noise=noise,
-                              delay=campaign["delay"], dt=dt, seed=seed, speed_control=sc))
+            cases.append(controller_case(f"{name}/{ctrl}", ctrl, fmus[h2], ex, h2, campaign,
+                                         seed=seed, start_values=params.get(h2, {}),
+                                         plant_params=params.get("H2Poster")))
         cases.append(Case(f"{name}/Ref_ARB", str(fmus[ref]), ex, "passive", ref, dt=dt,
-                          speed_control=sc))
+                          speed_control=sc, start_values=params.get(ref, {})))
+    if robustness:
+        cases += robustness_cases(fmus, campaign, controllers=controllers, currents=currents,
+                                  duration_scale=duration_scale, params=params)
     return cases
+
+
+def robustness_cases(fmus, campaign, *, controllers=CONTROLLERS, currents=None,
+                     duration_scale=1.0, params=None):
+    """Issue 28 item 4 on the campaign's robustness road (``[robustness]``): the causal
+    controllers, designed on the nominal plant, on each corner plant (with the constant
+    currents there, their reference), with the sensor noise times ``noise_factor``, and with
+    the sensor delay ``delay``."""
+    from .closed_loop import Case
+
+    rob = campaign["robustness"]
+    name = rob["excitation"]
+    names = list(campaign["excitations"])
+    ex = _shorten(campaign["excitations"][name], duration_scale, campaign["dt"])
+    seed = 100 + names.index(name)
+    variant = "H2Road" if ex.rig == "road" else "H2Poster"
+    fmu = fmus[variant]
+    base = dict((params or {}).get(variant, {}))
+    causal = [c for c in controllers if c not in PREVIEW]
+    currents = list(campaign["currents"] if currents is None else currents)
+    cases = []
+    for corner, values in rob["corners"].items():
+        cond = f"plant {corner}"
+        sv = {**base, **values}
+        for I in currents:
+            cases.append(Case(f"{name}/{cond}/H2_{I:g}A", str(fmu), ex, "constant", variant,
+                              {"current": I}, dt=campaign["dt"],
+                              speed_control=campaign["speed_control"], start_values=sv,
+                              condition=cond))
+        for ctrl in causal:
+            cases.append(controller_case(f"{name}/{cond}/{ctrl}", ctrl, fmu, ex, variant,
+                                         campaign, seed=seed, start_values=sv, condition=cond,
+                                         plant_params=(params or {}).get("H2Poster")))
+    f = rob["noise_factor"]
+    for ctrl in causal:
+        cases.append(controller_case(f"{name}/noise x{f:g}/{ctrl}", ctrl, fmu, ex, variant,
+                                     campaign, seed=seed, noise=_campaign_noise(campaign, f),
+                                     start_values=base, condition=f"noise x{f:g}",
+                                     plant_params=(params or {}).get("H2Poster")))
+    d = rob["delay"]
+    for ctrl in causal:
+        cases.append(controller_case(f"{name}/delay {1e3 * d:g} ms/{ctrl}", ctrl, fmu, ex,
+                                     variant, campaign, seed=seed, delay=d, start_values=base,
+                                     condition=f"delay {1e3 * d:g} ms",
+                                     plant_params=(params or {}).get("H2Poster")))
+    return cases
+
+
+def kpi_skip(excitation) -> float:
+    """Seconds dropped before the ride indicators of an ISO road (filter start-up and the
+    road's fade-in): 2 s, or a quarter of a shorter run; 0 for the manoeuvres."""
+    if not hasattr(excitation, "road_class"):
+        return 0.0
+    return min(2.0, 0.25 * excitation.duration)
 
 
 def kpis_of(result, limits, excitation, skip: float) -> dict:
@@ -114,18 +241,18 @@ def kpis_of(result, limits, excitation, skip: float) -> dict:
 def evaluate(results, cases, limits_by_variant) -> list[Row]:
     rows = []
     for r, c in zip(results, cases):
-        kind = {"constant": "constant", "passive": "reference"}.get(c.controller, "controller")
-        label = (f"{c.options['current']:g} A" if kind == "constant"
-                 else ("reference car" if kind == "reference" else c.controller))
+        kind = {"constant": "constant", "passive": "reference",
+                "schedule": "clairvoyant"}.get(c.controller, "controller")
+        label = c.label or (f"{c.options['current']:g} A" if kind == "constant"
+                            else ("reference car" if kind == "reference" else c.controller))
         if r.status != "ok":
             rows.append(Row(c.name, c.excitation.name, kind, label, {}, r.status, r.message,
-                            0.0, c.excitation.duration))
+                            0.0, c.excitation.duration, c.condition))
             continue
-        skip = min(2.0, 0.25 * c.excitation.duration) if hasattr(c.excitation, "road_class") \
-            else 0.0
+        skip = kpi_skip(c.excitation)
         k = kpis_of(r, limits_by_variant[c.variant], c.excitation, skip)
         rows.append(Row(c.name, c.excitation.name, kind, label, k, "ok", "", r.cpu,
-                        c.excitation.duration))
+                        c.excitation.duration, c.condition))
     return rows
 
 
@@ -138,17 +265,17 @@ KPI_COLUMNS = ["wk_rms_az", "wk_rms_az_corner", "vdv_az", "we_rms_roll_acc", "we
 def write_kpis(rows, path: Path) -> None:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["excitation", "case", "kind", "status", "message", "cpu_s", "sim_s"]
-                   + KPI_COLUMNS)
+        w.writerow(["excitation", "condition", "case", "kind", "status", "message", "cpu_s",
+                    "sim_s"] + KPI_COLUMNS)
         for r in rows:
-            w.writerow([r.excitation, r.case, r.kind, r.status, r.message, f"{r.cpu:.3f}",
-                        f"{r.sim_time:g}"]
+            w.writerow([r.excitation, r.condition, r.case, r.kind, r.status, r.message,
+                        f"{r.cpu:.3f}", f"{r.sim_time:g}"]
                        + [f"{r.kpis[k]:.6g}" if k in r.kpis else "" for k in KPI_COLUMNS])
 
 
 def write_traces(results, cases, folder: Path, excitations) -> None:
     for r, c in zip(results, cases):
-        if r.status != "ok" or c.excitation.name not in excitations:
+        if r.status != "ok" or c.excitation.name not in excitations or c.condition != "nominal":
             continue
         d = folder / c.excitation.name
         d.mkdir(parents=True, exist_ok=True)
@@ -163,59 +290,273 @@ def write_traces(results, cases, folder: Path, excitations) -> None:
                 w.writerow([f"{r.t[i]:.6g}"] + [f"{y[k][i]:.7g}" for k in cols])
 
 
-def targets(rows) -> list[tuple[str, str, str]]:
-    """The issue's targets as (target, measured, "yes"/"no")."""
-    out = []
-    road = [r for r in rows if r.excitation == TARGET_ROAD and r.status == "ok"]
-    ctrl = [r for r in road if r.kind == "controller"]
+def comfort_gain(row, constants):
+    """``(gain, peer)``: the least ``1 - Wk / Wk_c`` over the constant-current rows ``c`` with
+    ``tyre_load_rms_rel <= 1.05`` times the row's own (the targets' metric), and the constant
+    it is least against; ``(nan, None)`` when no constant holds the road as well."""
+    peers = [c for c in constants
+             if c.kpis["tyre_load_rms_rel"] <= 1.05 * row.kpis["tyre_load_rms_rel"]]
+    if not peers:
+        return float("nan"), None
+    g, c = min(((1 - row.kpis["wk_rms_az"] / c.kpis["wk_rms_az"], c) for c in peers),
+               key=lambda gc: gc[0])
+    return g, c
+
+
+def bound_gain(row, constants):
+    """``(gain, best)``: ``1 - Wk / Wk_best`` against the constant current with the least Wk
+    RMS (the clairvoyant bound's road-holding reference), and that constant."""
+    best = min(constants, key=lambda c: c.kpis["wk_rms_az"])
+    return 1 - row.kpis["wk_rms_az"] / best.kpis["wk_rms_az"], best
+
+
+@dataclass
+class BoundRows:
+    """The clairvoyant bound of one road for the summary: its row and the rows of the
+    constants and controllers on the same (reduced) plant, and the schedule's FMU replay."""
+
+    road: str
+    bound: object  # BoundResult
+    row: Row  # the bound's trace on the reduced plant
+    reduced: list  # Rows of the constants and the controllers on the reduced plant
+    fmu: Row | None = None  # the schedule replayed open loop on the FMU
+    fmu_rows: list = None  # the constants and the controllers on the FMU, same road
+
+
+def targets(rows, bounds=None, *, gain_target=0.15, share_target=0.6, short=1.0):
+    """The issue's targets: ``(judged, not_judged)``, ``judged`` a list of ``(target,
+    measured, "yes"/"no")``, ``not_judged`` of ``(target, why)``. Only causal controllers
+    (not :data:`PREVIEW`) are judged. ``short`` < 1 marks every row as judged on shortened
+    runs."""
+    bounds = bounds or {}
+    mark = f"[shortened runs, x{short:g}] " if short != 1.0 else ""
+    judged, not_judged = [], []
+    t_gain = (f"class C at 20 m/s: best causal controller's Wk RMS >= {100 * gain_target:g} % "
+              "below every constant current with tyre-load RMS <= 1.05x its own, no more stop "
+              "contacts")
+    t_share = (f"class C at 20 m/s: best causal controller's comfort gain >= "
+               f"{100 * share_target:g} % of the clairvoyant bound's (both on the reduced plant)")
+    t_plant = (f"class C at 20 m/s: the clairvoyant bound reaches {100 * gain_target:g} % "
+               "(else the plant, not the controllers, caps the comfort gain)")
+    t_steer = "step steer: peak roll of the best causal controller no more than at 1.6 A"
+    road = [r for r in rows if r.excitation == TARGET_ROAD and r.status == "ok"
+            and r.condition == "nominal"]
+    ctrl = [r for r in road if r.kind == "controller" and r.label not in PREVIEW]
     const = [r for r in road if r.kind == "constant"]
-    if ctrl and const:
-        best = min(ctrl, key=lambda r: r.kpis["wk_rms_az"])
-        peers = [r for r in const
-                 if r.kpis["tyre_load_rms_rel"] <= 1.05 * best.kpis["tyre_load_rms_rel"]]
-        gains = [(1 - best.kpis["wk_rms_az"] / r.kpis["wk_rms_az"], r) for r in peers]
-        worst = min(gains, key=lambda g: g[0]) if gains else None
-        contacts_ok = all(best.kpis["stop_contacts"] <= r.kpis["stop_contacts"] for r in peers)
-        if worst is None:
-            meas = (f"best controller {best.label}: Wk {best.kpis['wk_rms_az']:.3f} m/s², tyre "
-                    f"load {best.kpis['tyre_load_rms_rel']:.3f}; no constant current has a tyre "
-                    "load within 5 % of it")
+    best = min(ctrl, key=lambda r: r.kpis["wk_rms_az"]) if ctrl else None
+    if best is None or not const:
+        need = "a causal controller" if best is None else "the constant currents"
+        not_judged.append((t_gain, f"needs {TARGET_ROAD} with the constant currents and a "
+                                   f"causal controller; this run has no {need} there"))
+    else:
+        g, r = comfort_gain(best, const)
+        peers = [c for c in const
+                 if c.kpis["tyre_load_rms_rel"] <= 1.05 * best.kpis["tyre_load_rms_rel"]]
+        contacts_ok = all(best.kpis["stop_contacts"] <= c.kpis["stop_contacts"] for c in peers)
+        if r is None:
+            meas = (f"best causal controller {best.label}: Wk {best.kpis['wk_rms_az']:.3f} m/s², "
+                    f"tyre load {best.kpis['tyre_load_rms_rel']:.3f}; no constant current has a "
+                    "tyre load within 5 % of it")
             ok = "yes" if contacts_ok else "no"
         else:
-            g, r = worst
-            meas = (f"best controller {best.label}: Wk {best.kpis['wk_rms_az']:.3f} m/s² "
-                    f"(tyre load {best.kpis['tyre_load_rms_rel']:.3f}); least gain {100 * g:.1f} % "
-                    f"against {r.label} (Wk {r.kpis['wk_rms_az']:.3f}, tyre load "
+            meas = (f"best causal controller {best.label}: Wk {best.kpis['wk_rms_az']:.3f} m/s² "
+                    f"(tyre load {best.kpis['tyre_load_rms_rel']:.3f}); least gain "
+                    f"{100 * g:.1f} % against {r.label} (Wk {r.kpis['wk_rms_az']:.3f}, tyre load "
                     f"{r.kpis['tyre_load_rms_rel']:.3f}); stop contacts "
                     f"{best.kpis['stop_contacts']:g} vs "
                     f"{min(p.kpis['stop_contacts'] for p in peers):g}")
-            ok = "yes" if (g >= 0.15 and contacts_ok) else "no"
-        out.append(("class C at 20 m/s: best controller's Wk RMS >= 15 % below every constant "
-                    "current with tyre-load RMS <= 1.05x its own, no more stop contacts", meas, ok))
-        steer = [r for r in rows if r.excitation == TARGET_STEER and r.status == "ok"]
-        hard = [r for r in steer if r.kind == "constant" and r.label == "1.6 A"]
-        mine = [r for r in steer if r.label == best.label]
-        if hard and mine:
-            a, b = mine[0].kpis["roll_peak_abs"], hard[0].kpis["roll_peak_abs"]
-            out.append((f"step steer: peak roll of {best.label} no more than at 1.6 A",
-                        f"{1e3 * a:.2f} vs {1e3 * b:.2f} mrad", "yes" if a <= b * 1.0005 else "no"))
+            ok = "yes" if (g >= gain_target and contacts_ok) else "no"
+        judged.append((mark + t_gain, meas, ok))
+    b = bounds.get(TARGET_ROAD)
+    if b is None:
+        why = (f"needs the clairvoyant bound on {TARGET_ROAD} (not computed: "
+               "--no-bound, or the road was not run)")
+        not_judged += [(t_share, why), (t_plant, why)]
+    else:
+        red_const = [r for r in b.reduced if r.kind == "constant"]
+        red_ctrl = [r for r in b.reduced if r.kind == "controller" and r.label not in PREVIEW]
+        gb, pb = bound_gain(b.row, red_const)
+        if red_ctrl and gb > 0:
+            shares = {r.label: bound_gain(r, red_const)[0] / gb for r in red_ctrl}
+            top = max(shares, key=shares.get)
+            judged.append((mark + t_share,
+                           f"bound {100 * gb:.1f} % below {pb.label}; best {top}: "
+                           f"{100 * shares[top]:.0f} % of it ("
+                           + ", ".join(f"{k} {100 * v:.0f} %" for k, v in shares.items())
+                           + f"; {b.row.sim_time:g} s of the road)",
+                           "yes" if shares[top] >= share_target else "no"))
+        else:
+            not_judged.append((t_share, "needs causal controllers on the reduced plant and a "
+                                        "positive bound gain"))
+        fconst = [r for r in (b.fmu_rows or []) if r.kind == "constant" and r.status == "ok"]
+        replay = (f", {100 * bound_gain(b.fmu, fconst)[0]:.1f} % replayed on the FMU"
+                  if b.fmu is not None and b.fmu.status == "ok" and fconst else "")
+        judged.append((mark + t_plant,
+                       f"bound {100 * gb:.1f} % below {pb.label} on the reduced plant "
+                       f"({b.row.sim_time:g} s of the road){replay}",
+                       "yes" if gb >= gain_target else "no"))
+    steer = [r for r in rows if r.excitation == TARGET_STEER and r.status == "ok"
+             and r.condition == "nominal"]
+    hard = [r for r in steer if r.kind == "constant" and r.label == "1.6 A"]
+    mine = [r for r in steer if best is not None and r.label == best.label]
+    if hard and mine:
+        a, c = mine[0].kpis["roll_peak_abs"], hard[0].kpis["roll_peak_abs"]
+        judged.append((mark + t_steer.replace("the best causal controller", best.label),
+                       f"{1e3 * a:.2f} vs {1e3 * c:.2f} mrad", "yes" if a <= c * 1.0005 else "no"))
+    else:
+        why = []
+        if best is None:
+            why.append(f"the best causal controller on {TARGET_ROAD}")
+        if not hard:
+            why.append(f"{TARGET_STEER} at 1.6 A")
+        elif best is not None and not mine:
+            why.append(f"{TARGET_STEER} with {best.label}")
+        not_judged.append((t_steer, "needs " + " and ".join(why) + ", not in this run"))
+    return judged, not_judged
+
+
+def _table(cols, rows_):
+    """Markdown table lines: header ``cols``, rows of cells."""
+    out = [md_row(cols), "|" + "---|" * len(cols)]
+    out += [md_row(r) for r in rows_]
     return out
 
 
-def write_summary(rows, path: Path, figures: list[str], wall: float) -> None:
-    by_ex: dict[str, list[Row]] = {}
-    for r in rows:
-        by_ex.setdefault(r.excitation, []).append(r)
-    lines = ["# Semi-active control on the Kinetic H2 plant: closed-loop results", "",
+def _fmt(v, scale=1.0):
+    return "" if v is None or not math.isfinite(v) else f"{v * scale:.4g}"
+
+
+def bound_section(b: BoundRows, fmu_rows) -> list[str]:
+    """The clairvoyant bound's table: every controller beside it, on the reduced plant (the
+    bound's own plant) and on the FMU, over the same stretch of road."""
+    bd = b.bound
+    red_const = [r for r in b.reduced if r.kind == "constant"]
+    fmu_const = [r for r in fmu_rows if r.kind == "constant"]
+    gb, best = bound_gain(b.row, red_const)
+    st = bd.stats
+    lines = [f"## Clairvoyant bound: {b.road}, its first {b.row.sim_time:g} s", "",
+             f"The best comfort any semi-active schedule reaches on this road known in advance "
+             f"(`h2plant.control.clairvoyant`): the eight currents in [0.3, 1.6] A through the "
+             f"valve lag, minimising the Wk RMS with every corner's tyre-load RMS at most the "
+             f"best constant current's ({bd.best_constant:g} A: {bd.tyre_limit:.4f}) and the "
+             f"strokes off the stops, on the reduced plant (`h2plant.control.reduced_plant`). "
+             f"IPOPT: {st.get('status')}, {st.get('iterations')} iterations, "
+             f"{st.get('cpu', float('nan')):.0f} s CPU, {st.get('intervals')} intervals, "
+             f"{st.get('variables')} variables; starts tried: "
+             + ", ".join(f"{d['start']} (Wk {d['wk_rms_az']:.4f})" for d in st.get("starts", []))
+             + ". Gain: `1 - Wk / Wk` of the best constant current on the same plant and road "
+             "(the bound's road-holding reference); share: a controller's gain over the "
+             "bound's, both on the reduced plant; road holding: whether the tyre-load RMS is at "
+             "most the best constant's, as the bound's.", ""]
+    body = []
+    fmu_by = {r.label: r for r in fmu_rows}
+    for r in [b.row] + [r for r in b.reduced if r.kind == "controller"] + [best]:
+        g = bound_gain(r, red_const)[0]
+        f = b.fmu if r is b.row else fmu_by.get(r.label)
+        ok_f = f is not None and f.status == "ok"
+        gf = bound_gain(f, fmu_const)[0] if ok_f and fmu_const else float("nan")
+        label = ("clairvoyant bound" if r is b.row else
+                 f"best constant ({r.label})" if r is best else
+                 r.label + (" (preview)" if r.label in PREVIEW else ""))
+        holds = "yes" if r.kpis["tyre_load_rms_rel"] <= bd.tyre_limit * (1 + 1e-3) else "no"
+        body.append([label, _fmt(r.kpis["wk_rms_az"]), _fmt(r.kpis["tyre_load_rms_rel"]),
+                     holds, _fmt(g, 100), _fmt(g / gb, 100) if gb > 0 else "",
+                     _fmt(f.kpis["wk_rms_az"]) if ok_f else "",
+                     _fmt(f.kpis["tyre_load_rms_rel"]) if ok_f else "", _fmt(gf, 100)])
+    lines += _table(["case", "Wk RMS [m/s²] (reduced plant)", "tyre load RMS / static (reduced)",
+                     "road holding as the bound's", "gain [%] (reduced)",
+                     "share of the bound [%]", "Wk RMS [m/s²] (FMU)",
+                     "tyre load RMS / static (FMU)", "gain [%] (FMU)"], body)
+    return lines + [""]
+
+
+def _robustness_condition(condition: str) -> bool:
+    return condition not in ("nominal", "reduced plant") and not condition.startswith(
+        "bound window")
+
+
+def robustness_section(rows, excitation) -> list[str]:
+    """Issue 28 item 4: every causal controller's comfort gain and indicators under each
+    condition (the constants of the same plant as reference)."""
+    rs = [r for r in rows if r.excitation == excitation and r.status == "ok"
+          and (r.condition == "nominal" or _robustness_condition(r.condition))]
+    conds = list(dict.fromkeys(r.condition for r in rs))
+    if conds == ["nominal"]:
+        return []
+    ctrls = list(dict.fromkeys(r.label for r in rs if r.kind == "controller"
+                               and r.label not in PREVIEW and r.condition != "nominal"))
+    lines = [f"## Robustness: {excitation}", "",
+             "The controllers designed and tuned on the nominal plant, run on plants at corners "
+             "of the uncertain data's box (`model/control/campaign.toml`, `[robustness]`), with "
+             "the sensor noise scaled and with a longer sensor delay. Each cell: comfort gain "
+             "[%] over the constant currents of no better road holding on that plant (the "
+             "nominal constants for noise and delay), Wk RMS [m/s²] / tyre-load RMS; — where "
+             "the controller holds the road better than every constant (none within 5 %).", ""]
+    body = []
+    for c in ctrls:
+        cells = [c]
+        for cond in conds:
+            row = [r for r in rs if r.label == c and r.condition == cond and
+                   r.kind == "controller"]
+            const = [r for r in rs if r.kind == "constant" and r.condition == cond] or \
+                [r for r in rs if r.kind == "constant" and r.condition == "nominal"]
+            if not row or not const:
+                cells.append("")
+                continue
+            g = comfort_gain(row[0], const)[0]
+            cells.append(f"{_fmt(g, 100) or '—'} ({row[0].kpis['wk_rms_az']:.3f} / "
+                         f"{row[0].kpis['tyre_load_rms_rel']:.3f})")
+        body.append(cells)
+    best = []
+    for cond in conds:
+        const = [r for r in rs if r.kind == "constant" and r.condition == cond]
+        if const:
+            b = min(const, key=lambda r: r.kpis["wk_rms_az"])
+            best.append(f"{b.label}: {b.kpis['wk_rms_az']:.3f} / {b.kpis['tyre_load_rms_rel']:.3f}")
+        else:
+            best.append("(nominal)")
+    body.append(["best constant"] + best)
+    lines += _table(["controller"] + conds, body)
+    return lines + [""]
+
+
+def write_summary(rows, path: Path, figures: list[str], wall: float, *, bounds=None,
+                  short: float = 1.0, params_file=None, campaign=None) -> tuple[list, list]:
+    """``summary.md``; returns the targets ``(judged, not_judged)``."""
+    gain_t = campaign["clairvoyant"]["gain_target"] if campaign else 0.15
+    share_t = campaign["clairvoyant"]["share_target"] if campaign else 0.6
+    judged, not_judged = targets(rows, bounds, gain_target=gain_t, share_target=share_t,
+                                 short=short)
+    title = "# Semi-active control on the Kinetic H2 plant: closed-loop results"
+    if short != 1.0:
+        title += f" (shortened runs: x{short:g} of the stated durations)"
+    lines = [title, "",
              "Generated by `h2plant control`; every number below comes from the runs in this "
-             "folder (`kpis.csv`).", ""]
-    lines += ["## Targets", "", "| target | measured | met |", "|---|---|---|"]
-    for t, m, ok in targets(rows):
-        lines.append(f"| {t} | {m} | {ok} |")
+             "folder (`kpis.csv`)."]
+    if short != 1.0:
+        lines.append(f"Every run is shortened to {short:g} of its stated duration "
+                     "(`--short`): the targets are stated for the full runs, so the rows below "
+                     "say nothing about them.")
+    if params_file:
+        lines.append(f"Plant parameters from `{params_file}` (`--params`), set in every run "
+                     "and in the model-based designs.")
+    lines += ["", "## Targets", ""]
+    lines += _table(["target", "measured", "met"], [list(j) for j in judged])
+    if not_judged:
+        lines += ["", "Not judged:", ""] + [f"- {t}: {why}" for t, why in not_judged]
     lines.append("")
     failed = [r for r in rows if r.status != "ok"]
     if failed:
         lines += ["## Failed runs", ""] + [f"- {r.case}: {r.message}" for r in failed] + [""]
+    for b in (bounds or {}).values():
+        lines += bound_section(b, [r for r in (b.fmu_rows or []) if r.status == "ok"])
+    rob = sorted({r.excitation for r in rows if _robustness_condition(r.condition)})
+    for ex in rob:
+        lines += robustness_section(rows, ex)
+    by_ex: dict[str, list[Row]] = {}
+    for r in rows:
+        if r.condition == "nominal":
+            by_ex.setdefault(r.excitation, []).append(r)
     for ex, rs in by_ex.items():
         ok = [r for r in rs if r.status == "ok"]
         if not ok:
@@ -238,26 +579,24 @@ def write_summary(rows, path: Path, figures: list[str], wall: float) -> None:
                     ("tyre_load_rms_rel", "tyre load RMS / static", 1),
                     ("stop_contacts", "stop contacts", 1), ("current_mean", "mean current [A]", 1)]
         cols = [c for c in cols if any(c[0] in r.kpis for r in ok)]
-        lines.append("| case | " + " | ".join(c[1] for c in cols) + " | CPU/sim time |")
-        lines.append("|---" * (len(cols) + 2) + "|")
+        body = []
         for r in ok:
-            vals = []
-            for k, _, s in cols:
-                v = r.kpis.get(k, float("nan"))
-                vals.append("" if not math.isfinite(v) else f"{v * s:.4g}")
-            lines.append(f"| {r.label} | " + " | ".join(vals) + f" | {r.cpu / r.sim_time:.3f} |")
-        lines.append("")
+            vals = [_fmt(r.kpis.get(k, float("nan")), sc) for k, _, sc in cols]
+            label = r.label + (" (preview)" if r.label in PREVIEW else "")
+            body.append([label] + vals + [f"{r.cpu / r.sim_time:.3f}"])
+        lines += _table(["case"] + [c[1] for c in cols] + ["CPU/sim time"], body) + [""]
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]
     cpu = [r.cpu / r.sim_time for r in rows if r.status == "ok" and r.kind != "reference"
-           and r.excitation == TARGET_ROAD]
+           and r.excitation == TARGET_ROAD and r.condition == "nominal"]
     if cpu:
         lines += [f"Closed-loop cost on {TARGET_ROAD} (H2Poster, 2 ms steps, controller in "
                   f"Python): {min(cpu):.3f}-{max(cpu):.3f} s of CPU per simulated second "
                   f"(target 0.1). Campaign wall time {wall:.0f} s.", ""]
     path.write_text("\n".join(lines))
+    return judged, not_judged
 
 
-def figures(rows, results, cases, folder: Path) -> list[str]:
+def figures(rows, results, cases, folder: Path, bounds=None) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -282,8 +621,16 @@ def figures(rows, results, cases, folder: Path) -> list[str]:
             for r in const:
                 ax.annotate(r.label, (r.kpis["tyre_load_rms_rel"], r.kpis["wk_rms_az"]),
                             fontsize=7, xytext=(3, 3), textcoords="offset points")
-            for r, m in zip([r for r in rs if r.kind != "constant"], "s^vD*pX"):
+            for r, m in zip([r for r in rs if r.kind not in ("constant", "clairvoyant")],
+                            "s^vDpXhd<>"):
                 ax.plot(r.kpis["tyre_load_rms_rel"], r.kpis["wk_rms_az"], m, ms=8, label=r.label)
+            b = (bounds or {}).get(ex)
+            if b is not None:
+                ax.plot(b.row.kpis["tyre_load_rms_rel"], b.row.kpis["wk_rms_az"], "*", ms=13,
+                        mfc="none", color="k", label="clairvoyant bound (reduced plant)")
+                if b.fmu is not None and b.fmu.status == "ok":
+                    ax.plot(b.fmu.kpis["tyre_load_rms_rel"], b.fmu.kpis["wk_rms_az"], "*",
+                            ms=13, color="k", label="clairvoyant schedule on the FMU")
             ax.set_xlabel("dynamic tyre load RMS / static load")
             ax.set_ylabel("Wk-weighted RMS body acceleration [m/s²]")
             ax.set_title(ex.replace("iso_", "ISO 8608 class ").replace("_", " at ") + " m/s")

@@ -88,8 +88,12 @@ class ValveForceMap:
         self.v = v_max * np.sinh(a * s) / np.sinh(a)
         self.I = np.linspace(I_MIN, I_MAX, n_I)
         table = np.empty((self.v.size, self.I.size))
+        self.table_comp = np.empty_like(table)  # the compression chamber's share [N]
+        self.table_reb = np.empty_like(table)  # the rebound chamber's share [N]
         for j, current in enumerate(self.I):
-            table[:, j] = self._force_exact(circuit, p, self.v, current)
+            self.table_comp[:, j], self.table_reb[:, j] = self._force_parts(circuit, p, self.v,
+                                                                             current)
+            table[:, j] = self.table_comp[:, j] + self.table_reb[:, j]
         self.table = table
         self._dtable = np.diff(table, axis=0)
         self._inv_dv = 1.0 / np.diff(self.v)
@@ -107,13 +111,17 @@ class ValveForceMap:
         if np.any(np.diff(mag, axis=1) < -1e-9 * (1 + mag[:, 1:])):
             raise ValueError(f"{circuit.name}: damping force not monotonic in the current")
 
-    def _force_exact(self, circuit, p, v, current):
+    def _force_parts(self, circuit, p, v, current):
+        """The compression and rebound chambers' shares of the force [N] at stroke rates ``v``
+        with that chamber's valve at ``current``: each chamber's valve sets its own share, so
+        the eight valves of the car make ``F = F_comp(v, I_comp) + F_reb(v, I_reb)`` per
+        cylinder (:meth:`force_split`)."""
         def drop(Q):  # accumulator -> junction -> valve group -> chamber line, flow Q
             return (circuit.component_drop("valve_group", Q, I=current, params=p)
                     + circuit.component_drop("chamber_line", Q, params=p)
                     + circuit.component_drop("accumulator_line", Q, params=p))
 
-        return -self.A_comp * drop(self.A_comp * v) + self.A_reb * drop(-self.A_reb * v)
+        return -self.A_comp * drop(self.A_comp * v), self.A_reb * drop(-self.A_reb * v)
 
     def _rows(self, v):
         """Rows ``F(v_k, I_grid)`` (n, n_I) by linear interpolation in v (extrapolated)."""
@@ -133,6 +141,25 @@ class ValveForceMap:
         f = x - j
         k = np.arange(rows.shape[0])
         return ((1 - f) * rows[k, j] + f * rows[k, j + 1]).reshape(shape)
+
+    def force_split(self, v, I_reb, I_comp) -> np.ndarray:
+        """Damping force [N] with the rebound and compression valves of the cylinder at their
+        own currents [A] (broadcast; held at the range's ends), by linear interpolation of
+        :attr:`table_reb` and :attr:`table_comp`. With ``I_reb == I_comp`` it is :meth:`force`
+        up to rounding."""
+        v, I_reb, I_comp = np.broadcast_arrays(*(np.asarray(a, float) for a in (v, I_reb, I_comp)))
+        vf = v.ravel()
+        i = np.minimum(np.maximum(np.searchsorted(self.v, vf) - 1, 0), self.v.size - 2)
+        w = (vf - self.v[i]) * self._inv_dv[i]
+        out = np.zeros(vf.size)
+        k = np.arange(vf.size)
+        for tab, cur in ((self.table_reb, I_reb), (self.table_comp, I_comp)):
+            rows = tab[i] + w[:, None] * (tab[i + 1] - tab[i])
+            x = (np.minimum(np.maximum(cur.ravel(), I_MIN), I_MAX) - I_MIN) / self._dI
+            j = np.minimum(x.astype(int), self.I.size - 2)
+            f = x - j
+            out += (1 - f) * rows[k, j] + f * rows[k, j + 1]
+        return out.reshape(v.shape)
 
     def _current_one(self, v: float, F: float) -> float:
         """:meth:`current_for_force` for one stroke rate, in plain floats (same result)."""

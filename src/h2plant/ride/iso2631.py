@@ -36,6 +36,7 @@ __all__ = [
     "weighting",
     "weighting_gain",
     "weighting_response",
+    "weighting_ss",
     "weighted",
     "weighted_rms",
     "vdv",
@@ -172,6 +173,28 @@ def weighting(name: str) -> tuple[np.ndarray, np.ndarray]:
     for b, a in _stages(_params()[_name(name)]):
         num, den = np.polymul(num, b), np.polymul(den, a)
     return num / den[0], den / den[0]  # monic denominator
+
+
+def weighting_ss(name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """State-space realisation ``(A, B, C, D)`` of weighting ``name`` (continuous time, s in
+    rad/s): ``dx/dt = A x + B u``, ``y = C x + D u`` with ``u`` the unweighted and ``y`` the
+    weighted signal. Built stage by stage (each a controllable canonical form of at most second
+    order, in series), which keeps it well conditioned where the product polynomial of
+    :func:`weighting` is not (its coefficients span 1e0-1e15 for Wk). For filters inside an
+    optimisation (the weighted signal through its filter states, e.g. the clairvoyant bound of
+    :mod:`h2plant.control.clairvoyant`)."""
+    A = np.zeros((0, 0))
+    B = np.zeros((0, 1))
+    C = np.zeros((1, 0))
+    D = np.ones((1, 1))
+    for b, a in _stages(_params()[_name(name)]):
+        As, Bs, Cs, Ds = _signal.tf2ss(b, a)
+        n, m = A.shape[0], As.shape[0]
+        A = np.block([[A, np.zeros((n, m))], [Bs @ C, As]])
+        B = np.vstack([B, Bs @ D])
+        C = np.hstack([Ds @ C, Cs])
+        D = Ds @ D
+    return A, B, C, D
 
 
 def weighting_response(name: str, f):

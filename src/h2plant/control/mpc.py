@@ -1,0 +1,252 @@
+"""Model-predictive semi-active control: a condensed QP on the design model, every sample.
+
+Every control step (``dt``, 2 ms in the campaign) the controller
+
+1. estimates the design model's state (car and road states) from the production sensors with
+   the LQR's Kalman filter (:class:`~h2plant.control.controllers.KalmanEstimator`), driven by
+   the force the valves made, and keeps the valves' effective currents (their first-order lag
+   ``ces.time_constant`` of the commands, a known filter);
+2. predicts the car over ``horizon`` [s] in ``N = horizon / step`` steps of ``step`` [s]
+   (exact zero-order-hold discretisation; the valve force held over each step, the road linear
+   between steps: without preview the estimated road heights, which the design model lets fade
+   with its slow leak; with ``preview=True`` the road ahead as it is, as from a preview
+   sensor: that variant is not causal, and the campaign reports it apart);
+3. minimises the ride cost of the LQR (body accelerations at the mounts, dynamic tyre loads,
+   strokes, and the force the valves add to the softest setting, with the same weights) over
+   the ``4 N`` valve forces, each inside what the valves can make over its step: the valve
+   envelope ``[F(v, I_lo), F(v, I_hi)]`` at the stroke rate ``v`` (the measured one for the
+   first step, the last prediction's for later steps) and the currents the lag lets the valves
+   reach by the middle of the step from their present state. A box-constrained QP with a
+   constant Hessian (condensed once at design), solved by ``solver``;
+4. applies the first step's force: the effective current that makes it at the measured rate
+   (the inverse valve map), and the command that brings the lagged current there by the middle
+   of the step (``lag_compensation``), clipped to [0.3, 1.6] A.
+
+Solver choice by measurement (``benchmarks/closed_loop_speed.py`` states the CPU per step):
+CasADi's ``daqp`` (dual active set; the default, the fastest here), ``qpoases``, ``osqp``,
+``proxqp`` or ``piqp`` (``conic``); HPIPM needs the OCP's stage structure, which the condensed
+QP no longer has.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ..vehicle import CORNERS
+from .controllers import VEL, KalmanEstimator, _check_positive, _ForceController, cost_outputs
+from .valve_map import I_MAX, I_MIN
+
+#: QP solvers of CasADi's ``conic`` that take this dense box-constrained QP.
+SOLVERS = ("daqp", "qpoases", "osqp", "proxqp", "piqp")
+
+
+def _discretise(A, B, R, h):
+    """``x+ = Ad x + Bd u + R0 r + R1 r+``: ``u`` held, ``r`` linear over ``h``."""
+    n, m, q = A.shape[0], B.shape[1], R.shape[1]
+    M = np.zeros((n + m + 2 * q, n + m + 2 * q))
+    M[:n, :n], M[:n, n:n + m], M[:n, n + m:n + m + q] = A * h, B * h, R * h
+    M[n + m:n + m + q, n + m + q:] = np.eye(q)
+    E = scipy.linalg.expm(M)
+    Ad, Bd, Rz, Rl = E[:n, :n], E[:n, n:n + m], E[:n, n + m:n + m + q], E[:n, n + m + q:]
+    return Ad, Bd, Rz - Rl, Rl
+
+
+class MPC(_ForceController):
+    """Model-predictive semi-active control (see the module docstring).
+
+    Parameters (besides the LQR's ``w_acc``, ``w_tyre``, ``w_travel``, ``r_force``,
+    ``accel_noise``, ``vel_noise``, ``road_class``, ``speed``)
+    ----------
+    horizon : prediction horizon [s] (0.05-0.5).
+    step : prediction step [s], a multiple of ``dt`` dividing ``horizon``.
+    preview : predict with the road ahead as it is (needs :meth:`attach_preview`).
+    solver : one of :data:`SOLVERS` (CasADi ``conic`` plugins).
+    time_constant : valve lag [s] (default the plant's ``ces.time_constant``).
+    lag_compensation : command the current that reaches the wanted one by mid-step.
+    """
+
+    name = "mpc"
+
+    def __init__(self, dt, model, vmap, *, w_acc, w_tyre, w_travel, r_force, accel_noise,
+                 vel_noise, horizon, step, preview=False, solver="daqp",
+                 time_constant=None, lag_compensation=True, road_class="C", speed=20.0,
+                 **kw):
+        w_acc, w_tyre, w_travel = (_check_positive(n, v) for n, v in
+                                   (("w_acc", w_acc), ("w_tyre", w_tyre), ("w_travel", w_travel)))
+        r_force = _check_positive("r_force", r_force, allow_zero=False)
+        horizon = _check_positive("horizon", horizon, allow_zero=False)
+        step = _check_positive("step", step, allow_zero=False)
+        if not 0.05 <= horizon <= 0.5:
+            raise ValueError(f"horizon = {horizon!r}: expected a prediction horizon in "
+                             "[0.05, 0.5] s")
+        ratio, n_pred = step / dt, horizon / step
+        if abs(ratio - round(ratio)) > 1e-9 or abs(n_pred - round(n_pred)) > 1e-9 \
+                or round(n_pred) < 2:
+            raise ValueError(f"step = {step!r}: expected a multiple of dt = {dt} s that divides "
+                             f"the horizon {horizon} s into at least 2 steps")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver = {solver!r}: expected one of {', '.join(SOLVERS)}")
+        if time_constant is None:
+            from ..plant import variant
+
+            starts = {v.name: v.start for v in variant("H2Poster").spec.params}
+            time_constant = float(starts.get("ces.time_constant", 0.0))
+        time_constant = _check_positive("time_constant", time_constant)
+        self.horizon, self.step_p, self.N = float(horizon), float(step), int(round(n_pred))
+        self.preview, self.solver = bool(preview), solver
+        self.time_constant, self.lag_compensation = time_constant, bool(lag_compensation)
+        self.est = KalmanEstimator(model, dt, road_class=road_class,
+                                   speed=_check_positive("speed", speed, allow_zero=False),
+                                   accel_noise=_check_positive("accel_noise", accel_noise, False),
+                                   vel_noise=_check_positive("vel_noise", vel_noise, False))
+        self._condense(model, w_acc, w_tyre, w_travel, r_force)
+        n = 4 * self.N
+        self._conic = ca.conic("mpc_qp", solver, {"h": ca.Sparsity.dense(n, n),
+                                                  "a": ca.Sparsity(0, n)},
+                               {"print_time": False, "error_on_fail": False,
+                                **({"printLevel": "none"} if solver == "qpoases" else {}),
+                                **({"verbose": False} if solver == "osqp" else {})})
+        self._road = None
+        super().__init__(dt, model, vmap, highpass=0.3, **kw)
+
+    # -- design ----------------------------------------------------------------------------
+    def _condense(self, model, w_acc, w_tyre, w_travel, r_force):
+        nx = model.A.shape[0] - 4  # the car; the last four states are the road heights
+        N, h = self.N, self.step_p
+        out = model.outputs
+        Cv = model.C[[out.index(n) for n in VEL], :nx]
+        Abar = model.A[:nx, :nx] + model.B[:nx] @ np.diag(model.c_min) @ Cv  # c_min taken out
+        Ad, Bd, R0, R1 = _discretise(Abar, model.B[:nx], model.A[:nx, nx:], h)
+        Cz, Dz = cost_outputs(model, w_acc, w_tyre, w_travel)
+        Czx, Czr = Cz[:, :nx] + Dz @ np.diag(model.c_min) @ Cv, Cz[:, nx:]
+        nz = Cz.shape[0]
+        # X = [x_1..x_N] = Phi x_0 + Gam F + Psi r, F = [F_0..F_{N-1}], r = [r_0..r_N]
+        Phi = np.zeros((nx * N, nx))
+        Gam = np.zeros((nx * N, 4 * N))
+        Psi = np.zeros((nx * N, 4 * (N + 1)))
+        Ak = np.eye(nx)
+        powers = [Ak]
+        for _ in range(N):
+            Ak = Ad @ Ak
+            powers.append(Ak)
+        for j in range(1, N + 1):
+            Phi[(j - 1) * nx:j * nx] = powers[j]
+            for i in range(j):
+                P = powers[j - 1 - i]
+                Gam[(j - 1) * nx:j * nx, 4 * i:4 * i + 4] = P @ Bd
+                Psi[(j - 1) * nx:j * nx, 4 * i:4 * i + 4] += P @ R0
+                Psi[(j - 1) * nx:j * nx, 4 * i + 4:4 * i + 8] += P @ R1
+        # cost outputs at the nodes 1..N with the force of the step that ends there
+        Y_x = np.kron(np.eye(N), Czx)
+        Y_F = np.kron(np.eye(N), Dz)
+        Y_r = np.hstack([np.zeros((nz * N, 4)), np.kron(np.eye(N), Czr)])
+        Gy, Phy, Psy = Y_x @ Gam + Y_F, Y_x @ Phi, Y_x @ Psi + Y_r
+        # the force the valves add to the softest setting, F + c_min v, at the steps' starts
+        V_x = np.vstack([Cv, np.kron(np.eye(N - 1), Cv) @ Phi[:-nx]])
+        Gv = np.vstack([np.zeros((4, 4 * N)), np.kron(np.eye(N - 1), Cv) @ Gam[:-nx]])
+        Pv = np.vstack([np.zeros((4, 4 * (N + 1))), np.kron(np.eye(N - 1), Cv) @ Psi[:-nx]])
+        cm = np.tile(model.c_min, N)
+        Ga = np.eye(4 * N) + cm[:, None] * Gv
+        ru = (r_force / 1000.0) ** 2
+        self.H = Gy.T @ Gy + ru * Ga.T @ Ga
+        self.H = 0.5 * (self.H + self.H.T)
+        self.Gx = Gy.T @ Phy + ru * Ga.T @ (cm[:, None] * V_x)
+        self.Gr = Gy.T @ Psy + ru * Ga.T @ (cm[:, None] * Pv)
+        self.Vx, self.Vr, self.VF = V_x, Pv, Gv  # stroke rates at the steps' starts
+        self._cho = scipy.linalg.cho_factor(self.H)
+        self.nx, self.Cv = nx, Cv
+        self.road_leak = -model.A[nx, nx]  # the design model's road-state leak [1/s]
+        s_mid = (np.arange(N) + 0.5) * h  # mid-step times [s]
+        tau = self.time_constant
+        self._a_mid = np.exp(-s_mid / tau) if tau > 0 else np.zeros(N)  # lag factors there
+
+    # -- road preview ----------------------------------------------------------------------
+    def attach_preview(self, excitation) -> None:
+        """Give a ``preview`` controller the road ahead (its ``z_road_*`` inputs); a causal
+        one ignores it."""
+        if not self.preview:
+            return
+        t = np.arange(0.0, excitation.duration + self.horizon + 2 * self.dt, self.dt)
+        z = excitation.inputs(t)
+        # the road-height inputs (the ISO roads); a manoeuvre on the flat road has none, and the
+        # road rig's built-in bump profile (FMU parameters) is not previewed
+        self._road = (t, np.array([z.get(f"z_road_{c}", np.zeros(t.size)) for c in CORNERS]))
+
+    # -- run -------------------------------------------------------------------------------
+    def reset(self):
+        super().reset()
+        self.est.reset()
+        self._e = np.full(4, I_MIN)  # effective currents of the corners [A]
+        self._v_pred = None  # (t0, V (N, 4)) the last prediction of the stroke rates
+        self._F = np.zeros(4 * self.N)
+
+    def _road_ahead(self, t, x_est):
+        N, h = self.N, self.step_p
+        times = t + np.arange(N + 1) * h
+        if self.preview:
+            if self._road is None:
+                raise RuntimeError("mpc with preview=True: call attach_preview(excitation) "
+                                   "first (closed_loop does)")
+            tg, Z = self._road
+            return np.concatenate([np.interp(times, tg, Z[k]) for k in range(4)]).reshape(
+                4, N + 1).T.ravel()
+        z0 = x_est[self.nx:]
+        return (np.exp(-self.road_leak * (times - t))[:, None] * z0[None, :]).ravel()
+
+    def _currents(self, t, y):
+        vm, N = self.vmap, self.N
+        vel = y[4:8]
+        x = self.est.update(y[:8])
+        r = self._road_ahead(t, x)
+        g = self.Gx @ x[:self.nx] + self.Gr @ r
+        # nominal stroke rates of the steps: measured now, the last prediction later
+        vbar = np.empty((N, 4))
+        vbar[0] = vel
+        if self._v_pred is not None:
+            t0, V = self._v_pred
+            tj = t + np.arange(1, N) * self.step_p
+            for c in range(4):
+                vbar[1:, c] = np.interp(tj, t0 + np.arange(N) * self.step_p, V[:, c])
+        else:
+            vbar[1:] = vel
+        # the currents the lag lets each corner reach by mid-step, and the envelope there
+        e_lo = self._a_mid[:, None] * self._e + (1 - self._a_mid[:, None]) * I_MIN
+        e_hi = self._a_mid[:, None] * self._e + (1 - self._a_mid[:, None]) * I_MAX
+        f_lo, f_hi = vm.force(vbar, e_lo), vm.force(vbar, e_hi)
+        lb = np.minimum(f_lo, f_hi).ravel()
+        ub = np.maximum(f_lo, f_hi).ravel()
+        F = self._solve(g, lb, ub)
+        self._F = F
+        V = (self.Vx @ x[:self.nx] + self.VF @ F + self.Vr @ r).reshape(N, 4)
+        self._v_pred = (t, V)
+        # the first step's force: the effective current that makes it, then the command
+        e_want = np.array(vm.currents_for_forces(vel, F[:4]))
+        if self.lag_compensation:
+            a = self._a_mid[0]
+            cmd = (e_want - a * self._e) / (1 - a)
+        else:
+            cmd = e_want
+        cmd = np.minimum(np.maximum(cmd, I_MIN), I_MAX)
+        tau = self.time_constant
+        a_dt = math.exp(-self.dt / tau) if tau > 0 else 0.0
+        e_next = a_dt * self._e + (1 - a_dt) * cmd
+        # the estimator's input: what the valves make over this sample (mean lagged current)
+        e_mean = 0.5 * (self._e + e_next)
+        F_real = np.array(vm.forces(vel, e_mean))
+        self.est.predict(x, F_real + self.model.c_min * vel)
+        self._e = e_next
+        I = [0.0] * 8
+        for k, (ir, ic) in enumerate(self._valve_of):
+            I[ir] = I[ic] = float(cmd[k])
+        return np.array(I)
+
+    def _solve(self, g, lb, ub):
+        sol = self._conic(h=self.H, g=g, lbx=lb, ubx=ub, x0=np.clip(self._F, lb, ub))
+        F = np.array(sol["x"]).ravel()
+        if not np.all(np.isfinite(F)):
+            raise RuntimeError(f"mpc: the QP solver {self.solver!r} failed")
+        return np.clip(F, lb, ub)
