@@ -3,18 +3,23 @@
 ``h2plant.control.controllers.DEFAULTS``.
 
 For each design a small grid over its gains is run in closed loop; a candidate is scored by the
-issue's target metric: its Wk-weighted RMS body acceleration against every constant current
-whose dynamic tyre-load RMS is at most 5 % above the candidate's (the smallest relative gain;
-higher is better), with the stop contacts no more than theirs. Usage::
+issue's target metric (``h2plant.control.report.comfort_gain``): its Wk-weighted RMS body
+acceleration against every constant current whose dynamic tyre-load RMS is at most 5 % above
+the candidate's (the smallest relative gain; higher is better), with the stop contacts no more
+than theirs; a candidate that holds the road better than every constant (no peer) is scored by
+its gain over the most comfortable constant. Nothing here is specific to today's plant: rerun it
+after the model data change, and copy the best gains into ``DEFAULTS``. Usage::
 
     python benchmarks/tune_controllers.py [--fmu build/fmu/H2Poster.fmu] [--duration 20]
-        [--controller skyhook ...] [--jobs 2]
+        [--controller skyhook ...] [--jobs 2] [--out benchmarks/RESULTS_tuning.md]
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import os
+import platform
 import sys
 import time
 from dataclasses import replace
@@ -31,15 +36,19 @@ GRIDS = {
     "hybrid": {"alpha": [0.15, 0.3], "c_heave": [30000.0], "c_pitch": [60000.0],
                "c_roll": [60000.0], "c_ground": [10000.0, 14000.0]},
     "lqr": {"w_tyre": [16.0, 64.0], "r_force": [1.0, 3.0]},
+    "mpc": {"w_tyre": [16.0, 64.0], "r_force": [1.0, 3.0], "horizon": [0.1, 0.2]},
 }
 
 
 def score(row, constants):
-    peers = [c for c in constants
-             if c.kpis["tyre_load_rms_rel"] <= 1.05 * row.kpis["tyre_load_rms_rel"]]
-    if not peers:
-        return float("inf")
-    return min(1 - row.kpis["wk_rms_az"] / c.kpis["wk_rms_az"] for c in peers)
+    import math
+
+    from h2plant.control.report import bound_gain, comfort_gain
+
+    g, peer = comfort_gain(row, constants)
+    if peer is None or not math.isfinite(g):  # better road holding than every constant
+        return bound_gain(row, constants)[0]
+    return g
 
 
 def main(argv=None) -> int:
@@ -60,14 +69,19 @@ def main(argv=None) -> int:
         keys = list(GRIDS[name])
         for vals in itertools.product(*GRIDS[name].values()):
             opts = dict(zip(keys, vals))
-            cases.append(Case(f"{name} {opts}", args.fmu, ex, name, "H2Poster", opts,
-                              noise=noise, delay=camp["delay"], dt=camp["dt"], seed=7))
+            extra = {"step": camp["mpc"]["step"]} if name == "mpc" else {}
+            cases.append(Case(f"{name} {opts}", args.fmu, ex, name, "H2Poster",
+                              {**opts, **extra}, noise=noise, delay=camp["delay"],
+                              dt=camp["dt"], seed=7))
     tic = time.perf_counter()
+    load = os.getloadavg()[0]
     res = run_cases(cases, jobs=args.jobs)
     rows = evaluate(res, cases, {"H2Poster": stop_limits(args.fmu)})
     const = [r for r, c in zip(rows, cases) if c.controller == "constant"]
     out = [f"# Controller tuning: H2Poster, {ex.name} ({args.duration:g} s), "
            f"{time.strftime('%Y-%m-%d')}, {time.perf_counter() - tic:.0f} s wall", "",
+           f"Machine: {platform.node()} ({os.cpu_count()} CPUs), load average {load:.2f} at "
+           f"the start; {len(cases)} closed-loop runs.", "",
            f"`python benchmarks/tune_controllers.py --duration {args.duration:g}`, with the "
            "campaign's sensor noise, delay and seed; score = the least relative Wk gain over "
            "the constant currents whose tyre-load RMS is at most 5 % above the candidate's "
@@ -83,7 +97,8 @@ def main(argv=None) -> int:
         out.append(f"| {c.name} | {r.kpis['wk_rms_az']:.4f} | "
                    f"{r.kpis['tyre_load_rms_rel']:.4f} | {r.kpis['stop_contacts']:g} | {s:.3f} |")
         if c.controller != "constant" and (c.controller not in best or s > best[c.controller][0]):
-            best[c.controller] = (s, c.options)
+            best[c.controller] = (s, {k: v for k, v in c.options.items() if k in GRIDS.get(
+                c.controller, {})})
     out += ["", "Best per design:", ""]
     for k, (s, o) in best.items():
         out.append(f"- {k}: {o} (score {s:.3f}; defaults in the code: {DEFAULTS[k]})")

@@ -1,6 +1,8 @@
 """Design a semi-active LQR with python-control and run it in closed loop on the H2Poster FMU.
 
-    python examples/design_lqr_closed_loop.py [build/fmu/H2Poster.fmu]
+    python examples/design_lqr_closed_loop.py [path/to/H2Poster.fmu]   (default: build/fmu of
+                                                                        the checkout, built if
+                                                                        missing or stale)
 """
 import sys
 
@@ -10,6 +12,7 @@ import numpy as np
 from h2plant.control import Controller, closed_loop, design_model, valve_force_map
 from h2plant.control.manoeuvres import IsoRoad
 from h2plant.ride.kpi import ride_kpis
+from h2plant.scenarios.runner import ensure_fmus, fmu_dir
 
 dt = 0.002
 dm = design_model("H2Poster")                      # car + gas stiffness + F_act_* inputs
@@ -40,7 +43,7 @@ class MyLQR(Controller):
         return np.r_[I, I]                                          # rebound, compression valves
 
 
-fmu = sys.argv[1] if len(sys.argv) > 1 else "build/fmu/H2Poster.fmu"
+fmu = sys.argv[1] if len(sys.argv) > 1 else ensure_fmus(["H2Poster"], fmu_dir())["H2Poster"]
 road = IsoRoad(name="C_20", rig="any", duration=10.0, speed=20.0, road_class="C", seed=15)
 res = closed_loop(fmu, MyLQR(dt, sens), road)
 k = ride_kpis(res.t, res.as_dict(), {c: res[f"Fz_tyre_{c}"][0] for c in "fl fr rl rr".split()},

@@ -237,11 +237,34 @@ def test_closed_loop_noise_delay_and_refusals(poster_fmu):
     assert np.all((a.u >= I_MIN) & (a.u <= I_MAX))
     with pytest.raises(ValueError, match="noise: 'az_wheel_fl' is not a sensor"):
         closed_loop(poster_fmu, design("skyhook"), ex, noise={"az_wheel_fl": 0.1})
-    with pytest.raises(ValueError, match="delay = 0.003 s: expected a multiple"):
-        closed_loop(poster_fmu, design("skyhook"), ex, delay=0.003)
+    with pytest.raises(ValueError, match="delay = -0.001: expected a sensor delay"):
+        closed_loop(poster_fmu, design("skyhook"), ex, delay=-0.001)
     with pytest.raises(ValueError, match="runs on the road rig"):
         closed_loop(poster_fmu, design("skyhook"),
                        Excitation(name="b", rig="road", duration=0.2, speed=10.0))
+
+
+def test_fractional_delay_interpolates_the_samples():
+    """A delay between two samples: the controller sees the linear interpolation of the two
+    samples around it (a 5 ms delay at 2 ms steps: half of 4 ms and half of 6 ms ago)."""
+    from h2plant.control.closed_loop import _delay_steps, _delayed
+
+    assert _delay_steps(0.005, 0.002) == (2, pytest.approx(0.5))
+    assert _delay_steps(0.004, 0.002) == (2, 0.0)
+    n, f = _delay_steps(0.005, 0.002)
+    hist = [np.zeros(1)] * (n + 2)
+    seen = []
+    for k in range(1, 10):
+        hist.append(np.array([float(k)]))
+        seen.append(float(_delayed(hist, n, f)[0]))
+    # sample k is taken at step k; at step k the controller sees k - 2.5 (0 before the start)
+    assert seen[3:] == pytest.approx([k - 2.5 for k in range(4, 10)])
+    hist = [np.zeros(1)] * 2  # an integer delay keeps the old path exactly
+    out = []
+    for k in range(1, 5):
+        hist.append(np.array([float(k)]))
+        out.append(float(_delayed(hist, 1, 0.0)[0]))
+    assert out == [0.0, 1.0, 2.0, 3.0]
 
 
 def test_run_cases_records_failures_and_keeps_order(poster_fmu):
@@ -264,24 +287,117 @@ def _h2plant(*args, cwd=None):
                           capture_output=True, text=True, timeout=900)
 
 
+def _md_tables(text):
+    """Every Markdown table of ``text`` as a list of its rows."""
+    tables, cur = [], []
+    for line in text.splitlines():
+        if line.startswith("|"):
+            cur.append(line)
+        elif cur:
+            tables.append(cur)
+            cur = []
+    return tables + ([cur] if cur else [])
+
+
+def assert_tables_well_formed(text):
+    """Item 7: every row of every table has as many cells as its header (pipes in cells are
+    escaped)."""
+    from h2plant.control.report import md_cells
+
+    tables = _md_tables(text)
+    assert tables
+    for t in tables:
+        n = md_cells(t[0])
+        assert n >= 2 and all(md_cells(r) == n for r in t), t[0]
+
+
 def test_control_command_short_campaign(built_fmus, tmp_path):
     """`h2plant control` end to end on shortened runs: every case runs, the indicators, traces,
-    figures and the summary with its targets table are written."""
+    figures and the summary with its targets table are written; the shortened summary says so
+    in its title and on every target row (issue 27 item 6); tables are well formed (item 7)."""
     out = tmp_path / "ctrl"
     fmu_dir = built_fmus["H2Poster"].parent
     r = _h2plant("control", "--out", out, "--fmu-dir", fmu_dir, "--short", "0.05",
                  "--excitation", "iso_C_20", "--excitation", "step_steer", "--controller", "lqr",
-                 "--controller", "groundhook", "-j", "2")
+                 "--controller", "groundhook", "--no-bound", "--no-robustness", "-j", "2")
     assert r.returncode == 0, r.stderr[-2000:]
     rows = (out / "kpis.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * (7 + 2 + 1)
     assert all(",ok," in row for row in rows[1:])
     summary = (out / "summary.md").read_text()
-    assert "| target | measured | met |" in summary and "class C at 20 m/s" in summary
-    assert "step steer: peak roll" in summary
+    assert summary.splitlines()[0].endswith("(shortened runs: x0.05 of the stated durations)")
+    targets = summary.split("## Targets", 1)[1].split("##", 1)[0]
+    judged = [line for line in targets.splitlines() if line.startswith("| [")]
+    assert len(judged) >= 2 and all(line.startswith("| [shortened runs, x0.05]")
+                                    for line in judged)
+    assert "class C at 20 m/s" in summary and "step steer: peak roll" in summary
+    assert "Not judged:" in summary and "clairvoyant bound" in summary  # --no-bound
+    assert_tables_well_formed(summary)
+    assert "peak \\|roll\\|" in summary
     for f in ("comfort_vs_road_holding.png", "wk_psd.png", "trace_step_steer_roll.png"):
         assert (out / f).stat().st_size > 10_000
     assert (out / "traces" / "iso_C_20" / "lqr.csv").is_file()
+    # missed targets are listed on stderr; --check turns them into exit status 1 (item 10)
+    missed = [line for line in r.stderr.splitlines() if line.startswith("target not met:")]
+    judged_no = [line for line in judged if line.rstrip().endswith("| no |")]
+    assert len(missed) == len(judged_no)
+
+
+def test_control_command_not_judged_and_constant_only(built_fmus, tmp_path):
+    """Item 8: no target road, so the targets are listed as not judged with what they need;
+    item 9: `--controller constant` runs the constant currents (and the reference car) alone;
+    item 10: with nothing judged, --check exits 0."""
+    out = tmp_path / "c"
+    r = _h2plant("control", "--out", out, "--fmu-dir", built_fmus["H2Poster"].parent,
+                 "--short", "0.05", "--excitation", "step_steer", "--controller", "constant",
+                 "--check", "-j", "2")
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = (out / "kpis.csv").read_text().splitlines()
+    assert len(rows) == 1 + 7 + 1
+    summary = (out / "summary.md").read_text()
+    targets = summary.split("## Targets", 1)[1].split("\n## ", 1)[0]
+    assert "Not judged:" in targets
+    nj = [line for line in targets.splitlines() if line.startswith("- ")]
+    assert len(nj) == 4 and all("needs" in line for line in nj)
+    assert_tables_well_formed(summary)
+
+
+def test_control_command_params_file(built_fmus, tmp_path):
+    """`--params FILE`: names applied to the variants that have them, said in the summary; an
+    unknown name or a value out of range is refused in one line (exit 2) before any run."""
+    good = tmp_path / "p.toml"
+    good.write_text('"ces.area_scale" = 1.2\n"front.spring_rate" = 30000.0\n')
+    base = ["control", "--fmu-dir", built_fmus["H2Poster"].parent, "--short", "0.05",
+            "--excitation", "step_steer", "--controller", "constant", "--no-traces", "-j", "2"]
+    r = _h2plant(*base, "--out", tmp_path / "a", "--params", good)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"Plant parameters from `{good}`" in (tmp_path / "a" / "summary.md").read_text()
+    plain = _h2plant(*base, "--out", tmp_path / "b")
+    assert plain.returncode == 0
+    ka = (tmp_path / "a" / "kpis.csv").read_text().splitlines()
+    kb = (tmp_path / "b" / "kpis.csv").read_text().splitlines()
+    assert ka[1].split(",")[8:] != kb[1].split(",")[8:]  # the plant changed
+    for text, msg in (('"no.such" = 1.0\n', "'no.such' is not a parameter"),
+                      ('"ces.area_scale" = -5.0\n', "ces.area_scale = -5.0: expected a value")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        r = _h2plant(*base, "--out", tmp_path / "never", "--params", bad)
+        assert r.returncode == 2 and msg in r.stderr, r.stderr
+        assert not (tmp_path / "never").exists()
+
+
+def test_control_command_check_exits_1_on_a_missed_target(built_fmus, tmp_path):
+    """Item 10: a missed target is a result (exit 0, listed on stderr) unless --check asks
+    for exit status 1."""
+    out = tmp_path / "k"
+    args = ["control", "--fmu-dir", built_fmus["H2Poster"].parent, "--short", "0.03",
+            "--excitation", "iso_C_20", "--controller", "groundhook", "--no-bound",
+            "--no-robustness", "--no-traces", "-j", "2"]
+    r = _h2plant(*args, "--out", out)
+    missed = [line for line in r.stderr.splitlines() if line.startswith("target not met:")]
+    assert r.returncode == 0 and missed, r.stderr[-2000:]
+    r = _h2plant(*args, "--out", tmp_path / "k2", "--check")
+    assert r.returncode == 1 and "target not met:" in r.stderr
 
 
 @pytest.mark.parametrize("args, text", [
@@ -289,6 +405,7 @@ def test_control_command_short_campaign(built_fmus, tmp_path):
     (["--excitation", "iso_Z_20"], "--excitation 'iso_Z_20': expected one of"),
     (["--short", "0"], "--short 0.0: expected a fraction"),
     (["--jobs", "0"], "expected an integer >= 1"),
+    (["--params", "no_such_file.toml"], "--params no_such_file.toml: no such file"),
 ])
 def test_control_command_refuses_bad_flags(tmp_path, args, text):
     out = tmp_path / "never"
@@ -313,6 +430,12 @@ def test_per_sample_inverse_equals_the_vectorised_one(vmap):
                                rtol=0, atol=1e-12)
     I = rng.uniform(0.2, 1.7, size=400)
     np.testing.assert_allclose(vmap.forces(v, I), vmap.force(v, I), rtol=1e-12, atol=1e-9)
+
+
+def test_committed_summary_tables_are_well_formed():
+    from h2plant.modeldata import checkout_root
+
+    assert_tables_well_formed((checkout_root() / "docs" / "control" / "summary.md").read_text())
 
 
 def test_readme_quotes_the_committed_control_results():
@@ -345,3 +468,23 @@ def test_lqr_example_runs(built_fmus):
     assert r.returncode == 0, r.stderr[-2000:]
     wk = float(r.stdout.split("Wk RMS ")[1].split()[0])
     assert 0.3 < wk < 3.0
+
+
+def test_tuning_example_runs(built_fmus, tmp_path):
+    """examples/tune_skyhook_iso2631.py (issue 28 item 5): under 60 lines, from any folder,
+    ending in the ISO 2631 indicators of the tuned controller and of a constant current."""
+    import subprocess
+    import sys
+
+    from h2plant.modeldata import checkout_root
+
+    script = checkout_root() / "examples" / "tune_skyhook_iso2631.py"
+    assert len(script.read_text().splitlines()) < 60
+    r = subprocess.run([sys.executable, str(script), str(built_fmus["H2Poster"])], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    last = r.stdout.strip().splitlines()[-2:]
+    assert last[0].startswith("skyhook") and last[1].startswith("constant 1.0 A")
+    for line in last:
+        wk = float(line.split("Wk RMS ")[1].split()[0])
+        assert 0.3 < wk < 3.0 and "VDV" in line and "We roll" in line

@@ -46,6 +46,9 @@ from .valve_map import I_MAX, I_MIN
 
 #: IPOPT settings of the bound: convergence tolerance, iteration limit.
 IPOPT_TOL, IPOPT_MAX_ITER = 1e-7, 300
+#: Relative slack on the tyre-load constraint when a schedule's run is checked (IPOPT meets
+#: its constraints to its tolerance, and the run re-integrates the schedule).
+TYRE_RTOL = 1e-3
 
 
 @dataclass
@@ -424,14 +427,21 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
     best_run = None
     tried = []
     for label, U0 in starts:
+        run0 = plant.run_schedule(excitation, U0, case=f"{excitation.name}/{label}")
+        k0 = _kpis(run0, excitation, skip)
         U, st = prob.solve(prob.initial_guess(U0), max_iter=max_iter, tol=tol, verbose=verbose)
         run = plant.run_schedule(excitation, U, case=f"{excitation.name}/clairvoyant")
         k = _kpis(run, excitation, skip)
-        feasible = k["tyre_load_rms_rel"] <= limit * (1 + 1e-3)
-        tried.append({"start": label, **st, "wk_rms_az": k["wk_rms_az"],
-                      "tyre_load_rms_rel": k["tyre_load_rms_rel"], "feasible": feasible})
-        if feasible and (best_run is None or k["wk_rms_az"] < best_run[2]["wk_rms_az"]):
-            best_run = (U, run, k, st)
+        feasible = k["tyre_load_rms_rel"] <= limit * (1 + TYRE_RTOL)
+        tried.append({"start": label, **st, "start_wk_rms_az": k0["wk_rms_az"],
+                      "wk_rms_az": k["wk_rms_az"], "tyre_load_rms_rel": k["tyre_load_rms_rel"],
+                      "feasible": feasible})
+        # the result is the best feasible schedule known: IPOPT's, or its start should IPOPT
+        # stop (iteration limit) at a worse point than a feasible start
+        for U_, run_, k_, st_ in ((U, run, k, st), (U0, run0, k0, {**st, "kept_start": True})):
+            ok = k_["tyre_load_rms_rel"] <= limit * (1 + TYRE_RTOL)
+            if ok and (best_run is None or k_["wk_rms_az"] < best_run[2]["wk_rms_az"]):
+                best_run = (U_, run_, k_, st_)
     if best_run is None:
         raise RuntimeError(f"clairvoyant bound on {excitation.name!r}: no start ended "
                            "feasible (" + "; ".join(f"{d['start']}: {d['status']}, tyre load "
