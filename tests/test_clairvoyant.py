@@ -127,7 +127,7 @@ def test_reduced_plant_against_the_fmu(plant, built_fmus):
 @pytest.fixture(scope="module")
 def bound(plant):
     ex = _road(0.5, seed=3)
-    b = clairvoyant_bound(ex, plant=plant, max_iter=30)
+    b = clairvoyant_bound(ex, plant=plant, max_iter=30)  # from the best constant
     return ex, b
 
 

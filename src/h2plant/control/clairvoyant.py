@@ -20,15 +20,25 @@ controllers are compared on one plant; the optimal schedule is also replayed ope
 FMU (``h2plant control`` does both).
 
 Method: direct multiple shooting with CasADi and IPOPT (MUMPS), one shooting interval per
-control step (RK4 on the car and the lags, as the reduced plant integrates). The Wk weighting is
-carried by its filter states (:func:`h2plant.ride.iso2631.weighting_ss`), discretised exactly
-for a body acceleration linear between samples (first-order hold); the tyre-load sums are
-running states, so that the KKT matrix stays banded. The problem is not convex (the valve force
-is a product of current-set resistance and flow): IPOPT returns a local optimum, started from
-the best constant current (feasible) and from any schedules given (``warm_starts``, e.g. the
-controllers' own); the result is the best of them. Its gain is therefore a gain that a
-clairvoyant schedule *reaches* on this plant: no causal controller on the same plant and road
-can be expected above it, and :func:`check_bound` verifies that none is.
+control step: every node carries the car state, the effective currents, the valve forces, the
+Wk filter states and the tyre-load running sums, and the interval equations are the reduced
+plant's own step (trapezoidal car, exact lag), linear in the node variables, so they go to IPOPT
+as one constant sparse matrix. The Wk weighting is carried by its filter states
+(:func:`h2plant.ride.iso2631.weighting_ss`), discretised exactly for a body acceleration linear
+between samples (first-order hold: 0.08 % below the campaign's FFT weighting); the only
+nonlinear equations are the valve law at every node (compiled with its exact first and second
+derivatives) and the tyre-load sums. Cost, measured on this 2-core machine under load: the
+whole 20 s road (10000 intervals, 460k variables) 7.8 s of CPU per IPOPT iteration, 4.5 s of it
+in MUMPS; so the campaign bounds a shorter stretch (``[clairvoyant] duration``).
+
+The problem is not convex (the valve force is a product of current-set resistance and flow):
+IPOPT returns a local optimum, started from the most comfortable feasible schedule among the
+best constant current and any schedules given (``warm_starts``, e.g. the controllers' own);
+the result is the best feasible schedule found, a start included should IPOPT stop (its
+iteration limit) above it. Its gain is
+a gain that a clairvoyant schedule *reaches* on this plant, a lower estimate of the true bound:
+``tests/test_clairvoyant.py`` checks that every controller on the same plant and road stays
+below it.
 """
 
 from __future__ import annotations
@@ -371,7 +381,7 @@ class _Problem:
 
 def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_limit=None,
                       stops: bool | dict = True, warm_starts=(), max_iter=IPOPT_MAX_ITER,
-                      tol=IPOPT_TOL, verbose=False) -> BoundResult:
+                      tol=IPOPT_TOL, multistart=False, verbose=False) -> BoundResult:
     """The clairvoyant bound on one road (see the module docstring).
 
     Parameters
@@ -386,7 +396,9 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
     tyre_limit : the tyre-load constraint (default the best constant's indicator).
     stops : keep the strokes off the stops (True: the plant's clearances; a dict
         ``corner -> (low, high)`` of stroke deviations [m]; False: no stroke constraint).
-    warm_starts : further schedules (n, 8) [A] to start from (the result is the best).
+    warm_starts : further schedules (n, 8) [A] to start from: IPOPT starts from the most
+        comfortable feasible one of these and the best constant (from every one with
+        ``multistart``); the result is the best feasible schedule found.
     max_iter, tol, verbose : IPOPT's iteration limit, tolerance, and its log on stdout.
     """
     from .manoeuvres import load_campaign
@@ -424,11 +436,19 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
         if ws.shape != (n, 8):
             raise ValueError(f"warm_starts[{k}]: shape {ws.shape}: expected ({n}, 8)")
         starts.append((f"warm start {k}", np.clip(ws, I_MIN, I_MAX)))
-    best_run = None
-    tried = []
+    # every start's own run; IPOPT starts from the most comfortable feasible one (all of them
+    # with multistart)
+    evaluated = []
     for label, U0 in starts:
         run0 = plant.run_schedule(excitation, U0, case=f"{excitation.name}/{label}")
         k0 = _kpis(run0, excitation, skip)
+        ok0 = k0["tyre_load_rms_rel"] <= limit * (1 + TYRE_RTOL)
+        evaluated.append((label, U0, run0, k0, ok0))
+    feasible0 = sorted((e for e in evaluated if e[4]), key=lambda e: e[3]["wk_rms_az"])
+    chosen = evaluated if multistart else (feasible0[:1] or evaluated[:1])
+    best_run = None
+    tried = []
+    for label, U0, run0, k0, _ in chosen:
         U, st = prob.solve(prob.initial_guess(U0), max_iter=max_iter, tol=tol, verbose=verbose)
         run = plant.run_schedule(excitation, U, case=f"{excitation.name}/clairvoyant")
         k = _kpis(run, excitation, skip)
@@ -448,8 +468,10 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
                                                     f"{d['tyre_load_rms_rel']:.4f} > "
                                                     f"{limit:.4f}" for d in tried) + ")")
     U, run, k, st = best_run
-    stats = {**st, "starts": tried, "variables": int(prob.lbx.size),
-             "intervals": n}
+    stats = {**st, "starts": tried, "variables": int(prob.lbx.size), "intervals": n,
+             "candidates": [{"start": e[0], "wk_rms_az": e[3]["wk_rms_az"],
+                             "tyre_load_rms_rel": e[3]["tyre_load_rms_rel"], "feasible": e[4]}
+                            for e in evaluated]}
     return BoundResult(excitation=excitation.name, t=t, currents=U, run=run, kpis=k,
                        constants={I: kk for I, (_, kk) in consts.items()}, best_constant=best,
                        tyre_limit=limit, gain=1.0 - k["wk_rms_az"] / k_best["wk_rms_az"],

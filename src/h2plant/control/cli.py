@@ -223,15 +223,15 @@ def run(args) -> int:
 def _bound(road, campaign, cases, fmus, limits, params, jobs=None, max_iter=None):
     """The clairvoyant bound on ``road`` over the campaign's bound window (``[clairvoyant]
     duration``): the constants and the controllers on the reduced plant (the bound's
-    comparison, and the first causal controller's schedule as a second start), the IPOPT
-    solve, then the constants, the controllers and the schedule on the FMU over the same window.
-    Returns ``(BoundRows or None, rows)``; a bound that fails is a failed row."""
+    comparison, and their schedules as starts), the IPOPT solve, then the constants, the
+    controllers and the schedule on the FMU over the same window. Returns ``(BoundRows or
+    None, rows)``; a bound that fails is a failed row."""
     import numpy as np
 
     from .clairvoyant import clairvoyant_bound
     from .closed_loop import Case, make_controller, run_cases
     from .reduced_plant import reduced_plant
-    from .report import PREVIEW, BoundRows, Row, _shorten, evaluate, kpi_skip, kpis_of
+    from .report import BoundRows, Row, _shorten, evaluate, kpi_skip, kpis_of
 
     nominal = [c for c in cases if c.excitation.name == road and c.condition == "nominal"
                and c.controller != "passive"]
@@ -257,10 +257,10 @@ def _bound(road, campaign, cases, fmus, limits, params, jobs=None, max_iter=None
             reduced.append(Row(c.name + " (reduced plant)", road, kind, label,
                                kpis_of(run, None, ex, skip), "ok", "", run.cpu, ex.duration,
                                "reduced plant"))
-            if kind == "controller" and label not in PREVIEW:
+            if kind == "controller":  # any schedule is a start for the clairvoyant bound
                 schedules.append(run.u[:-1])
         bound = clairvoyant_bound(ex, plant=plant, currents=campaign["currents"], skip=skip,
-                                  warm_starts=schedules[:1],
+                                  warm_starts=schedules,
                                   max_iter=max_iter or cv["max_iterations"])
     except Exception as exc:  # noqa: BLE001 - a failed bound is recorded, the campaign goes on
         return None, [Row(f"{road}/clairvoyant", road, "clairvoyant", "clairvoyant bound", {},

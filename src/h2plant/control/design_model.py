@@ -12,9 +12,14 @@ FMU) and replaces the circuit by what governs body motion at those rates:
 * the **quasi-static circuit stiffness** ``K_h`` (4 x 4, per cylinder stroke): every chamber of
   a sub-circuit at the accumulator's pressure, the accumulator an adiabatic gas spring
   ``kappa = gamma p_static / V_gas`` (roll stiff, bounce soft, wrap free: paper section 2);
-* the **oil-column inertia** ``m_line`` per cylinder: the oil in the chamber and accumulator
-  lines moves with the piston, as a mass ``rho l A_chamber^2 / A_line`` per line in the stroke
-  coordinate (tens of kilograms: it couples body and wheel above a few hertz);
+* the **oil-column inertia** ``M_line`` (4 x 4) in the strokes: the oil in the chamber and
+  accumulator lines moves with the pistons, a mass ``rho l A_chamber^2 / A_line`` per line in
+  the stroke coordinate (tens of kilograms: it couples body and wheel above a few hertz); the
+  accumulator line of a junction carries the flows of both cylinders whose chambers meet there
+  (front and rear of a side), so it couples them (:func:`line_inertia_matrix`). Without that
+  coupling (``line_coupling=False``, the diagonal ``m_line`` alone) the class C road's Wk RMS at
+  0.3 A came out 20 % below the FMU's; with it within 2.3 % at 0.3-1.6 A
+  (:mod:`h2plant.control.reduced_plant`);
 * a **linear damping** ``c_min`` per cylinder: the secant of the valve map at the softest current
   and the design stroke rate ``v_ref`` (:class:`~h2plant.control.valve_map.ValveForceMap`);
 * the design input ``F_act_*`` [N], the force the controller adds in parallel; a semi-active
@@ -192,6 +197,8 @@ def design_model(variant: str = "H2Poster", *, v_ref: float = 0.1, current: floa
     v_ref : stroke rate [m/s] of the secant damping ``c_min``.
     current : valve current [A] of ``c_min`` (H2; default the softest, 0.3 A).
     params : plant parameter overrides (name -> SI value).
+    line_coupling : keep the accumulator lines' coupling of front and rear in ``M_line``
+        (False: each cylinder with its own lines only, the model before that was added).
     """
     from ..plant import variant as get_variant
     from .valve_map import I_MAX, I_MIN, ValveForceMap

@@ -11,21 +11,32 @@ what the valves make::
     F_valve_c = F_reb(Zdot_c, I_ces_reb(c)) + F_comp(Zdot_c, I_ces_comp(c))
 
 with ``F_reb``, ``F_comp`` the rebound and compression chambers' shares of the steady-flow
-valve map (:class:`~h2plant.control.valve_map.ValveForceMap`, both valve groups with their lines
-and checks, from the circuit's own smooth component laws, so that an optimiser sees exact
-derivatives) and ``I_ces`` the eight effective currents, each a first-order lag of its command
-with the plant's ``ces.time_constant``. Road heights ``z_road_*`` are known inputs (linear
-between samples). What it leaves out: the oil's compressibility and the line/chamber
-(Helmholtz) modes at 189-268 Hz, the stops and the tyres' lift-off.
+valve map (:class:`~h2plant.control.valve_map.ValveForceMap`: the valve group with its checks,
+the chamber line and the accumulator line in series), from the circuit's own smooth component
+laws, so that an optimiser sees exact derivatives, and ``I_ces`` the eight effective currents,
+each a first-order lag of its command with the plant's ``ces.time_constant``. Road heights
+``z_road_*`` are known inputs (linear between samples). What it leaves out: the oil's
+compressibility and the line/chamber (Helmholtz) modes at 189-268 Hz, the stops and the tyres'
+lift-off.
 
-How close it is: on the campaign's class C road at 20 m/s, with constant currents, its
-Wk-weighted RMS acceleration, dynamic tyre load and travel agree with the H2Poster FMU's
-within a few per cent (``tests/test_clairvoyant.py`` holds the bands; without the front/rear
-coupling of the accumulator lines the softest setting came out 20 % too comfortable).
+How close it is, on the campaign's class C road at 20 m/s (20 s, ``iso_C_20``):
 
-Integration: classical Runge-Kutta (RK4) on the car and the lags over each sample ``dt`` with
-the command held (zero-order hold, as the FMU's inputs) and the road linear; ``substeps``
-RK4 steps per sample.
+* constant currents 0.3 / 1.0 / 1.6 A: Wk RMS 1.327 / 1.152 / 1.208 m/s2 against the H2Poster
+  FMU's 1.296 / 1.149 / 1.206, tyre-load RMS 0.359 / 0.286 / 0.309 against 0.352 / 0.284 /
+  0.308, travel RMS within 2 %;
+* the campaign's controllers with its noise and delay: skyhook 1.221, groundhook 1.115, hybrid
+  1.105, lqr 1.112 against 1.209, 1.115, 1.105, 1.109 on the FMU.
+
+Without the front/rear coupling of the accumulator lines in ``M_line`` the softest setting
+came out 20 % too comfortable. ``tests/test_clairvoyant.py`` holds the agreement to bands.
+
+Integration: the trapezoidal rule on the linear car over each sample ``dt`` (A-stable: the
+valves' steep law below 1 mm/s, where the closed checks lock them, does not limit the step),
+the valve force linear over the step and solved implicitly at its end (:data:`NEWTON_STEPS`
+Newton steps from the last force, residual checked against :data:`FORCE_TOL`), the lag exact
+for the command held over the step (zero-order hold, as the FMU's inputs), the road linear.
+Against 0.5 ms steps the indicators agree within 0.1 %. The step is compiled to C
+(:func:`h2plant.jit.compiled`, cached) when a compiler is there.
 """
 
 from __future__ import annotations
@@ -111,9 +122,12 @@ class ReducedPlant:
     nx : car states (the design model's, without its road states).
     outputs : output names (the design model's: ``az_corner_*``, ``stroke_vel_*``, ...).
     layout : ``corner -> (rebound valve index, compression valve index)`` (0-based).
-    step : CasADi ``(x, e, u, r0, r1) -> (x_next, e_next)``: car state ``x`` (nx), effective
-        currents ``e`` (8, A), commands ``u`` (8, A), road heights at both ends (4, m).
-    output : CasADi ``(x, e, r) -> y`` deviations of :attr:`outputs` from the equilibrium.
+    corner_law : CasADi ``(v, I_reb, I_comp) -> F``: one cylinder's valve force [N].
+    force : CasADi ``(x, e) -> F_valve`` (4, N) from the car state and the effective currents.
+    P, Qr, S : the step's matrices, ``x_{k+1} = P x_k + Qr (r_k + r_{k+1}) + S (F_k + F_{k+1})``.
+    a_lag : the lag's factor over a step, ``e_{k+1} = a e_k + (1 - a) u_k``.
+    Cy, Cyr, Dy : outputs ``y = Cy x + Cyr r + Dy F`` (deviations from the equilibrium).
+    output : CasADi ``(x, F, r) -> y``, the same.
     y_eq : the outputs at the equilibrium (absolute strokes, static tyre loads, ...).
     """
 

@@ -442,8 +442,13 @@ def bound_section(b: BoundRows, fmu_rows) -> list[str]:
              f"strokes off the stops, on the reduced plant (`h2plant.control.reduced_plant`). "
              f"IPOPT: {st.get('status')}, {st.get('iterations')} iterations, "
              f"{st.get('cpu', float('nan')):.0f} s CPU, {st.get('intervals')} intervals, "
-             f"{st.get('variables')} variables; starts tried: "
-             + ", ".join(f"{d['start']} (Wk {d['wk_rms_az']:.4f})" for d in st.get("starts", []))
+             f"{st.get('variables')} variables; from "
+             + ", ".join(f"{d['start']} (Wk {d['start_wk_rms_az']:.4f} to {d['wk_rms_az']:.4f})"
+                         for d in st.get("starts", []))
+             + " (the most comfortable feasible start of: "
+             + ", ".join(f"{d['start']} {d['wk_rms_az']:.4f}"
+                         + ("" if d["feasible"] else " (tyre load above the limit)")
+                         for d in st.get("candidates", [])) + ")"
              + ". Gain: `1 - Wk / Wk` of the best constant current on the same plant and road "
              "(the bound's road-holding reference); share: a controller's gain over the "
              "bound's, both on the reduced plant; road holding: whether the tyre-load RMS is at "
