@@ -25,7 +25,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from h2plant.control import design
+from h2plant.control import DEFAULTS, design
 from h2plant.control.manoeuvres import load_campaign
 
 
@@ -89,14 +89,14 @@ def mpc_table(duration):
     Y = np.column_stack([run[n] for n in sens])
     out = [f"MPC CPU per control step (controller alone, {Y.shape[0] - 1} steps of sensor "
            f"samples from a {duration:g} s lqr run on the reduced plant; prediction step "
-           f"{1e3 * camp['mpc']['step']:g} ms; real time at 2 ms: median and 99th percentile "
-           "below 2 ms):", "",
+           f"{1e3 * DEFAULTS['mpc']['step']:g} ms; real time at 2 ms: median and 99th "
+           "percentile below 2 ms):", "",
            "| solver | horizon [s] | QP size | median [us] | 99th percentile [us] | max [us] | "
            "real time |", "|---|---|---|---|---|---|---|"]
     for solver in SOLVERS:
         for horizon in (0.1, 0.2):
             try:
-                c = design("mpc", solver=solver, horizon=horizon, step=camp["mpc"]["step"])
+                c = design("mpc", solver=solver, horizon=horizon)
             except Exception as exc:  # noqa: BLE001 - a solver that refuses is a result
                 out.append(f"| {solver} | {horizon:g} | | failed: {exc} | | | |")
                 continue

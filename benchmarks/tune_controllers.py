@@ -69,10 +69,8 @@ def main(argv=None) -> int:
         keys = list(GRIDS[name])
         for vals in itertools.product(*GRIDS[name].values()):
             opts = dict(zip(keys, vals))
-            extra = {"step": camp["mpc"]["step"]} if name == "mpc" else {}
-            cases.append(Case(f"{name} {opts}", args.fmu, ex, name, "H2Poster",
-                              {**opts, **extra}, noise=noise, delay=camp["delay"],
-                              dt=camp["dt"], seed=7))
+            cases.append(Case(f"{name} {opts}", args.fmu, ex, name, "H2Poster", opts,
+                              noise=noise, delay=camp["delay"], dt=camp["dt"], seed=7))
     tic = time.perf_counter()
     load = os.getloadavg()[0]
     res = run_cases(cases, jobs=args.jobs)

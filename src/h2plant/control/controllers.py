@@ -30,14 +30,16 @@ acceleration beyond a threshold, the currents rise towards the hardest setting (
 systems do the same from the steering-angle sensor), so a step steer rolls no more than at
 1.6 A.
 
+``mpc``
+    model-predictive (:mod:`h2plant.control.mpc`): a condensed box-constrained QP over the
+    valve forces on the design model every sample, inside the valve envelope and the lag, with
+    the LQR's cost and estimator; ``preview=True`` adds the road ahead (not causal).
+
 The default gains of each design were tuned on the H2Poster FMU, class C road at 20 m/s, by
 ``benchmarks/tune_controllers.py`` (a grid over the gains scored by the target metric: the least
 Wk-weighted comfort gain over the constant currents with a comparable dynamic tyre load); its
-output is in
-``benchmarks/RESULTS_tuning.md``. With the H2 valves of this model no design beats the best constant
-current (1.0-1.3 A) by more than a few per cent in Wk-weighted comfort on that road: the 6-8 Hz
-band, where the oil columns in the lines put the wheel hop, dominates Wk and no valve setting
-removes that coupling.
+output is in ``benchmarks/RESULTS_tuning.md`` (MPC: horizon 0.1 s scored 0.083, 0.2 s 0.080;
+LQR, hybrid 0.038). Rerun it when the model data change.
 """
 
 from __future__ import annotations
@@ -63,10 +65,10 @@ DEFAULTS = {
     "groundhook": {"c_ground": 10000.0, "highpass": 0.3},
     "hybrid": {"alpha": 0.3, "c_heave": 30000.0, "c_pitch": 60000.0, "c_roll": 60000.0,
                "c_ground": 10000.0, "highpass": 0.3},
-    "lqr": {"w_acc": 1.0, "w_tyre": 64.0, "w_travel": 1.0, "r_force": 3.0,
+    "lqr": {"w_acc": 1.0, "w_tyre": 16.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005},
-    "mpc": {"w_acc": 1.0, "w_tyre": 64.0, "w_travel": 1.0, "r_force": 3.0,
-            "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.2, "step": 0.01,
+    "mpc": {"w_acc": 1.0, "w_tyre": 64.0, "w_travel": 1.0, "r_force": 1.0,
+            "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.1, "step": 0.01,
             "preview": False, "solver": "daqp", "lag_compensation": True},
 }
 HANDLING_DEFAULTS = {"steer_rate_full": 0.05, "ay_full": 3.0}

@@ -163,9 +163,7 @@ def load_campaign(path=None) -> dict:
         s.finish()
     out["excitations"] = {e.name: e for e in ex}
     m = doc.section("mpc")
-    out["mpc"] = {"horizon": m.quantity("horizon", "time", positive=True, maximum=0.5),
-                  "step": m.quantity("step", "time", positive=True, maximum=0.1),
-                  "preview": m.boolean("preview")}
+    out["mpc"] = {"preview": m.boolean("preview")}
     m.finish()
     cv = doc.section("clairvoyant")
     out["clairvoyant"] = {"roads": cv.strings("roads"),

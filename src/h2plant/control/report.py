@@ -117,8 +117,6 @@ def controller_case(name, label, fmu, ex, variant, campaign, *, seed, noise=None
     opts = dict(opts)
     if design_name in ("lqr", "mpc") and hasattr(ex, "road_class"):
         opts.update(road_class=ex.road_class, speed=ex.speed)
-    if design_name == "mpc":
-        opts.update(horizon=campaign["mpc"]["horizon"], step=campaign["mpc"]["step"])
     if plant_params:
         opts["plant_params"] = dict(plant_params)
     return Case(name, str(fmu), ex, design_name, variant, opts,
