@@ -3,10 +3,11 @@ evaluations) and the problem's size, against the length of road bounded.
 
 For each duration the class C road at 20 m/s of the campaign (its first seconds), the
 multiple-shooting NLP of ``h2plant.control.clairvoyant`` from the best constant current, a few
-IPOPT iterations with its timing statistics. The campaign bounds ``[clairvoyant] duration``
+IPOPT iterations timed apart from the per-call setup. The campaign bounds ``[clairvoyant] duration``
 seconds of the road because of these numbers. Usage::
 
     python benchmarks/clairvoyant_cost.py [--durations 1 5 20] [--iterations 10]
+        [--hessian gauss-newton exact]
         [--out benchmarks/RESULTS_clairvoyant.md]
 """
 
@@ -21,9 +22,7 @@ import time
 import numpy as np
 
 
-def measure(duration, iterations):
-    import casadi as ca
-
+def measure(duration, iterations, hessian):
     from h2plant.control import clairvoyant as cv
     from h2plant.control.manoeuvres import load_campaign
     from h2plant.control.reduced_plant import reduced_plant
@@ -39,36 +38,27 @@ def measure(duration, iterations):
     best = min(consts, key=lambda I: consts[I][1]["wk_rms_az"])
     tic = time.process_time()
     prob = cv._Problem(plant, t, Z, skip, consts[best][1]["tyre_load_rms_rel"],
-                       cv.stroke_window())
+                       cv.stroke_window(), hessian=hessian)
     W0 = prob.initial_guess(np.full((t.size - 1, 8), best))
-    nlpsol = ca.nlpsol
-    timing = {}
-
-    def capture(name, solver, nlp, opts):
-        s = nlpsol(name, solver, nlp, opts)
-        timing["solver"] = s
-        return s
-
-    ca.nlpsol = capture
-    try:
-        prob.solve(W0, max_iter=1)  # builds the solver (CasADi's derivatives), one iteration
-        setup = time.process_time() - tic
-        tic = time.process_time()
-        _, st = prob.solve(W0, max_iter=iterations)
-    finally:
-        ca.nlpsol = nlpsol
-    stats = timing["solver"].stats()
-    fun = sum(v for k, v in stats.items() if k.startswith("t_proc_nlp_"))
-    total = time.process_time() - tic
-    return {"duration": duration, "intervals": t.size - 1, "variables": int(prob.lbx.size),
-            "setup": setup, "per_iter": total / max(st["iterations"], 1),
-            "fun_per_iter": fun / max(st["iterations"], 1), "iterations": st["iterations"]}
+    # the same problem solved for 1 and for 1 + k iterations: the difference is k iterations,
+    # without the per-call setup (CasADi's first evaluations, IPOPT's initial point)
+    setup_build = time.process_time() - tic
+    _, st1 = prob.solve(W0, max_iter=1)
+    _, st2 = prob.solve(W0, max_iter=1 + iterations)
+    k = max(st2["iterations"] - st1["iterations"], 1)
+    per_iter = (st2["cpu"] - st1["cpu"]) / k
+    setup = setup_build + st1["cpu"] - per_iter
+    return {"duration": duration, "hessian": hessian, "intervals": t.size - 1,
+            "variables": int(prob.lbx.size), "setup": setup, "per_iter": per_iter,
+            "iterations": k, "objective": st2["objective"]}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--durations", type=float, nargs="+", default=[1.0, 5.0, 20.0])
     ap.add_argument("--iterations", type=int, default=10)
+    ap.add_argument("--hessian", nargs="+", default=["gauss-newton"],
+                    choices=["gauss-newton", "exact"])
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     load = os.getloadavg()[0]
@@ -76,18 +66,21 @@ def main(argv=None) -> int:
              f"{platform.machine()}, {os.cpu_count()} cores, load average {load:.2f} at the "
              "start)", "",
              f"`python benchmarks/clairvoyant_cost.py --durations "
-             f"{' '.join(f'{d:g}' for d in args.durations)} --iterations {args.iterations}`: "
+             f"{' '.join(f'{d:g}' for d in args.durations)} --iterations {args.iterations} "
+             f"--hessian {' '.join(args.hessian)}`: "
              "the campaign's class C road at 20 m/s (its first seconds), the NLP of "
              "h2plant.control.clairvoyant from the best constant current, IPOPT with MUMPS; "
              "CPU times (process time), so a loaded machine inflates them less than wall "
              "times.", "",
-             "| road [s] | intervals | variables | setup CPU [s] | CPU per iteration [s] | "
-             "of which CasADi functions [s] |", "|---|---|---|---|---|---|"]
-    for d in args.durations:
-        m = measure(d, args.iterations)
-        lines.append(f"| {d:g} | {m['intervals']} | {m['variables']} | {m['setup']:.1f} | "
-                     f"{m['per_iter']:.2f} | {m['fun_per_iter']:.2f} |")
-        print(lines[-1], file=sys.stderr)
+             "| road [s] | Hessian | intervals | variables | setup CPU [s] | CPU per iteration "
+             f"[s] | objective after {args.iterations + 1} iterations [(m/s²)²] |",
+             "|---|---|---|---|---|---|---|"]
+    for h in args.hessian:
+        for d in args.durations:
+            m = measure(d, args.iterations, h)
+            lines.append(f"| {d:g} | {h} | {m['intervals']} | {m['variables']} | "
+                         f"{m['setup']:.1f} | {m['per_iter']:.2f} | {m['objective']:.4f} |")
+            print(lines[-1], file=sys.stderr)
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:

@@ -59,6 +59,9 @@ IPOPT_TOL, IPOPT_MAX_ITER = 1e-7, 300
 #: Relative slack on the tyre-load constraint when a schedule's run is checked (IPOPT meets
 #: its constraints to its tolerance, and the run re-integrates the schedule).
 TYRE_RTOL = 1e-3
+#: MUMPS' ordering in IPOPT: 2 = approximate minimum fill (2-3x faster than the automatic
+#: choice on 1000 intervals, benchmarks/clairvoyant_cost.py; SCOTCH and METIS 2-3x slower).
+MUMPS_ORDER = 2
 
 
 @dataclass
@@ -155,7 +158,7 @@ class _Problem:
     run.
     """
 
-    def __init__(self, plant, t, Z, skip, tyre_limit, window):
+    def __init__(self, plant, t, Z, skip, tyre_limit, window, hessian="gauss-newton"):
         from ..ride.iso2631 import weighting_ss
 
         self.plant, self.t, self.Z = plant, t, Z
@@ -180,7 +183,10 @@ class _Problem:
             o += m
         self.nv = o
         self.limit, self.window = tyre_limit, window
-        self._solver = None
+        if hessian not in ("exact", "gauss-newton"):
+            raise ValueError(f"hessian = {hessian!r}: expected 'exact' or 'gauss-newton'")
+        self.hessian = hessian
+        self._solver = self._nlp = self._solver_key = None
 
     def _cols(self, name, k):
         """Column indices of variable block ``name`` at node(s) ``k``."""
@@ -332,6 +338,18 @@ class _Problem:
         self.ubx = ubx.ravel(order="F") / sc
         return nlp
 
+    @staticmethod
+    def _gauss_newton(nlp):
+        """The generalised Gauss-Newton Hessian: the objective's own (a constant positive
+        semi-definite matrix, the objective being a sum of squares of linear functions of the
+        filter states), without the constraints' curvature."""
+        x, p = nlp["x"], nlp["p"]
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", nlp["g"].shape[0])
+        H = ca.triu(ca.hessian(nlp["f"], x)[0])
+        return ca.Function("hess_gn", [x, p, lam_f, lam_g], [lam_f * H],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+
     def initial_guess(self, currents):
         """Node values (physical units, (nv, n + 1)) of a schedule's run on the plant."""
         plant, n = self.plant, self.n
@@ -350,21 +368,28 @@ class _Problem:
     def solve(self, W0, *, max_iter=IPOPT_MAX_ITER, tol=IPOPT_TOL, verbose=False):
         """IPOPT from the node values ``W0`` ((nv, n + 1), physical units)."""
         n = self.n
-        if self._solver is None:
-            # scale: the RMS of each variable over the start's run, floored at a thousandth of
-            # its block's largest (a state at rest in the start keeps a sensible size)
-            rms = np.sqrt(np.mean(W0 ** 2, axis=1))
-            scale = np.ones(self.nv)
-            for name, sl in self.off.items():
-                if name in ("e", "u"):
-                    continue  # currents [A] are well scaled
-                top = max(rms[sl].max(), 1e-12)
-                scale[sl] = np.maximum(rms[sl], 1e-3 * top)
-            nlp = self._build(scale)
+        key = (max_iter, tol, verbose)
+        if self._solver is None or self._solver_key != key:
+            if self._nlp is None:
+                # scale: the RMS of each variable over the start's run, floored at a thousandth
+                # of its block's largest (a state at rest in the start keeps a sensible size)
+                rms = np.sqrt(np.mean(W0 ** 2, axis=1))
+                scale = np.ones(self.nv)
+                for name, sl in self.off.items():
+                    if name in ("e", "u"):
+                        continue  # currents [A] are well scaled
+                    top = max(rms[sl].max(), 1e-12)
+                    scale[sl] = np.maximum(rms[sl], 1e-3 * top)
+                self._nlp = self._build(scale)
+            nlp = self._nlp
+            self._solver_key = key
             opts = {"ipopt.tol": tol, "ipopt.max_iter": max_iter, "ipopt.linear_solver": "mumps",
                     "ipopt.print_level": 5 if verbose else 0, "print_time": False,
                     "ipopt.fixed_variable_treatment": "make_parameter",
-                    "ipopt.mu_strategy": "adaptive", "ipopt.sb": "yes"}
+                    "ipopt.mu_strategy": "adaptive", "ipopt.sb": "yes",
+                    "ipopt.mumps_pivot_order": MUMPS_ORDER}
+            if self.hessian == "gauss-newton":
+                opts["hess_lag"] = self._gauss_newton(nlp)
             self._solver = ca.nlpsol("clairvoyant", "ipopt", nlp, opts)
         tic = time.process_time()
         wall = time.perf_counter()
@@ -381,7 +406,8 @@ class _Problem:
 
 def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_limit=None,
                       stops: bool | dict = True, warm_starts=(), max_iter=IPOPT_MAX_ITER,
-                      tol=IPOPT_TOL, multistart=False, verbose=False) -> BoundResult:
+                      tol=IPOPT_TOL, multistart=False, hessian="gauss-newton",
+                      verbose=False) -> BoundResult:
     """The clairvoyant bound on one road (see the module docstring).
 
     Parameters
@@ -400,6 +426,10 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
         comfortable feasible one of these and the best constant (from every one with
         ``multistart``); the result is the best feasible schedule found.
     max_iter, tol, verbose : IPOPT's iteration limit, tolerance, and its log on stdout.
+    hessian : ``"gauss-newton"`` (the objective's own Hessian, positive semi-definite and
+        constant: no inertia corrections; 20x less CPU per iteration than ``"exact"`` on 2500
+        intervals and a lower Wk after 40 iterations than the exact Hessian after 200) or
+        ``"exact"`` (CasADi's Hessian of the Lagrangian).
     """
     from .manoeuvres import load_campaign
     from .reduced_plant import reduced_plant
@@ -428,7 +458,7 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
     window = None
     if stops is not False and (stops is not True or k_best.get("stop_contacts", 0) == 0):
         window = stroke_window(plant.params) if stops is True else dict(stops)
-    prob = _Problem(plant, t, Z, skip, limit, window)
+    prob = _Problem(plant, t, Z, skip, limit, window, hessian=hessian)
     n = t.size - 1
     starts = [("constant", np.full((n, 8), best))]
     for k, ws in enumerate(warm_starts):

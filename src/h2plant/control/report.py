@@ -367,8 +367,8 @@ def targets(rows, bounds=None, *, gain_target=0.15, share_target=0.6, short=1.0)
         judged.append((mark + t_gain, meas, ok))
     b = bounds.get(TARGET_ROAD)
     if b is None:
-        why = (f"needs the clairvoyant bound on {TARGET_ROAD} (not computed: "
-               "--no-bound, or the road was not run)")
+        why = (f"needs the clairvoyant bound on {TARGET_ROAD} (not computed: --no-bound, "
+               "the road not run, or the bound failed: see Failed runs)")
         not_judged += [(t_share, why), (t_plant, why)]
     else:
         red_const = [r for r in b.reduced if r.kind == "constant"]
@@ -627,13 +627,7 @@ def figures(rows, results, cases, folder: Path, bounds=None) -> list[str]:
             for r, m in zip([r for r in rs if r.kind not in ("constant", "clairvoyant")],
                             "s^vDpXhd<>"):
                 ax.plot(r.kpis["tyre_load_rms_rel"], r.kpis["wk_rms_az"], m, ms=8, label=r.label)
-            b = (bounds or {}).get(ex)
-            if b is not None:
-                ax.plot(b.row.kpis["tyre_load_rms_rel"], b.row.kpis["wk_rms_az"], "*", ms=13,
-                        mfc="none", color="k", label="clairvoyant bound (reduced plant)")
-                if b.fmu is not None and b.fmu.status == "ok":
-                    ax.plot(b.fmu.kpis["tyre_load_rms_rel"], b.fmu.kpis["wk_rms_az"], "*",
-                            ms=13, color="k", label="clairvoyant schedule on the FMU")
+
             ax.set_xlabel("dynamic tyre load RMS / static load")
             ax.set_ylabel("Wk-weighted RMS body acceleration [m/s²]")
             ax.set_title(ex.replace("iso_", "ISO 8608 class ").replace("_", " at ") + " m/s")
@@ -646,6 +640,8 @@ def figures(rows, results, cases, folder: Path, bounds=None) -> list[str]:
         fig.savefig(folder / "comfort_vs_road_holding.png", dpi=120)
         plt.close(fig)
         names.append("comfort_vs_road_holding.png")
+    for b in (bounds or {}).values():
+        names.append(_bound_figure(plt, b, folder))
     target = [(r, c) for r, c in zip(results, cases)
               if c.excitation.name == TARGET_ROAD and r.status == "ok"]
     if target:
@@ -695,3 +691,38 @@ def figures(rows, results, cases, folder: Path, bounds=None) -> list[str]:
         plt.close(fig)
         names.append(fname)
     return names
+
+
+def _bound_figure(plt, b: BoundRows, folder: Path) -> str:
+    """Comfort against road holding over the bound's stretch of road: the constant currents,
+    the controllers and the clairvoyant bound on the reduced plant, and on the FMU."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=True)
+    sets = (("reduced plant", b.reduced, b.row), ("FMU", b.fmu_rows or [], b.fmu))
+    for ax, (title, rows, brow) in zip(axes, sets):
+        ok = [r for r in rows if r.status == "ok"]
+        const = sorted([r for r in ok if r.kind == "constant"],
+                       key=lambda r: float(r.label.split()[0]))
+        ax.plot([r.kpis["tyre_load_rms_rel"] for r in const],
+                [r.kpis["wk_rms_az"] for r in const], "o-", color="0.4", label="constant current")
+        for r in const:
+            ax.annotate(r.label, (r.kpis["tyre_load_rms_rel"], r.kpis["wk_rms_az"]), fontsize=7,
+                        xytext=(3, 3), textcoords="offset points")
+        for r, m in zip([r for r in ok if r.kind == "controller"], "s^vDpXhd<>"):
+            ax.plot(r.kpis["tyre_load_rms_rel"], r.kpis["wk_rms_az"], m, ms=8, label=r.label)
+        if brow is not None and brow.status == "ok":
+            ax.plot(brow.kpis["tyre_load_rms_rel"], brow.kpis["wk_rms_az"], "*", ms=15,
+                    color="k", label="clairvoyant" + (" schedule" if title == "FMU" else
+                                                      " bound"))
+        ax.axvline(b.bound.tyre_limit, color="k", lw=0.6, ls=":")
+        ax.set_xlabel("dynamic tyre load RMS / static load")
+        ax.set_title(f"{title}: {b.road}, first {b.row.sim_time:g} s")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("Wk-weighted RMS body acceleration [m/s²]")
+    fig.suptitle("Clairvoyant bound: how far a semi-active schedule can go (lower left is "
+                 "better; dotted: its road-holding limit)")
+    fig.tight_layout()
+    name = f"clairvoyant_{b.road}.png"
+    fig.savefig(folder / name, dpi=120)
+    plt.close(fig)
+    return name
