@@ -237,7 +237,7 @@ def test_closed_loop_noise_delay_and_refusals(poster_fmu):
     assert np.all((a.u >= I_MIN) & (a.u <= I_MAX))
     with pytest.raises(ValueError, match="noise: 'az_wheel_fl' is not a sensor"):
         closed_loop(poster_fmu, design("skyhook"), ex, noise={"az_wheel_fl": 0.1})
-    with pytest.raises(ValueError, match="delay = -0.001: expected a sensor delay"):
+    with pytest.raises(ValueError, match="delay = -0.001: expected a delay >= 0 s"):
         closed_loop(poster_fmu, design("skyhook"), ex, delay=-0.001)
     with pytest.raises(ValueError, match="runs on the road rig"):
         closed_loop(poster_fmu, design("skyhook"),
