@@ -14,7 +14,6 @@ output time, SI units.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..progress import Progress, status  # noqa: F401 - re-exported for the commands
 from .spec import Case, Experiment, Scenario, SpeedControl
 
 VARIANTS = ("H2Poster", "H2Road", "RefPoster", "RefRoad")
@@ -54,52 +54,20 @@ DERIVED_FUNCS = {"understeer": _understeer}
 
 
 def fmu_dir(root: str | Path | None = None) -> Path:
-    """Where ``h2plant build-fmu`` puts the FMUs: ``build/fmu`` of the checkout by default."""
-    from ..modeldata import checkout_root
+    """Where the commands look for the FMUs (:func:`h2plant.fmu.find.fmu_dir`)."""
+    from ..fmu.find import fmu_dir as _fmu_dir
 
-    if root is not None:
-        return Path(root)
-    return (checkout_root() or Path.cwd()) / "build" / "fmu"
-
-
-def status(message: str) -> None:
-    """A progress line on stderr (stdout keeps the results)."""
-    print(message, file=sys.stderr, flush=True)
-
-
-def fmu_guid(path: Path) -> str | None:
-    """The GUID in an ``.fmu``'s modelDescription.xml (None if it cannot be read)."""
-    import re
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as zf:
-            head = zf.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
-    except (OSError, KeyError, zipfile.BadZipFile):
-        return None
-    m = re.search(r'\bguid="([^"]+)"', head)
-    return m.group(1) if m else None
+    return _fmu_dir(root)
 
 
 def ensure_fmus(variants, folder: Path, rebuild: bool = False, jobs: int | None = None
                 ) -> dict[str, Path]:
-    """Paths of the variants' FMUs in ``folder``, building those that are missing or stale
-    (GUID differs from the one the current model data, code and recipe give:
-    :func:`h2plant.fmu.build.expected_guid`, a hash of those files) -- all if ``rebuild``."""
-    from ..fmu.build import build_variants, expected_guid
+    """The variants' FMUs in ``folder``, reused when up to date, built when missing or stale
+    (all if ``rebuild``), as the commands report it: :func:`h2plant.fmu.find.ensure_fmus`."""
+    from ..fmu.find import ensure_fmus as _ensure
 
-    folder = Path(folder)
-    paths = {v: folder / f"{v}.fmu" for v in variants}
-    todo = []
-    for v, p in paths.items():
-        if rebuild or not p.is_file():
-            todo.append(v)
-        elif fmu_guid(p) != expected_guid(v):
-            status(f"{p} is stale (built from other model data or code): rebuilding it")
-            todo.append(v)
-    if todo:
-        build_variants(todo, folder, jobs=jobs, log=status)
-    return paths
+    return _ensure(variants, folder, rebuild=rebuild, jobs=jobs, log=status,
+                   hint=" (--rebuild builds them again)", option="--fmu-dir")
 
 
 def time_grid(experiment: Experiment) -> np.ndarray:
@@ -108,10 +76,12 @@ def time_grid(experiment: Experiment) -> np.ndarray:
     return np.linspace(0.0, n * experiment.output_interval, n + 1)
 
 
-def start_values(experiment: Experiment, case: Case, inst) -> dict[str, float]:
-    """Everything set before initialisation: the case's and the experiment's parameters and
-    the inputs' values at t = 0; ValueError if the FMU lacks one of them."""
-    values = {**case.start_values(), **experiment.parameters}
+def start_values(experiment: Experiment, case: Case, inst, base: dict | None = None
+                 ) -> dict[str, float]:
+    """Everything set before initialisation: ``base`` (a params file's values for this
+    variant), then the case's and the experiment's parameters over it, and the inputs' values
+    at t = 0; ValueError if the FMU lacks one of them."""
+    values = {**(base or {}), **case.start_values(), **experiment.parameters}
     unknown = [k for k in values if k not in inst.vars]
     if unknown:
         raise ValueError(
@@ -147,30 +117,87 @@ def check_plots(scenario: Scenario, fmus: dict[str, Path]) -> None:
                 )
 
 
+def check_ranges(values: dict, inst) -> None:
+    """Every value lies in its variable's declared range (ValueError naming it, the value as
+    typed and the range, in the FMU's wording: :func:`h2plant.paramfile.outside_range`)."""
+    import math
+
+    from ..paramfile import in_range, outside_range
+
+    for name, value in values.items():
+        v = inst.vars[name]
+        lo = float(v.min) if v.min is not None else -math.inf
+        hi = float(v.max) if v.max is not None else math.inf
+        if math.isfinite(value) and not in_range(value, lo, hi):
+            raise ValueError(outside_range(name, value, lo, hi, v.unit or ""))
+
+
 def check_runs(scenario: Scenario, fmus: dict[str, Path], cases, experiments,
-               unzipped: dict | None = None) -> None:
-    """Before any run: every plotted output exists, and every FMU accepts every case's and
-    experiment's values (ValueError naming the file, the experiment, the case and the FMU's
-    reason otherwise)."""
+               unzipped: dict | None = None, params=None) -> None:
+    """Before any run: every plotted output exists, every FMU accepts every case's,
+    experiment's and ``params``' (a :class:`h2plant.paramfile.ParamSet`) values, and
+    initialises with them: once per variant and distinct set of start values (fmi2Reset
+    between; milliseconds each, 16 sets for the whole paper), so that values the FMU will
+    always refuse (``accumulator.p0`` above ``circuit.p_static``, say) are one usage error
+    instead of as many failed runs. ValueError naming the file, the experiment, the case and
+    the FMU's reason otherwise."""
     from ..fmu.sim import FmuInstance
 
     variants = sorted({c.variant(scenario.rig) for c in cases})
     check_plots(scenario, {v: fmus[v] for v in variants})
     for v in variants:
         inst = FmuInstance(fmus[v], name=v, unzip_dir=(unzipped or {}).get(v))
+        tried: set = set()
         try:
             for e in experiments:
                 for c in cases:
                     if c.variant(scenario.rig) != v:
                         continue
+                    base = _base(params, v)
                     try:
-                        inst.set(start_values(e, c, inst))
+                        values = start_values(e, c, inst, base)
+                        check_ranges(values, inst)
+                        key = tuple(sorted(values.items()))
+                        if key in tried:
+                            continue
+                        tried.add(key)
+                        inst.fmu.reset()
+                        try:
+                            inst.initialize(values=values)
+                        except ValueError as exc:  # FmuError: the FMU's reason
+                            src = (f" with the values of --params {params.file}" if base
+                                   else "")
+                            why = _reason(exc).removeprefix(f"{v}: ")
+                            raise ValueError(f"{v} refuses to initialise{src}: {why}"
+                                             ) from None
                     except ValueError as exc:
                         raise ValueError(
                             f"{scenario.file}: experiment {e.name}, case {c.name}: {exc}"
                         ) from None
         finally:
             inst.free()
+
+
+def _reason(exc: Exception) -> str:
+    """An FMU refusal in one line."""
+    return " ".join(str(exc).split())
+
+
+def check_scenarios(runs, fmus: dict[str, Path], params=None) -> None:
+    """:func:`check_runs` for several scenarios before the first of them runs (``h2plant
+    paper``): ``runs`` is ``[(scenario, cases, experiments)]``, the FMUs are extracted once."""
+    import shutil
+    import tempfile
+
+    from fmpy import extract
+
+    tmp = Path(tempfile.mkdtemp(prefix="h2plant_check_"))
+    try:
+        unzipped = {v: extract(str(p), tmp / v) for v, p in fmus.items()}
+        for sc, cases, exps in runs:
+            check_runs(sc, fmus, cases, exps, unzipped, params)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def run_case(
@@ -180,8 +207,10 @@ def run_case(
     case: Case,
     speed: SpeedControl | None,
     unzip_dir: str | None = None,
+    base: dict | None = None,
 ) -> RunResult:
-    """One experiment for one case on one FMU (Co-Simulation)."""
+    """One experiment for one case on one FMU (Co-Simulation); ``base``: start values under
+    the case's and the experiment's (a params file's, :func:`start_values`)."""
     from fmpy.fmi1 import FMICallException
 
     from ..fmu.sim import FmuInstance
@@ -191,7 +220,7 @@ def run_case(
         t = time_grid(experiment)
         sig_names = [s.name for s in experiment.inputs]
         sig_values = np.array([s(t) for s in experiment.inputs]).T if sig_names else None
-        start = start_values(experiment, case, inst)
+        start = start_values(experiment, case, inst, base)
         controlled = speed is not None and rig == "road"
         inst.initialize(values=start)  # FmuError with the FMU's reason if it refuses
         names = list(inst.outputs)
@@ -257,55 +286,55 @@ def read_csv(path: str | Path, experiment: str | None = None) -> RunResult:
     )
 
 
-class Progress:
-    """A one-line text progress bar on stderr; plain lines when stderr is not a terminal."""
-
-    def __init__(self, total: int, label: str = "runs", width: int = 30, stream=None):
-        self.total, self.done, self.label, self.width = total, 0, label, width
-        self.stream = stream or sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.perf_counter()
-        self._shown = 0
-        if self.tty:
-            self._draw("")
-        else:
-            self._line(f"{self.label}: {self.total} to do")
-
-    def _line(self, text: str):
-        self.stream.write(text + "\n")
-        self.stream.flush()
-
-    def _draw(self, note: str):
-        import shutil
-
-        frac = self.done / self.total if self.total else 1.0
-        bar = "#" * int(round(frac * self.width))
-        elapsed = time.perf_counter() - self.t0
-        msg = (
-            f"[{bar:<{self.width}}] {self.done}/{self.total} {self.label} "
-            f"{elapsed:6.1f} s  {note}"
-        )
-        msg = msg[: max(20, shutil.get_terminal_size().columns - 1)]
-        pad = max(0, self._shown - len(msg))  # blank what a longer line left
-        self._shown = len(msg)
-        self.stream.write("\r" + msg + " " * pad)
-        self.stream.flush()
-
-    def step(self, note: str = ""):
-        self.done += 1
-        if self.tty:
-            self._draw(note)
-            if self.done == self.total:
-                self.stream.write("\n")
-                self.stream.flush()
-        else:
-            elapsed = time.perf_counter() - self.t0
-            self._line(f"[{self.done}/{self.total}] {self.label} {elapsed:.1f} s  {note}".rstrip())
+def _base(params, variant: str) -> dict:
+    return params.for_variant(variant) if params else {}
 
 
-def _job(args):
-    fmu, rig, exp, case, speed, unzip = args
-    return run_case(fmu, rig, exp, case, speed, unzip)
+@dataclass
+class RunFailure:
+    """A run that did not complete: which, and the FMU's (or the runner's) message."""
+
+    experiment: str
+    case: str
+    message: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.experiment}/{self.case}"
+
+
+#: What a failed run leaves beside the CSVs: ``<experiment>/<case>.failed.txt``.
+FAILED_SUFFIX = ".failed.txt"
+
+
+def write_failure(failure: RunFailure, folder: Path) -> Path:
+    """``<folder>/<experiment>/<case>.failed.txt`` with the message, and no CSV of that case
+    (an earlier run's would pass for this one's)."""
+    sub = Path(folder) / failure.experiment
+    sub.mkdir(parents=True, exist_ok=True)
+    (sub / f"{failure.case}.csv").unlink(missing_ok=True)
+    path = sub / f"{failure.case}{FAILED_SUFFIX}"
+    path.write_text(f"{failure.name} failed: {failure.message}\n")
+    return path
+
+
+#: Exceptions of a run that are its failure (recorded, the others go on), not a bug: a step
+#: or an initialisation the FMU refuses (RuntimeError, FmuError is a ValueError), a worker
+#: process that died (BrokenProcessPool is a RuntimeError).
+RUN_ERRORS = (RuntimeError, ValueError)
+
+
+def _job(args) -> RunResult | Exception:
+    """One run; a run-time failure is returned as a plain ValueError (a refused value or
+    initialisation) or RuntimeError (a refused step) with its message, not raised: an
+    exception crossing the process boundary must unpickle (FmuError does not), or the whole
+    pool breaks."""
+    fmu, rig, exp, case, speed, unzip, base = args
+    try:
+        return run_case(fmu, rig, exp, case, speed, unzip, base)
+    except RUN_ERRORS as exc:
+        kind = ValueError if isinstance(exc, ValueError) else RuntimeError
+        return kind(str(exc) or type(exc).__name__)
 
 
 def run_scenario(
@@ -316,11 +345,26 @@ def run_scenario(
     cases=None,
     experiments=None,
     jobs: int | None = None,
+    params=None,
+    failures: list | None = None,
+    check: bool = True,
 ) -> list[RunResult]:
     """Run all (or the chosen) experiments x cases; write CSVs; return the results.
 
     Every FMU is extracted once into a temporary folder (removed afterwards) shared by the
-    runs; :func:`check_runs` checks every case and experiment before the first run."""
+    runs; :func:`check_runs` checks every case and experiment before the first run (unless
+    ``check`` is False: the caller did, :func:`check_scenarios`).
+
+    Parameters
+    ----------
+    params : h2plant.paramfile.ParamSet, optional
+        FMU start values under every case's and experiment's own (``--params FILE``).
+    failures : list, optional
+        Given: a run that fails (a step or an initialisation the FMU refuses) is appended to
+        it as a :class:`RunFailure`, written as ``<experiment>/<case>.failed.txt``
+        (:func:`write_failure`) and the other runs go on. Not given: the first failure raises
+        (RuntimeError or ValueError with the FMU's message).
+    """
     import shutil
     import tempfile
 
@@ -334,13 +378,33 @@ def run_scenario(
         [scenario.experiment(e) for e in experiments] if experiments else list(scenario.experiments)
     )
     tmp = Path(tempfile.mkdtemp(prefix="h2plant_fmus_"))
+    results = []
+    n_failed = len(failures) if failures is not None else 0  # the caller's earlier ones
+
+    def done(r: RunResult) -> None:
+        path = write_csv(r, out)
+        path.with_name(f"{r.case}{FAILED_SUFFIX}").unlink(missing_ok=True)
+        results.append(r)
+        progress.step(f"{r.experiment}/{r.case} {r.seconds:.1f} s")
+
+    def failed(task, exc: BaseException) -> None:
+        exp, case = task[2], task[3]
+        if failures is None:
+            raise exc
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        f = RunFailure(exp.name, case.name, text.removeprefix(f"{exp.name}/{case.name}: "))
+        write_failure(f, out)
+        failures.append(f)
+        progress.step(f"{f.name} FAILED", ok=False)
+
     try:
         unzipped = {}
         for c in cases:
             v = c.variant(scenario.rig)
             if v not in unzipped:
                 unzipped[v] = extract(str(fmus[v]), tmp / v)
-        check_runs(scenario, fmus, cases, exps, unzipped)
+        if check:
+            check_runs(scenario, fmus, cases, exps, unzipped, params)
         tasks = [
             (
                 str(fmus[c.variant(scenario.rig)]),
@@ -349,28 +413,33 @@ def run_scenario(
                 c,
                 scenario.speed_control,
                 str(unzipped[c.variant(scenario.rig)]),
+                _base(params, c.variant(scenario.rig)),
             )
             for e in exps
             for c in cases
         ]
         jobs = min(jobs or os.cpu_count() or 1, len(tasks))
         progress = Progress(len(tasks), f"{scenario.name} runs")
-        results = []
         if jobs == 1:
             for task in tasks:
                 r = _job(task)
-                write_csv(r, out)
-                results.append(r)
-                progress.step(f"{r.experiment}/{r.case} {r.seconds:.1f} s")
+                if isinstance(r, RunResult):
+                    done(r)
+                else:
+                    failed(task, r)
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = [pool.submit(_job, task) for task in tasks]
+                futures = {pool.submit(_job, task): task for task in tasks}
                 try:
                     for fut in as_completed(futures):
-                        r = fut.result()
-                        write_csv(r, out)
-                        results.append(r)
-                        progress.step(f"{r.experiment}/{r.case} {r.seconds:.1f} s")
+                        try:
+                            r = fut.result()
+                        except RUN_ERRORS as exc:  # the worker died (BrokenProcessPool)
+                            r = exc
+                        if isinstance(r, RunResult):
+                            done(r)
+                        else:
+                            failed(futures[fut], r)
                 except BaseException:
                     for f in futures:
                         f.cancel()
@@ -379,4 +448,7 @@ def run_scenario(
         shutil.rmtree(tmp, ignore_errors=True)
     order = {(e.name, c.name): i for i, (e, c) in enumerate((e, c) for e in exps for c in cases)}
     results.sort(key=lambda r: order[(r.experiment, r.case)])
+    if failures is not None:
+        failures[n_failed:] = sorted(failures[n_failed:],
+                                     key=lambda f: order[(f.experiment, f.case)])
     return results
