@@ -4,8 +4,9 @@ A modal skyhook: python-control gives the heave mode's frequency and damping of 
 model; the gain is tuned over a few multiples of that mode's critical damping by closed-loop
 runs on the FMU (class C road, 20 m/s), and the best is reported with the ISO 2631 indicators.
 
-    python examples/tune_skyhook_iso2631.py [path/to/H2Poster.fmu]   (default: build/fmu, built
-                                                                      if missing or stale)
+    python examples/tune_skyhook_iso2631.py [path/to/H2Poster.fmu or its folder]
+
+Without a path it finds (or builds) the FMU as the h2plant commands do, from any folder.
 """
 import sys
 
@@ -14,11 +15,14 @@ import numpy as np
 
 from h2plant.control import closed_loop, design, design_model
 from h2plant.control.manoeuvres import IsoRoad
+from h2plant.fmu.find import fmu_for
 from h2plant.plant import variant
 from h2plant.ride.kpi import ride_kpis
-from h2plant.scenarios.runner import ensure_fmus, fmu_dir
 
-fmu = sys.argv[1] if len(sys.argv) > 1 else ensure_fmus(["H2Poster"], fmu_dir())["H2Poster"]
+try:  # first: a wrong path is said at once
+    fmu = str(fmu_for("H2Poster", sys.argv[1] if len(sys.argv) > 1 else None))
+except (OSError, ValueError) as exc:  # no such file; no compiler to build it
+    sys.exit(str(exc))
 dm = design_model("H2Poster")                      # car, gas stiffness, oil columns, F_act_*
 body = control.ss(dm.A, dm.B, dm.C[[dm.outputs.index("z_body")]], 0)
 wn, zeta, poles = control.damp(body, doprint=False)

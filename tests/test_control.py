@@ -259,12 +259,41 @@ def test_fractional_delay_interpolates_the_samples():
         seen.append(float(_delayed(hist, n, f)[0]))
     # sample k is taken at step k; at step k the controller sees k - 2.5 (0 before the start)
     assert seen[3:] == pytest.approx([k - 2.5 for k in range(4, 10)])
-    hist = [np.zeros(1)] * 2  # an integer delay keeps the old path exactly
+    hist = [np.zeros(1)] * 2  # an integer delay: the sample n steps old
     out = []
     for k in range(1, 5):
         hist.append(np.array([float(k)]))
         out.append(float(_delayed(hist, 1, 0.0)[0]))
     assert out == [0.0, 1.0, 2.0, 3.0]
+
+
+@pytest.mark.parametrize("delay, steps", [(0.0, 0.0), (0.002, 1.0), (0.004, 2.0),
+                                          (0.005, 2.5)])
+def test_closed_loop_delay_is_the_one_asked_for(poster_fmu, delay, steps):
+    """Through the FMU loop: with a delay of ``steps`` controller steps the controller sees,
+    at step k, the recorded (noise-free) sample of step k - steps (interpolated between two
+    samples for a fraction; the start value before the run)."""
+    from h2plant.control.controllers import Controller
+
+    class Probe(Controller):
+        def reset(self):
+            super().reset()
+            self.seen = []
+
+        def step(self, t, y):
+            self.seen.append(float(y[0]))
+            return np.full(8, 1.0)
+
+    ex = IsoRoad(name="r", rig="any", duration=0.1, speed=20.0, road_class="C", seed=2,
+                 taper=0.02)
+    probe = Probe(0.002, ["stroke_vel_fl"])
+    r = closed_loop(poster_fmu, probe, ex, delay=delay)
+    y = r["stroke_vel_fl"]
+    k = np.arange(4, y.size - 1)
+    lo, f = int(steps), steps - int(steps)
+    want = (1 - f) * y[k - lo] + f * y[k - lo - 1]
+    np.testing.assert_allclose(np.array(probe.seen)[k], want, rtol=0, atol=1e-15)
+    assert np.ptp(y[k]) > 1e-3  # the sensor moves: a wrong delay would show
 
 
 def test_run_cases_records_failures_and_keeps_order(poster_fmu):
@@ -338,7 +367,8 @@ def test_control_command_short_campaign(built_fmus, tmp_path):
         assert (out / f).stat().st_size > 10_000
     assert (out / "traces" / "iso_C_20" / "lqr.csv").is_file()
     # missed targets are listed on stderr; --check turns them into exit status 1 (item 10)
-    missed = [line for line in r.stderr.splitlines() if line.startswith("target not met:")]
+    missed = [line for line in r.stderr.splitlines()
+              if line.startswith("h2plant control: target not met:")]
     judged_no = [line for line in judged if line.rstrip().endswith("| no |")]
     assert len(missed) == len(judged_no)
 
@@ -371,19 +401,29 @@ def test_control_command_params_file(built_fmus, tmp_path):
             "--excitation", "step_steer", "--controller", "constant", "--no-traces", "-j", "2"]
     r = _h2plant(*base, "--out", tmp_path / "a", "--params", good)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert f"Plant parameters from `{good}`" in (tmp_path / "a" / "summary.md").read_text()
+    text = (tmp_path / "a" / "summary.md").read_text()
+    assert f"FMU parameters from `{good}`" in text and "`ces.area_scale` = 1.2" in text
     plain = _h2plant(*base, "--out", tmp_path / "b")
     assert plain.returncode == 0
     ka = (tmp_path / "a" / "kpis.csv").read_text().splitlines()
     kb = (tmp_path / "b" / "kpis.csv").read_text().splitlines()
     assert ka[1].split(",")[8:] != kb[1].split(",")[8:]  # the plant changed
-    for text, msg in (('"no.such" = 1.0\n', "'no.such' is not a parameter"),
-                      ('"ces.area_scale" = -5.0\n', "ces.area_scale = -5.0: expected a value")):
+    for text, msg in (('"no.such" = 1.0\n', "field 'no.such' = 1: expected a parameter of"),
+                      ('"ces.area_scale" = -5.0\n',
+                       "field 'ces.area_scale' = -5: expected a value in the range of")):
         bad = tmp_path / "bad.toml"
         bad.write_text(text)
         r = _h2plant(*base, "--out", tmp_path / "never", "--params", bad)
         assert r.returncode == 2 and msg in r.stderr, r.stderr
         assert not (tmp_path / "never").exists()
+    # values the FMU refuses together: one usage error before any run, not failed runs
+    bad.write_text('"accumulator.p0" = 2.5e6   # Pa, above circuit.p_static\n')
+    r = _h2plant(*base, "--out", tmp_path / "never", "--params", bad)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert (f"H2Poster refuses to initialise with the values of --params {bad}: "
+            "fmi2ExitInitializationMode: the parameters violate the relation "
+            "'accumulator.p0 < circuit.p_static'") in r.stderr
+    assert "closed-loop runs" not in r.stderr and not (tmp_path / "never").exists()
 
 
 def test_control_command_check_exits_1_on_a_missed_target(built_fmus, tmp_path):
@@ -394,10 +434,12 @@ def test_control_command_check_exits_1_on_a_missed_target(built_fmus, tmp_path):
             "--excitation", "iso_C_20", "--controller", "groundhook", "--no-bound",
             "--no-robustness", "--no-traces", "-j", "2"]
     r = _h2plant(*args, "--out", out)
-    missed = [line for line in r.stderr.splitlines() if line.startswith("target not met:")]
+    missed = [line for line in r.stderr.splitlines()
+              if line.startswith("h2plant control: target not met:")]
     assert r.returncode == 0 and missed, r.stderr[-2000:]
     r = _h2plant(*args, "--out", tmp_path / "k2", "--check")
     assert r.returncode == 1 and "target not met:" in r.stderr
+    assert "--check: a judged target does not hold; exit status 1" in r.stderr
 
 
 @pytest.mark.parametrize("args, text", [
@@ -412,6 +454,18 @@ def test_control_command_refuses_bad_flags(tmp_path, args, text):
     r = _h2plant("control", "--out", out, *args)
     assert r.returncode == 2 and text in r.stderr
     assert not out.exists()
+
+
+def test_control_help_states_the_exit_status_rule():
+    """The rule of every command that runs the FMUs (h2plant.cli.exit_status_epilog), with
+    --check, --params FILE and --rebuild as for paper and scenario."""
+    r = _h2plant("control", "--help")
+    text = " ".join(r.stdout.split())
+    assert r.returncode == 0
+    assert "exit status: 0 = the command did its job" in text and "targets that do not hold" in text
+    assert "1 = a run failed at run time" in text and "2 = usage error" in text
+    assert "--check was given and a judged target does not hold" in text
+    assert "--check " in text and "--params FILE" in text and "--rebuild" in text
 
 
 def test_control_command_refuses_a_file_as_out(tmp_path):

@@ -17,31 +17,36 @@ are met.
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import replace
 from pathlib import Path
 
-EPILOG = """exit status:
-  0  the campaign ran: every run completed and every output is written; targets that do not
-     hold are results ("no" rows in summary.md, also listed on stderr)
-  1  a run failed at run time (the others are kept and the failure is recorded in
-     summary.md with its message), or --check was given and a judged target does not hold
-  2  usage error (an unknown name, a value out of range, a bad --params file or --out),
-     reported in one line before anything runs
-"""
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..cli import positive_int
+    from .. import paramfile
+    from ..cli import exit_status_epilog, positive_int
 
-    parser.epilog = EPILOG
-    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.description = (
+        "Design the semi-active controllers (skyhook, groundhook, hybrid, clipped-optimal LQR, "
+        "model-predictive, the MPC also with road preview) and run them, the constant currents "
+        "and the reference car in closed loop on the FMUs: ISO 8608 roads on the 4-poster, the "
+        "bump, entry curving and a step steer on the road rig (model/control/campaign.toml). "
+        "On class C at 20 m/s also the clairvoyant bound (the best comfort any semi-active "
+        "schedule reaches, the road known in advance) and the robustness runs (corner plants, "
+        "doubled sensor noise, a 5 ms delay). Writes <out>/kpis.csv, traces/, the figures and "
+        "<out>/summary.md with the targets and whether they are met.")
+    parser.epilog = exit_status_epilog("target")
     parser.add_argument("--out", type=Path, default=Path("results/control"),
                         help="output folder (default: results/control)")
     parser.add_argument("--fmu-dir", type=Path, default=None,
-                        help="where the FMUs are built/reused (default: build/fmu)")
+                        help="folder holding the built FMUs (default: build/fmu of the "
+                             "checkout, or of the current folder); missing or stale ones are "
+                             "built there (it needs to be writable only then)")
+    parser.add_argument("--rebuild", action="store_true",
+                        help="build the FMUs even if they are up to date (default: reuse the "
+                             "up-to-date ones)")
     parser.add_argument("-j", "--jobs", type=positive_int, default=None,
-                        help="parallel runs (default: number of CPUs)")
+                        help="parallel runs and compiler processes, at least 1 (default: "
+                             "number of CPUs)")
     parser.add_argument("--controller", action="extend", nargs="+", default=None,
                         metavar="NAME",
                         help="run only these controllers (several values, or repeat the "
@@ -52,10 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="NAME",
                         help="run only these roads or manoeuvres (several values, or repeat "
                              "the option), e.g. iso_C_20 bump curving_5deg step_steer")
-    parser.add_argument("--params", type=Path, default=None, metavar="FILE",
-                        help="TOML of FMU parameter name = value (SI) set in every run of the "
-                             "variants that have the parameter, and in the model-based "
-                             "designs (e.g. the fitted.toml of h2plant identify)")
+    paramfile.add_argument(parser)  # --params FILE: also in the model-based designs
     parser.add_argument("--no-traces", action="store_true",
                         help="skip the time-trace CSV files (about 30 MB for the full campaign)")
     parser.add_argument("--no-bound", action="store_true",
@@ -67,81 +69,81 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-robustness", action="store_true",
                         help="skip the robustness runs (corner plants, noise, delay)")
     parser.add_argument("--check", action="store_true",
-                        help="exit 1 when a judged target does not hold (see exit status)")
+                        help="exit with status 1 when a judged target does not hold (default: "
+                             "such a target is a result, a \"no\" row, and the exit status is "
+                             "0)")
     parser.add_argument("--short", type=float, default=1.0, metavar="FRACTION",
                         help="scale every run's duration by this fraction in (0, 1] (smoke "
                              "tests; the targets are stated for 1, and shortened summaries say "
                              "so on every target row)")
 
 
-def _load_params(path, fmus) -> dict:
-    """``{variant: {name: value}}`` from ``--params FILE`` (``h2plant.paramfile``), each name
-    applied to the variants that have it; a name no variant has, a non-finite value or one
-    outside the parameter's range is a :class:`~h2plant.cli.UserError`."""
-    import math
+VARIANTS = ["H2Poster", "H2Road", "RefPoster", "RefRoad"]
 
-    from fmpy import read_model_description
 
-    from ..cli import UserError
+def _check_initialise(params, fmus) -> None:
+    """Each variant initialises with the params file's values (once each, milliseconds):
+    values the FMU refuses together (``accumulator.p0`` above ``circuit.p_static``) are one
+    usage error (``ValueError``, exit 2) before any run instead of as many failed runs."""
+    from ..fmu.sim import FmuInstance
 
-    try:
-        from ..paramfile import load_params
-    except ImportError:  # the CLI issue's module; until it lands, the documented format
-        load_params = _load_params_toml
-    values = load_params(path)
-    out = {v: {} for v in fmus}
-    ranges = {}
     for v, fmu in fmus.items():
-        md = read_model_description(str(fmu))
-        ranges[v] = {m.name: m for m in md.modelVariables if m.causality == "parameter"}
-    for name, value in values.items():
-        where = [v for v in fmus if name in ranges[v]]
-        if not where:
-            raise UserError(f"--params {path}: {name!r} is not a parameter of "
-                            f"{', '.join(fmus)}")
-        if not math.isfinite(value):
-            raise UserError(f"--params {path}: {name} = {value!r}: expected a finite number")
-        for v in where:
-            m = ranges[v][name]
-            lo = float(m.min) if m.min not in (None, "") else -math.inf
-            hi = float(m.max) if m.max not in (None, "") else math.inf
-            if not lo <= value <= hi:
-                raise UserError(f"--params {path}: {name} = {value!r}: expected a value in "
-                                f"[{lo:g}, {hi:g}] {m.unit or ''}".rstrip())
-            out[v][name] = float(value)
-    return out
+        values = params.for_variant(v)
+        if not values:
+            continue
+        inst = FmuInstance(fmu, name=v)
+        try:
+            inst.initialize(values=values)
+        except ValueError as exc:  # FmuError: the FMU's reason
+            why = " ".join(str(exc).split()).removeprefix(f"{v}: ")
+            raise ValueError(f"{v} refuses to initialise with the values of --params "
+                             f"{params.file}: {why}") from None
+        finally:
+            inst.free()
 
 
-def _load_params_toml(path) -> dict:
-    """``name = value`` pairs of a TOML file (floats, SI), the format of ``--params``."""
-    import tomllib
+def _overrides(params, cases) -> dict:
+    """``{(name, by): value}``: the params file's values that a run sets itself (an
+    excitation's road or speed, a robustness corner's plant data), which win."""
+    notes: dict = {}
+    if not params:
+        return notes
+    for c in cases:
+        rig = "road" if c.variant.endswith("Road") else "poster"
+        params.merged(c.variant, c.excitation.start_values(rig),
+                      f"excitation {c.excitation.name}", notes)
+        own = params.for_variant(c.variant)
+        corner = {k: v for k, v in c.start_values.items() if k in own and v != own[k]}
+        if corner:
+            params.merged(c.variant, corner, f"robustness case {c.condition}", notes)
+    return notes
 
-    from ..cli import UserError
 
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise UserError(f"--params {path}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"--params {path}: not TOML ({exc})") from None
-    out = {}
-    for k, v in data.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise UserError(f"--params {path}: {k} = {v!r}: expected a number (SI)")
-        out[k] = float(v)
-    return out
+def _report(failed, missed) -> None:
+    """The stderr lines of the exit-status rule: the failed runs and the targets not met."""
+    from ..progress import status
+
+    for r in failed:
+        status(f"h2plant control: run {r.case} failed: {r.message}")
+    for t in missed:
+        status(f"h2plant control: target not met: {t}")
+    if failed:
+        status(f"h2plant control: {len(failed)} run(s) failed (the others' results are "
+               "written, the failures are in summary.md); exit status 1")
 
 
 def run(args) -> int:
-    from ..cli import UserError, check_output_dir, new_output_dir
+    from .. import paramfile
+    from ..cli import EXIT_FAILED, EXIT_OK, UserError, check_output_dir, new_output_dir
 
     check_output_dir(args.out)
     if not (0 < args.short <= 1):
         raise UserError(f"--short {args.short}: expected a fraction in (0, 1]")
     import time
 
-    from ..scenarios.runner import ensure_fmus, fmu_dir, status
+    from ..fmu.find import check_build
+    from ..progress import status
+    from ..scenarios.runner import ensure_fmus, fmu_dir
     from .manoeuvres import load_campaign
     from .report import (
         CONTROLLERS,
@@ -168,8 +170,6 @@ def run(args) -> int:
         if e not in campaign["excitations"]:
             raise UserError(f"--excitation {e!r}: expected one of "
                             f"{', '.join(campaign['excitations'])}")
-    if args.params is not None and not args.params.is_file():
-        raise UserError(f"--params {args.params}: no such file")
     run_names = exs or list(campaign["excitations"])
     bound_roads = [] if args.no_bound else [r for r in campaign["clairvoyant"]["roads"]
                                            if r in run_names]
@@ -177,12 +177,19 @@ def run(args) -> int:
               and bool(ctrls))
     tic = time.perf_counter()
     folder = fmu_dir(args.fmu_dir)
+    # --fmu-dir writable and the C compiler only when FMUs are to be built; before the params
+    # file, whose check of stale FMUs builds their CasADi tables
+    check_build(VARIANTS, folder, rebuild=args.rebuild)
+    params = paramfile.from_args(args, VARIANTS, folder)  # checked before any build or run
     status(f"FMUs in {folder} (built if missing or stale)")
-    fmus = ensure_fmus(["H2Poster", "H2Road", "RefPoster", "RefRoad"], folder, jobs=args.jobs)
-    params = _load_params(args.params, fmus) if args.params is not None else None
+    fmus = ensure_fmus(VARIANTS, folder, rebuild=args.rebuild, jobs=args.jobs)
+    _check_initialise(params, fmus)
+    by_variant = {v: params.for_variant(v) for v in VARIANTS} if params else None
+    cases = build_cases(fmus, campaign, controllers=ctrls, excitations=exs,
+                        duration_scale=args.short, params=by_variant, robustness=robust)
+    notes = _overrides(params, cases)
+    paramfile.note_overrides(params, notes)
     with new_output_dir(args.out) as out:  # made (or refused) before any run
-        cases = build_cases(fmus, campaign, controllers=ctrls, excitations=exs,
-                            duration_scale=args.short, params=params, robustness=robust)
         status(f"designing the controllers ({', '.join(ctrls) or 'constant currents only'}) "
                f"and running {len(cases)} closed-loop cases"
                + (" (robustness included)" if robust else ""))
@@ -194,7 +201,7 @@ def run(args) -> int:
         bounds = {}
         for road in bound_roads:
             status(f"clairvoyant bound on {road} (IPOPT over the whole road)")
-            b, extra_rows = _bound(road, campaign, cases, fmus, limits, params, args.jobs,
+            b, extra_rows = _bound(road, campaign, cases, fmus, limits, by_variant, args.jobs,
                                    args.bound_iterations)
             if b is not None:
                 bounds[road] = b
@@ -209,15 +216,16 @@ def run(args) -> int:
                        [x[1] for x in nominal], out, bounds=bounds)
         judged, _ = write_summary(rows, out / "summary.md", figs, time.perf_counter() - tic,
                                   bounds=bounds, short=args.short, campaign=campaign,
-                                  params_file=args.params)
+                                  params_line=params.header(notes))
     print(out / "summary.md")
     failed = [r for r in rows if r.status != "ok"]
-    for r in failed:
-        print(f"failed: {r.case}: {r.message}", file=sys.stderr)
     missed = [t for t, _, ok in judged if ok != "yes"]
-    for t in missed:
-        print(f"target not met: {t}", file=sys.stderr)
-    return 1 if failed or (args.check and missed) else 0
+    _report(failed, missed)
+    if failed or (args.check and missed):
+        if not failed:
+            status("h2plant control: --check: a judged target does not hold; exit status 1")
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def _bound(road, campaign, cases, fmus, limits, params, jobs=None, max_iter=None):

@@ -124,10 +124,13 @@ def _delay_steps(delay, dt):
 
 
 def _delayed(hist, n, f):
-    """The sample ``(n + f)`` steps old from the history list (newest last; trimmed here)."""
-    if f == 0.0:
-        return hist.pop(0) if n else hist.pop()
-    y = (1 - f) * hist[-1 - n] + f * hist[-2 - n]
+    """The sample ``(n + f)`` steps old from the history list (newest last, at least
+    ``n + 2`` long when ``f > 0``, ``n + 1`` otherwise; its oldest entry is dropped here).
+
+    Indexed from the newest end: a pop from the front of the history of ``n + 1`` samples
+    that ``closed_loop`` used to keep returned the sample ``n + 1`` steps old, so the
+    campaign's "2 ms" delay was 4 ms."""
+    y = hist[-1 - n] if f == 0.0 else (1 - f) * hist[-1 - n] + f * hist[-2 - n]
     hist.pop(0)
     return y
 
@@ -362,7 +365,7 @@ def run_cases(cases, jobs: int | None = None, progress: bool = True) -> list[Clo
     """Run the cases (in ``jobs`` processes; default the CPU count) in the given order."""
     from fmpy import extract
 
-    from ..scenarios.runner import Progress
+    from ..progress import Progress
 
     cases = list(cases)
     if jobs is not None and (not isinstance(jobs, int) or jobs < 1):
@@ -380,7 +383,8 @@ def run_cases(cases, jobs: int | None = None, progress: bool = True) -> list[Clo
             for i, task in enumerate(tasks):
                 results[i] = _worker(task)
                 if bar:
-                    bar.step(f"{cases[i].name} {results[i].cpu:.1f} s")
+                    bar.step(f"{cases[i].name} {results[i].cpu:.1f} s",
+                             ok=results[i].status == "ok")
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
                 futs = {pool.submit(_worker, task): i for i, task in enumerate(tasks)}
@@ -388,7 +392,8 @@ def run_cases(cases, jobs: int | None = None, progress: bool = True) -> list[Clo
                     i = futs[fut]
                     results[i] = fut.result()
                     if bar:
-                        bar.step(f"{cases[i].name} {results[i].cpu:.1f} s")
+                        bar.step(f"{cases[i].name} {results[i].cpu:.1f} s",
+                             ok=results[i].status == "ok")
     finally:
         for d in unzipped.values():
             shutil.rmtree(d, ignore_errors=True)

@@ -142,26 +142,35 @@ def build_cases(fmus: dict, campaign: dict, *, controllers=CONTROLLERS, currents
     params = params or {}
     cases = []
     for k, (name, ex) in enumerate(campaign["excitations"].items()):
-        seed = 100 + k  # sensor-noise seed: fixed per excitation, the same for every controller
         if excitations is not None and name not in excitations:
             continue
         ex = _shorten(ex, duration_scale, dt)
         road = ex.rig == "road"
         h2, ref = ("H2Road", "RefRoad") if road else ("H2Poster", "RefPoster")
+        ph2, pref = _file_values(params, h2, ex), _file_values(params, ref, ex)
+        seed = 100 + k  # sensor-noise seed: fixed per excitation, the same for every controller
         for I in currents:
             cases.append(Case(f"{name}/H2_{I:g}A", str(fmus[h2]), ex, "constant", h2,
-                              {"current": I}, dt=dt, speed_control=sc,
-                              start_values=params.get(h2, {})))
+                              {"current": I}, dt=dt, speed_control=sc, start_values=ph2))
         for ctrl in controllers:
             cases.append(controller_case(f"{name}/{ctrl}", ctrl, fmus[h2], ex, h2, campaign,
-                                         seed=seed, start_values=params.get(h2, {}),
+                                         seed=seed, start_values=ph2,
                                          plant_params=params.get("H2Poster")))
         cases.append(Case(f"{name}/Ref_ARB", str(fmus[ref]), ex, "passive", ref, dt=dt,
-                          speed_control=sc, start_values=params.get(ref, {})))
+                          speed_control=sc, start_values=pref))
     if robustness:
         cases += robustness_cases(fmus, campaign, controllers=controllers, currents=currents,
                                   duration_scale=duration_scale, params=params)
     return cases
+
+
+def _file_values(params: dict, variant: str, ex) -> dict:
+    """The ``--params`` values of ``variant`` (``params``: ``{variant: {name: value}}``) that
+    the excitation does not set itself: what a run sets (its road, its speed) wins over the
+    file, as in the other commands."""
+    rig = "road" if variant.endswith("Road") else "poster"
+    own = ex.start_values(rig)
+    return {k: v for k, v in params.get(variant, {}).items() if k not in own}
 
 
 def robustness_cases(fmus, campaign, *, controllers=CONTROLLERS, currents=None,
@@ -179,7 +188,7 @@ def robustness_cases(fmus, campaign, *, controllers=CONTROLLERS, currents=None,
     seed = 100 + names.index(name)
     variant = "H2Road" if ex.rig == "road" else "H2Poster"
     fmu = fmus[variant]
-    base = dict((params or {}).get(variant, {}))
+    base = _file_values(params or {}, variant, ex)
     causal = [c for c in controllers if c not in PREVIEW]
     currents = list(campaign["currents"] if currents is None else currents)
     cases = []
@@ -524,8 +533,12 @@ def robustness_section(rows, excitation) -> list[str]:
 
 
 def write_summary(rows, path: Path, figures: list[str], wall: float, *, bounds=None,
-                  short: float = 1.0, params_file=None, campaign=None) -> tuple[list, list]:
-    """``summary.md``; returns the targets ``(judged, not_judged)``."""
+                  short: float = 1.0, params_line: str = "", campaign=None
+                  ) -> tuple[list, list]:
+    """``summary.md``; returns the targets ``(judged, not_judged)``.
+
+    ``params_line``: the line on the ``--params`` file's values
+    (:meth:`h2plant.paramfile.ParamSet.header`), empty without one."""
     gain_t = campaign["clairvoyant"]["gain_target"] if campaign else 0.15
     share_t = campaign["clairvoyant"]["share_target"] if campaign else 0.6
     judged, not_judged = targets(rows, bounds, gain_target=gain_t, share_target=share_t,
@@ -540,9 +553,9 @@ def write_summary(rows, path: Path, figures: list[str], wall: float, *, bounds=N
         lines.append(f"Every run is shortened to {short:g} of its stated duration "
                      "(`--short`): the targets are stated for the full runs, so the rows below "
                      "say nothing about them.")
-    if params_file:
-        lines.append(f"Plant parameters from `{params_file}` (`--params`), set in every run "
-                     "and in the model-based designs.")
+    if params_line:
+        lines += ["", params_line + " They are also used by the model-based designs (LQR, "
+                  "MPC, the clairvoyant bound's reduced plant)."]
     lines += ["", "## Targets", ""]
     lines += _table(["target", "measured", "met"], [list(j) for j in judged])
     if not_judged:
