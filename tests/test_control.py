@@ -542,3 +542,34 @@ def test_tuning_example_runs(built_fmus, tmp_path):
     for line in last:
         wk = float(line.split("Wk RMS ")[1].split()[0])
         assert 0.3 < wk < 3.0 and "VDV" in line and "We roll" in line
+
+
+def _row(kind, label, wk, tyre, contacts=0.0):
+    from h2plant.control.report import TARGET_ROAD, Row
+
+    return Row(f"{TARGET_ROAD}/{label}", TARGET_ROAD, kind, label,
+               {"wk_rms_az": wk, "tyre_load_rms_rel": tyre, "stop_contacts": contacts}, "ok", "",
+               0.0, 20.0)
+
+
+@pytest.mark.parametrize("wk, tyre, met, against", [
+    (0.80, 0.300, "yes", "1 A"),   # 0.80 vs 1 A's 1.00 (tyre 0.30 within 5 %): 20 %
+    (0.90, 0.300, "no", "1 A"),    # 10 %
+    (0.85, 0.250, "no", "0.3 A"),  # better road holding than every constant: against all,
+    (0.78, 0.250, "yes", "0.3 A"), # the most comfortable (0.3 A, Wk 0.95): 10.5 % / 17.9 %
+])
+def test_comfort_target_compares_with_the_constants(wk, tyre, met, against):
+    """The 15 % target against the constants of no worse road holding (tyre load within 5 %),
+    and against every constant when the controller holds the road better than all of them:
+    never met because nothing was compared."""
+    from h2plant.control.report import targets
+
+    const = [_row("constant", "0.3 A", 0.95, 0.40), _row("constant", "1 A", 1.00, 0.30),
+             _row("constant", "1.6 A", 1.20, 0.29)]
+    judged, _ = targets(const + [_row("controller", "lqr", wk, tyre)])
+    (row,) = [j for j in judged if j[0].startswith("class C at 20 m/s: best causal")]
+    assert row[2] == met, row
+    assert (f"against {against} (" in row[1]) is (tyre == 0.300), row
+    assert (f"against the most comfortable, {against} (" in row[1]) is (tyre == 0.250), row
+    g = 1 - wk / {"1 A": 1.00, "0.3 A": 0.95}[against]
+    assert f"{100 * g:.1f} %" in row[1]

@@ -15,6 +15,7 @@ import os
 import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -342,6 +343,13 @@ def make_controller(case: Case):
     return design(case.controller, case.variant, case.dt, **case.options)
 
 
+def _failed(case: Case, exc: BaseException) -> ClosedLoopResult:
+    return ClosedLoopResult(case=case.name, controller=case.controller,
+                            excitation=case.excitation.name, variant=case.variant,
+                            t=np.zeros(0), names=[], y=np.zeros((0, 0)), u=np.zeros((0, 8)),
+                            status="failed", message=f"{type(exc).__name__}: {exc}")
+
+
 def _run(case: Case, unzip_dir: str | None):
     try:
         ctrl = make_controller(case)
@@ -350,10 +358,7 @@ def _run(case: Case, unzip_dir: str | None):
                            speed_control=case.speed_control,
                            start_values={**CAMPAIGN_START_VALUES, **case.start_values})
     except Exception as exc:  # noqa: BLE001 - a failed case is recorded, the others go on
-        return ClosedLoopResult(case=case.name, controller=case.controller,
-                                excitation=case.excitation.name, variant=case.variant,
-                                t=np.zeros(0), names=[], y=np.zeros((0, 0)), u=np.zeros((0, 8)),
-                                status="failed", message=f"{type(exc).__name__}: {exc}")
+        return _failed(case, exc)
 
 
 def _worker(args):
@@ -390,7 +395,10 @@ def run_cases(cases, jobs: int | None = None, progress: bool = True) -> list[Clo
                 futs = {pool.submit(_worker, task): i for i, task in enumerate(tasks)}
                 for fut in as_completed(futs):
                     i = futs[fut]
-                    results[i] = fut.result()
+                    try:
+                        results[i] = fut.result()
+                    except BrokenProcessPool as exc:  # the worker died (memory, a signal)
+                        results[i] = _failed(cases[i], exc)
                     if bar:
                         bar.step(f"{cases[i].name} {results[i].cpu:.1f} s",
                              ok=results[i].status == "ok")

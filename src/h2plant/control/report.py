@@ -6,8 +6,11 @@ Used by ``h2plant control --out DIR`` (:mod:`h2plant.control.cli`).
 
 Comfort gain (:func:`comfort_gain`, the targets' metric): a run's least relative Wk-weighted
 RMS acceleration gain over the constant currents of the same plant and road whose tyre-load
-RMS is at most 5 % above the run's own (``1 - Wk / Wk_constant``); a controller's share of
-the clairvoyant bound is its gain over the bound's, both on the reduced plant.
+RMS is at most 5 % above the run's own (``1 - Wk / Wk_constant``); a run that holds the road
+better than every constant (none within 5 %) is judged against all of them, its gain over the
+most comfortable one (as ``benchmarks/tune_controllers.py`` scores it), never a target met
+because nothing was compared. A controller's share of the clairvoyant bound is its gain over
+the bound's, both on the reduced plant.
 """
 
 from __future__ import annotations
@@ -359,12 +362,21 @@ def targets(rows, bounds=None, *, gain_target=0.15, share_target=0.6, short=1.0)
         g, r = comfort_gain(best, const)
         peers = [c for c in const
                  if c.kpis["tyre_load_rms_rel"] <= 1.05 * best.kpis["tyre_load_rms_rel"]]
+        above_all = r is None  # holds the road better than every constant: beat them all
+        if above_all:
+            g, r = bound_gain(best, const)
+            peers = const
         contacts_ok = all(best.kpis["stop_contacts"] <= c.kpis["stop_contacts"] for c in peers)
-        if r is None:
-            meas = (f"best causal controller {best.label}: Wk {best.kpis['wk_rms_az']:.3f} m/s², "
-                    f"tyre load {best.kpis['tyre_load_rms_rel']:.3f}; no constant current has a "
-                    "tyre load within 5 % of it")
-            ok = "yes" if contacts_ok else "no"
+        if above_all:
+            meas = (f"best causal controller {best.label}: Wk {best.kpis['wk_rms_az']:.3f} m/s² "
+                    f"(tyre load {best.kpis['tyre_load_rms_rel']:.3f}) holds the road better "
+                    f"than every constant current (none within 5 %), so it is judged against "
+                    f"all of them: gain {100 * g:.1f} % against the most comfortable, {r.label} "
+                    f"(Wk {r.kpis['wk_rms_az']:.3f}, tyre load "
+                    f"{r.kpis['tyre_load_rms_rel']:.3f}); stop contacts "
+                    f"{best.kpis['stop_contacts']:g} vs "
+                    f"{min(p.kpis['stop_contacts'] for p in peers):g}")
+            ok = "yes" if (g >= gain_target and contacts_ok) else "no"
         else:
             meas = (f"best causal controller {best.label}: Wk {best.kpis['wk_rms_az']:.3f} m/s² "
                     f"(tyre load {best.kpis['tyre_load_rms_rel']:.3f}); least gain "
@@ -502,8 +514,9 @@ def robustness_section(rows, excitation) -> list[str]:
              "of the uncertain data's box (`model/control/campaign.toml`, `[robustness]`), with "
              "the sensor noise scaled and with a longer sensor delay. Each cell: comfort gain "
              "[%] over the constant currents of no better road holding on that plant (the "
-             "nominal constants for noise and delay), Wk RMS [m/s²] / tyre-load RMS; — where "
-             "the controller holds the road better than every constant (none within 5 %).", ""]
+             "nominal constants for noise and delay), Wk RMS [m/s²] / tyre-load RMS; * where "
+             "the controller holds the road better than every constant (none within 5 %): the "
+             "gain against the most comfortable constant, as in the targets.", ""]
     body = []
     for c in ctrls:
         cells = [c]
@@ -515,8 +528,11 @@ def robustness_section(rows, excitation) -> list[str]:
             if not row or not const:
                 cells.append("")
                 continue
-            g = comfort_gain(row[0], const)[0]
-            cells.append(f"{_fmt(g, 100) or '—'} ({row[0].kpis['wk_rms_az']:.3f} / "
+            g, peer = comfort_gain(row[0], const)
+            star = ""
+            if peer is None:  # better road holding than every constant: against them all
+                g, star = bound_gain(row[0], const)[0], "*"
+            cells.append(f"{_fmt(g, 100)}{star} ({row[0].kpis['wk_rms_az']:.3f} / "
                          f"{row[0].kpis['tyre_load_rms_rel']:.3f})")
         body.append(cells)
     best = []
