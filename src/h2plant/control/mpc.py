@@ -109,7 +109,9 @@ class MPC(_ForceController):
                                                   "a": ca.Sparsity(0, n)},
                                {"print_time": False, "error_on_fail": False,
                                 **({"printLevel": "none"} if solver == "qpoases" else {}),
-                                **({"verbose": False} if solver == "osqp" else {})})
+                                # OSQP's own options (CasADi's top-level "verbose" is
+                                # CasADi's, and OSQP printed every solve)
+                                **({"osqp": {"verbose": False}} if solver == "osqp" else {})})
         self._road = None
         super().__init__(dt, model, vmap, highpass=0.3, **kw)
 
