@@ -573,3 +573,34 @@ def test_comfort_target_compares_with_the_constants(wk, tyre, met, against):
     assert (f"against the most comfortable, {against} (" in row[1]) is (tyre == 0.250), row
     g = 1 - wk / {"1 A": 1.00, "0.3 A": 0.95}[against]
     assert f"{100 * g:.1f} %" in row[1]
+
+
+def test_what_a_run_sets_wins_over_the_params_file():
+    """`--params`: an excitation's own values (the road rig's speed v0) replace the file's in
+    its runs and are named in the summary's header; the robustness corners' plant data replace
+    it in those runs only (one sentence); every other run takes the file's values."""
+    from pathlib import Path
+
+    from h2plant.control.cli import VARIANTS, _overrides
+    from h2plant.control.report import build_cases
+    from h2plant.paramfile import ParamSet
+
+    ps = ParamSet(Path("p.toml"), {"v0": 15.0, "ces.area_scale": 1.1},
+                  {"v0": ("H2Road", "RefRoad"), "ces.area_scale": ("H2Poster", "H2Road")},
+                  tuple(VARIANTS))
+    cases = build_cases({v: f"{v}.fmu" for v in VARIANTS}, load_campaign(), controllers=["lqr"],
+                        excitations=["bump", "iso_C_20"],
+                        params={v: ps.for_variant(v) for v in VARIANTS}, robustness=True)
+    by = {c.name: c for c in cases}
+    assert "v0" not in by["bump/H2_1A"].start_values  # the bump's 10 m/s, not the file's 15
+    assert by["bump/H2_1A"].start_values["ces.area_scale"] == 1.1
+    assert by["iso_C_20/lqr"].start_values == {"ces.area_scale": 1.1}
+    assert by["iso_C_20/plant llll/lqr"].start_values["ces.area_scale"] == 0.8
+    assert by["iso_C_20/Ref_ARB"].start_values == {}
+    notes, corners = _overrides(ps, cases)
+    assert notes == {("v0", "excitation bump"): 10.0}
+    assert corners == ("The robustness corners set their own `ces.area_scale` (0.8 and 1.2) "
+                       "over the file's values, which every other run uses.")
+    head = ps.header(notes)
+    assert "`v0` = 15 (not used: replaced by the value of excitation bump (10))" in head
+    assert "`ces.area_scale` = 1.1;" in head

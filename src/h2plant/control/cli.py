@@ -102,21 +102,32 @@ def _check_initialise(params, fmus) -> None:
             inst.free()
 
 
-def _overrides(params, cases) -> dict:
-    """``{(name, by): value}``: the params file's values that a run sets itself (an
-    excitation's road or speed, a robustness corner's plant data), which win."""
+def _overrides(params, cases) -> tuple[dict, str]:
+    """What a run sets itself over the params file's values, which then win: ``(notes,
+    corners)``. ``notes`` (``{(name, by): value}``, :meth:`h2plant.paramfile.ParamSet.merged`):
+    the file values an excitation sets (its road, its speed), unused there; ``corners``: one
+    sentence naming the file values the robustness corners move (used in every other run),
+    empty if none."""
     notes: dict = {}
+    moved: dict = {}
     if not params:
-        return notes
+        return notes, ""
     for c in cases:
         rig = "road" if c.variant.endswith("Road") else "poster"
         params.merged(c.variant, c.excitation.start_values(rig),
                       f"excitation {c.excitation.name}", notes)
         own = params.for_variant(c.variant)
-        corner = {k: v for k, v in c.start_values.items() if k in own and v != own[k]}
-        if corner:
-            params.merged(c.variant, corner, f"robustness case {c.condition}", notes)
-    return notes
+        for k, v in c.start_values.items():
+            if k in own and v != own[k]:
+                moved.setdefault(k, set()).add(v)
+    if not moved:
+        return notes, ""
+    from ..paramfile import show
+
+    what = ", ".join(f"`{k}` ({' and '.join(show(v) for v in sorted(vs))})"
+                     for k, vs in moved.items())
+    return notes, (f"The robustness corners set their own {what} over the file's values, "
+                   "which every other run uses.")
 
 
 def _report(failed, missed) -> None:
@@ -187,8 +198,10 @@ def run(args) -> int:
     by_variant = {v: params.for_variant(v) for v in VARIANTS} if params else None
     cases = build_cases(fmus, campaign, controllers=ctrls, excitations=exs,
                         duration_scale=args.short, params=by_variant, robustness=robust)
-    notes = _overrides(params, cases)
+    notes, corners = _overrides(params, cases)
     paramfile.note_overrides(params, notes)
+    if corners:
+        status(f"--params {params.file}: {corners}")
     with new_output_dir(args.out) as out:  # made (or refused) before any run
         status(f"designing the controllers ({', '.join(ctrls) or 'constant currents only'}) "
                f"and running {len(cases)} closed-loop cases"
@@ -216,7 +229,8 @@ def run(args) -> int:
                        [x[1] for x in nominal], out, bounds=bounds)
         judged, _ = write_summary(rows, out / "summary.md", figs, time.perf_counter() - tic,
                                   bounds=bounds, short=args.short, campaign=campaign,
-                                  params_line=params.header(notes))
+                                  params_line=" ".join(x for x in (params.header(notes),
+                                                                   corners) if x))
     print(out / "summary.md")
     failed = [r for r in rows if r.status != "ok"]
     missed = [t for t, _, ok in judged if ok != "yes"]
