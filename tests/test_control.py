@@ -237,11 +237,63 @@ def test_closed_loop_noise_delay_and_refusals(poster_fmu):
     assert np.all((a.u >= I_MIN) & (a.u <= I_MAX))
     with pytest.raises(ValueError, match="noise: 'az_wheel_fl' is not a sensor"):
         closed_loop(poster_fmu, design("skyhook"), ex, noise={"az_wheel_fl": 0.1})
-    with pytest.raises(ValueError, match="delay = 0.003 s: expected a multiple"):
-        closed_loop(poster_fmu, design("skyhook"), ex, delay=0.003)
+    with pytest.raises(ValueError, match="delay = -0.001: expected a delay >= 0 s"):
+        closed_loop(poster_fmu, design("skyhook"), ex, delay=-0.001)
     with pytest.raises(ValueError, match="runs on the road rig"):
         closed_loop(poster_fmu, design("skyhook"),
                        Excitation(name="b", rig="road", duration=0.2, speed=10.0))
+
+
+def test_fractional_delay_interpolates_the_samples():
+    """A delay between two samples: the controller sees the linear interpolation of the two
+    samples around it (a 5 ms delay at 2 ms steps: half of 4 ms and half of 6 ms ago)."""
+    from h2plant.control.closed_loop import _delay_steps, _delayed
+
+    assert _delay_steps(0.005, 0.002) == (2, pytest.approx(0.5))
+    assert _delay_steps(0.004, 0.002) == (2, 0.0)
+    n, f = _delay_steps(0.005, 0.002)
+    hist = [np.zeros(1)] * (n + 2)
+    seen = []
+    for k in range(1, 10):
+        hist.append(np.array([float(k)]))
+        seen.append(float(_delayed(hist, n, f)[0]))
+    # sample k is taken at step k; at step k the controller sees k - 2.5 (0 before the start)
+    assert seen[3:] == pytest.approx([k - 2.5 for k in range(4, 10)])
+    hist = [np.zeros(1)] * 2  # an integer delay: the sample n steps old
+    out = []
+    for k in range(1, 5):
+        hist.append(np.array([float(k)]))
+        out.append(float(_delayed(hist, 1, 0.0)[0]))
+    assert out == [0.0, 1.0, 2.0, 3.0]
+
+
+@pytest.mark.parametrize("delay, steps", [(0.0, 0.0), (0.002, 1.0), (0.004, 2.0),
+                                          (0.005, 2.5)])
+def test_closed_loop_delay_is_the_one_asked_for(poster_fmu, delay, steps):
+    """Through the FMU loop: with a delay of ``steps`` controller steps the controller sees,
+    at step k, the recorded (noise-free) sample of step k - steps (interpolated between two
+    samples for a fraction; the start value before the run)."""
+    from h2plant.control.controllers import Controller
+
+    class Probe(Controller):
+        def reset(self):
+            super().reset()
+            self.seen = []
+
+        def step(self, t, y):
+            self.seen.append(float(y[0]))
+            return np.full(8, 1.0)
+
+    ex = IsoRoad(name="r", rig="any", duration=0.1, speed=20.0, road_class="C", seed=2,
+                 taper=0.02)
+    probe = Probe(0.002, ["stroke_vel_fl"])
+    r = closed_loop(poster_fmu, probe, ex, delay=delay)
+    y = r["stroke_vel_fl"]
+    k = np.arange(4, y.size - 1)
+    lo, f = int(steps), steps - int(steps)
+    want = (1 - f) * y[k - lo] + f * y[k - lo - 1]
+    np.testing.assert_allclose(np.array(probe.seen)[k], want, rtol=0, atol=1e-15)
+    assert np.ptp(y[k]) > 1e-3  # the sensor moves: a wrong delay would show
 
 
 def test_run_cases_records_failures_and_keeps_order(poster_fmu):
@@ -264,24 +316,130 @@ def _h2plant(*args, cwd=None):
                           capture_output=True, text=True, timeout=900)
 
 
+def _md_tables(text):
+    """Every Markdown table of ``text`` as a list of its rows."""
+    tables, cur = [], []
+    for line in text.splitlines():
+        if line.startswith("|"):
+            cur.append(line)
+        elif cur:
+            tables.append(cur)
+            cur = []
+    return tables + ([cur] if cur else [])
+
+
+def assert_tables_well_formed(text):
+    """Item 7: every row of every table has as many cells as its header (pipes in cells are
+    escaped)."""
+    from h2plant.control.report import md_cells
+
+    tables = _md_tables(text)
+    assert tables
+    for t in tables:
+        n = md_cells(t[0])
+        assert n >= 2 and all(md_cells(r) == n for r in t), t[0]
+
+
 def test_control_command_short_campaign(built_fmus, tmp_path):
     """`h2plant control` end to end on shortened runs: every case runs, the indicators, traces,
-    figures and the summary with its targets table are written."""
+    figures and the summary with its targets table are written; the shortened summary says so
+    in its title and on every target row (issue 27 item 6); tables are well formed (item 7)."""
     out = tmp_path / "ctrl"
     fmu_dir = built_fmus["H2Poster"].parent
     r = _h2plant("control", "--out", out, "--fmu-dir", fmu_dir, "--short", "0.05",
                  "--excitation", "iso_C_20", "--excitation", "step_steer", "--controller", "lqr",
-                 "--controller", "groundhook", "-j", "2")
+                 "--controller", "groundhook", "--no-bound", "--no-robustness", "-j", "2")
     assert r.returncode == 0, r.stderr[-2000:]
     rows = (out / "kpis.csv").read_text().splitlines()
     assert len(rows) == 1 + 2 * (7 + 2 + 1)
     assert all(",ok," in row for row in rows[1:])
     summary = (out / "summary.md").read_text()
-    assert "| target | measured | met |" in summary and "class C at 20 m/s" in summary
-    assert "step steer: peak roll" in summary
+    assert summary.splitlines()[0].endswith("(shortened runs: x0.05 of the stated durations)")
+    targets = summary.split("## Targets", 1)[1].split("##", 1)[0]
+    judged = [line for line in targets.splitlines() if line.startswith("| [")]
+    assert len(judged) >= 2 and all(line.startswith("| [shortened runs, x0.05]")
+                                    for line in judged)
+    assert "class C at 20 m/s" in summary and "step steer: peak roll" in summary
+    assert "Not judged:" in summary and "clairvoyant bound" in summary  # --no-bound
+    assert_tables_well_formed(summary)
+    assert "peak \\|roll\\|" in summary
     for f in ("comfort_vs_road_holding.png", "wk_psd.png", "trace_step_steer_roll.png"):
         assert (out / f).stat().st_size > 10_000
     assert (out / "traces" / "iso_C_20" / "lqr.csv").is_file()
+    # missed targets are listed on stderr; --check turns them into exit status 1 (item 10)
+    missed = [line for line in r.stderr.splitlines()
+              if line.startswith("h2plant control: target not met:")]
+    judged_no = [line for line in judged if line.rstrip().endswith("| no |")]
+    assert len(missed) == len(judged_no)
+
+
+def test_control_command_not_judged_and_constant_only(built_fmus, tmp_path):
+    """Item 8: no target road, so the targets are listed as not judged with what they need;
+    item 9: `--controller constant` runs the constant currents (and the reference car) alone;
+    item 10: with nothing judged, --check exits 0."""
+    out = tmp_path / "c"
+    r = _h2plant("control", "--out", out, "--fmu-dir", built_fmus["H2Poster"].parent,
+                 "--short", "0.05", "--excitation", "step_steer", "--controller", "constant",
+                 "--check", "-j", "2")
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = (out / "kpis.csv").read_text().splitlines()
+    assert len(rows) == 1 + 7 + 1
+    summary = (out / "summary.md").read_text()
+    targets = summary.split("## Targets", 1)[1].split("\n## ", 1)[0]
+    assert "Not judged:" in targets
+    nj = [line for line in targets.splitlines() if line.startswith("- ")]
+    assert len(nj) == 4 and all("needs" in line for line in nj)
+    assert_tables_well_formed(summary)
+
+
+def test_control_command_params_file(built_fmus, tmp_path):
+    """`--params FILE`: names applied to the variants that have them, said in the summary; an
+    unknown name or a value out of range is refused in one line (exit 2) before any run."""
+    good = tmp_path / "p.toml"
+    good.write_text('"ces.area_scale" = 1.2\n"front.spring_rate" = 30000.0\n')
+    base = ["control", "--fmu-dir", built_fmus["H2Poster"].parent, "--short", "0.05",
+            "--excitation", "step_steer", "--controller", "constant", "--no-traces", "-j", "2"]
+    r = _h2plant(*base, "--out", tmp_path / "a", "--params", good)
+    assert r.returncode == 0, r.stderr[-2000:]
+    text = (tmp_path / "a" / "summary.md").read_text()
+    assert f"FMU parameters from `{good}`" in text and "`ces.area_scale` = 1.2" in text
+    plain = _h2plant(*base, "--out", tmp_path / "b")
+    assert plain.returncode == 0
+    ka = (tmp_path / "a" / "kpis.csv").read_text().splitlines()
+    kb = (tmp_path / "b" / "kpis.csv").read_text().splitlines()
+    assert ka[1].split(",")[8:] != kb[1].split(",")[8:]  # the plant changed
+    for text, msg in (('"no.such" = 1.0\n', "field 'no.such' = 1: expected a parameter of"),
+                      ('"ces.area_scale" = -5.0\n',
+                       "field 'ces.area_scale' = -5: expected a value in the range of")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        r = _h2plant(*base, "--out", tmp_path / "never", "--params", bad)
+        assert r.returncode == 2 and msg in r.stderr, r.stderr
+        assert not (tmp_path / "never").exists()
+    # values the FMU refuses together: one usage error before any run, not failed runs
+    bad.write_text('"accumulator.p0" = 2.5e6   # Pa, above circuit.p_static\n')
+    r = _h2plant(*base, "--out", tmp_path / "never", "--params", bad)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert (f"H2Poster refuses to initialise with the values of --params {bad}: "
+            "fmi2ExitInitializationMode: the parameters violate the relation "
+            "'accumulator.p0 < circuit.p_static'") in r.stderr
+    assert "closed-loop runs" not in r.stderr and not (tmp_path / "never").exists()
+
+
+def test_control_command_check_exits_1_on_a_missed_target(built_fmus, tmp_path):
+    """Item 10: a missed target is a result (exit 0, listed on stderr) unless --check asks
+    for exit status 1."""
+    out = tmp_path / "k"
+    args = ["control", "--fmu-dir", built_fmus["H2Poster"].parent, "--short", "0.03",
+            "--excitation", "iso_C_20", "--controller", "groundhook", "--no-bound",
+            "--no-robustness", "--no-traces", "-j", "2"]
+    r = _h2plant(*args, "--out", out)
+    missed = [line for line in r.stderr.splitlines()
+              if line.startswith("h2plant control: target not met:")]
+    assert r.returncode == 0 and missed, r.stderr[-2000:]
+    r = _h2plant(*args, "--out", tmp_path / "k2", "--check")
+    assert r.returncode == 1 and "target not met:" in r.stderr
+    assert "--check: a judged target does not hold; exit status 1" in r.stderr
 
 
 @pytest.mark.parametrize("args, text", [
@@ -289,12 +447,25 @@ def test_control_command_short_campaign(built_fmus, tmp_path):
     (["--excitation", "iso_Z_20"], "--excitation 'iso_Z_20': expected one of"),
     (["--short", "0"], "--short 0.0: expected a fraction"),
     (["--jobs", "0"], "expected an integer >= 1"),
+    (["--params", "no_such_file.toml"], "--params no_such_file.toml: no such file"),
 ])
 def test_control_command_refuses_bad_flags(tmp_path, args, text):
     out = tmp_path / "never"
     r = _h2plant("control", "--out", out, *args)
     assert r.returncode == 2 and text in r.stderr
     assert not out.exists()
+
+
+def test_control_help_states_the_exit_status_rule():
+    """The rule of every command that runs the FMUs (h2plant.cli.exit_status_epilog), with
+    --check, --params FILE and --rebuild as for paper and scenario."""
+    r = _h2plant("control", "--help")
+    text = " ".join(r.stdout.split())
+    assert r.returncode == 0
+    assert "exit status: 0 = the command did its job" in text and "targets that do not hold" in text
+    assert "1 = a run failed at run time" in text and "2 = usage error" in text
+    assert "--check was given and a judged target does not hold" in text
+    assert "--check " in text and "--params FILE" in text and "--rebuild" in text
 
 
 def test_control_command_refuses_a_file_as_out(tmp_path):
@@ -313,6 +484,12 @@ def test_per_sample_inverse_equals_the_vectorised_one(vmap):
                                rtol=0, atol=1e-12)
     I = rng.uniform(0.2, 1.7, size=400)
     np.testing.assert_allclose(vmap.forces(v, I), vmap.force(v, I), rtol=1e-12, atol=1e-9)
+
+
+def test_committed_summary_tables_are_well_formed():
+    from h2plant.modeldata import checkout_root
+
+    assert_tables_well_formed((checkout_root() / "docs" / "control" / "summary.md").read_text())
 
 
 def test_readme_quotes_the_committed_control_results():
@@ -345,3 +522,85 @@ def test_lqr_example_runs(built_fmus):
     assert r.returncode == 0, r.stderr[-2000:]
     wk = float(r.stdout.split("Wk RMS ")[1].split()[0])
     assert 0.3 < wk < 3.0
+
+
+def test_tuning_example_runs(built_fmus, tmp_path):
+    """examples/tune_skyhook_iso2631.py (issue 28 item 5): under 60 lines, from any folder,
+    ending in the ISO 2631 indicators of the tuned controller and of a constant current."""
+    import subprocess
+    import sys
+
+    from h2plant.modeldata import checkout_root
+
+    script = checkout_root() / "examples" / "tune_skyhook_iso2631.py"
+    assert len(script.read_text().splitlines()) < 60
+    r = subprocess.run([sys.executable, str(script), str(built_fmus["H2Poster"])], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    last = r.stdout.strip().splitlines()[-2:]
+    assert last[0].startswith("skyhook") and last[1].startswith("constant 1.0 A")
+    for line in last:
+        wk = float(line.split("Wk RMS ")[1].split()[0])
+        assert 0.3 < wk < 3.0 and "VDV" in line and "We roll" in line
+
+
+def _row(kind, label, wk, tyre, contacts=0.0):
+    from h2plant.control.report import TARGET_ROAD, Row
+
+    return Row(f"{TARGET_ROAD}/{label}", TARGET_ROAD, kind, label,
+               {"wk_rms_az": wk, "tyre_load_rms_rel": tyre, "stop_contacts": contacts}, "ok", "",
+               0.0, 20.0)
+
+
+@pytest.mark.parametrize("wk, tyre, met, against", [
+    (0.80, 0.300, "yes", "1 A"),   # 0.80 vs 1 A's 1.00 (tyre 0.30 within 5 %): 20 %
+    (0.90, 0.300, "no", "1 A"),    # 10 %
+    (0.85, 0.250, "no", "0.3 A"),  # better road holding than every constant: against all,
+    (0.78, 0.250, "yes", "0.3 A"), # the most comfortable (0.3 A, Wk 0.95): 10.5 % / 17.9 %
+])
+def test_comfort_target_compares_with_the_constants(wk, tyre, met, against):
+    """The 15 % target against the constants of no worse road holding (tyre load within 5 %),
+    and against every constant when the controller holds the road better than all of them:
+    never met because nothing was compared."""
+    from h2plant.control.report import targets
+
+    const = [_row("constant", "0.3 A", 0.95, 0.40), _row("constant", "1 A", 1.00, 0.30),
+             _row("constant", "1.6 A", 1.20, 0.29)]
+    judged, _ = targets(const + [_row("controller", "lqr", wk, tyre)])
+    (row,) = [j for j in judged if j[0].startswith("class C at 20 m/s: best causal")]
+    assert row[2] == met, row
+    assert (f"against {against} (" in row[1]) is (tyre == 0.300), row
+    assert (f"against the most comfortable, {against} (" in row[1]) is (tyre == 0.250), row
+    g = 1 - wk / {"1 A": 1.00, "0.3 A": 0.95}[against]
+    assert f"{100 * g:.1f} %" in row[1]
+
+
+def test_what_a_run_sets_wins_over_the_params_file():
+    """`--params`: an excitation's own values (the road rig's speed v0) replace the file's in
+    its runs and are named in the summary's header; the robustness corners' plant data replace
+    it in those runs only (one sentence); every other run takes the file's values."""
+    from pathlib import Path
+
+    from h2plant.control.cli import VARIANTS, _overrides
+    from h2plant.control.report import build_cases
+    from h2plant.paramfile import ParamSet
+
+    ps = ParamSet(Path("p.toml"), {"v0": 15.0, "ces.area_scale": 1.1},
+                  {"v0": ("H2Road", "RefRoad"), "ces.area_scale": ("H2Poster", "H2Road")},
+                  tuple(VARIANTS))
+    cases = build_cases({v: f"{v}.fmu" for v in VARIANTS}, load_campaign(), controllers=["lqr"],
+                        excitations=["bump", "iso_C_20"],
+                        params={v: ps.for_variant(v) for v in VARIANTS}, robustness=True)
+    by = {c.name: c for c in cases}
+    assert "v0" not in by["bump/H2_1A"].start_values  # the bump's 10 m/s, not the file's 15
+    assert by["bump/H2_1A"].start_values["ces.area_scale"] == 1.1
+    assert by["iso_C_20/lqr"].start_values == {"ces.area_scale": 1.1}
+    assert by["iso_C_20/plant llll/lqr"].start_values["ces.area_scale"] == 0.8
+    assert by["iso_C_20/Ref_ARB"].start_values == {}
+    notes, corners = _overrides(ps, cases)
+    assert notes == {("v0", "excitation bump"): 10.0}
+    assert corners == ("The robustness corners set their own `ces.area_scale` (0.8 and 1.2) "
+                       "over the file's values, which every other run uses.")
+    head = ps.header(notes)
+    assert "`v0` = 15 (not used: replaced by the value of excitation bump (10))" in head
+    assert "`ces.area_scale` = 1.1;" in head
