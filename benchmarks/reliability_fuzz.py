@@ -15,7 +15,8 @@ Usage::
     python benchmarks/reliability_fuzz.py --quick         # small counts, to try it out
     python benchmarks/reliability_fuzz.py --fmu-dir /tmp/fmu  # reuse built plant FMUs
 
-The violent-input / cavitation / soak figures are another command's (RESULTS_reliability.md).
+The violent-input / cavitation / soak figures are other commands' (``violent_inputs.py``,
+``soak.py``: RESULTS_violent.md).
 """
 
 from __future__ import annotations
