@@ -38,8 +38,12 @@ systems do the same from the steering-angle sensor), so a step steer rolls no mo
 The default gains of each design were tuned on the H2Poster FMU, class C road at 20 m/s, by
 ``benchmarks/tune_controllers.py`` (a grid over the gains scored by the target metric: the least
 Wk-weighted comfort gain over the constant currents with a comparable dynamic tyre load); its
-output is in ``benchmarks/RESULTS_tuning.md`` (MPC: horizon 0.1 s scored 0.083, 0.2 s 0.080;
-LQR, hybrid 0.038). Rerun it when the model data change.
+output is in ``benchmarks/RESULTS_tuning.md``. On the calibrated plant (2026-12-22) the MPC
+scored 0.005 at its 0.1 s horizon and 0.084 at 0.2 s, which misses the 2 ms control period in
+its 99th percentile (benchmarks/RESULTS_closed_loop.md), so the default stays 0.1 s; the LQR
+-0.017, skyhook -0.046, groundhook and hybrid below -0.29: on the calibrated plant the softest
+constant current is the most comfortable, and the designs that add damping lose to it. Rerun it
+when the model data change.
 """
 
 from __future__ import annotations
@@ -61,13 +65,13 @@ POSTER_OF = {"H2Poster": "H2Poster", "H2Road": "H2Poster"}
 #: Tuned defaults (see the module docstring and benchmarks/tune_controllers.py).
 DEFAULTS = {
     "constant": {"current": 1.0},
-    "skyhook": {"c_heave": 30000.0, "c_pitch": 60000.0, "c_roll": 60000.0, "highpass": 0.3},
-    "groundhook": {"c_ground": 10000.0, "highpass": 0.3},
+    "skyhook": {"c_heave": 60000.0, "c_pitch": 60000.0, "c_roll": 60000.0, "highpass": 0.3},
+    "groundhook": {"c_ground": 7000.0, "highpass": 0.3},
     "hybrid": {"alpha": 0.3, "c_heave": 30000.0, "c_pitch": 60000.0, "c_roll": 60000.0,
                "c_ground": 10000.0, "highpass": 0.3},
     "lqr": {"w_acc": 1.0, "w_tyre": 16.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005},
-    "mpc": {"w_acc": 1.0, "w_tyre": 64.0, "w_travel": 1.0, "r_force": 1.0,
+    "mpc": {"w_acc": 1.0, "w_tyre": 16.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.1, "step": 0.01,
             "preview": False, "solver": "daqp", "lag_compensation": True},
 }
