@@ -1,11 +1,16 @@
 /*
  * eval_bench.c - microseconds per evaluation of the generated functions of one FMU variant.
  *
- * Compiled against an FMU's sources/ folder with the variant's CasADi header force-included:
+ * Compiled against an FMU's sources/ folder with the variant's CasADi header(s) force-included:
  *   gcc -std=c99 -O2 -I SOURCES -include SOURCES/<id>_casadi.h eval_bench.c \
  *       SOURCES/<id>_casadi.c SOURCES/dense_lu.c -lm -o eval_bench
+ * FMUs whose right-hand side takes its parameter part apart (h2g_ode(x, u, p, pd) with
+ * pd = h2g_par(p), in <id>_casadi_hot.c): also -include SOURCES/<id>_casadi_hot.h, link
+ * <id>_casadi_hot.c and define H2_HAS_PAR; pd is computed once, as the FMU does once per
+ * parameter change, and us_par reports its cost.
  * Input file: "nx nu np nref" then the values of x, u, p, ref (whitespace separated).
- * Prints us_ode, us_jac, us_dirder, us_out, us_lu (dense LU of I/(h gamma) - J), jac_nnz.
+ * Prints us_ode, us_jac, us_dirder, us_out, us_lu (dense LU of I/(h gamma) - J), jac_nnz
+ * (and us_par with H2_HAS_PAR).
  */
 #define _POSIX_C_SOURCE 200809L
 #include <stdio.h>
@@ -76,7 +81,14 @@ int main(int argc, char **argv)
     double *x, *u, *p, *ref, *xd, *y, *jnz, *dx, *du, *dxd, *dy, *W, *J;
     int *piv;
     FILE *f;
+#ifdef H2_HAS_PAR
+    WorkFn works[5] = {h2g_ode_work, h2g_jac_work, h2g_dirder_work, h2g_out_work, h2g_par_work};
+    const int nworks = 5, nargs_ode = 4;
+    double *pd;
+#else
     WorkFn works[4] = {h2g_ode_work, h2g_jac_work, h2g_dirder_work, h2g_out_work};
+    const int nworks = 4, nargs_ode = 3;
+#endif
     const casadi_int *sp;
     long nnz;
     if (argc < 2 || !(f = fopen(argv[1], "r"))) {
@@ -90,7 +102,7 @@ int main(int argc, char **argv)
     for (i = 0; i < np; ++i) if (fscanf(f, "%lf", &p[i]) != 1) return 2;
     for (i = 0; i < nref; ++i) if (fscanf(f, "%lf", &ref[i]) != 1) return 2;
     fclose(f);
-    alloc_work(works, 4);
+    alloc_work(works, nworks);
     sp = h2g_jac_sparsity_out(0);
     nnz = (sp[1] == 0 || sp[2] == 1) ? (long)(sp[0] * sp[1]) : (long)sp[2 + sp[1]];
     xd = calloc(nx + 1, 8); y = calloc(1024, 8); jnz = calloc(nnz + 1, 8);
@@ -98,11 +110,21 @@ int main(int argc, char **argv)
     W = calloc((size_t)nx * nx + 1, 8); J = calloc((size_t)nx * nx + 1, 8);
     piv = calloc(nx + 1, sizeof(int));
     dx[0] = 1.0;
+#ifdef H2_HAS_PAR
+    pd = calloc((size_t)h2g_par_sparsity_out(0)[0] + 1, 8);
+#endif
     {
-        const double *a_ode[3] = {x, u, p}, *a_out[4] = {x, u, p, ref};
+#ifdef H2_HAS_PAR
+        const double *a_ode[4] = {x, u, p, pd}, *a_par[1] = {p};
+        double *r_par[1] = {pd};
+        double us_par = time_fn(h2g_par, a_par, 1, r_par, 1);
+#else
+        const double *a_ode[3] = {x, u, p};
+#endif
+        const double *a_out[4] = {x, u, p, ref};
         const double *a_dd[6] = {x, u, p, ref, dx, du};
         double *r_ode[1] = {xd}, *r_jac[1] = {jnz}, *r_out[1] = {y}, *r_dd[2] = {dxd, dy};
-        double us_ode = time_fn(h2g_ode, a_ode, 3, r_ode, 1);
+        double us_ode = time_fn(h2g_ode, a_ode, nargs_ode, r_ode, 1);
         double us_jac = time_fn(h2g_jac, a_ode, 3, r_jac, 1);
         double us_dd = time_fn(h2g_dirder, a_dd, 6, r_dd, 2);
         double us_out = time_fn(h2g_out, a_out, 4, r_out, 1);
@@ -125,6 +147,9 @@ int main(int argc, char **argv)
         } while (t < MIN_SECONDS);
         printf("us_ode=%.4g us_jac=%.4g us_dirder=%.4g us_out=%.4g us_lu=%.4g jac_nnz=%ld nx=%d\n",
                us_ode, us_jac, us_dd, us_out, 1e6 * t / n, nnz, nx);
+#ifdef H2_HAS_PAR
+        printf("us_par=%.4g\n", us_par);
+#endif
     }
     return 0;
 }

@@ -201,16 +201,27 @@ def write_eval_point(spec, values, path: Path) -> Path:
 
 def eval_timings(sources: Path, ident: str, spec, values) -> dict:
     """Microseconds per evaluation of the generated functions (eval_bench.c)."""
-    from h2plant.fmu.build import C_FLAGS, GENERATED_FLAGS
+    from h2plant.fmu.build import C_FLAGS, GENERATED_FLAGS, HOT_FLAGS
 
     tmp = Path(tempfile.mkdtemp())
     exe = tmp / "eval_bench"
-    gen_obj = tmp / "gen.o"  # the generated code with the flags of the FMU build
-    subprocess.run(["gcc", *C_FLAGS, *GENERATED_FLAGS, "-c", str(sources / f"{ident}_casadi.c"),
-                    "-o", str(gen_obj)], check=True, capture_output=True)
-    subprocess.run(["gcc", "-std=c99", "-O2", "-w", "-I", str(sources), "-include",
-                    str(sources / f"{ident}_casadi.h"), str(ROOT / "benchmarks" / "eval_bench.c"),
-                    str(gen_obj), str(sources / "dense_lu.c"), "-lm", "-o", str(exe)],
+    # the generated code with the flags of the FMU build; FMUs with the per-step functions in
+    # <id>_casadi_hot.c (the right-hand side taking its parameter part pd = h2g_par(p)) have two
+    parts = [(sources / f"{ident}_casadi.c", GENERATED_FLAGS)]
+    hot = sources / f"{ident}_casadi_hot.c"
+    if hot.is_file():
+        parts.append((hot, HOT_FLAGS))
+    objs, includes = [], []
+    for k, (src, flags) in enumerate(parts):
+        obj = tmp / f"gen{k}.o"
+        subprocess.run(["gcc", *C_FLAGS, *flags, "-c", str(src), "-o", str(obj)], check=True,
+                       capture_output=True)
+        objs.append(str(obj))
+        includes += ["-include", str(src.with_suffix(".h"))]
+    subprocess.run(["gcc", "-std=c99", "-O2", "-w", "-I", str(sources), *includes,
+                    *(["-DH2_HAS_PAR"] if hot.is_file() else []),
+                    str(ROOT / "benchmarks" / "eval_bench.c"), *objs,
+                    str(sources / "dense_lu.c"), "-lm", "-o", str(exe)],
                    check=True, capture_output=True)
     data = write_eval_point(spec, values, Path(tempfile.mkdtemp()) / "values.txt")
     out = subprocess.run([str(exe), str(data)], check=True, capture_output=True, text=True).stdout
@@ -333,7 +344,8 @@ def print_report(spec, report: Report, rtol: float) -> None:
     print(f"\n{spec.identifier}: nx = {spec.nx}, nu = {spec.nu}, ny = {spec.ny}, rtol = {rtol:g}")
     if report.build:
         b = report.build
-        own = {k: v for k, v in b.items() if k.startswith("compile:") and k.endswith("_casadi.c")}
+        own = {k: v for k, v in b.items() if k.startswith("compile:")
+               and k.endswith(("_casadi.c", "_casadi_hot.c"))}
         print(f"build: {b['seconds']:.2f} s total (codegen {b['codegen']:.2f} s, generated C "
               f"{b['lines']} lines, compile {sum(own.values()):.2f} s, Jacobian nnz "
               f"{b['jac_nnz']})")

@@ -7,8 +7,17 @@
  *
  *   fmu_driver DIR IDENTIFIER GUID [--stop T] [--step H] [--set VR=VALUE]... [--seti VR=N]...
  *              [--get VR]... [--cycles N] [--exercise] [--me NX] [--quiet]
+ *              [--inputs FILE] [--read VR]... [--times FILE]
  *
  * Prints one line "wall_s=... sim_s=... rtf=... steps=..." and the --get values at the end.
+ * --inputs FILE: per-step inputs, as a closed loop hands them over: the first line is the
+ * number of input value references m and the m references, then one line of m values per
+ * communication step (row k is set with fmi2SetReal before the doStep from t_k; the first row
+ * is also set before initialisation; rows run out: the last is held). --read VR: outputs read
+ * with one fmi2GetReal after every doStep (a closed loop's sensors). --times FILE: the wall
+ * time of every step of the last cycle [s], one a line (set + doStep + get). The stepping loop
+ * is the function step_loop, so that valgrind --tool=callgrind --collect-atstart=no
+ * --toggle-collect=step_loop counts the communication steps alone.
  * --exercise also calls the FMU-state, serialisation, directional-derivative and refused-call
  * paths once per cycle. --me NX runs a Model Exchange instance (NX states) with tiny explicit
  * Euler steps (a call-path check, not an accurate integration). Exit status: 0 ok, 1 FMU failure,
@@ -112,14 +121,78 @@ static void load(Api *a, const char *dir, const char *id)
 #undef LOAD
 }
 
+static double now(void);
+static int exercise(const Api *a, fmi2Component c, double t);
+
 typedef struct Options {
     const char *dir, *id, *guid;
+    const char *times_file;  /* --times: per-step wall times of the last cycle, or NULL */
     double stop, step;
-    int nset, nseti, nget, cycles, exercise, me, nx;
-    fmi2ValueReference set_vr[MAX_SET], seti_vr[MAX_SET], get_vr[MAX_SET];
+    int nset, nseti, nget, nread, cycles, exercise, me, nx;
+    fmi2ValueReference set_vr[MAX_SET], seti_vr[MAX_SET], get_vr[MAX_SET], read_vr[MAX_SET];
     fmi2Real set_val[MAX_SET];
     fmi2Integer seti_val[MAX_SET];
+    int nin;                 /* --inputs: number of input value references (0: none) */
+    long nrows;              /* ... and of rows */
+    fmi2ValueReference in_vr[MAX_SET];
+    double *in_rows;         /* nrows x nin, row-major */
 } Options;
+
+/* Read an --inputs file into o; 0 on success. */
+static int read_inputs(Options *o, const char *path)
+{
+    FILE *f = fopen(path, "r");
+    long cap = 1024, k;
+    int i;
+    unsigned vr;
+    if (!f) return -1;
+    if (fscanf(f, "%d", &o->nin) != 1 || o->nin < 1 || o->nin > MAX_SET) { fclose(f); return -1; }
+    for (i = 0; i < o->nin; ++i) {
+        if (fscanf(f, "%u", &vr) != 1) { fclose(f); return -1; }
+        o->in_vr[i] = vr;
+    }
+    o->in_rows = (double *)malloc(sizeof(double) * (size_t)cap * (size_t)o->nin);
+    for (k = 0; o->in_rows; ++k) {
+        if (k == cap) {
+            double *more = (double *)realloc(o->in_rows, sizeof(double) * (size_t)(2 * cap) *
+                                                             (size_t)o->nin);
+            if (!more) break;
+            o->in_rows = more;
+            cap *= 2;
+        }
+        for (i = 0; i < o->nin; ++i)
+            if (fscanf(f, "%lf", &o->in_rows[k * o->nin + i]) != 1) break;
+        if (i < o->nin) break;
+    }
+    fclose(f);
+    o->nrows = k;
+    return o->in_rows && k > 0 && i == 0 ? 0 : -1;
+}
+
+/* The communication steps: inputs set, doStep, outputs read; each step's wall time into
+   times (NULL: not kept). Not inlined: the callgrind measurements toggle on it. */
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static int step_loop(const Api *a, const Options *o, fmi2Component c, long n, double *times)
+{
+    double t = 0.0, out[MAX_SET];
+    long k;
+    for (k = 0; k < n; ++k) {
+        const double tic = times ? now() : 0.0;
+        if (o->nin) {
+            const long row = k < o->nrows ? k : o->nrows - 1;
+            if (a->set_real(c, o->in_vr, (size_t)o->nin, o->in_rows + row * o->nin) != fmi2OK)
+                return 1;
+        }
+        if (a->do_step(c, t, o->step, fmi2True) != fmi2OK) return 1;
+        if (o->nread && a->get_real(c, o->read_vr, (size_t)o->nread, out) != fmi2OK) return 1;
+        t = (k + 1) * o->step;
+        if (times) times[k] = now() - tic;
+        if (o->exercise && k == n / 2 && exercise(a, c, t) != 0) return 1;
+    }
+    return 0;
+}
 
 static double now(void)
 {
@@ -161,25 +234,22 @@ static int exercise(const Api *a, fmi2Component c, double t)
 }
 
 static int run_cs(const Api *a, const Options *o, long *steps_out, double *wall_out,
-                  double *values)
+                  double *values, double *times)
 {
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2Component c = a->instantiate("driver", fmi2CoSimulation, o->guid, "", &cb, fmi2False,
                                      fmi2False);
-    double t = 0.0, t0;
-    long k, n = (long)(o->stop / o->step + 0.5);
+    double t0;
+    long n = (long)(o->stop / o->step + 0.5);
     if (!c) return 1;
     if (a->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) != fmi2OK) return 1;
     if (o->nset && a->set_real(c, o->set_vr, (size_t)o->nset, o->set_val) != fmi2OK) return 1;
     if (o->nseti && a->set_integer(c, o->seti_vr, (size_t)o->nseti, o->seti_val) != fmi2OK)
         return 1;
+    if (o->nin && a->set_real(c, o->in_vr, (size_t)o->nin, o->in_rows) != fmi2OK) return 1;
     if (a->enter_init(c) != fmi2OK || a->exit_init(c) != fmi2OK) return 1;
     t0 = now();
-    for (k = 0; k < n; ++k) {
-        if (a->do_step(c, t, o->step, fmi2True) != fmi2OK) return 1;
-        t = (k + 1) * o->step;
-        if (o->exercise && k == n / 2 && exercise(a, c, t) != 0) return 1;
-    }
+    if (step_loop(a, o, c, n, times) != 0) return 1;
     *wall_out += now() - t0;
     *steps_out += n;
     if (o->nget && a->get_real(c, o->get_vr, (size_t)o->nget, values) != fmi2OK) return 1;
@@ -220,7 +290,7 @@ int main(int argc, char **argv)
 {
     Options o;
     Api a;
-    double wall = 0.0, values[MAX_SET];
+    double wall = 0.0, values[MAX_SET], *times = NULL;
     long steps = 0;
     int i, cyc;
     memset(&o, 0, sizeof(o));
@@ -259,14 +329,28 @@ int main(int argc, char **argv)
             o.seti_val[o.nseti++] = v;
         } else if (!strcmp(s, "--get") && i + 1 < argc && o.nget < MAX_SET) {
             o.get_vr[o.nget++] = (fmi2ValueReference)atoi(argv[++i]);
+        } else if (!strcmp(s, "--read") && i + 1 < argc && o.nread < MAX_SET) {
+            o.read_vr[o.nread++] = (fmi2ValueReference)atoi(argv[++i]);
+        } else if (!strcmp(s, "--inputs") && i + 1 < argc) {
+            if (read_inputs(&o, argv[++i]) != 0) {
+                fprintf(stderr, "--inputs %s: expected m, m value references, then rows of m "
+                        "numbers\n", argv[i]);
+                return 2;
+            }
+        } else if (!strcmp(s, "--times") && i + 1 < argc) {
+            o.times_file = argv[++i];
         } else {
             fprintf(stderr, "unknown option %s\n", s);
             return 2;
         }
     }
     load(&a, o.dir, o.id);
+    if (o.times_file) {
+        times = (double *)calloc((size_t)(o.stop / o.step + 1.5), sizeof(double));
+        if (!times) return 1;
+    }
     for (cyc = 0; cyc < o.cycles; ++cyc) {
-        if (run_cs(&a, &o, &steps, &wall, values) != 0) {
+        if (run_cs(&a, &o, &steps, &wall, values, times) != 0) {
             fprintf(stderr, "Co-Simulation run failed in cycle %d\n", cyc);
             dlclose(a.lib);
             return 1;
@@ -277,6 +361,15 @@ int main(int argc, char **argv)
             return 1;
         }
     }
+    if (times) {
+        FILE *f = fopen(o.times_file, "w");
+        long k, n = (long)(o.stop / o.step + 0.5);
+        if (!f) return 1;
+        for (k = 0; k < n; ++k) fprintf(f, "%.9g\n", times[k]);
+        fclose(f);
+        free(times);
+    }
+    free(o.in_rows);
     printf("wall_s=%.6g sim_s=%.6g rtf=%.6g doSteps=%ld logged_errors=%d\n", wall,
            o.stop * o.cycles, wall > 0 ? o.stop * o.cycles / wall : 0.0, steps, g_errors);
     for (i = 0; i < o.nget; ++i) printf("vr%u=%.17g\n", (unsigned)o.get_vr[i], values[i]);

@@ -29,6 +29,13 @@
 
 #define H2_FD_MAX_COLOR_SHARE 0.75 /* see h2_solver_prepare */
 
+/* Functions kept out of line so that a profile (benchmarks/dostep_overhead.py) names them. */
+#if defined(__GNUC__)
+#define H2_NOINLINE __attribute__((noinline))
+#else
+#define H2_NOINLINE
+#endif
+
 typedef struct StepCtx {
     H2Instance *S;
     double deadline; /* wall clock [s] after which the callbacks fail */
@@ -214,16 +221,33 @@ static double proj_residual(const H2Instance *S, double *r, int *worst_k)
     return bad ? NAN : worst;
 }
 
-static int project_cb(void *ctx, double t, double *x)
+/* The columns of the gradient G (ninv x nx, column-major) with a nonzero entry into cols; their
+   number. G is 0 outside the corrected states: the loops over its columns skip the rest (an
+   added 0 changes nothing). */
+static int gradient_columns(const H2Instance *S, int *cols)
+{
+    const int n = S->model->nx, q = S->model->ninv;
+    int i, k, nc = 0;
+    for (i = 0; i < n; ++i)
+        for (k = 0; k < q; ++k)
+            if (S->inv_G[k + (size_t)i * q] != 0.0) {
+                cols[nc++] = i;
+                break;
+            }
+    return nc;
+}
+
+H2_NOINLINE static int project_cb(void *ctx, double t, double *x)
 {
     StepCtx *c = (StepCtx *)ctx;
     H2Instance *S = c->S;
     const H2Model *m = S->model;
     const int n = m->nx, q = m->ninv;
-    const double rtol = S->v.sp[H2_SP_RTOL];
+    const double rtol = S->sp_eff[H2_SP_RTOL];
     const double *G = S->inv_G;
     double *M = S->inv_M, *lam = S->inv_lam, *dx = S->inv_dx, *xt = S->inv_xt, sum = 0.0, res;
-    int it, i, j, k, kw, ncorr = 0;
+    int *cols = S->inv_cols;
+    int it, i, j, k, kw, nc, ncorr = 0;
     (void)t; /* the invariants do not depend on time or inputs (checked by the exporter) */
     if (past_deadline(c)) return proj_fail(S, "stall guard", 0, -1, 0.0);
     memcpy(S->inv_x, x, sizeof(double) * (size_t)n);
@@ -231,52 +255,64 @@ static int project_cb(void *ctx, double t, double *x)
         return proj_fail(S, "invariant geometry not evaluable", 0, -1, 0.0);
     if (h2_eval_inv(S, x, S->inv_w, S->inv_g, S->inv_G) != 0)
         return proj_fail(S, "invariants not evaluable", 0, -1, 0.0);
+    nc = gradient_columns(S, cols);
     /* scale of each invariant: |g0| plus what one tolerance of every corrected state holds
        (never 0, even for a sub-circuit whose mass is near 0: column separation) */
     for (k = 0; k < q; ++k) {
         double v = fabs(S->inv_g0[k]);
-        for (i = 0; i < n; ++i)
+        for (j = 0; j < nc; ++j) {
+            i = cols[j];
             v += fabs(G[k + (size_t)i * q]) * (S->atol[i] + rtol * fabs(x[i]));
+        }
         S->inv_d[k] = v;
     }
     res = proj_residual(S, lam, &kw);
     if (!isfinite(res)) return proj_fail(S, "invariants not finite", 0, kw, res);
     for (it = 0; res > H2_PROJ_RTOL; ++it) {
         double alpha = 1.0, res_t = res;
-        int halvings = 0, descent = 0;
+        int halvings = 0, descent = 0, jj;
         if (it == H2_PROJ_MAX_ITER) {
             if (res <= H2_PROJ_ACCEPT) break; /* at the rounding floor of a cavitated node */
             return proj_fail(S, "no convergence", it, kw, res);
         }
         if (past_deadline(c)) return proj_fail(S, "stall guard", it, -1, res);
+        if (it > 0) { /* G at this iterate (the trial points evaluate g alone) */
+            if (h2_eval_inv(S, x, S->inv_w, S->inv_g, S->inv_G) != 0)
+                return proj_fail(S, "invariants not evaluable", it, -1, res);
+            nc = gradient_columns(S, cols);
+        }
         for (j = 0; j < q; ++j)
             for (k = 0; k < q; ++k) {
                 double v = 0.0;
-                for (i = 0; i < n; ++i) {
-                    const double sc = S->atol[i] + rtol * fabs(x[i]);
-                    v += G[j + (size_t)i * q] * G[k + (size_t)i * q] * sc * sc;
+                for (jj = 0; jj < nc; ++jj) {
+                    const double sc = S->atol[cols[jj]] + rtol * fabs(x[cols[jj]]);
+                    v += G[j + (size_t)cols[jj] * q] * G[k + (size_t)cols[jj] * q] * sc * sc;
                 }
                 M[j + (size_t)k * q] = v;
             }
         if (lu_factor(q, M, S->inv_piv) != 0)
             return proj_fail(S, "gradients singular", it, -1, res);
         lu_solve(q, M, S->inv_piv, lam);
-        for (i = 0; i < n; ++i) {
-            const double sc = S->atol[i] + rtol * fabs(x[i]);
+        memset(dx, 0, sizeof(double) * (size_t)n);
+        for (jj = 0; jj < nc; ++jj) {
+            const double sc = S->atol[cols[jj]] + rtol * fabs(x[cols[jj]]);
             double gl = 0.0;
+            i = cols[jj];
             for (k = 0; k < q; ++k) gl += G[k + (size_t)i * q] * lam[k];
             dx[i] = -sc * sc * gl;
         }
         /* damped: the full Newton step, halved until the residual falls (a cavity's volume is
            cubic in the pressure, and a full step can overshoot); a step never takes a state
-           down across its bound (one already below it is the engine's business) */
+           down across its bound (one already below it is the engine's business). The trial
+           points need the invariants alone (h2g_inv_g, about a third of the cost with the
+           gradient). */
         for (;;) {
             int ok = 1;
             for (i = 0; i < n; ++i) {
                 xt[i] = x[i] + alpha * dx[i];
                 if (!isfinite(xt[i]) || (dx[i] < 0.0 && xt[i] < S->x_lo[i])) ok = 0;
             }
-            if (ok && h2_eval_inv(S, xt, S->inv_w, S->inv_g, S->inv_G) == 0) {
+            if (ok && h2_eval_inv_g(S, xt, S->inv_w, S->inv_g) == 0) {
                 res_t = proj_residual(S, lam, &kw);
                 if (res_t < res) { descent = 1; break; }
             }
@@ -287,7 +323,7 @@ static int project_cb(void *ctx, double t, double *x)
             /* no step lowers the residual: the rounding floor (a Pa of a cavitated node holds
                up to 1e-12 of the mass), accepted if small, else a failure */
             if (res <= H2_PROJ_ACCEPT) {
-                if (h2_eval_inv(S, x, S->inv_w, S->inv_g, S->inv_G) != 0) /* G back at x */
+                if (h2_eval_inv_g(S, x, S->inv_w, S->inv_g) != 0) /* g back at x */
                     return proj_fail(S, "invariants not evaluable", it, -1, res);
                 break;
             }
@@ -307,6 +343,30 @@ static int project_cb(void *ctx, double t, double *x)
     }
     if (ncorr > 0 && sqrt(sum / ncorr) > S->proj_max) S->proj_max = sqrt(sum / ncorr);
     return 0;
+}
+
+/*
+ * The reference of the projection at the start of a doStep: the invariants g0 at S->v.x.
+ * After a doStep that ended with a projection (project_invariants = 1), the invariants at its
+ * end state were the last thing the projection evaluated; while the state is still that one
+ * (compared bitwise) they are reused: the same function of the same arguments (the invariants
+ * depend on the states, parameters and reference values only, and the strokes they take from
+ * the uncorrected states are the same), so the same numbers, one evaluation of the strokes and
+ * of the invariants fewer per doStep. 1 if g0 is finite (the projection can run), else 0.
+ */
+H2_NOINLINE static int proj_start(H2Instance *S)
+{
+    const H2Model *m = S->model;
+    int k, ok = 1;
+    if (S->inv_gc_valid && memcmp(S->inv_xc, S->v.x, sizeof(double) * (size_t)m->nx) == 0) {
+        memcpy(S->inv_g0, S->inv_gc, sizeof(double) * (size_t)m->ninv);
+    } else if (h2_eval_inv_w(S, S->v.x, S->inv_w) != 0 ||
+               h2_eval_inv(S, S->v.x, S->inv_w, S->inv_g0, S->inv_G) != 0) {
+        return 0;
+    }
+    S->inv_gc_valid = 0;
+    for (k = 0; k < m->ninv; ++k) ok = ok && isfinite(S->inv_g0[k]);
+    return ok;
 }
 
 /* 1 if any input has a nonzero derivative */
@@ -332,15 +392,35 @@ static void advance_inputs(H2Instance *S, double h)
     }
 }
 
+int h2_apply_preset(H2Instance *S)
+{
+    const H2Model *m = S->model;
+    const int k = (int)S->v.sp[H2_SP_PRESET];
+    const int chosen = S->v.sp_set[H2_SP_PRESET] >= (double)H2_SET_MASTER;
+    int j;
+    if (k < 0 || k >= m->npresets) {
+        h2_log(S, fmi2Error, H2_LOG_ERROR, "solver_preset = %d: expected 0 to %d", k,
+               m->npresets - 1);
+        return -1;
+    }
+    for (j = 0; j < H2_SP_COUNT; ++j) {
+        const double by = S->v.sp_set[j], pv = m->presets[(size_t)k * H2_SP_COUNT + j];
+        S->sp_eff[j] = S->v.sp[j];
+        if (j == H2_SP_PRESET || by >= (double)H2_SET_MASTER || isnan(pv)) continue;
+        if (by == (double)H2_SET_START || chosen) S->sp_eff[j] = pv;
+    }
+    return 0;
+}
+
 int h2_solver_check(H2Instance *S)
 {
-    const int method = (int)S->v.sp[H2_SP_METHOD];
+    const int method = (int)S->sp_eff[H2_SP_METHOD];
     if (S->type == fmi2CoSimulation && ros_method_explicit(method) == ROS_EXPLICIT_RK4 &&
-        !(S->v.sp[H2_SP_FIXED_STEP] > 0.0)) {
+        !(S->sp_eff[H2_SP_FIXED_STEP] > 0.0)) {
         h2_log(S, fmi2Error, H2_LOG_ERROR,
                "solver = %d (RK4) takes fixed steps only and fixed_step = %g: expected "
                "fixed_step > 0 (the communication step, for real time), or solver = 4 (DOPRI5) or "
-               "5 (AUTO) for error-controlled steps", method, S->v.sp[H2_SP_FIXED_STEP]);
+               "5 (AUTO) for error-controlled steps", method, S->sp_eff[H2_SP_FIXED_STEP]);
         return -1;
     }
     return 0;
@@ -349,9 +429,9 @@ int h2_solver_check(H2Instance *S)
 int h2_solver_prepare(H2Instance *S)
 {
     const H2Model *m = S->model;
-    const int chosen = (int)S->v.sp[H2_SP_METHOD];
+    const int chosen = (int)S->sp_eff[H2_SP_METHOD];
     const int method = chosen == ROS_METHOD_DEFAULT
-                           ? ros_default_method(S->v.sp[H2_SP_FIXED_STEP] > 0.0)
+                           ? ros_default_method(S->sp_eff[H2_SP_FIXED_STEP] > 0.0)
                            : chosen;
     const RosTableau *tab = ros_tableau(method);
     int i;
@@ -366,12 +446,12 @@ int h2_solver_prepare(H2Instance *S)
            ROS34PW2 undershoots a decaying lag on long steps, a harmless error) */
         const int k = m->x_floor_param[i];
         const double lo = k >= 0 ? S->v.p[k] + m->x_floor_offset[i] : -INFINITY;
-        S->atol[i] = S->v.sp[H2_SP_ATOL] * m->x_nominal[i];
+        S->atol[i] = S->sp_eff[H2_SP_ATOL] * m->x_nominal[i];
         S->x_lo[i] = k >= 0 && m->x_min[i] > lo ? m->x_min[i] : lo;
     }
-    S->jac_reuse = S->v.sp[H2_SP_JAC_REUSE] >= 1.0
-                       ? (int)S->v.sp[H2_SP_JAC_REUSE]
-                       : ros_default_jac_reuse(S->v.sp[H2_SP_FIXED_STEP] > 0.0);
+    S->jac_reuse = S->sp_eff[H2_SP_JAC_REUSE] >= 1.0
+                       ? (int)S->sp_eff[H2_SP_JAC_REUSE]
+                       : ros_default_jac_reuse(S->sp_eff[H2_SP_FIXED_STEP] > 0.0);
     /* W-methods take any Jacobian approximation: coloured forward differences cost ncolor + 1
        evaluations of f. On the H2 variants (sparse: 22 colours of 44 columns, 33 of 56) that
        is 1.6-2.3x cheaper than the AD Jacobian through the loop-closure Newton solves (about
@@ -457,7 +537,7 @@ static void log_discard(H2Instance *S, RosStatus rs, int stalled, const RosOptio
 
     if (stalled) {
         snprintf(cause, sizeof(cause), ": stall guard, wall time above max_step_wall_time = "
-                 "%.6g s", S->v.sp[H2_SP_MAX_WALL_TIME]);
+                 "%.6g s", S->sp_eff[H2_SP_MAX_WALL_TIME]);
         hint = "; raise max_step_wall_time if this step is legitimately long";
     } else if (rs == ROS_FAIL_BOUND && S->rw.bound_state >= 0) {
         const int i = S->rw.bound_state;
@@ -510,29 +590,26 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
 
     ctx.S = S;
     ctx.stalled = 0;
-    ctx.deadline = wall_seconds() + S->v.sp[H2_SP_MAX_WALL_TIME];
+    ctx.deadline = wall_seconds() + S->sp_eff[H2_SP_MAX_WALL_TIME];
 
-    opt.rtol = S->v.sp[H2_SP_RTOL];
+    opt.rtol = S->sp_eff[H2_SP_RTOL];
     opt.atol = S->atol;
-    opt.h_max = S->v.sp[H2_SP_MAX_STEP];
-    opt.h_fixed = S->v.sp[H2_SP_FIXED_STEP];
+    opt.h_max = S->sp_eff[H2_SP_MAX_STEP];
+    opt.h_fixed = S->sp_eff[H2_SP_FIXED_STEP];
     opt.jac_reuse = S->jac_reuse;
     opt.x_min = S->x_lo;
     opt.set_time = ramp ? ramp_time_cb : NULL;
     opt.ft = ramp ? ramp_ft_cb : NULL;
     opt.project = NULL;
+    opt.span = h;
     S->proj_max = 0.0;
     project = 0;
-    if (m->ninv > 0 && S->v.sp[H2_SP_PROJECT] != 0.0 &&
-        h2_eval_inv_w(S, S->v.x, S->inv_w) == 0 &&
-        h2_eval_inv(S, S->v.x, S->inv_w, S->inv_g0, S->inv_G) == 0) {
-        int k, ok = 1;
-        for (k = 0; k < m->ninv; ++k) ok = ok && isfinite(S->inv_g0[k]);
+    if (m->ninv > 0 && S->sp_eff[H2_SP_PROJECT] != 0.0 && proj_start(S)) {
         /* held to their values at t0: at t0 + h (1) or after every internal step (2) */
-        if (ok) project = (int)S->v.sp[H2_SP_PROJECT];
+        project = (int)S->sp_eff[H2_SP_PROJECT];
         if (project == 2) opt.project = project_cb;
     }
-    if (m->ninv > 0 && S->v.sp[H2_SP_PROJECT] != 0.0 && !project)
+    if (m->ninv > 0 && S->sp_eff[H2_SP_PROJECT] != 0.0 && !project)
         h2_log(S, fmi2Warning, H2_LOG_WARNING,
                "fmi2DoStep from t = %.16g s: the invariants (oil mass) are not finite at the "
                "start of the step; not projected in this step", t0);
@@ -562,12 +639,18 @@ fmi2Status h2_do_step(H2Instance *S, double t0, double h)
         log_discard(S, rs, ctx.stalled, &opt, why, t0, h);
         return fmi2Discard;
     }
+    if (project == 1) { /* the invariants at the end state: the next doStep's reference */
+        memcpy(S->inv_gc, S->inv_g, sizeof(double) * (size_t)m->ninv);
+        memcpy(S->inv_xc, S->v.x, sizeof(double) * (size_t)m->nx);
+        S->inv_gc_valid = 1;
+    }
     if (ramp) advance_inputs(S, h);
     S->v.t = t0 + h;
     S->v.mode = H2_MODE_STEP_COMPLETE;
     S->terminated = 0;
     S->discard_count = 0;
     S->v.last_step_status = fmi2OK;
+    if (!S->log_on[H2_LOG_SOLVER]) return fmi2OK; /* the message below costs a few us */
     why[0] = '\0';
     if (project)
         snprintf(why, sizeof(why), "; invariants held %s, largest correction %.3g tolerances "

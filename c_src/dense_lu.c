@@ -64,3 +64,48 @@ void lu_solve(int n, const double *LU, const int *piv, double *b)
             for (i = 0; i < k; ++i) b[i] -= colk[i] * bk;
     }
 }
+
+void lu_pattern(int n, const double *LU, int *ptr, int *idx)
+{
+    int i, k, q = 0;
+    for (k = 0; k < n; ++k) { /* L: strictly below the diagonal */
+        const double *colk = LU + (long)k * n;
+        ptr[k] = q;
+        for (i = k + 1; i < n; ++i)
+            if (colk[i] != 0.0) idx[q++] = i;
+    }
+    ptr[n] = q;
+    for (k = 0; k < n; ++k) { /* U: strictly above the diagonal */
+        const double *colk = LU + (long)k * n;
+        ptr[n + 1 + k] = q;
+        for (i = 0; i < k; ++i)
+            if (colk[i] != 0.0) idx[q++] = i;
+    }
+    ptr[2 * n + 1] = q;
+}
+
+void lu_solve_pattern(int n, const double *LU, const int *piv, const int *ptr, const int *idx,
+                      double *b)
+{
+    const int *up = ptr + n + 1;
+    int k, q;
+    for (k = 0; k < n; ++k) { /* the interchanges first, as in lu_solve */
+        if (piv[k] != k) {
+            double tmp = b[k];
+            b[k] = b[piv[k]];
+            b[piv[k]] = tmp;
+        }
+    }
+    for (k = 0; k < n; ++k) { /* forward substitution with L (unit diagonal) */
+        const double *colk = LU + (long)k * n;
+        const double bk = b[k];
+        if (bk != 0.0)
+            for (q = ptr[k]; q < ptr[k + 1]; ++q) b[idx[q]] -= colk[idx[q]] * bk;
+    }
+    for (k = n - 1; k >= 0; --k) { /* back substitution with U */
+        const double *colk = LU + (long)k * n;
+        const double bk = (b[k] /= colk[k]);
+        if (bk != 0.0)
+            for (q = up[k]; q < up[k + 1]; ++q) b[idx[q]] -= colk[idx[q]] * bk;
+    }
+}

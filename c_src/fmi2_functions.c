@@ -146,6 +146,7 @@ static void set_defaults(H2Instance *S, int reset_stats)
         if (vi->kind == H2_KIND_INPUT) S->v.udot[vi->index] = S->v.Ju_ok[vi->index] = 0.0;
         if (vi->kind == H2_KIND_SOLVER) S->v.sp[vi->index] = vi->start;
     }
+    for (k = 0; k < H2_SP_COUNT; ++k) S->v.sp_set[k] = (double)H2_SET_START;
     memset(S->v.ev_side, 0, sizeof(double) * (size_t)m->nz);
     memset(&S->v.rmem, 0, sizeof(S->v.rmem));
     if (reset_stats) {
@@ -154,6 +155,8 @@ static void set_defaults(H2Instance *S, int reset_stats)
     }
     S->rw.lu_h = 0.0;
     S->rw.f0_valid = 0;
+    S->inv_gc_valid = 0;
+    S->pd_valid = 0;
     S->y_valid = S->xdot_valid = S->init_valid = 0;
 }
 
@@ -313,7 +316,10 @@ static int get_value(H2Instance *S, const char *fname, const H2VarInfo *vi, doub
     switch (vi->kind) {
     case H2_KIND_TIME: *out = S->v.t; return 0;
     case H2_KIND_PARAM: *out = S->v.p[vi->index]; return 0;
-    case H2_KIND_SOLVER: *out = S->v.sp[vi->index]; return 0;
+    case H2_KIND_SOLVER: /* after initialisation: the value in effect (the preset applied) */
+        *out = (S->v.mode & (H2_MODE_INSTANTIATED | H2_MODE_INIT)) ? S->v.sp[vi->index]
+                                                                   : S->sp_eff[vi->index];
+        return 0;
     case H2_KIND_INPUT: *out = S->v.u[vi->index]; return 0;
     case H2_KIND_STATE: *out = S->v.x[vi->index]; return 0;
     case H2_KIND_OUTPUT:
@@ -388,15 +394,19 @@ static double clamp_to_range(const H2VarInfo *vi, double value)
     return value < vi->min ? vi->min : (value > vi->max ? vi->max : value);
 }
 
-static void set_value(H2Instance *S, const H2VarInfo *vi, double value)
+/* Set vi to value; set_by (H2SetBy) records who set a solver parameter, for the preset. */
+static void set_value(H2Instance *S, const H2VarInfo *vi, double value, H2SetBy set_by)
 {
     double *slot;
     value = clamp_to_range(vi, value);
+    if (vi->kind == H2_KIND_SOLVER && S->v.sp_set[vi->index] < (double)set_by)
+        S->v.sp_set[vi->index] = (double)set_by; /* even when the value is the start value */
     slot = vi->kind == H2_KIND_PARAM    ? &S->v.p[vi->index]
            : vi->kind == H2_KIND_SOLVER ? &S->v.sp[vi->index]
                                         : &S->v.u[vi->index];
     if (*slot == value) return;
     *slot = value;
+    if (vi->kind == H2_KIND_PARAM) S->pd_valid = 0;
     S->y_valid = S->xdot_valid = 0;
     if (S->v.mode & (H2_MODE_INSTANTIATED | H2_MODE_INIT)) S->init_valid = 0;
 }
@@ -465,6 +475,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->v.ref = (double *)calloc((size_t)m->nref + 1, sizeof(double));
     S->y = (double *)calloc((size_t)m->ny + 1, sizeof(double));
     S->xdot = (double *)calloc((size_t)m->nx + 1, sizeof(double));
+    S->pd = (double *)calloc((size_t)m->npd + 1, sizeof(double));
     S->atol = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->x_lo = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->x_save = (double *)calloc((size_t)m->nx + 1, sizeof(double));
@@ -481,11 +492,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     S->inv_w = (double *)calloc((size_t)m->ninv_w + 1, sizeof(double));
     S->inv_dx = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->inv_xt = (double *)calloc((size_t)m->nx + 1, sizeof(double));
+    S->inv_gc = (double *)calloc((size_t)m->ninv + 1, sizeof(double));
+    S->inv_cols = (int *)calloc((size_t)m->nx + 1, sizeof(int));
+    S->inv_xc = (double *)calloc((size_t)m->nx + 1, sizeof(double));
     S->v.ev_side = (double *)calloc((size_t)m->nz + 1, sizeof(double));
     S->ev_z = (double *)calloc((size_t)m->nz + 1, sizeof(double));
-    ok = S->name && S->v.x && S->v.u && S->v.udot && S->v.Ju && S->v.Ju_ok && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol && S->x_lo &&
+    ok = S->name && S->pd && S->v.x && S->v.u && S->v.udot && S->v.Ju && S->v.Ju_ok && S->u_ramp && S->v.p && S->v.ref && S->y && S->xdot && S->atol && S->x_lo &&
          S->x_save && S->rw_d && S->rw_i && S->inv_g0 && S->inv_g && S->inv_G && S->inv_M &&
          S->inv_lam && S->inv_d && S->inv_piv && S->inv_x && S->inv_w && S->inv_dx && S->inv_xt &&
+         S->inv_gc && S->inv_xc && S->inv_cols &&
          S->v.ev_side && S->ev_z;
     if (ok) {
         ros_work_bind(&S->rw, m->nx, S->rw_d, S->rw_i);
@@ -532,6 +547,7 @@ void fmi2FreeInstance(fmi2Component c)
     free(S->v.ref);
     free(S->y);
     free(S->xdot);
+    free(S->pd);
     free(S->atol);
     free(S->x_lo);
     free(S->x_save);
@@ -548,6 +564,9 @@ void fmi2FreeInstance(fmi2Component c)
     free(S->inv_w);
     free(S->inv_dx);
     free(S->inv_xt);
+    free(S->inv_gc);
+    free(S->inv_cols);
+    free(S->inv_xc);
     free(S->v.ev_side);
     free(S->ev_z);
     free(S->name);
@@ -646,7 +665,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
         const H2VarInfo *vi = solver_var(S->model, H2_SP_RTOL);
         if (!vi || check_settable(S, "fmi2SetupExperiment (tolerance)", vi, tolerance) != 0)
             return fmi2Error;
-        set_value(S, vi, tolerance);
+        set_value(S, vi, tolerance, H2_SET_EXPERIMENT);
     }
     S->v.t = startTime;
     S->t_floor = startTime;
@@ -666,22 +685,24 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     ENTER("fmi2ExitInitializationMode", H2_MODE_INIT);
-    if (h2_solver_check(S) != 0) return fmi2Error;
+    if (h2_apply_preset(S) != 0 || h2_solver_check(S) != 0) return fmi2Error;
     if (ensure_init(S, "fmi2ExitInitializationMode") != 0) return fmi2Error;
     if (h2_solver_prepare(S) != 0) return fmi2Error;
     if (S->type == fmi2ModelExchange && event_sides(S, "fmi2ExitInitializationMode", NULL) != 0)
         return fmi2Error;
     memset(&S->v.rmem, 0, sizeof(S->v.rmem));
     S->rw.lu_h = 0.0;
+    S->inv_gc_valid = 0;
     S->v.mode = (S->type == fmi2CoSimulation) ? H2_MODE_STEP_COMPLETE : H2_MODE_EVENT;
     S->v.last_step_status = fmi2OK;
     h2_log(S, fmi2OK, H2_LOG_SOLVER,
-           "initialised at t = %.16g s: equilibrium residual %.3g (init_tol %.3g); solver %s, "
-           "jacobian reuse %d, rtol %.3g, atol %.3g x nominal, max_step %.3g s, fixed_step %.3g s; "
-           "Jacobian %s (%d colours of %d columns)",
-           S->v.t, S->v.init_res, S->model->init_tol, ros_method_name(&S->coeffs),
-           S->coeffs.tab->w_method ? S->jac_reuse : 1, S->v.sp[H2_SP_RTOL],
-           S->v.sp[H2_SP_ATOL], S->v.sp[H2_SP_MAX_STEP], S->v.sp[H2_SP_FIXED_STEP],
+           "initialised at t = %.16g s: equilibrium residual %.3g (init_tol %.3g); solver_preset "
+           "%d; solver %s, jacobian reuse %d, rtol %.3g, atol %.3g x nominal, max_step %.3g s, "
+           "fixed_step %.3g s; Jacobian %s (%d colours of %d columns)",
+           S->v.t, S->v.init_res, S->model->init_tol, (int)S->v.sp[H2_SP_PRESET],
+           ros_method_name(&S->coeffs),
+           S->coeffs.tab->w_method ? S->jac_reuse : 1, S->sp_eff[H2_SP_RTOL],
+           S->sp_eff[H2_SP_ATOL], S->sp_eff[H2_SP_MAX_STEP], S->sp_eff[H2_SP_FIXED_STEP],
            S->jac_fd ? "by coloured forward differences" : "exact (CasADi AD)", S->cw.ncolor,
            S->model->nx);
     return fmi2OK;
@@ -815,7 +836,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         const H2VarInfo *vi = lookup(S, "fmi2SetReal", vr[i], H2_TYPE_REAL);
         if (!vi || check_settable(S, "fmi2SetReal", vi, value[i]) != 0) return fmi2Error;
     }
-    for (i = 0; i < nvr; ++i) set_value(S, &S->model->vars[vr[i]], value[i]);
+    for (i = 0; i < nvr; ++i) set_value(S, &S->model->vars[vr[i]], value[i], H2_SET_MASTER);
     return fmi2OK;
 }
 
@@ -831,7 +852,8 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (!vi || check_settable(S, "fmi2SetInteger", vi, (double)value[i]) != 0)
             return fmi2Error;
     }
-    for (i = 0; i < nvr; ++i) set_value(S, &S->model->vars[vr[i]], (double)value[i]);
+    for (i = 0; i < nvr; ++i)
+        set_value(S, &S->model->vars[vr[i]], (double)value[i], H2_SET_MASTER);
     return fmi2OK;
 }
 
@@ -901,8 +923,11 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     if (!st) REFUSE("fmi2SetFMUstate: argument FMUstate is NULL");
     if (accept_state(S, "fmi2SetFMUstate", st->data, st->size) != 0) return fmi2Error;
     h2_state_read(S, st->data);
+    S->inv_gc_valid = 0; /* the parameters or reference values may be others */
+    S->pd_valid = 0;
     S->t_floor = S->v.t;
-    if (!(S->v.mode & (H2_MODE_INSTANTIATED | H2_MODE_INIT)) && h2_solver_prepare(S) != 0)
+    if (!(S->v.mode & (H2_MODE_INSTANTIATED | H2_MODE_INIT)) &&
+        (h2_apply_preset(S) != 0 || h2_solver_prepare(S) != 0))
         return fmi2Error;
     return fmi2OK;
 }
@@ -1237,12 +1262,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (!isfinite(currentCommunicationPoint + communicationStepSize))
         REFUSE("fmi2DoStep: step from t = %.16g s by %.16g s ends past the largest time",
                currentCommunicationPoint, communicationStepSize);
-    if (S->v.sp[H2_SP_FIXED_STEP] > 0.0 &&
-        !(communicationStepSize / S->v.sp[H2_SP_FIXED_STEP] <= H2_MAX_FIXED_SUBSTEPS))
+    if (S->sp_eff[H2_SP_FIXED_STEP] > 0.0 &&
+        !(communicationStepSize / S->sp_eff[H2_SP_FIXED_STEP] <= H2_MAX_FIXED_SUBSTEPS))
         REFUSE("fmi2DoStep: communicationStepSize = %.16g s needs %.3g substeps of fixed_step "
                "= %.3g s: expected at most %.0f (raise fixed_step or shorten the step)",
-               communicationStepSize, communicationStepSize / S->v.sp[H2_SP_FIXED_STEP],
-               S->v.sp[H2_SP_FIXED_STEP], H2_MAX_FIXED_SUBSTEPS);
+               communicationStepSize, communicationStepSize / S->sp_eff[H2_SP_FIXED_STEP],
+               S->sp_eff[H2_SP_FIXED_STEP], H2_MAX_FIXED_SUBSTEPS);
     return h2_do_step(S, currentCommunicationPoint, communicationStepSize);
 }
 

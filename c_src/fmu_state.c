@@ -13,7 +13,7 @@
  *   i64 steps, rejected, rhs, jac, lu, explicit_steps, switches
  *   f64 t, t_stop, init_res, h_next, h_acc, err_acc,
  *       x[nx], u[nu], udot[nu], p[np], ref[nref], sp[n_solver_params], J[nx*nx],
- *       Ju[nx*nu], Ju_ok[nu], ev_side[nz]
+ *       Ju[nx*nu], Ju_ok[nu], ev_side[nz], sp_set[n_solver_params]
  */
 #include <math.h>
 #include <stdint.h>
@@ -23,9 +23,11 @@
 #include "h2fmu_instance.h"
 
 #define H2_STATE_MAGIC "H2FMUST1"     /* 8 characters, no terminator stored */
-#define H2_STATE_VERSION 4u           /* bump when the layout changes (2: udot, Ju added; 3:
+#define H2_STATE_VERSION 5u           /* bump when the layout changes (2: udot, Ju added; 3:
                                          DOPRI5 / AUTO memory and counters; 4: ev_side, the
-                                         event indicators' sides at the last ME event) */
+                                         event indicators' sides at the last ME event; 5:
+                                         solver_preset and sp_set, who set each solver
+                                         parameter) */
 #define H2_STATE_BOM 0x01020304u      /* reads differently on a machine of other byte order */
 #define H2_STATE_GUID_LEN 64          /* bytes reserved for the GUID string */
 #define H2_STATE_HEADER (8 + 4 + 4 + H2_STATE_GUID_LEN + 6 * 4 + 8 + 8)
@@ -49,7 +51,7 @@ static uint64_t fnv1a(const unsigned char *p, size_t n)
 static size_t n_doubles(const H2Model *m)
 {
     return H2_STATE_N_F64 + (size_t)m->nx + 2 * (size_t)m->nu + m->np + m->nref + H2_SP_COUNT +
-           (size_t)m->nx * m->nx + (size_t)m->nx * m->nu + m->nu + m->nz;
+           (size_t)m->nx * m->nx + (size_t)m->nx * m->nu + m->nu + m->nz + H2_SP_COUNT;
 }
 
 static size_t payload_size(const H2Model *m)
@@ -118,6 +120,7 @@ void h2_state_write(const H2Instance *S, unsigned char *buf)
     p = put(p, v->Ju, sizeof(double) * (size_t)m->nx * m->nu);
     p = put(p, v->Ju_ok, sizeof(double) * (size_t)m->nu);
     p = put(p, v->ev_side, sizeof(double) * (size_t)m->nz);
+    p = put(p, v->sp_set, sizeof(double) * H2_SP_COUNT);
 
     p = buf;
     p = put(p, H2_STATE_MAGIC, 8);
@@ -238,6 +241,16 @@ int h2_state_check(const H2Instance *S, const unsigned char *buf, size_t size, c
                 return -1;
             }
         }
+        for (i = nd - H2_SP_COUNT; i < nd; ++i) { /* sp_set: an H2SetBy */
+            double d;
+            memcpy(&d, vals + 8 * i, 8);
+            if (d != (double)H2_SET_START && d != (double)H2_SET_EXPERIMENT &&
+                d != (double)H2_SET_MASTER) {
+                snprintf(msg, msg_len, "serialised FMU state holds an invalid solver parameter "
+                         "origin %g (item %lu)", d, (unsigned long)i);
+                return -1;
+            }
+        }
         for (k = 0; k < m->nvars; ++k) {
             const H2VarInfo *vi = &m->vars[k];
             size_t off;
@@ -290,7 +303,8 @@ void h2_state_read(H2Instance *S, const unsigned char *buf)
     p = get(p, S->rw.J, sizeof(double) * (size_t)m->nx * m->nx);
     p = get(p, v->Ju, sizeof(double) * (size_t)m->nx * m->nu);
     p = get(p, v->Ju_ok, sizeof(double) * (size_t)m->nu);
-    get(p, v->ev_side, sizeof(double) * (size_t)m->nz);
+    p = get(p, v->ev_side, sizeof(double) * (size_t)m->nz);
+    get(p, v->sp_set, sizeof(double) * H2_SP_COUNT);
     v->mode = i32[0];
     v->last_step_status = i32[1];
     v->t_stop_defined = i32[2];

@@ -44,7 +44,9 @@ typedef struct H2Values {
                                   u + udot (tau - t); 0 = held constant */
     double *p;                 /* plant parameters (np) */
     double *ref;               /* reference values from initialisation (nref) */
-    double sp[H2_SP_COUNT];    /* solver parameters (H2SolverParam) */
+    double sp[H2_SP_COUNT];    /* solver parameters (H2SolverParam) as given: start values and
+                                  what the master set (the values in effect: sp_eff) */
+    double sp_set[H2_SP_COUNT]; /* how each got its value (H2SetBy): what the preset fills */
     RosMemory rmem;            /* step-size and Jacobian memory of the integrator */
     double *Ju;                /* d f / d u columns kept with the Jacobian, column-major
                                   (nx x nu), for df/dt = Ju udot of ramped inputs */
@@ -62,7 +64,8 @@ typedef struct H2CasadiWork {
     casadi_real **res;         /* result pointers (max sz_res) */
     casadi_int *iw;            /* integer work (max sz_iw) */
     casadi_real *w;            /* real work (max sz_w) */
-    int mem_ode;               /* checkout() slots of ode, jac, out, init, dirder */
+    int mem_ode;               /* checkout() slots of ode, par, jac, out, init, dirder, ... */
+    int mem_par;
     int mem_jac;
     int mem_out;
     int mem_init;
@@ -71,6 +74,7 @@ typedef struct H2CasadiWork {
     int mem_events;
     int mem_inv_w;
     int mem_inv;
+    int mem_inv_g;
     const casadi_int *jac_sp;  /* sparsity of the Jacobian result: [n, n, colind, row] */
     double *jac_nz;            /* Jacobian nonzeros as returned by CasADi (nnz) */
     double *seed_x;            /* directional derivative seeds dx (nx) and du (nu) */
@@ -101,6 +105,8 @@ typedef struct H2Instance {
     /* caches, recomputed lazily after a setter marked them dirty */
     double *y;                      /* outputs (ny) */
     double *xdot;                   /* state derivatives (nx) */
+    double *pd;                     /* the right-hand side's parameter part par(p) (npd) */
+    int pd_valid;                   /* 1: pd matches p (recomputed at the next f otherwise) */
     int y_valid;                    /* 1: y matches x, u, p, ref */
     int xdot_valid;                 /* 1: xdot matches x, u, p */
     int init_valid;                 /* 1: x, ref hold init(u, p) for the current u, p (init mode) */
@@ -118,7 +124,10 @@ typedef struct H2Instance {
     double *ev_z;                   /* event indicators at the current point (nz), scratch */
 
     /* solver */
-    RosCoeffs coeffs;               /* tableau of sp[H2_SP_METHOD], set at initialisation */
+    double sp_eff[H2_SP_COUNT];     /* solver parameters in effect: v.sp with the preset
+                                       applied (h2_apply_preset, at fmi2ExitInitializationMode
+                                       and fmi2SetFMUstate); what the solver reads */
+    RosCoeffs coeffs;               /* tableau of sp_eff[H2_SP_METHOD], set at initialisation */
     int jac_reuse;                  /* steps one Jacobian may serve (W-methods), from sp */
     int jac_fd;                     /* 1: Jacobian by coloured forward differences (W-methods) */
     RosWork rw;                     /* integrator work memory, including the kept Jacobian J */
@@ -145,6 +154,12 @@ typedef struct H2Instance {
     double *inv_w;                  /* inv_w at the state being projected (ninv_w) */
     double *inv_dx;                 /* Newton step of the projection (nx) */
     double *inv_xt;                 /* trial state of its damping (nx) */
+    int *inv_cols;                  /* the columns of inv_G with a nonzero (nx) */
+    double *inv_gc;                 /* invariants at the end state of the last doStep (ninv) ... */
+    double *inv_xc;                 /* ... and that state (nx): the next doStep's reference while
+                                       v.x is still this state (cosim.c, proj_start) */
+    int inv_gc_valid;               /* 1: inv_gc, inv_xc hold such a pair (0 after anything that
+                                       may change the parameters or reference values) */
     char proj_why[160];             /* why the last projection failed */
     double proj_max;                /* largest correction of this doStep, in units of the
                                        error tolerance (RMS over the corrected states) */
@@ -166,6 +181,7 @@ int h2_eval_events(H2Instance *S, double *z);                /* event indicators
    (ninv) at x with those and their gradient G (ninv x nx, dense column-major). */
 int h2_eval_inv_w(H2Instance *S, const double *x, double *w);
 int h2_eval_inv(H2Instance *S, const double *x, const double *w, double *g, double *G);
+int h2_eval_inv_g(H2Instance *S, const double *x, const double *w, double *g); /* g alone */
 int h2_eval_dirder(H2Instance *S, const double *dx, const double *du, double *dxdot, double *dy);
 /* The same at explicit inputs u (nu) instead of S->v.u (ramped inputs inside a doStep). */
 int h2_eval_ode_u(H2Instance *S, const double *x, const double *u, double *xdot);
@@ -192,6 +208,12 @@ void h2_state_read(H2Instance *S, const unsigned char *buf);  /* buf passed h2_s
 
 /* ---- cosim.c ----------------------------------------------------------------------------- */
 int h2_solver_prepare(H2Instance *S);  /* coefficients and tolerances from sp; 0 = ok */
+/* The solver parameters in effect, sp_eff: each one the master set with fmi2SetReal /
+   fmi2SetInteger keeps its value; the others take the value of the preset v.sp[H2_SP_PRESET]
+   where it gives one, else their own (start value, or fmi2SetupExperiment's tolerance, which
+   only a preset the master chose replaces). A function of the FMU state only; 0, or -1 (logged)
+   for a preset the model does not have. */
+int h2_apply_preset(H2Instance *S);
 /* 0 if the solver parameters go together (RK4 needs fixed steps in Co-Simulation); else logs
    the refusal. Checked at fmi2ExitInitializationMode, before the initial equilibrium solve. */
 int h2_solver_check(H2Instance *S);

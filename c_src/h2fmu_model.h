@@ -79,8 +79,19 @@ typedef enum H2SolverParam {
     H2_SP_MAX_WALL_TIME = 6, /* stall guard: wall-time limit of one fmi2DoStep [s] */
     H2_SP_PROJECT = 7,     /* hold the invariants (H2Model.inv) by projection: 0 never, 1 at
                               the end of each doStep, 2 after every internal step */
-    H2_SP_COUNT = 8
+    H2_SP_PRESET = 8,      /* solver preset (H2Model.presets): 0 = trace, the start values; 1 =
+                              task; fills in the solver parameters the master did not set */
+    H2_SP_COUNT = 9
 } H2SolverParam;
+
+/* How a solver parameter got its value (H2Values.sp_set): what a preset may replace. */
+typedef enum H2SetBy {
+    H2_SET_START = 0,      /* its start value: a preset replaces it */
+    H2_SET_EXPERIMENT = 1, /* rtol from fmi2SetupExperiment's tolerance: replaced only by a
+                              preset the master chose with fmi2SetInteger (importers pass the
+                              DefaultExperiment tolerance, the trace rtol, unasked) */
+    H2_SET_MASTER = 2      /* fmi2SetReal / fmi2SetInteger: never replaced */
+} H2SetBy;
 
 /*
  * Log categories; their names (modelDescription.xml LogCategories) are generated into
@@ -123,9 +134,16 @@ typedef struct H2Model {
     const int *x_floor_param;   /* per state: parameter p[k] of a further bound, or -1 (nx) */
     const double *x_floor_offset; /* ... x_i >= p[k] + offset_i, for the solver only (nx) */
     const char *const *log_categories; /* category names (H2_LOG_COUNT), by H2LogCategory */
+    int npresets;               /* number of solver presets (values of H2_SP_PRESET), >= 1 */
+    const double *presets;      /* npresets x H2_SP_COUNT, row-major: the value preset k gives
+                                   solver parameter i, NAN where it keeps the start value (row 0,
+                                   trace, is all NAN) */
     double init_tol;            /* largest accepted residual of the initialisation solve */
     double default_step;        /* DefaultExperiment stepSize, for messages [s] */
-    H2CasadiFunction ode;       /* (x[nx], u[nu], p[np]) -> xdot[nx] */
+    H2CasadiFunction ode;       /* (x[nx], u[nu], p[np], pd[npd]) -> xdot[nx] */
+    int npd;                    /* size of pd, the right-hand side's parameter part */
+    H2CasadiFunction par;       /* (p[np]) -> pd[npd]: what ode computes from the parameters
+                                   alone, evaluated once per parameter change */
     H2CasadiFunction jac;       /* (x, u, p) -> d xdot / d x, nx x nx, compressed column */
     H2CasadiFunction out;       /* (x, u, p, ref[nref]) -> y[ny] */
     H2CasadiFunction init;      /* (u, p) -> (x0[nx], ref[nref], res[1]) */
@@ -142,6 +160,7 @@ typedef struct H2Model {
     H2CasadiFunction inv;       /* (x, w, p, ref) -> (g[ninv], G[ninv x nx] dense column-major):
                                    the invariants and their gradient, 0 in the columns of
                                    states the Co-Simulation solver must not correct */
+    H2CasadiFunction inv_g;     /* (x, w, p, ref) -> g[ninv]: the invariants alone */
 } H2Model;
 
 /* Defined by the generated <identifier>_model.c of the variant this library is built for. */

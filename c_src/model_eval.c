@@ -124,12 +124,13 @@ static int color_columns(H2Instance *S)
 int h2_casadi_setup(H2Instance *S)
 {
     const H2Model *m = S->model;
-    const H2CasadiFunction *fs[9];
+    const H2CasadiFunction *fs[11];
     casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0;
     long nx = m->nx, nu = m->nu, np = m->np, ny = m->ny, nref = m->nref;
     int k;
     {
-        const long in_ode[3] = {nx, nu, np}, out_ode[1] = {nx};
+        const long in_ode[4] = {nx, nu, np, m->npd}, out_ode[1] = {nx};
+        const long in_par[1] = {np}, out_par[1] = {m->npd};
         const long in_jac[3] = {nx, nu, np}, out_jac[1] = {nx * nx};
         const long in_out[4] = {nx, nu, np, nref}, out_out[1] = {ny};
         const long in_init[2] = {nu, np}, out_init[3] = {nx, nref, 1};
@@ -139,7 +140,9 @@ int h2_casadi_setup(H2Instance *S)
         const long in_iw[3] = {nx, np, nref}, out_iw[1] = {m->ninv_w};
         const long in_inv[4] = {nx, m->ninv_w, np, nref};
         const long out_inv[2] = {m->ninv, (long)m->ninv * nx};
-        if (check_function(S, &m->ode, 3, in_ode, 1, out_ode) ||
+        const long out_inv_g[1] = {m->ninv};
+        if (check_function(S, &m->ode, 4, in_ode, 1, out_ode) ||
+            check_function(S, &m->par, 1, in_par, 1, out_par) ||
             check_function(S, &m->jac, 3, in_jac, 1, out_jac) ||
             check_function(S, &m->out, 4, in_out, 1, out_out) ||
             check_function(S, &m->init, 2, in_init, 3, out_init) ||
@@ -148,11 +151,13 @@ int h2_casadi_setup(H2Instance *S)
             check_function(S, &m->events, 3, in_ev, 1, out_ev) ||
             check_function(S, &m->inv_w, 3, in_iw, 1, out_iw) ||
             check_function(S, &m->inv, 4, in_inv, 2, out_inv) ||
-            check_dense_vectors(S, &m->ode, 0) || check_dense_vectors(S, &m->jac, 1) ||
+            check_function(S, &m->inv_g, 4, in_inv, 1, out_inv_g) ||
+            check_dense_vectors(S, &m->ode, 0) || check_dense_vectors(S, &m->par, 0) ||
+            check_dense_vectors(S, &m->jac, 1) ||
             check_dense_vectors(S, &m->out, 0) || check_dense_vectors(S, &m->init, 0) ||
             check_dense_vectors(S, &m->dirder, 0) || check_dense_vectors(S, &m->checks, 0) ||
             check_dense_vectors(S, &m->events, 0) || check_dense_vectors(S, &m->inv_w, 0) ||
-            check_dense_vectors(S, &m->inv, 0))
+            check_dense_vectors(S, &m->inv, 0) || check_dense_vectors(S, &m->inv_g, 0))
             return -1;
     }
     fs[0] = &m->ode;
@@ -164,7 +169,9 @@ int h2_casadi_setup(H2Instance *S)
     fs[6] = &m->events;
     fs[7] = &m->inv_w;
     fs[8] = &m->inv;
-    for (k = 0; k < 9; ++k) {
+    fs[9] = &m->par;
+    fs[10] = &m->inv_g;
+    for (k = 0; k < 11; ++k) {
         casadi_int a = 0, r = 0, i = 0, w = 0;
         fs[k]->incref();
         if (fs[k]->work(&a, &r, &i, &w) != 0) return -1;
@@ -174,6 +181,7 @@ int h2_casadi_setup(H2Instance *S)
         if (w > sz_w) sz_w = w;
     }
     S->cw.mem_ode = m->ode.checkout();
+    S->cw.mem_par = m->par.checkout();
     S->cw.mem_jac = m->jac.checkout();
     S->cw.mem_out = m->out.checkout();
     S->cw.mem_init = m->init.checkout();
@@ -182,6 +190,7 @@ int h2_casadi_setup(H2Instance *S)
     S->cw.mem_events = m->events.checkout();
     S->cw.mem_inv_w = m->inv_w.checkout();
     S->cw.mem_inv = m->inv.checkout();
+    S->cw.mem_inv_g = m->inv_g.checkout();
     S->cw.jac_sp = m->jac.sparsity_out(0);
     S->cw.arg = (const casadi_real **)calloc((size_t)sz_arg + 1, sizeof(casadi_real *));
     S->cw.res = (casadi_real **)calloc((size_t)sz_res + 1, sizeof(casadi_real *));
@@ -210,6 +219,7 @@ void h2_casadi_teardown(H2Instance *S)
     const H2Model *m = S->model;
     if (S->cw.arg) { /* setup got past incref/checkout */
         m->ode.release(S->cw.mem_ode);
+        m->par.release(S->cw.mem_par);
         m->jac.release(S->cw.mem_jac);
         m->out.release(S->cw.mem_out);
         m->init.release(S->cw.mem_init);
@@ -218,7 +228,9 @@ void h2_casadi_teardown(H2Instance *S)
         m->events.release(S->cw.mem_events);
         m->inv_w.release(S->cw.mem_inv_w);
         m->inv.release(S->cw.mem_inv);
+        m->inv_g.release(S->cw.mem_inv_g);
         m->ode.decref();
+        m->par.decref();
         m->jac.decref();
         m->out.decref();
         m->init.decref();
@@ -227,6 +239,7 @@ void h2_casadi_teardown(H2Instance *S)
         m->events.decref();
         m->inv_w.decref();
         m->inv.decref();
+        m->inv_g.decref();
     }
     free((void *)S->cw.arg);
     free(S->cw.res);
@@ -250,11 +263,27 @@ int h2_eval_ode(H2Instance *S, const double *x, double *xdot)
     return h2_eval_ode_u(S, x, S->v.u, xdot);
 }
 
+/* pd = par(p), once per parameter change (pd_valid is cleared by every setter of a parameter,
+   fmi2Reset and fmi2SetFMUstate); 0 or the generated function's code */
+static int ensure_pd(H2Instance *S)
+{
+    int rc;
+    if (S->pd_valid) return 0;
+    S->cw.arg[0] = S->v.p;
+    S->cw.res[0] = S->pd;
+    rc = S->model->par.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_par);
+    S->pd_valid = rc == 0;
+    return rc;
+}
+
 int h2_eval_ode_u(H2Instance *S, const double *x, const double *u, double *xdot)
 {
+    const int rc = ensure_pd(S);
+    if (rc) return rc;
     S->cw.arg[0] = x;
     S->cw.arg[1] = u;
     S->cw.arg[2] = S->v.p;
+    S->cw.arg[3] = S->pd;
     S->cw.res[0] = xdot;
     return S->model->ode.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_ode);
 }
@@ -397,4 +426,14 @@ int h2_eval_inv(H2Instance *S, const double *x, const double *w, double *g, doub
     S->cw.res[0] = g;
     S->cw.res[1] = G;
     return S->model->inv.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_inv);
+}
+
+int h2_eval_inv_g(H2Instance *S, const double *x, const double *w, double *g)
+{
+    S->cw.arg[0] = x;
+    S->cw.arg[1] = w;
+    S->cw.arg[2] = S->v.p;
+    S->cw.arg[3] = S->v.ref;
+    S->cw.res[0] = g;
+    return S->model->inv_g.eval(S->cw.arg, S->cw.res, S->cw.iw, S->cw.w, S->cw.mem_inv_g);
 }

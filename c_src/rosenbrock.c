@@ -38,6 +38,7 @@
 #define ROS_H_MIN_REL 1e-13         /* smallest step, relative to max(|t1|, 1 s) */
 #define ROS_LAST_STEP_RTOL 1e-12    /* a step within this fraction of the rest ends on t1 */
 #define ROS_FIXED_COUNT_RTOL 1e-9   /* fixed step: (t1-t0)/h within this of an integer counts as one */
+#define ROS_SPAN_RTOL 1e-9          /* t1 - t0 within this of RosOptions.span is that span */
 /* Initial step (Hairer, Norsett & Wanner, Solving ODEs I, 2nd ed., section II.4). */
 #define ROS_H0_SMALL 1e-6           /* initial step when the norms give no scale [s] */
 #define ROS_H0_NORM_TINY 1e-5       /* scaled norms below this give no scale */
@@ -284,7 +285,7 @@ size_t ros_work_doubles(int n)
     return (size_t)n * n * 2 + (size_t)n * ROS_MAX_STAGES + (size_t)n * 6;
 }
 
-size_t ros_work_ints(int n) { return 2 * (size_t)n; }
+size_t ros_work_ints(int n) { return 4 * (size_t)n + 2 + (size_t)n * n; }
 
 void ros_work_bind(RosWork *w, int n, double *d, int *iv)
 {
@@ -308,6 +309,8 @@ void ros_work_bind(RosWork *w, int n, double *d, int *iv)
     w->ft = d;
     w->piv = iv;
     w->limit_count = iv + n;
+    w->lu_ptr = iv + 2 * (size_t)n;
+    w->lu_idx = iv + 4 * (size_t)n + 2;
     w->lu_h = 0.0;
     w->f0_valid = 0;
     w->ft_valid = 0;
@@ -402,13 +405,16 @@ static int ros_step(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *s
             w->lu_h = 0.0;
             return STEP_SINGULAR;
         }
+        lu_pattern(n, w->W, w->lu_ptr, w->lu_idx); /* once per LU, for every solve with it */
         w->lu_h = h;
     }
     for (i = 0; i < s; ++i) {
         double *Ui = w->U + (size_t)i * n;
+        double ch[ROS_MAX_STAGES]; /* c_ij / h */
+        for (j = 0; j < i; ++j) ch[j] = co->c[i][j] / h;
         if (nonauto) { /* t' = 1 with a zero Jacobian row: (1/(h gamma)) Ut_i = 1 + sum c_ij/h Ut_j */
             double v = 1.0;
-            for (j = 0; j < i; ++j) v += (co->c[i][j] / h) * Ut[j];
+            for (j = 0; j < i; ++j) v += ch[j] * Ut[j];
             Ut[i] = h * co->gamma * v;
         }
         if (i > 0 && co->new_f[i]) {
@@ -428,12 +434,12 @@ static int ros_step(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *s
         }
         for (k = 0; k < n; ++k) {
             double v = fi[k];
-            for (j = 0; j < i; ++j) v += (co->c[i][j] / h) * w->U[(size_t)j * n + k];
+            for (j = 0; j < i; ++j) v += ch[j] * w->U[(size_t)j * n + k];
             Ui[k] = v;
         }
         if (nonauto)
             for (k = 0; k < n; ++k) Ui[k] += w->ft[k] * Ut[i];
-        lu_solve(n, w->W, w->piv, Ui);
+        lu_solve_pattern(n, w->W, w->piv, w->lu_ptr, w->lu_idx, Ui);
     }
     for (k = 0; k < n; ++k) {
         double v = x[k], e = 0.0;
@@ -645,13 +651,24 @@ static int rk4_step(RosWork *w, RosStats *st, const RosOptions *opt, RosRhs rhs,
     return all_finite(n, w->xnew) ? STEP_DONE : STEP_STAGE_FAIL;
 }
 
+/* 1 if the caller gave its span (opt->span) and the call from t to t1 is all of it (t1 - t
+   within rounding of opt->span). */
+static int nominal_span(const RosOptions *opt, double t, double t1)
+{
+    return opt->span > 0.0 && fabs((t1 - t) - opt->span) <= ROS_SPAN_RTOL * opt->span;
+}
+
 static RosStatus integrate_fixed(const RosCoeffs *co, RosWork *w, RosMemory *mem,
                                  RosStats *st, const RosOptions *opt, RosRhs rhs, RosJac jac,
                                  void *ctx, double t0, double t1, double *x, char *msg,
                                  size_t msg_len)
 {
     const int n = w->n;
-    double span = t1 - t0, h, err = 0.0;
+    const int rosenbrock = co->explicit_mode == ROS_EXPLICIT_NONE ||
+                           co->explicit_mode == ROS_EXPLICIT_AUTO;
+    /* the Rosenbrock steps from the caller's span (the communication step), so that the same
+       step, and with a kept Jacobian its LU, serves every call of that span */
+    double span = rosenbrock && nominal_span(opt, t0, t1) ? opt->span : t1 - t0, h, err = 0.0;
     long nsub = (long)ceil(span / opt->h_fixed - ROS_FIXED_COUNT_RTOL), k;
     if (nsub < 1) nsub = 1;
     h = span / (double)nsub;
@@ -827,19 +844,60 @@ static RosStatus retry_after_error(RosStats *st, int *nreject, int first_step, d
     return ROS_OK;
 }
 
+/* W-methods: the rest of the call in equal steps (see ros_adaptive). The rest from t to t1 is
+   divided into the fewest equal steps no longer than *h (the controller's step, capped at
+   h_max), from the caller's span when the call starts here (nominal_span), so that a call of
+   the same span with the same controller step takes steps of the same size bitwise; a division
+   into as many steps as *n_left, those still planned, keeps the planned step *h_div. ROS_OK
+   and the step in *h (*last: it ends on t1; *n_div: the steps of the division it belongs to),
+   or plan_step's failures; *h_prop receives the controller's step. */
+static RosStatus plan_step_div(const RosWork *w, const RosOptions *opt, double t, double t1,
+                               int bound_last, long *n_left, long *n_div, double *h_div,
+                               double *h, double *h_prop, int *last, char *msg, size_t msg_len)
+{
+    const double rest = t1 - t, h_min = ROS_H_MIN_REL * fmax(fabs(t1), 1.0);
+    const double span = nominal_span(opt, t, t1) ? opt->span : rest;
+    double q;
+    long n;
+    if (*h > opt->h_max) *h = opt->h_max;
+    *h_prop = *h;
+    q = span / *h;
+    if (!(q < (double)ROS_MAX_STEPS) || !(*h >= h_min)) { /* far below the span: as plan_step */
+        *n_left = 0;
+        *n_div = 0;
+        return plan_step(w, opt, t, t1, bound_last, h, h_prop, last, msg, msg_len);
+    }
+    n = (long)ceil(q - ROS_SPAN_RTOL);
+    if (n < 1) n = 1;
+    if (n != *n_left) {
+        *n_left = *n_div = n;
+        *h_div = span / (double)n;
+    }
+    *h = *h_div;
+    *last = *n_left == 1;
+    return ROS_OK;
+}
+
 /* Adaptive Rosenbrock steps from *tp to t1. may_switch (ROS_EXPLICIT_AUTO): return
    ROS_SWITCH, with *tp and x at the end of the last accepted step, once DOPRI5 would be stable
-   at the step the controller proposes (ROS_AUTO_RETURN). */
+   at the step the controller proposes (ROS_AUTO_RETURN).
+   W-methods divide the call into equal steps (plan_step_div) instead of cutting its last step
+   short: a kept Jacobian then serves with the same LU from step to step and from one
+   communication point to the next (measured: a fresh LU at every 10 ms communication step of
+   the ISO road at rtol 1e-2 before), and the controller's step carries over unchanged. A
+   growth of the step below ROS_KEEP_H_MAX keeps the division; a shrink, a rejection or a larger
+   growth divides the rest anew. */
 static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, RosStats *stats,
                               const RosOptions *opt, RosRhs rhs, RosJac jac, void *ctx,
                               double *tp, double t1, double *x, char *msg, size_t msg_len,
                               int may_switch)
 {
     const int n = w->n;
+    const int divide = co->tab->w_method;
     const double expo = 1.0 / (co->q + 1);
     const double t0 = *tp;
-    double t = t0, h, err = 0.0;
-    long nsteps = 0;
+    double t = t0, h, err = 0.0, h_div = 0.0;
+    long nsteps = 0, n_left = 0, n_div = 0; /* the division's steps still planned, and all */
     int nreject = 0, last_rejected = 0, first;
     int bound_last = 0; /* 1: the last attempted step was rejected for a bound */
 
@@ -854,7 +912,13 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
     for (;;) {
         double fac, h_new, h_prop;
         int last, code, scr;
-        RosStatus fail = plan_step(w, opt, t, t1, bound_last, &h, &h_prop, &last, msg, msg_len);
+        RosStatus fail = divide ? plan_step_div(w, opt, t, t1, bound_last, &n_left, &n_div,
+                                                &h_div, &h, &h_prop, &last, msg, msg_len)
+                                : plan_step(w, opt, t, t1, bound_last, &h, &h_prop, &last, msg,
+                                            msg_len);
+        /* cut short: a last step shorter than the controller's (without the division, the
+           remainder of the call; with it, a call shorter than one step) */
+        const int cut = last && h < h_prop && (!divide || n_div <= 1);
         if (fail != ROS_OK) return fail;
         code = ros_step(co, w, mem, stats, opt, rhs, jac, ctx, t, x, h, &err);
         bound_last = 0; /* set again below if this step ends below a bound */
@@ -900,13 +964,15 @@ static RosStatus ros_adaptive(const RosCoeffs *co, RosWork *w, RosMemory *mem, R
             stats->steps++;
             jac_after_accept(co, mem, opt);
             nreject = 0;
-            if (last && h < h_prop) {
+            if (n_left > 0) n_left--;
+            if (cut) {
                 /* A step cut short to end on t1 (down to a 1e-300 s communication step) must
                    not shrink the next one through the growth limit ROS_FAC_MAX (found by
                    tests/fuzz: after a tiny step every later step fell below the minimum).
                    The next step is the controller's own, unless this step's error asks for
                    less: max(h_new, min(h_prop, h_opt)) with h_opt the unclipped optimum. Not
-                   recorded for the predictive controller. */
+                   recorded for the predictive controller. (With the division of W-methods:
+                   a call shorter than the controller's step, taken in one step.) */
                 const double h_opt = err > 0.0 ? h * ROS_SAFETY * pow(err, -expo) : h_prop;
                 double h_keep;
                 if (last_rejected && h_new > h) h_new = h;

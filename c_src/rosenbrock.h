@@ -131,6 +131,11 @@ typedef struct RosOptions {
                              call; NULL: taken as 0 (keeps the order of W-methods only) */
     RosProject project;   /* NULL, or the projection of every accepted solution (before the
                              bounds x_min are checked) */
+    double span;          /* the call's span as the caller knows it (the master's
+                             communication step), or 0: t1 - t0. W-methods divide it into equal
+                             steps, so that steps of the same size, and the LU of I/(h gamma) - J,
+                             carry over from one call to the next (t1 - t0 differs from the
+                             communication step in its last bits, by more the later the time) */
 } RosOptions;
 
 /* Integrator memory that survives between calls (part of the FMU state). */
@@ -163,6 +168,8 @@ typedef struct RosWork {
     double *J;       /* Jacobian, column-major (n*n) */
     double *W;       /* LU factors of I/(h gamma) - J, column-major (n*n) */
     int *piv;        /* pivot rows of the LU (n) */
+    int *lu_ptr;     /* nonzero pattern of the LU factors (lu_pattern, 2n + 2) ... */
+    int *lu_idx;     /* ... and their rows (n*n): each solve touches the nonzeros only */
     double *U;       /* stage increments U_i (ROS_MAX_STAGES*n) */
     double *xs;      /* stage argument (n) */
     double *fs;      /* f at the stage argument (n) */

@@ -288,8 +288,15 @@ def quarter_car_spec() -> PlantSpec:
         ref_names=["z_s_eq", "stroke_eq"],
         ode=ode, out=out, init=init,
         init_tol=1e-9, rtol=1e-4, atol=1e-4, max_step=0.01,
-        extra={"stop_time": 1.0, "step_size": 1e-3},
+        # a task preset, for the tests of the preset mechanism (tests/test_fmu_api.py)
+        extra={"stop_time": 1.0, "step_size": 1e-3, "solver_presets": QC_PRESETS},
     )
+
+
+#: the quarter car's solver presets (h2plant.fmu.table.solver_presets): a task preset that sets
+#: four solver parameters and leaves the others
+QC_PRESETS = {"task": {"values": {"solver": 1, "rtol": 1e-3, "atol": 2e-3, "jacobian_reuse": 7},
+                       "guarantee": "test fixture"}}
 
 
 def coupled_cars_spec(n: int = 10) -> PlantSpec:

@@ -10,7 +10,7 @@ import fmu_models as M
 import numpy as np
 import pytest
 
-from h2plant.fmu.codegen import FUNCTION_KEYS, generate_c, plant_functions
+from h2plant.fmu.codegen import FUNCTION_KEYS, HOT_KEYS, generate_c, plant_functions
 from h2plant.fmu.model_description import dependencies, unit_base
 from h2plant.fmu.table import SOLVER_PARAMS, STATE_PREFIX, variable_table
 from h2plant.variables import Var
@@ -71,7 +71,11 @@ def test_dense_and_sparse_jacobian_agree():
 
 def test_generated_c_compiles_cleanly_and_names_its_entry_points(tmp_path):
     gen = generate_c(M.quarter_car_spec(), tmp_path)
-    text = gen.c_file.read_text()
+    text = "".join(f.read_text() for f in gen.c_files)
+    assert len(gen.c_files) == 2 and gen.hot_c_file.name == "TestQuarterCar_casadi_hot.c"
+    hot = gen.hot_c_file.read_text()
+    for key in HOT_KEYS:  # the per-step functions are in the file compiled with HOT_FLAGS
+        assert f" {gen.names[key]}(" in hot
     for key in FUNCTION_KEYS:
         name = gen.names[key]
         assert name.startswith("h2g_")
@@ -82,8 +86,9 @@ def test_generated_c_compiles_cleanly_and_names_its_entry_points(tmp_path):
     for line in text.splitlines():
         s = line.strip()
         assert not (s.startswith("static ") and "const" not in s and "(" not in s), line
-    subprocess.run(["gcc", "-std=c99", "-O1", "-fPIC", "-c", str(gen.c_file), "-o",
-                    str(tmp_path / "g.o")], check=True, capture_output=True)
+    for k, f in enumerate(gen.c_files):
+        subprocess.run(["gcc", "-std=c99", "-O1", "-fPIC", "-c", str(f), "-o",
+                        str(tmp_path / f"g{k}.o")], check=True, capture_output=True)
     assert gen.jac_nnz == plant_functions(M.quarter_car_spec())["jac"].sparsity_out(0).nnz()
 
 

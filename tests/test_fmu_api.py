@@ -530,3 +530,98 @@ def test_an_unstable_explicit_fixed_step_is_discarded_with_the_reason(fmus, solv
     assert "discarded" in msg and all(s in msg for s in says), msg
     np.testing.assert_array_equal(inst.get(inst.states), before)
     inst.free()
+
+
+# ---- solver presets ---------------------------------------------------------------------------
+
+SOLVER_NAMES = ("solver", "rtol", "atol", "jacobian_reuse", "max_step", "fixed_step")
+
+
+def _solver_values(inst) -> dict:
+    """The solver parameters as the FMU reports them (after initialisation: in effect)."""
+    out = {}
+    for n in SOLVER_NAMES:
+        v = inst.vars[n]
+        vr = [v.valueReference]
+        out[n] = (inst.fmu.getInteger(vr)[0] if v.type == "Integer" else inst.fmu.getReal(vr)[0])
+    return out
+
+
+def _preset_run(fmus, values=None, tolerance=None, n=50):
+    """Outputs after n steps of 1 ms on a 1 cm road step and the solver values in effect."""
+    inst = FmuInstance(fmus["quarter_car"].fmu)
+    try:
+        inst.initialize(values={"z_road": 0.0, "I_valve": 1.0, **(values or {})},
+                        tolerance=tolerance)
+        eff = _solver_values(inst)
+        inst.set({"z_road": 0.01})
+        y = _run(inst, 0.0, n=n, h=1e-3)
+        return eff, y
+    finally:
+        inst.free()
+
+
+def test_the_task_preset_fills_in_what_the_master_does_not_set(fmus):
+    task = M.QC_PRESETS["task"]["values"]
+    md = fmus["quarter_car"]
+    inst = FmuInstance(md.fmu)
+    var = inst.vars["solver_preset"]
+    assert var.type == "Integer" and int(var.start) == 0 and int(var.max) == 1
+    assert "1 = task (solver = 1, rtol = 0.001, atol = 0.002, jacobian_reuse = 7" in \
+        var.description
+    before = {n: (int if inst.vars[n].type == "Integer" else float)(inst.vars[n].start)
+              for n in SOLVER_NAMES}  # the start values
+    inst.free()
+    # preset 0 (the default): the start values stay in effect
+    eff0, y0 = _preset_run(fmus)
+    assert eff0 == before
+    # preset 1: its four values in effect, the others kept; the same numbers as setting them
+    eff1, y1 = _preset_run(fmus, {"solver_preset": 1})
+    assert eff1 == {**before, **task}
+    _, y_explicit = _preset_run(fmus, dict(task))
+    np.testing.assert_array_equal(y1, y_explicit)
+    assert not np.array_equal(y1, y0)  # and it is another setting than trace
+    # an explicit setting overrides the preset, the rest of the preset still applies
+    eff2, _ = _preset_run(fmus, {"solver_preset": 1, "rtol": 1e-5, "solver": 4})
+    assert eff2 == {**before, **task, "rtol": 1e-5, "solver": 4}
+    # explicit at its start value is still explicit
+    eff3, _ = _preset_run(fmus, {"solver_preset": 1, "atol": before["atol"]})
+    assert eff3["atol"] == before["atol"] and eff3["rtol"] == task["rtol"]
+    # fmi2SetupExperiment's tolerance is rtol unless the master chose a preset that sets it
+    eff4, _ = _preset_run(fmus, tolerance=1e-7)
+    assert eff4["rtol"] == 1e-7
+    eff5, _ = _preset_run(fmus, {"solver_preset": 1}, tolerance=1e-7)
+    assert eff5["rtol"] == task["rtol"]
+
+
+def test_a_preset_survives_fmu_state_and_reset_and_a_bad_one_is_refused(fmus):
+    task = M.QC_PRESETS["task"]["values"]
+    inst = FmuInstance(fmus["quarter_car"].fmu)
+    try:
+        inst.initialize(values={"z_road": 0.0, "I_valve": 1.0, "solver_preset": 1,
+                                "rtol": 1e-5})
+        _run(inst, 0.0, n=5, h=1e-3)
+        blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
+        y_a = _run(inst, 0.005, n=20, h=1e-3)
+        # a fresh instance at trace takes the preset and the explicit rtol from the state
+        other = FmuInstance(fmus["quarter_car"].fmu)
+        try:
+            other.initialize(values={"z_road": 0.0, "I_valve": 1.0})
+            other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
+            assert _solver_values(other) == {**_solver_values(inst), **task, "rtol": 1e-5}
+            np.testing.assert_array_equal(_run(other, 0.005, n=20, h=1e-3), y_a)
+        finally:
+            other.free()
+        # fmi2Reset forgets both: trace again
+        inst.fmu.reset()
+        inst.initialize(values={"z_road": 0.0, "I_valve": 1.0})
+        assert _solver_values(inst)["rtol"] == float(inst.vars["rtol"].start)
+        assert _solver_values(inst)["solver"] == int(inst.vars["solver"].start)
+    finally:
+        inst.free()
+    bad = FmuInstance(fmus["quarter_car"].fmu)
+    try:
+        msg = M.refused(bad, bad.fmu.setInteger, [bad.vars["solver_preset"].valueReference], [2])
+        assert "solver_preset" in msg
+    finally:
+        bad.free()

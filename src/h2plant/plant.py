@@ -61,7 +61,17 @@ EQ_TOL = 1e-8  # [m/s2] largest residual acceleration accepted at initialisation
 #   stiffer (DOPRI5's steps capped at 0.16 ms on the 1 Hz wrap at 1e-6), where AUTO takes
 #   1.1-1.8x the f of ROS34PW2 at 1e-5 (RefRoad bump, RefPoster 1 Hz wrap;
 #   `benchmarks/solver_profile.py --set solver=5` against `--set solver=1`).
+# Task preset (FMU parameter solver_preset = 1, issue 26): see SOLVER_PRESETS below.
 SOLVER_DEFAULTS = {"h2": {"solver": 5, "tol": 1e-6}, "ref": {"solver": 1, "tol": 1e-5}}
+# Solver presets per suspension beside the trace defaults above (preset 0): the settings that
+# preset 1 (task) gives every solver parameter the master does not set, and what they
+# guarantee; chosen by `python benchmarks/preset_study.py` (benchmarks/RESULTS_preset.md).
+SOLVER_PRESETS = {
+    "h2": {"task": {"values": {"solver": 1, "rtol": 1e-2, "atol": 1e-2, "jacobian_reuse": 100},
+                    "guarantee": "provisional"}},
+    "ref": {"task": {"values": {"solver": 1, "rtol": 1e-2, "atol": 1e-2, "jacobian_reuse": 100},
+                     "guarantee": "provisional"}},
+}
 SOLVER_TOL = SOLVER_DEFAULTS["h2"]["tol"]  # the Kinetic H2 variants' rtol = atol
 F_ACT_MAX = 2e4  # [N] range of F_act_*: twice the largest cylinder force of a 1 m/s stroke
 
@@ -333,6 +343,7 @@ def _couple(ident, suspension, rig, arb, vehicle, circuit) -> PlantSpec:
         check_texts=tuple(check_texts),
         extra={"suspension": suspension, "rig": rig, "arb": arb, "nx_car": ncx,
                "solver_defaults": {"solver": SOLVER_DEFAULTS[suspension]["solver"]},
+               "solver_presets": SOLVER_PRESETS[suspension],
                **({"events": events} if events is not None else {}), **invariants},
     )
     spec.check()

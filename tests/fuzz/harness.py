@@ -70,7 +70,7 @@ def build_sanitized(results, out_dir: Path, jobs: int = 2) -> dict:
         own = out_dir / f"obj_{ident}"
         own.mkdir(parents=True, exist_ok=True)
         objs[ident] = []
-        for name in (f"{ident}_casadi.c", f"{ident}_model.c"):
+        for name in (f"{ident}_casadi.c", f"{ident}_casadi_hot.c", f"{ident}_model.c"):
             o = own / (Path(name).stem + ".o")
             tasks.append([CC, *BASE, *SANITIZE, "-w", "-I", str(src), "-c", str(src / name),
                           "-o", str(o)])
@@ -92,7 +92,8 @@ def build_plain(result, out_dir: Path) -> Path:
     require(CC)
     work = Path(result.work_dir)
     src = work / "sources"
-    objs = [work / f"{result.identifier}_casadi.o", work / f"{result.identifier}_model.o"]
+    objs = [work / f"{result.identifier}_casadi.o", work / f"{result.identifier}_casadi_hot.o",
+            work / f"{result.identifier}_model.o"]
     objs += sorted((work.parent / "_common").glob("*.o"))
     missing = [o for o in objs if not o.exists()]
     if missing:

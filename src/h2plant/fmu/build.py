@@ -39,6 +39,8 @@ __all__ = [
     "CompilerError",
     "BuildError",
     "C_FLAGS",
+    "GENERATED_FLAGS",
+    "HOT_FLAGS",
     "PLATFORM",
     "fmi_headers_dir",
 ]
@@ -49,6 +51,10 @@ C_WARNINGS = ["-Wall", "-Wextra"]  # c_src and the glue are warning-free with th
 # CasADi output only: -O1 measured faster than -O2/-O3 on its long straight-line functions
 # (50-state model: RHS 2.6 vs 4.2 us, Jacobian 8.1 vs 11.1 us) and compiles in 2/3 of the time
 GENERATED_FLAGS = ["-O1", "-Wno-unused-parameter", "-Wno-unused-variable"]
+# The functions called at every step (<id>_casadi_hot.c: the right-hand side, its parameter
+# part, outputs, invariants, event indicators; h2plant.fmu.codegen.HOT_KEYS), short SX code:
+# chosen by instructions per right-hand side (benchmarks/rhs_instructions.py) and compile time.
+HOT_FLAGS = ["-O2", "-Wno-unused-parameter", "-Wno-unused-variable"]
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 C_SRC = data_dir("c_src")  # the checkout's, or the copy installed with the package
@@ -221,7 +227,8 @@ def _prepare(spec: PlantSpec, work: Path, jac_dense: bool, guid: str | None = No
 
     def render(guid: str) -> tuple[str, str]:
         xml = model_description_xml(spec, table, c_files, guid, deps)
-        glue = model_c(spec, table, guid, gen.h_file.name, gen.names, step)
+        glue = model_c(spec, table, guid, [h.name for h in gen.h_files], gen.names, step,
+                       npd=gen.npd)
         return xml, glue
 
     # The GUID is a hash of everything that defines the binary and its interface.
@@ -420,9 +427,11 @@ def build_fmus(
         common_objs.append(obj)
         tasks.append((ref_sources / f.name, obj, C_WARNINGS, f"common:{f.name}"))
     for job in prepared:
-        for name in (f"{job.spec.identifier}_casadi.c", f"{job.spec.identifier}_model.c"):
+        ident = job.spec.identifier
+        for name in (f"{ident}_casadi.c", f"{ident}_casadi_hot.c", f"{ident}_model.c"):
             obj = job.work / (Path(name).stem + ".o")
-            flags = GENERATED_FLAGS if name.endswith("_casadi.c") else C_WARNINGS
+            flags = (GENERATED_FLAGS if name.endswith("_casadi.c") else
+                     HOT_FLAGS if name.endswith("_casadi_hot.c") else C_WARNINGS)
             tasks.append((job.sources / name, obj, flags, f"{job.spec.identifier}:{name}"))
             job.objects.append(obj)
         job.objects.extend(common_objs)

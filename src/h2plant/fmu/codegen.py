@@ -10,7 +10,12 @@ called from ``c_src`` only through CasADi's documented entry points (``f``, ``f_
 =============  ===========================================  ==================================
 C name         signature                                    what
 =============  ===========================================  ==================================
-``h2g_ode``    ``(x, u, p) -> xdot``                        right-hand side (paper eq. 32)
+``h2g_ode``    ``(x, u, p, pd) -> xdot``                    right-hand side (paper eq. 32),
+                                                            with its parameter-only part
+                                                            ``pd`` computed apart
+``h2g_par``    ``(p) -> pd``                                that part: what the right-hand
+                                                            side computes from the parameters
+                                                            alone, once per parameter change
 ``h2g_jac``    ``(x, u, p) -> jac``                         exact d xdot / d x (AD), nx x nx
 ``h2g_out``    ``(x, u, p, ref) -> y``                      outputs
 ``h2g_init``   ``(u, p) -> (x0, ref, res)``                 static equilibrium
@@ -26,7 +31,15 @@ C name         signature                                    what
                                                             ["invariants"]``), their gradient,
                                                             dense, 0 outside the states a
                                                             projection may correct
+``h2g_inv_g``  ``(x, w, p, ref) -> g``                      the invariants alone
 =============  ===========================================  ==================================
+
+The functions a simulation calls at every step or communication point (``HOT_KEYS``: the
+right-hand side, its parameter part, the outputs, the invariants and the event indicators) are
+expanded into SX functions and written into ``<identifier>_casadi_hot.c``, which the build
+compiles with more optimisation (``h2plant.fmu.build.HOT_FLAGS``); the others (the Jacobian,
+the directional derivatives, the initialisation: large MX graphs called once per Jacobian or
+at initialisation) into ``<identifier>_casadi.c``.
 """
 
 from __future__ import annotations
@@ -39,10 +52,15 @@ import casadi as ca
 
 from ..plant_spec import PlantSpec
 
-__all__ = ["PREFIX", "FUNCTION_KEYS", "plant_functions", "GeneratedCode", "generate_c"]
+__all__ = ["PREFIX", "FUNCTION_KEYS", "HOT_KEYS", "plant_functions", "GeneratedCode",
+           "generate_c"]
 
 PREFIX = "h2g_"  # prefix of every generated C entry point
-FUNCTION_KEYS = ("ode", "jac", "out", "init", "dirder", "checks", "events", "inv_w", "inv")
+#: the functions written into C (``ode_pd`` is the C function ``h2g_ode``)
+FUNCTION_KEYS = ("ode_pd", "par", "jac", "out", "init", "dirder", "checks", "events", "inv_w",
+                 "inv", "inv_g")
+#: those called at every step or communication point: SX, in the ``_hot.c`` file
+HOT_KEYS = ("ode_pd", "par", "out", "events", "inv_w", "inv", "inv_g")
 # AD mode of the state Jacobian: CasADi's ad_weight (0 forward, 1 reverse) for the Jacobian of
 # the MX graph. Measured on the generated C: reverse is 28-34 % faster on the plant variants
 # (H2Road 1557 -> 1114 us, RefRoad 1628 -> 1180, H2Poster 520 -> 344), equal on RefPoster, 7 %
@@ -70,9 +88,10 @@ def plant_functions(
     Returns
     -------
     dict
-        ``FUNCTION_KEYS`` -> casadi.Function;
+        ``FUNCTION_KEYS`` -> casadi.Function, and ``"ode"``: the right-hand side
+        ``(x, u, p) -> xdot`` in one function (what ``ode_pd(x, u, p, par(p))`` computes);
         inputs are dense column vectors ``x (nx), u (nu), p (np), ref (nref), dx (nx),
-        du (nu)``.
+        du (nu), pd``.
     """
     spec.check()
     x = ca.MX.sym("x", spec.nx)
@@ -109,10 +128,21 @@ def plant_functions(
     # derivatives (the Jacobian, the directional derivatives) stay compact: they are the same
     # function, so they agree with this one to rounding.
     ode = ca.Function(prefix + "ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"]).expand()
+    ode_pd, par = parametric_split(ode, prefix)
+
+    def hot(f: ca.Function) -> ca.Function:
+        # inlined like the right-hand side: the outputs and the invariants are read at every
+        # communication point (measured on H2Poster: the MX outputs cost 2.2 right-hand sides
+        # per fmi2GetReal, SX 0.5)
+        return f.expand()
+
     return {
         "ode": ode,
+        "ode_pd": ode_pd,
+        "par": par,
         "jac": ca.Function(prefix + "jac", [x, u, p], [jac], ["x", "u", "p"], ["jac_xdot_x"]),
-        "out": ca.Function(prefix + "out", [x, u, p, ref], [y], ["x", "u", "p", "ref"], ["y"]),
+        "out": hot(ca.Function(prefix + "out", [x, u, p, ref], [y], ["x", "u", "p", "ref"],
+                               ["y"])),
         "init": ca.Function(
             prefix + "init", [u, p], [ca.densify(x0), ca.densify(ref0), ca.densify(res)],
             ["u", "p"], ["x0", "ref", "res"],
@@ -122,11 +152,39 @@ def plant_functions(
             ["x", "u", "p", "ref", "dx", "du"], ["dxdot", "dy"],
         ),
         "checks": ca.Function(prefix + "checks", [p], [g], ["p"], ["g"]),
-        "events": ca.Function(prefix + "events", [x, u, p], [z], ["x", "u", "p"], ["z"]),
-        "inv_w": ca.Function(prefix + "inv_w", [x, p, ref], [w_inv], ["x", "p", "ref"], ["w"]),
-        "inv": ca.Function(prefix + "inv", [x, ws_inv, p, ref], [g_inv, G_inv],
-                           ["x", "w", "p", "ref"], ["g", "G"]),
+        "events": hot(ca.Function(prefix + "events", [x, u, p], [z], ["x", "u", "p"], ["z"])),
+        "inv_w": hot(ca.Function(prefix + "inv_w", [x, p, ref], [w_inv], ["x", "p", "ref"],
+                                 ["w"])),
+        "inv": hot(ca.Function(prefix + "inv", [x, ws_inv, p, ref], [g_inv, G_inv],
+                               ["x", "w", "p", "ref"], ["g", "G"])),
+        # the invariants alone, for the trial points of the projection's Newton iteration
+        # (H2Poster: 698 SX instructions against 1904 with the gradient)
+        "inv_g": hot(ca.Function(prefix + "inv_g", [x, ws_inv, p, ref], [g_inv],
+                                 ["x", "w", "p", "ref"], ["g"])),
     }
+
+
+def parametric_split(ode: ca.Function, prefix: str = PREFIX) -> tuple[ca.Function, ca.Function]:
+    """The right-hand side ``ode (x, u, p) -> xdot`` (an SX function) split into its part that
+    depends on the parameters alone and the rest (``casadi.extract_parametric``):
+    ``par (p) -> pd`` and ``ode_pd (x, u, p, pd) -> xdot`` with
+    ``ode_pd(x, u, p, par(p)) == ode(x, u, p)`` (the same operations, so the same numbers).
+
+    The parameter part (H2Road: 2758 of 9566 SX instructions, the road profile's spline
+    coefficients, the valve and line constants, the kinematics tables' scalings; H2Poster 852
+    of 6289) is then computed once per parameter change instead of in every right-hand side.
+    """
+    x, u, p = ode.sx_in()
+    xdot = ode(x, u, p)
+    expr, syms, parts = ca.extract_parametric(xdot, p, {"prefix": "pd_"})
+    pd = ca.vertcat(*syms) if syms else ca.SX(0, 1)
+    pvals = ca.vertcat(*parts) if parts else ca.SX(0, 1)
+    par = ca.Function(prefix + "par", [p], [pvals], ["p"], ["pd"])
+    pd_in = ca.SX.sym("pd", pd.numel())
+    expr = ca.substitute(expr, pd, pd_in) if pd.numel() else expr
+    ode_pd = ca.Function(prefix + "ode", [x, u, p, pd_in], [expr], ["x", "u", "p", "pd"],
+                         ["xdot"])
+    return ode_pd, par
 
 
 def invariant_expressions(spec: PlantSpec, x, p, ref):
@@ -180,7 +238,9 @@ class GeneratedCode:
     Attributes
     ----------
     c_file, h_file : Path
-        The generated source and its header.
+        The generated source of the functions outside ``HOT_KEYS`` and its header.
+    hot_c_file, hot_h_file : Path
+        Those of ``HOT_KEYS`` (``<identifier>_casadi_hot.c`` and ``.h``).
     names : dict
         ``FUNCTION_KEYS`` -> C function name.
     jac_nnz : int
@@ -188,11 +248,13 @@ class GeneratedCode:
     jac_dense : bool
         Whether the Jacobian was densified.
     lines : int
-        Lines of generated C.
+        Lines of generated C (both files).
     seconds : float
         Time spent building the functions and writing the C [s].
     functions : dict
         The CasADi functions themselves (for tests and benchmarks).
+    npd : int
+        Size of the parameter part ``pd`` of the right-hand side.
     """
 
     c_file: Path
@@ -203,6 +265,17 @@ class GeneratedCode:
     lines: int
     seconds: float
     functions: dict[str, ca.Function] = field(repr=False, default_factory=dict)
+    hot_c_file: Path | None = None
+    hot_h_file: Path | None = None
+    npd: int = 0
+
+    @property
+    def c_files(self) -> list[Path]:
+        return [f for f in (self.c_file, self.hot_c_file) if f is not None]
+
+    @property
+    def h_files(self) -> list[Path]:
+        return [f for f in (self.h_file, self.hot_h_file) if f is not None]
 
 
 def generate_c(
@@ -216,7 +289,9 @@ def generate_c(
     spec : PlantSpec
         The variant.
     out_dir : str or Path
-        Build folder; created if missing. The files are ``<identifier>_casadi.c`` and ``.h``.
+        Build folder; created if missing. The files are ``<identifier>_casadi.c`` and ``.h``
+        (the Jacobian, directional derivatives, initialisation, parameter checks) and
+        ``<identifier>_casadi_hot.c`` and ``.h`` (``HOT_KEYS``).
     jac_dense, jac_mode : bool, str
         See :func:`plant_functions`.
     prefix : str
@@ -230,19 +305,26 @@ def generate_c(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     funcs = plant_functions(spec, jac_dense=jac_dense, jac_mode=jac_mode, prefix=prefix)
-    base = f"{spec.identifier}_casadi"
-    cg = ca.CodeGenerator(base + ".c", {"with_header": True})
-    for key in FUNCTION_KEYS:
-        cg.add(funcs[key])
-    cg.generate(str(out_dir) + "/")
-    c_file = out_dir / (base + ".c")
+    files = {}
+    for base, keys in ((f"{spec.identifier}_casadi", [k for k in FUNCTION_KEYS
+                                                       if k not in HOT_KEYS]),
+                       (f"{spec.identifier}_casadi_hot", list(HOT_KEYS))):
+        cg = ca.CodeGenerator(base + ".c", {"with_header": True})
+        for key in keys:
+            cg.add(funcs[key])
+        cg.generate(str(out_dir) + "/")
+        files[base] = (out_dir / (base + ".c"), out_dir / (base + ".h"))
+    (c_file, h_file), (hot_c, hot_h) = files.values()
     return GeneratedCode(
         c_file=c_file,
-        h_file=out_dir / (base + ".h"),
+        h_file=h_file,
         names={k: funcs[k].name() for k in FUNCTION_KEYS},
         jac_nnz=int(funcs["jac"].sparsity_out(0).nnz()),
         jac_dense=jac_dense,
-        lines=c_file.read_text().count("\n"),
+        lines=sum(f.read_text().count("\n") for f in (c_file, hot_c)),
         seconds=time.perf_counter() - t0,
         functions=funcs,
+        hot_c_file=hot_c,
+        hot_h_file=hot_h,
+        npd=int(funcs["par"].sparsity_out(0).numel()),
     )

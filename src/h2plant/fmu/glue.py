@@ -13,7 +13,7 @@ import math
 from .. import __version__
 from ..plant_spec import PlantSpec
 from .model_description import spec_nz
-from .table import LOG_CATEGORIES, SOLVER_PARAMS, FmuVar
+from .table import LOG_CATEGORIES, PRESET_NAMES, SOLVER_PARAMS, FmuVar, solver_presets
 
 __all__ = ["model_c", "spec_ninv", "spec_ninv_w"]
 
@@ -23,6 +23,13 @@ def _method_count() -> int:
     ``ROS_METHOD_COUNT`` in ``c_src/rosenbrock.h``."""
     row = next(sp for sp in SOLVER_PARAMS if sp.c_enum == "H2_SP_METHOD")
     return int(row.max) + 1
+
+
+def spec_npd(spec: PlantSpec) -> int:
+    """Size of the right-hand side's parameter part ``pd`` (h2plant.fmu.codegen.par)."""
+    from .codegen import plant_functions
+
+    return int(plant_functions(spec)["par"].sparsity_out(0).numel())
 
 
 def spec_ninv(spec: PlantSpec) -> int:
@@ -68,9 +75,10 @@ def model_c(
     spec: PlantSpec,
     table: list[FmuVar],
     guid: str,
-    casadi_header: str,
+    casadi_header,
     names: dict[str, str],
     default_step: float,
+    npd: int | None = None,
 ) -> str:
     """C source of ``<identifier>_model.c``.
 
@@ -82,18 +90,25 @@ def model_c(
         Its variable table (:func:`h2plant.fmu.table.variable_table`).
     guid : str
         The FMU's GUID, checked by ``fmi2Instantiate``.
-    casadi_header : str
-        File name of the CasADi-generated header.
+    casadi_header : str or list of str
+        File name(s) of the CasADi-generated header(s).
     names : dict
-        Generated C function names (``"ode"``, ``"jac"``, ``"out"``, ``"init"``, ``"dirder"``,
-        ``"checks"``, ``"events"``, ``"inv_w"``, ``"inv"``).
+        Generated C function names by ``h2plant.fmu.codegen.FUNCTION_KEYS`` (``"ode_pd"``,
+        ``"par"``, ``"jac"``, ``"out"``, ``"init"``, ``"dirder"``, ``"checks"``, ``"events"``,
+        ``"inv_w"``, ``"inv"``).
     default_step : float
         DefaultExperiment stepSize [s].
+    npd : int, optional
+        Size of the right-hand side's parameter part (``GeneratedCode.npd``); default: built
+        from the spec (:func:`spec_npd`).
 
     Returns
     -------
     str
     """
+    headers = [casadi_header] if isinstance(casadi_header, str) else list(casadi_header)
+    includes = "\n".join(f'#include "{h}"' for h in headers)
+    npd = int(spec_npd(spec) if npd is None else npd)
     rows = []
     for r in table:
         enforced = r.kind in ("param", "solver", "input")
@@ -120,6 +135,12 @@ def model_c(
         floor_param.append(str(p_index[name]))
         floor_offset.append(_c_double(offset))
     cats = "\n".join(f"    [{c}] = {_c_string(n)}," for n, c, _ in LOG_CATEGORIES)
+    presets = solver_presets(spec)
+    preset_rows = []
+    for k, pre in enumerate(presets):
+        vals = pre.get("values", {}) if pre else {}
+        cells = [_c_double(vals[sp.name]) if sp.name in vals else "NAN" for sp in SOLVER_PARAMS]
+        preset_rows.append(f"    /* {k} {PRESET_NAMES[k]} */ {', '.join(cells)},")
     texts = ",\n".join(f"    {_c_string(t)}" for t in spec.check_texts) or "    0"
 
     def fn(key: str) -> str:
@@ -138,7 +159,7 @@ def model_c(
 
 #include "h2fmu_model.h"
 #include "rosenbrock.h"
-#include "{casadi_header}"
+{includes}
 
 /* The generic layer and this table must agree on the solver parameters, the range of the
    integration method and the log categories. */
@@ -162,6 +183,12 @@ static const double x_min[{max(spec.nx, 1)}] = {{{minima or "-INFINITY"}}};
    (-1: none) */
 static const int x_floor_param[{max(spec.nx, 1)}] = {{{", ".join(floor_param) or "-1"}}};
 static const double x_floor_offset[{max(spec.nx, 1)}] = {{{", ".join(floor_offset) or "0.0"}}};
+
+/* solver presets (solver_preset = row): the value of each solver parameter (H2SolverParam
+   order), NAN where the preset keeps the parameter's own value */
+static const double presets[{len(presets)} * H2_SP_COUNT] = {{
+{chr(10).join(preset_rows)}
+}};
 
 static const char *const log_categories[H2_LOG_COUNT] = {{
 {cats}
@@ -187,9 +214,13 @@ const H2Model h2fmu_model = {{
     x_floor_param,
     x_floor_offset,
     log_categories,
+    {len(presets)}, /* npresets */
+    presets,
     {_c_double(spec.init_tol)}, /* init_tol */
     {_c_double(default_step)}, /* default_step [s] */
-{fn("ode")}
+{fn("ode_pd")}
+    {npd}, /* npd: size of the right-hand side's parameter part */
+{fn("par")}
 {fn("jac")}
 {fn("out")}
 {fn("init")}
@@ -203,5 +234,6 @@ const H2Model h2fmu_model = {{
     {spec_ninv_w(spec)}, /* ninv_w: size of what they take from the other states */
 {fn("inv_w")}
 {fn("inv")}
+{fn("inv_g")}
 }};
 """

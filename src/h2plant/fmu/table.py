@@ -23,6 +23,8 @@ __all__ = [
     "FmuVar",
     "SolverParam",
     "SOLVER_PARAMS",
+    "PRESET_NAMES",
+    "solver_presets",
     "LOG_CATEGORIES",
     "variable_table",
     "STATE_PREFIX",
@@ -106,7 +108,20 @@ SOLVER_PARAMS: tuple[SolverParam, ...] = (
         "0 = never (left to the solver's error); no effect on variants without a circuit",
         1, 0, 2,
     ),
+    SolverParam(
+        "solver_preset", "H2_SP_PRESET", "Integer", "1",
+        # "{presets}" is filled in per variant with what each preset sets (variable_table)
+        "Co-Simulation solver preset, for the solver parameters the master does not set "
+        "itself: {presets}. A solver parameter set with fmi2SetReal / fmi2SetInteger keeps "
+        "its value; the tolerance of fmi2SetupExperiment sets rtol unless the master chose a "
+        "preset that sets it; fmi2GetReal / fmi2GetInteger return the values in effect after "
+        "initialisation",
+        0, 0, 1,
+    ),
 )
+
+#: Names of the values of ``solver_preset`` (0, 1, ...).
+PRESET_NAMES = ("trace", "task")
 
 # (XML name, C enumerator, description); order of H2LogCategory in c_src/h2fmu_model.h.
 LOG_CATEGORIES: tuple[tuple[str, str, str], ...] = (
@@ -218,6 +233,50 @@ def _solver_description(sp: SolverParam, start: float) -> str:
         "{start}", f"this FMU starts at {start:g}, {SOLVER_METHODS[int(start)]}")
 
 
+def solver_presets(spec: PlantSpec) -> list[dict]:
+    """The solver presets of a variant, by number: ``[{}, task]``.
+
+    Preset 0 (trace) keeps every solver parameter at its start value (``{}``); preset 1
+    (task), where the spec has one (``spec.extra["solver_presets"]["task"]``, from
+    :data:`h2plant.plant.SOLVER_DEFAULTS`), is ``{"values": {name: value}, "guarantee":
+    text}``. Raises ``ValueError`` naming the variant for an unknown preset or parameter, a
+    value outside its range or a non-integer value of an Integer parameter."""
+    extra = spec.extra if isinstance(spec.extra, dict) else {}
+    given = dict(extra.get("solver_presets", {}))
+    unknown = [k for k in given if k not in PRESET_NAMES[1:]]
+    if unknown:
+        raise ValueError(f"{spec.identifier}: solver preset(s) {unknown}: expected "
+                         f"{', '.join(PRESET_NAMES[1:])}")
+    out: list[dict] = [{}]
+    by_name = {sp.name: sp for sp in SOLVER_PARAMS if sp.c_enum != "H2_SP_PRESET"}
+    for name in PRESET_NAMES[1:]:
+        if name not in given:
+            break
+        entry = dict(given[name])
+        values = dict(entry.get("values", {}))
+        for k, v in values.items():
+            sp = by_name.get(k)
+            if sp is None:
+                raise ValueError(f"{spec.identifier}: preset {name}: {k!r} is not a solver "
+                                 f"parameter (expected some of {', '.join(by_name)})")
+            if not (sp.min <= v <= sp.max) or (sp.type == "Integer" and v != int(v)):
+                raise ValueError(f"{spec.identifier}: preset {name}: {k} = {v!r}: expected "
+                                 f"{'an integer' if sp.type == 'Integer' else 'a value'} in "
+                                 f"[{sp.min:g}, {sp.max:g}]")
+        out.append({"values": values, "guarantee": str(entry.get("guarantee", ""))})
+    return out
+
+
+def _preset_description(spec: PlantSpec) -> str:
+    """What each preset of the variant sets, for the ``solver_preset`` description."""
+    parts = ["0 = trace (the start values of the solver parameters)"]
+    for k, pre in enumerate(solver_presets(spec)[1:], start=1):
+        vals = ", ".join(f"{n} = {v:g}" for n, v in pre["values"].items())
+        parts.append(f"{k} = {PRESET_NAMES[k]} ({vals}" + (f"; {pre['guarantee']}"
+                                                          if pre["guarantee"] else "") + ")")
+    return "; ".join(parts)
+
+
 def _check_name(identifier: str, name: str) -> None:
     if not _NAME.match(name):
         raise ValueError(
@@ -268,12 +327,15 @@ def variable_table(spec: PlantSpec) -> list[FmuVar]:
         add(name=v.name, kind="param", index=i, type="Real", causality="parameter",
             variability="fixed", initial="exact", unit=v.unit, description=v.description,
             start=float(v.start), min=v.min, max=v.max, nominal=v.nominal, c_index=str(i))
+    n_presets = len(solver_presets(spec))
     for i, sp in enumerate(SOLVER_PARAMS):
         start = _solver_default(sp, spec)
+        desc, hi = _solver_description(sp, start), sp.max
+        if sp.c_enum == "H2_SP_PRESET":
+            desc, hi = desc.replace("{presets}", _preset_description(spec)), n_presets - 1
         add(name=sp.name, kind="solver", index=i, type=sp.type, causality="parameter",
-            variability="fixed", initial="exact", unit=sp.unit,
-            description=_solver_description(sp, start), start=start, min=sp.min, max=sp.max,
-            nominal=None, c_index=sp.c_enum)
+            variability="fixed", initial="exact", unit=sp.unit, description=desc,
+            start=start, min=sp.min, max=float(hi), nominal=None, c_index=sp.c_enum)
     for i, v in enumerate(spec.inputs):
         check_start(v, "input")
         add(name=v.name, kind="input", index=i, type="Real", causality="input",
