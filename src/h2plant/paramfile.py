@@ -128,6 +128,27 @@ def _flatten(data: dict, prefix: str = "") -> list[tuple[str, object]]:
     return out
 
 
+def named_sets() -> list[str]:
+    """The named parameter sets shipped in ``model/parameter_sets/`` (``--params NAME``)."""
+    from .modeldata import model_dir
+
+    folder = model_dir() / "parameter_sets"
+    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+
+
+def resolve(path: str | os.PathLike) -> Path:
+    """``path``, or the shipped set ``model/parameter_sets/<path>.toml`` when ``path`` is a
+    bare name (no folder, no suffix) that is not a file here: ``--params assumed_2026_12``."""
+    from .modeldata import model_dir
+
+    path = Path(path)
+    if not path.exists() and path.suffix == "" and path.parent == Path("."):
+        named = model_dir() / "parameter_sets" / f"{path.name}.toml"
+        if named.is_file():
+            return named
+    return path
+
+
 def load_params(path: str | os.PathLike) -> dict[str, float]:
     """The parameter values of a params file, by FMU parameter name.
 
@@ -152,7 +173,7 @@ def load_params(path: str | os.PathLike) -> dict[str, float]:
     """
     from .modeldata import load_toml
 
-    path = Path(path)
+    path = resolve(path)
     if path.is_dir():
         raise FileNotFoundError(f"--params {path}: is a folder; expected a TOML file of "
                                 "FMU parameter values")
@@ -352,7 +373,9 @@ HELP = ("FMU parameter values from a TOML file: top-level \"<parameter>\" = <val
         "SI units (quoted when dotted, e.g. \"accumulator.V0\" = 6e-4), set as start values "
         "before initialisation, where the variant has the parameter; what a case, an "
         "experiment or a design point sets itself wins. Checked before anything runs "
-        "(`h2plant sweep --list-parameters VARIANT` lists the names and ranges)")
+        "(`h2plant sweep --list-parameters VARIANT` lists the names and ranges). FILE may "
+        "also name a set shipped in model/parameter_sets/, e.g. assumed_2026_12 (the data "
+        "before the calibration)")
 
 
 def add_argument(parser) -> None:
@@ -367,6 +390,7 @@ def from_args(args, variants, folder=None) -> ParamSet:
     path = getattr(args, "params", None)
     if path is None:
         return ParamSet()
+    path = resolve(path)
     values = load_params(path)
     return check_params(path, values, parameter_tables(list(variants), folder))
 
