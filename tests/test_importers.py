@@ -38,7 +38,7 @@ def cs_bump(built_fmus):
 def test_fmusim_me_restarts_at_the_road_events(built_fmus, cs_bump, name, interval):
     ref = cs_bump[name]
     peak = np.abs(ref["z_body"]).max()
-    assert 0.06 < peak < 0.075  # 0.0684 m (H2Road), 0.0656 m (RefRoad)
+    assert 0.07 < peak < 0.09  # calibrated data: 0.0813 m (H2Road), 0.0794 m (RefRoad)
     r = simulate_me_fmusim(built_fmus[name], stop_time=STOP, output_interval=interval,
                            start_values=BUMP)
     # every event of this run is a breakpoint crossing: 4 wheels x 8 bump corners (wheels of
@@ -162,16 +162,18 @@ def _fmpy_in_subprocess(fmu, timeout=60.0, **kw):
 
 
 # the README's snippet (bump 0.1 m at 4 m, 3 s), with the settings of each reproduction; the
-# fixed steps at the default currents (1.0 A), output interval = fixed_step (one substep)
+# fixed steps at the default currents (1.0 A), output interval = fixed_step (one substep). On
+# the calibrated data (short, wide lines: faster line modes) these steps diverge within the
+# first communication steps, on the flat road before the bump (measured 4.8-6.4 ms)
 _README = {"road.bump_height": 0.1, "road.bump_start": 4.0}
 _NOT_RETRYABLE = [
     ("stall guard", {"max_step_wall_time": 1e-6}, 1e-3, (0.0, 0.0),
      ("stall guard", "max_step_wall_time = 1e-06 s")),
-    ("RK4 1.5 ms", {"solver": 6, "fixed_step": 1.5e-3}, 1.5e-3, (0.55, 0.65),
+    ("RK4 1.5 ms", {"solver": 6, "fixed_step": 1.5e-3}, 1.5e-3, (0.0, 0.05),
      ("fixed_step, not the communication step", "RK4 (solver = 6)", "about 2.8")),
-    ("RK4 1.6 ms", {"solver": 6, "fixed_step": 1.6e-3}, 1.6e-3, (0.55, 0.65),
+    ("RK4 1.6 ms", {"solver": 6, "fixed_step": 1.6e-3}, 1.6e-3, (0.0, 0.05),
      ("fixed_step, not the communication step", "RK4 (solver = 6)")),
-    ("DOPRI5 1.2 ms", {"solver": 4, "fixed_step": 1.2e-3}, 1.2e-3, (0.55, 0.65),
+    ("DOPRI5 1.2 ms", {"solver": 4, "fixed_step": 1.2e-3}, 1.2e-3, (0.0, 0.05),
      ("fixed_step, not the communication step", "DOPRI5 (solver = 4)")),
 ]
 
@@ -334,13 +336,14 @@ def test_the_solver_description_names_each_variants_own_default(built_fmus, name
 # -- issue 27, item 3 --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("method, solver, limit, first_failing", [
-    ("RK4", 6, 0.5e-3, 0.70e-3), ("DOPRI5", 4, 0.4e-3, 0.55e-3)])
+    ("RK4", 6, 0.4e-3, 0.51e-3), ("DOPRI5", 4, 0.3e-3, 0.44e-3)])
 def test_the_stated_fixed_step_limit_holds_on_the_run_that_binds_it(built_fmus, method, solver,
                                                                     limit, first_failing):
     """README's fixed-step limits (``benchmarks/spectrum.py --fixed-step-limits`` over the 68
     shipped runs, RESULTS_spectrum.md) are bound by the bump at 0.3 A: there the limit
-    completes, and the first failing step of the bisection fails where the rear wheels climb
-    the bump, with fmi2Terminated (a fixed step diverges again at any communication step)."""
+    completes, and the first failing step of the bisection (0.01 ms grid) fails where the rear
+    wheels come down the bump's far slope (0.97-0.99 s on the calibrated data), with
+    fmi2Terminated (a fixed step diverges again at any communication step)."""
     import sys
     from pathlib import Path
 
@@ -351,6 +354,6 @@ def test_the_stated_fixed_step_limit_holds_on_the_run_that_binds_it(built_fmus, 
     folder = Path(built_fmus["H2Road"]).parent
     assert spectrum.run_fixed(folder, run, solver, limit) is None
     t, msg = spectrum.run_fixed(folder, run, solver, first_failing)
-    assert 0.55 < t < 0.65, (t, msg)
+    assert 0.9 < t < 1.06, (t, msg)
     assert "Not retryable (fixed_step, not the communication step" in msg, msg
     assert f"{method} (solver = {solver})" in msg
