@@ -507,15 +507,15 @@ def test_update_docs_writes_only_what_changes(tmp_path):
     from h2plant.scenarios.cli import update_docs
 
     root, out = tmp_path / "root", tmp_path / "results"
-    root.mkdir()
-    (root / "README.md").write_text(f"intro\n{analysis.README_BEGIN}\nold\n"
+    (root / "docs").mkdir(parents=True)
+    (root / analysis.CLAIMS_PAGE).write_text(f"intro\n{analysis.README_BEGIN}\nold\n"
                                     f"{analysis.README_END}\n")
     for k, rel in enumerate(analysis.PAPER_FIGURES.values()):
         (out / rel).parent.mkdir(parents=True, exist_ok=True)
         (out / rel).write_bytes(b"png %d" % k)
     m = {"wrap": {"1": {"H2_0.3A": 2e-4, "Ref_ARB": 2e-3}}}
     changed, same = update_docs(root, out, m)
-    assert len(changed) == len(analysis.PAPER_FIGURES) + 2 and same == []  # + README, json
+    assert len(changed) == len(analysis.PAPER_FIGURES) + 2 and same == []  # + paper.md, json
     stamp = {p: p.stat().st_mtime_ns for p in changed}
     time.sleep(0.01)
     changed, same = update_docs(root, out, m)

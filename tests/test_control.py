@@ -493,20 +493,21 @@ def test_committed_summary_tables_are_well_formed():
 
 
 def test_readme_quotes_the_committed_control_results():
-    """README's control targets are the rows of docs/control/summary.md (written by
-    `h2plant control --out docs/control --no-traces`), so they cannot drift apart."""
+    """docs/control.md's control targets (the guide README links to) are the rows of
+    docs/control/summary.md (written by `h2plant control --out docs/control --no-traces`), so
+    they cannot drift apart."""
     from h2plant.modeldata import checkout_root
 
     root = checkout_root()
     summary = (root / "docs" / "control" / "summary.md").read_text()
-    readme = (root / "README.md").read_text()
+    readme = (root / "docs" / "control.md").read_text()
     rows = [line for line in summary.split("## Targets", 1)[1].split("##", 1)[0].splitlines()
             if line.startswith("| ") and not line.startswith("| target")]
     assert len(rows) >= 2
     for row in rows:
         assert row in readme, row
     for fig in ("comfort_vs_road_holding.png", "wk_psd.png"):
-        assert f"docs/control/{fig}" in readme and (root / "docs" / "control" / fig).is_file()
+        assert f"](control/{fig})" in readme and (root / "docs" / "control" / fig).is_file()
 
 
 def test_lqr_example_runs(built_fmus):

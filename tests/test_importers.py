@@ -337,7 +337,7 @@ def test_the_solver_description_names_each_variants_own_default(built_fmus, name
     ("RK4", 6, 0.5e-3, 0.70e-3), ("DOPRI5", 4, 0.4e-3, 0.55e-3)])
 def test_the_stated_fixed_step_limit_holds_on_the_run_that_binds_it(built_fmus, method, solver,
                                                                     limit, first_failing):
-    """README's fixed-step limits (``benchmarks/spectrum.py --fixed-step-limits`` over the 68
+    """docs/fmu.md's fixed-step limits (``benchmarks/spectrum.py --fixed-step-limits`` over the 68
     shipped runs, RESULTS_spectrum.md) are bound by the bump at 0.3 A: there the limit
     completes, and the first failing step of the bisection fails where the rear wheels climb
     the bump, with fmi2Terminated (a fixed step diverges again at any communication step)."""

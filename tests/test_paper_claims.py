@@ -1,10 +1,10 @@
-"""The paper's claims: judged as strongly as the paper states them, and README's table is what
-the code computes.
+"""The paper's claims: judged as strongly as the paper states them, and docs/paper.md's table is
+what the code computes.
 
-README's claims block and docs/figures/measures.json are written by
+docs/paper.md's claims block and docs/figures/measures.json are written by
 ``h2plant paper --out results --update-docs``. Here the table is recomputed from the committed
-numbers and compared with README (so a hand edit, or a change to a check, shows up), and a few
-committed numbers are re-measured on the FMUs (so numbers from an older model show up).
+numbers and compared with docs/paper.md (so a hand edit, or a change to a check, shows up), and
+a few committed numbers are re-measured on the FMUs (so numbers from an older model show up).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from h2plant.scenarios import analysis
 from h2plant.scenarios.cli import exit_status
 
 ROOT = checkout_root()
-needs_checkout = pytest.mark.skipif(ROOT is None, reason="README and docs/ live in the checkout")
+needs_checkout = pytest.mark.skipif(ROOT is None, reason="docs/ lives in the checkout")
 
 
 def _measures() -> dict:
@@ -28,13 +28,15 @@ def _measures() -> dict:
 
 @needs_checkout
 def test_readme_claims_table_is_what_the_code_computes_from_the_committed_numbers():
-    readme = (ROOT / "README.md").read_text()
+    """docs/paper.md's block (the README links to it; the test keeps its name, `-k readme`)."""
+    readme = (ROOT / analysis.CLAIMS_PAGE).read_text()
     assert analysis.readme_claims(readme) == analysis.readme_block(_measures()), (
-        "README's claims block differs from the table judged from docs/figures/measures.json: "
+        "docs/paper.md's claims block differs from the table judged from "
+        "docs/figures/measures.json: "
         "run `h2plant paper --out results --update-docs`"
     )
     for name in analysis.PAPER_FIGURES:
-        assert f"docs/figures/{name}" in readme
+        assert f"](figures/{name})" in readme  # docs/paper.md's images, relative to docs/
         assert (ROOT / "docs" / "figures" / name).stat().st_size > 10_000
 
 

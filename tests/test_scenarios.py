@@ -63,7 +63,8 @@ def curving_results(built_fmus, tmp_path_factory):
     return run_scenario(sc, tmp_path_factory.mktemp("curving"), built_fmus, jobs=2)
 
 
-# Claims the model misses today, each with its reason in the claim row (README's claims table):
+# Claims the model misses today, each with its reason in the claim row (docs/paper.md's claims
+# table):
 # asserted as misses, so that a model change that makes one hold shows up here.
 KNOWN_MISSES = ()  # none of the claims of check_wrap(1 Hz), check_curving, check_bump since
 # the calibration (docs/calibration/report.md); the figure bands are judged in test_paper_claims

@@ -73,7 +73,7 @@ class UserError(ValueError):
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 #: The exit-status rule, for the ``--help`` epilog of every command that runs the FMUs (README,
-#: Commands, states the same).
+#: Commands, and docs/commands.md state the same).
 EXIT_STATUS = (
     "exit status: 0 = the command did its job: every run completed and every output was "
     "written{results}; 1 = a run failed at run time (the other runs' results are kept, the "

@@ -4,8 +4,9 @@ Two steps, so that a claims table can be recomputed from a few committed numbers
 :func:`measures` reduces the results to the numbers the claims need (a JSON-able dict that
 ``h2plant paper`` writes to ``DIR/measures.json``), and :func:`judge` turns them into rows
 ``(claim, measured, verdict, why)``; :func:`summary_markdown` writes those as the table of
-``DIR/summary.md`` and of README. Every claim is checked as strongly as the paper states it; one
-the model misses is "no", with the reason (``why``), never a weaker claim that passes.
+``DIR/summary.md`` and of docs/paper.md. Every claim is checked as strongly as the paper
+states it; one the model misses is "no", with the reason (``why``), never a weaker claim that
+passes.
 """
 
 from __future__ import annotations
@@ -557,11 +558,14 @@ def summary_markdown(checks: list[Check], amps: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-# -- README and docs/figures, written by `h2plant paper --update-docs` ------------------------
+# -- docs/paper.md and docs/figures, written by `h2plant paper --update-docs` ----------------
 
 README_BEGIN = "<!-- claims: begin (written by `h2plant paper --update-docs`; do not edit) -->"
 README_END = "<!-- claims: end -->"
-#: docs/figures/<name> <- <results>/<path>: the paper's figures README shows.
+#: The page that holds the claims block (relative to the checkout; the names README_* are
+#: from when README held it).
+CLAIMS_PAGE = "docs/paper.md"
+#: docs/figures/<name> <- <results>/<path>: the paper's figures docs/paper.md shows.
 PAPER_FIGURES = {
     "wrap_1Hz_roll.png": "wrap_1Hz/roll.png",
     "wrap_amplitude.png": "wrap_amplitude.png",
@@ -575,8 +579,9 @@ MEASURES_FILE = "measures.json"  # in the results folder, and in docs/figures/
 
 
 def readme_block(m: dict) -> str:
-    """The README section between :data:`README_BEGIN` and :data:`README_END`: the claims
-    table judged from the measures ``m``, the wrap amplitudes and the claims missed, why."""
+    """The section of :data:`CLAIMS_PAGE` between :data:`README_BEGIN` and :data:`README_END`:
+    the claims table judged from the measures ``m``, the wrap amplitudes and the claims missed,
+    why."""
     return (
         "Measured by `h2plant paper --out results --update-docs`, which writes this table "
         f"from the numbers it also commits to `docs/figures/{MEASURES_FILE}`:\n\n"
@@ -588,7 +593,8 @@ def replace_readme_block(readme: str, block: str) -> str:
     """``readme`` with the text between the markers replaced by ``block``."""
     i, j = readme.find(README_BEGIN), readme.find(README_END)
     if i < 0 or j < i:
-        raise ValueError(f"README.md: expected the markers {README_BEGIN!r} ... {README_END!r}")
+        raise ValueError(f"{CLAIMS_PAGE}: expected the markers {README_BEGIN!r} ... "
+                         f"{README_END!r}")
     return readme[: i + len(README_BEGIN)] + "\n" + block + readme[j:]
 
 
@@ -596,5 +602,6 @@ def readme_claims(readme: str) -> str:
     """The text between the markers of ``readme`` (as :func:`readme_block` writes it)."""
     i, j = readme.find(README_BEGIN), readme.find(README_END)
     if i < 0 or j < i:
-        raise ValueError(f"README.md: expected the markers {README_BEGIN!r} ... {README_END!r}")
+        raise ValueError(f"{CLAIMS_PAGE}: expected the markers {README_BEGIN!r} ... "
+                         f"{README_END!r}")
     return readme[i + len(README_BEGIN) + 1 : j]

@@ -113,7 +113,7 @@ def add_paper_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--update-docs",
         action="store_true",
-        help="also write the claims table into README.md (between its markers), the paper's "
+        help="also write the claims table into docs/paper.md (between its markers), the paper's "
         "figures into docs/figures/ and the measured numbers into docs/figures/measures.json "
         "(needs the source checkout; only files whose content changes are written)",
     )
@@ -268,7 +268,7 @@ def _overrides(params, sc, exps, cases) -> dict:
 
 
 def exit_status(failures, checks, check: bool) -> tuple[int, list[str]]:
-    """The exit status of ``paper`` and ``scenario`` (README, Commands: 0 the job was done,
+    """The exit status of ``paper`` and ``scenario`` (docs/commands.md: 0 the job was done,
     1 a run failed or ``check`` and a judged claim does not hold) and the stderr lines naming
     the failed runs and the claims that do not hold (``no``)."""
     from ..cli import EXIT_FAILED, EXIT_OK
@@ -368,12 +368,18 @@ def _write_if_changed(path: Path, data: bytes) -> bool:
 
 
 def update_docs(root: Path, out: Path, m: dict) -> tuple[list[Path], list[Path]]:
-    """Write README.md's claims block, docs/figures/<paper figures> and measures.json from a
+    """Write docs/paper.md's claims block, docs/figures/<paper figures> and measures.json from a
     ``h2plant paper`` results folder ``out`` with measures ``m``; a file whose content would
     not change is left alone. Returns (the files written, the files already up to date)."""
     import json
 
-    from .analysis import MEASURES_FILE, PAPER_FIGURES, readme_block, replace_readme_block
+    from .analysis import (
+        CLAIMS_PAGE,
+        MEASURES_FILE,
+        PAPER_FIGURES,
+        readme_block,
+        replace_readme_block,
+    )
 
     docs = root / "docs" / "figures"
     for rel in PAPER_FIGURES.values():
@@ -388,7 +394,7 @@ def update_docs(root: Path, out: Path, m: dict) -> tuple[list[Path], list[Path]]
     text = json.dumps(m, indent=1, sort_keys=True) + "\n"
     p = docs / MEASURES_FILE
     (changed if _write_if_changed(p, text.encode()) else same).append(p)
-    readme = root / "README.md"
+    readme = root / CLAIMS_PAGE
     # judged from the numbers as written (keys sorted), as tests/test_paper_claims.py reads them,
     # so that the rows come in the same order whatever order the runs finished in
     new = replace_readme_block(readme.read_text(), readme_block(json.loads(text)))
@@ -413,15 +419,15 @@ def run_paper(args) -> int:
     root = checkout_root()
     if args.update_docs:
         if root is None:
-            raise UserError("--update-docs: writes README.md and docs/figures/ of the source "
+            raise UserError("--update-docs: writes docs/paper.md and docs/figures/ of the source "
                             "checkout, but h2plant runs from an installed package")
         if args.params is not None:
-            raise UserError(f"--update-docs with --params {args.params}: README and "
+            raise UserError(f"--update-docs with --params {args.params}: docs/paper.md and "
                             "docs/figures/ show the model with its own parameters; run one "
                             "or the other")
-        from .analysis import readme_claims
+        from .analysis import CLAIMS_PAGE, readme_claims
 
-        readme_claims((root / "README.md").read_text())  # markers present, before the runs
+        readme_claims((root / CLAIMS_PAGE).read_text())  # markers present, before the runs
     scenarios = [load_scenario(name) for name in scenario_names()]
     for sc in scenarios:
         _check_out(out, sc, None, list(sc.cases), True)
@@ -466,16 +472,16 @@ def run_paper(args) -> int:
                                             else ""))
     if args.update_docs:
         if failures:
-            status("h2plant paper: --update-docs: README and docs/figures/ left as they were, "
-                   f"{len(failures)} run(s) failed")
+            status("h2plant paper: --update-docs: docs/paper.md and docs/figures/ left as they "
+                   f"were, {len(failures)} run(s) failed")
         else:
             changed, same = update_docs(root, out, m)
             if changed:
-                print(f"updated {len(changed)} of {len(changed) + len(same)} files (README.md "
+                print(f"updated {len(changed)} of {len(changed) + len(same)} files (docs/paper.md "
                       "claims, docs/figures/): "
                       + ", ".join(str(p.relative_to(root)) for p in changed))
             else:
-                print(f"README.md claims and docs/figures/ are up to date ({len(same)} files "
+                print(f"docs/paper.md claims and docs/figures/ are up to date ({len(same)} files "
                       "unchanged)")
     code, lines = exit_status(failures, checks, args.check)
     _report("paper", code, lines, len(results) + len(failures), len(failures))

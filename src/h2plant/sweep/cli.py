@@ -1,7 +1,6 @@
 """``h2plant sweep SPEC.toml --out DIR``: a parameter study on the FMUs.
 
-The spec (TOML, e.g. ``examples/sweep_roll_vs_wrap.toml``; every key: README, Parameter
-studies) names
+The spec (TOML, e.g. ``examples/sweep_roll_vs_wrap.toml``; every key: docs/sweeps.md) names
 the variant, the experiments, the FMU parameters with their ranges or values, the design
 (grid, Latin hypercube or Sobol') and the KPIs. The FMUs are built if missing or stale; every
 key of the spec and every parameter value is checked against the FMUs before the first run.
