@@ -115,3 +115,29 @@ def test_the_check_finds_what_is_broken(tmp_path):
     assert [b.split(": ", 1)[1].split(" ")[0] for b in bad] == [
         "docs/gone.md", "docs/figures/b.png", "docs/guide.md#no-such", "../../etc/passwd"]
     assert broken_links(tmp_path / "docs" / "guide.md", tmp_path) == []
+
+
+def _block(text: str, first: str) -> list[str]:
+    """The lines of the first fenced block, or table, of ``text`` whose first line starts with
+    ``first``."""
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith(first):
+            end = i
+            while end < len(lines) and lines[end].strip() and not _FENCE.match(lines[end]):
+                end += 1
+            return lines[i:end]
+    raise AssertionError(f"no block starting with {first!r}")
+
+
+@needs_checkout
+@pytest.mark.parametrize("page, first", [
+    ("commands.md", "h2plant build-fmu "),  # the command synopsis
+    ("fmu.md", "| FMU (`build/fmu/`)"),      # the table of the four FMUs
+    ("fmu.md", "from fmpy import simulate_fmu"),
+])
+def test_what_readme_shows_of_a_page_is_that_page_s_text(page, first):
+    """README keeps a few blocks of the guide's pages as a taste; they must not drift apart."""
+    readme = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / page).read_text()
+    assert _block(readme, first) == _block(text, first)
