@@ -14,7 +14,8 @@ FMU) and replaces the circuit by what governs body motion at those rates:
   ``kappa = gamma p_static / V_gas`` (roll stiff, bounce soft, wrap free: paper section 2);
 * the **oil-column inertia** ``M_line`` (4 x 4) in the strokes: the oil in the chamber and
   accumulator lines moves with the pistons, a mass ``rho l A_chamber^2 / A_line`` per line in
-  the stroke coordinate (tens of kilograms: it couples body and wheel above a few hertz); the
+  the stroke coordinate (5.3 kg on the calibrated data, 64 kg on the former short-bore, long
+  lines: it couples body and wheel above a few hertz); the
   accumulator line of a junction carries the flows of both cylinders whose chambers meet there
   (front and rear of a side), so it couples them (:func:`line_inertia_matrix`). Without that
   coupling (``line_coupling=False``, the diagonal ``m_line`` alone) the class C road's Wk RMS at
