@@ -344,7 +344,30 @@ def test_bounce_and_wheel_hop_frequencies(poster):
         assert s[3:].max() > 3 * (s[:3] * lever).max(), (f, s)
     # bounce: the body mode with the most vertical motion per rotation
     bounce = max(body, key=lambda fs: fs[1][0] / (fs[1][1:3] * lever[1:]).max())
-    assert 1.0 <= bounce[0] <= 1.6, modes
+    assert 1.0 <= bounce[0], modes
+    # against the pitch-plane two-mass estimate (body bounce and pitch on the axles' ride rates:
+    # coil rate times the coil's motion ratio squared, in series with the tyre). The calibrated
+    # springs (74.3/44.8 kN/m, issue 25) put bounce at 1.609 Hz, above the 1.6 Hz this test
+    # capped before (a car-typical band, 1.429 Hz on the former 50/46 kN/m); the estimate gives
+    # 1.640 Hz (1.9 % above; 1.474 Hz, 3.1 %, on the former springs): the linkage's geometric
+    # stiffness and the pitch/bounce coupling through the unsprung masses are not in it
+    d = poster.data
+    p = poster.p0.copy()
+    xe = poster.equilibrium(p=p)
+    xs = ca.MX.sym("x", len(xe))
+    J = np.array(ca.Function("J", [xs], [ca.jacobian(
+        poster.y(xs, poster.u0, p, poster.reference(xe)), xs)])(xe))
+    mr = {c: abs(J[poster.y_names.index(f"stroke_{c}"), poster.x_names.index(f"travel_{c}")])
+          for c in ("fl", "rl")}
+    kt = d.tyre.vertical_stiffness
+    Kf, Kr = (2 * k * mr[c] ** 2 * kt / (k * mr[c] ** 2 + kt)
+              for k, c in ((d.front.spring_rate, "fl"), (d.rear.spring_rate, "rl")))
+    a = d.cog_to_front_axle
+    b = d.wheelbase - a
+    K2 = np.array([[Kf + Kr, Kr * b - Kf * a], [Kr * b - Kf * a, Kf * a**2 + Kr * b**2]])
+    w2 = np.linalg.eigvals(np.linalg.solve(np.diag([d.sprung_mass, d.chassis_inertia[1]]), K2))
+    f_two_mass = np.sqrt(np.sort(w2.real)) / (2 * np.pi)
+    assert bounce[0] == pytest.approx(f_two_mass[0], rel=0.04), (modes, f_two_mass)
     assert all(10.0 <= f <= 16.0 for f, _ in hop), modes
 
 
