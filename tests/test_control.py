@@ -69,7 +69,12 @@ def test_circuit_stiffness_modes(h2):
     assert K @ roll == pytest.approx(2 * kappa * (Ac + Ar) ** 2 * roll, rel=1e-12)
     assert K @ bounce == pytest.approx(2 * kappa * (Ac - Ar) ** 2 * bounce, rel=1e-12)
     assert np.abs(K @ wrap).max() < 1e-9 * np.abs(K).max()
-    assert (K @ roll)[0] == pytest.approx(1.19e5, rel=0.02)  # kinetic_h2.toml's figure
+    # by hand from the component files' figures: kappa = gamma p_static / V_gas = 2.29e9 Pa/m3
+    # (h2_accumulator.toml: V0 1.5 L, p0 15 bar, calibrated in issue 25), bore 50 mm, rod
+    # 25 mm: 2 kappa (A_comp + A_reb)^2 = 5.41e4 N/m (measured 54135; 1.19e5 on the former
+    # 0.85 L at 11 bar, the figure kinetic_h2.toml's header still quotes)
+    A_sum = np.pi * (2 * 0.050**2 - 0.025**2) / 4
+    assert (K @ roll)[0] == pytest.approx(2 * 2.29e9 * A_sum**2, rel=0.02)
 
 
 def test_design_model_static_roll_matches_the_full_plant():
@@ -102,11 +107,36 @@ def test_design_model_modes_are_the_cars():
     ev = np.linalg.eigvals(dm.A)
     body = sorted(abs(e) / 2 / np.pi for e in ev if e.imag > 0 and abs(e) / 2 / np.pi < 5)
     assert len(body) == 3 and 1.0 < body[0] < 2.0  # bounce/pitch near 1.4-1.7 Hz
-    # wheel hop, lowered from 11-12 Hz by the oil columns moving with the pistons
-    wheel = [abs(e) / 2 / np.pi for e in ev if e.imag > 0 and abs(e) / 2 / np.pi >= 5]
-    assert len(wheel) == 4 and all(7 < f < 10 for f in wheel)
-    assert dm.m_line == pytest.approx(np.full(4, 64.4), rel=0.01)
+    # wheel hop, lowered by the oil columns moving with the pistons: on the calibrated lines
+    # (0.3 m chamber + 0.2 m accumulator line, 25 mm bore) the column is
+    # rho (l_ch + l_acc) (A_comp^2 + A_reb^2) / A_line = 5.28 kg in the stroke, and the
+    # wheel hop 11.16-12.05 Hz against 11.83-12.93 Hz without the lines (1 um long)
+    wheel = _wheel_hop(dm)
+    assert len(wheel) == 4 and all(10 < f < 13 for f in wheel)
+    bare = _wheel_hop(design_model("H2Poster", params={"chamber_line.length": 1e-6,
+                                                       "accumulator_line.length": 1e-6}))
+    assert all(f < f0 for f, f0 in zip(wheel, bare)) and bare[0] > 11.5
+    A_c, A_r = np.pi * 0.05**2 / 4, np.pi * (0.05**2 - 0.025**2) / 4
+    m_col = 860.0 * (0.3 + 0.2) * (A_c**2 + A_r**2) / (np.pi * 0.025**2 / 4)
+    assert dm.m_line == pytest.approx(np.full(4, m_col), rel=0.01)
     assert np.all(ev.real < 0)
+    # the former data's long thin lines (1.5 m + 1.0 m at 16 mm, model/parameter_sets/
+    # assumed_2026_12.toml) made a 64.4 kg column that pulled the wheel hop down to 7.4-9.2 Hz:
+    # the regime this test was written for, kept on that set
+    from h2plant.paramfile import load_params, resolve
+
+    former = design_model("H2Poster", params=load_params(resolve("assumed_2026_12")))
+    wheel = _wheel_hop(former)
+    assert len(wheel) == 4 and all(7 < f < 10 for f in wheel)
+    m_col = 860.0 * (1.5 + 1.0) * (A_c**2 + A_r**2) / (np.pi * 0.016**2 / 4)
+    assert former.m_line == pytest.approx(np.full(4, m_col), rel=0.01)
+    assert m_col == pytest.approx(64.4, rel=1e-3)
+
+
+def _wheel_hop(dm):
+    """The design model's wheel-hop frequencies [Hz], ascending (its modes above 5 Hz)."""
+    ev = np.linalg.eigvals(dm.A)
+    return sorted(abs(e) / 2 / np.pi for e in ev if e.imag > 0 and abs(e) / 2 / np.pi >= 5)
 
 
 @pytest.mark.parametrize("name", NAMES)
