@@ -115,9 +115,18 @@ def test_invariants_removed_exactly(variant, removed):
     left = np.delete(ef, j)
     assert left.size == removed and np.abs(left).max() < 1e-4
     assert np.abs(er).min() > 1e-3  # nothing near zero is left
-    # transfer functions unchanged
+    # transfer functions unchanged. The full model's reference is evaluated in the
+    # nominal-scaled states (the same transfer function): in SI units its sI - A has a
+    # condition number of 1e24 at 0.05 Hz (pascals beside metres and m3/s), and evaluating it
+    # there (python-control's full(s)) loses 1.6e-8 of max|G| on the calibrated data (0.026 of
+    # 1.66e6, p_acc_a per z_road_fr; 1.7e-9 on the former data); scaled, cond 5.5e5, it agrees
+    # with the reduced model to 6e-12 of max|G|, as does a residual-refined long-double solve
+    A_s = np.asarray(full.A) * xn / xn[:, None]
+    B_s, C_s = np.asarray(full.B) / xn[:, None], np.asarray(full.C) * xn
     for f in (0.05, 1.0, 12.0):
-        G1, G2 = full(2j * np.pi * f), red(2j * np.pi * f)
+        s = 2j * np.pi * f
+        G1 = C_s @ np.linalg.solve(s * np.eye(full.nstates) - A_s, B_s) + np.asarray(full.D)
+        G2 = red(s)
         assert np.abs(G1 - G2).max() < 1e-8 * np.abs(G1).max()
     # the state maps: x = T z of a reduced state obeys the full model
     z = np.random.default_rng(0).standard_normal(red.nstates)
