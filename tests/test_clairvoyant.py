@@ -127,7 +127,12 @@ def test_reduced_plant_against_the_fmu(plant, built_fmus):
 @pytest.fixture(scope="module")
 def bound(plant):
     ex = _road(0.5, seed=3)
-    b = clairvoyant_bound(ex, plant=plant, max_iter=30)  # from the best constant
+    # from the best constant. On the calibrated plant (issue 25) that is the softest, 0.3 A, on
+    # every current's lower bound, and IPOPT takes longer to leave it: after 30 iterations
+    # its iterate (Wk 0.548) was still worse than the start (0.527), which the bound then kept
+    # (gain 0); after 60 Wk 0.497 (5.8 %), after 100 0.397 (24.6 % below 0.3 A; 9.4 s of
+    # IPOPT CPU on the loaded machine against 4.4 s for 30)
+    b = clairvoyant_bound(ex, plant=plant, max_iter=100)
     return ex, b
 
 
