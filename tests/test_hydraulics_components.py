@@ -330,17 +330,38 @@ def test_accumulator_adiabatic_law_and_eq14(h2):
     np.testing.assert_allclose(p * Vg**gamma / (p0 * V0**gamma), 1.0, rtol=1e-10)
     below = np.geomspace(1e3, 0.9 * p0, 50)
     np.testing.assert_allclose(np.array(gas(below[None, :], theta)).ravel(), V0, rtol=1e-12)
-    # eq. (14) with incompressible, air-free oil: dp/dt = gamma p^(1+1/gamma) Q / C^(1/gamma)
+    # eq. (14) with incompressible, air-free oil: dp/dt = gamma p^(1+1/gamma) Q / C^(1/gamma).
+    # Oil of bulk modulus K adds two first-order terms, here written by hand: the oil in the
+    # accumulator (V_oil) is compressed too, and rho(p) > rho_ref. At K = 1e10 Pa they take
+    # 2.0e-3 off eq. (14) at 4 p0 on the calibrated data (p0 = 15 bar, V0 = 1.5 L: 1.4e-3
+    # compliance, 5.9e-4 density; it was under 2e-3 at the former 11 bar, 0.85 L), so the node
+    # is checked against eq. (14) with them (to 2e-15, measured) and against eq. (14) itself at
+    # K = 1e13 Pa, where they are 2.0e-6.
     node = volume_node_function()
     vol = acc.volume_function()
-    stiff_oil = [860.0, 1e10, 1e-6, 1e3, 1e-5, 1.01325e5]
     Q = 1e-4
-    for pk in (1.2 * p0, 2 * p0, 4 * p0):
-        V, dVdp = vol(pk, theta)
-        pdot = float(node(pk, Q, V, dVdp, 0.0, stiff_oil))
-        C = p0 * V0**gamma
-        eq14 = gamma * pk ** (1 + 1 / gamma) * Q / C ** (1 / gamma)
-        assert pdot == pytest.approx(eq14, rel=2e-3)  # the rest: oil compliance, rho/rho_ref
+    C = p0 * V0**gamma
+    for K, x_air in ((1e10, 1e-6), (1e13, 1e-9)):
+        rho_0, p_vap, p_atm = 860.0, 1e3, 1.01325e5
+        stiff_oil = [rho_0, K, x_air, p_vap, 1e-5, p_atm]
+        v_l0 = 1 / rho_0
+        v_g0 = v_l0 * x_air / (1 - x_air)
+        for pk in (1.2 * p0, 2 * p0, 4 * p0):
+            V, dVdp = vol(pk, theta)
+            pdot = float(node(pk, Q, V, dVdp, 0.0, stiff_oil))
+            eq14 = gamma * pk ** (1 + 1 / gamma) * Q / C ** (1 / gamma)
+            # specific volume v(p) of oil + entrained air and -v/(dv/dp) = K_eff, as in
+            # test_effective_bulk_modulus_from_ad_matches_hand_derivative
+            v = v_l0 * math.exp(-(pk - p_atm) / K) + v_g0 * (p_atm - p_vap) / (pk - p_vap)
+            dv = (-v_l0 / K * math.exp(-(pk - p_atm) / K)
+                  - v_g0 * (p_atm - p_vap) / (pk - p_vap) ** 2)
+            V_gas = V0 * (p0 / pk) ** (1 / gamma)
+            V_oil = V_port + V0 - V_gas
+            assert float(V) == pytest.approx(V_oil, rel=1e-10)
+            exact = eq14 * (v * rho_0) / (1 + gamma * pk * V_oil / ((-v / dv) * V_gas))
+            assert pdot == pytest.approx(exact, rel=1e-12)
+            if K > 1e12:
+                assert pdot == pytest.approx(eq14, rel=1e-5)
 
 
 # -- cylinder, eq. (2)-(8) ------------------------------------------------------------------------
