@@ -1,8 +1,9 @@
 """The assembled circuits against conservation laws, analytic estimates and a second formulation.
 
 - a violent 1.2 s run (multi-frequency strokes up to about 1 m/s, Radau with the exact CasADi
-  Jacobian, rtol 1e-8): junction constraints to round-off, oil mass per circuit to 1e-9, the
-  adiabatic law with the gas volume taken from the oil that actually flowed in;
+  Jacobian, rtol 1e-8) on the former data (``assumed_2026_12``: it spans 0.14-67 bar, the
+  calibrated data only 6.6-36 bar): junction constraints to round-off, oil mass per circuit to
+  1e-9, the adiabatic law with the gas volume taken from the oil that actually flowed in;
 - slow roll / bounce / wrap driving: stiffnesses against the quasi-static equilibrium
   (:meth:`rest_state` with the same oil mass) and the analytic estimate 2 kappa A^2;
 - 1 m/s stroke-rate steps: no pressure reaches the vapour pressure;
@@ -179,10 +180,34 @@ def violent_strokes(c, seed=7):
     return strokes
 
 
+#: The violent run's data: the former set. These strokes take the calibrated circuit (0.3 m x
+#: 25 mm chamber lines, 1.5 L accumulators at 15 bar) through only 6.6-36.1 bar, and its
+#: accumulators to 15.9-26.2 bar, the low end below the 1.1 p0 = 16.5 bar of their gas range.
+#: Stronger inputs do not help: 1.6 A gives 41.2 bar, 1.36 m/s strokes (more 11 Hz) 42.7 bar,
+#: 1.48 m/s (6 and 20 Hz) 43.1 bar, the accumulators unchanged within 0.2 bar (their swing is
+#: the roll-wise volume of the 1.5 Hz part, the chamber peaks are the accumulator pressure plus
+#: the valve drops, near their blow-off); a 10 mm offset of the strokes moves nothing either.
+#: The former data (1.5 m x 16 mm lines, 0.85 L at 11 bar) span 0.14-67.1 bar with the
+#: accumulators at 12.6-39.6 bar (above 1.1 p0 = 12.1 bar): the wide range these conservation
+#: checks want, and they hold on any data (measured 2026-12-22, scipy Radau as below).
+VIOLENT_PARAMS = "assumed_2026_12"
+
+
+def violent_params(c):
+    """The parameter vector of :data:`VIOLENT_PARAMS` for circuit ``c``."""
+    from h2plant.paramfile import load_params, resolve
+
+    names = {v.name for v in c.params}
+    given = load_params(resolve(VIOLENT_PARAMS))
+    return c.params_with(**{k.replace(".", "__"): v for k, v in given.items() if k in names})
+
+
 @pytest.fixture(scope="module")
 def violent(h2):
     c = h2
-    num = c.numeric()
+    P = violent_params(c)
+    assert P[c.param_index("accumulator.V0")] == 0.85e-3  # the former set, not the defaults
+    num = c.numeric(P)
     strokes = violent_strokes(c)
     base = c.make_u(I=1.0)
     n = len(c.cylinders)
@@ -206,28 +231,28 @@ def violent(h2):
         J[c.nx + 1, iq[2:]] = 1.0
         return J
 
-    y0 = np.concatenate([c.rest_state(), [0.0, 0.0]])
+    y0 = np.concatenate([c.rest_state(params=P), [0.0, 0.0]])
     sol = solve_ivp(rhs, (0, VIOLENT_T), y0, method="Radau", jac=jac, rtol=RTOL,
                     atol=np.concatenate([atol(c), [RTOL * 1e-4] * 2]),
                     t_eval=np.linspace(0, VIOLENT_T, 1201))
     assert sol.status == 0, sol.message
     U = np.array([u_of(t) for t in sol.t]).T
-    return c, sol, U
+    return c, sol, U, P
 
 
 def test_violent_run_is_violent(violent):
-    c, sol, U = violent
+    c, sol, U, P = violent
     n = len(c.cylinders)
     peak_rate = np.abs(U[n:2 * n]).max()
     p = sol.y[:c.nv]
     print(f"\nviolent run: peak stroke rate {peak_rate:.2f} m/s, pressures {p.min() / 1e5:.3f} .. "
           f"{p.max() / 1e5:.1f} bar, {sol.nfev} rhs evaluations")
     assert peak_rate > 0.9
-    assert p.max() > 3 * c.default("circuit.p_static")
+    assert p.max() > 3 * P[c.param_index("circuit.p_static")]  # 67.1 bar measured
 
 
 def test_junction_constraints_hold_to_round_off(violent):
-    c, sol, _ = violent
+    c, sol, _, P = violent
     Qmax = np.abs(sol.y[c.nv:c.nx]).max()
     worst = 0.0
     for j, names in H2_JUNCTIONS.items():
@@ -236,7 +261,7 @@ def test_junction_constraints_hold_to_round_off(violent):
         assert np.abs(total).max() <= 1e-12 * Qmax, j
     print(f"\njunction constraints: max |sum Q| = {worst:.1e} m3/s (flows up to {Qmax:.1e} m3/s)")
     # and eq. (26) keeps them: d/dt sum Q = 0 at every sample
-    num = c.numeric()
+    num = c.numeric(P)
     for k in range(0, sol.t.size, 50):
         xdot = num.rhs(sol.y[:c.nx, k], c.u0 if k == 0 else _u_at(c, sol, k))
         for names in H2_JUNCTIONS.values():
@@ -254,8 +279,8 @@ def _u_at(c, sol, k):
 
 
 def test_oil_mass_per_circuit_is_conserved(violent):
-    c, sol, U = violent
-    m = np.array([np.asarray(c.oil_mass(sol.y[:c.nx, k], U[:, k], c.p0)).ravel()
+    c, sol, U, P = violent
+    m = np.array([np.asarray(c.oil_mass(sol.y[:c.nx, k], U[:, k], P)).ravel()
                   for k in range(sol.t.size)])
     err = np.abs(m / m[0] - 1).max(axis=0)
     print(f"\noil mass relative drift per circuit A, B: {err[0]:.2e}, {err[1]:.2e} "
@@ -264,15 +289,15 @@ def test_oil_mass_per_circuit_is_conserved(violent):
 
 
 def test_accumulators_follow_the_adiabatic_law_of_the_oil_that_flowed_in(violent):
-    c, sol, U = violent
-    acc = c.netlist.components["accumulator"]
-    V0, p0, V_port, gamma = (acc.values[k] for k in ("V0", "p0", "V_port", "gamma"))
-    rho_ref = c.default("oil.density")
+    c, sol, U, P = violent
+    V0, p0, V_port, gamma = (P[c.param_index(f"accumulator.{k}")]
+                             for k in ("V0", "p0", "V_port", "gamma"))
+    rho_ref = P[c.param_index("oil.density")]
     from h2plant.hydraulics.fluid import fluid_state_function
 
     state = fluid_state_function()
     keys = ("density", "bulk_modulus", "air_fraction", "vapour_pressure", "viscosity")
-    fl = [c.default(f"oil.{k}") for k in keys] + [c.default("ambient.p_atm")]
+    fl = [P[c.param_index(f"oil.{k}")] for k in keys] + [P[c.param_index("ambient.p_atm")]]
     for k_acc, name in enumerate(("p_acc_a", "p_acc_b")):
         p = sol.y[c.state_names.index(name)]
         assert p.min() > 1.1 * p0, "the run must keep the accumulators in their gas range"
