@@ -45,17 +45,43 @@ KNOWN_SOLVER_DEFECTS: set = set()
 # shrink below the minimum. Whether a run gets through depends on where its steps fall: with the
 # old loop closure it completed, with the unrolled one (the same coordinates to 4e-14 m) the
 # poster run does not, the road run does. So the test accepts either outcome for this case.
-EITHER_OUTCOME: set = {("H2Poster", "warp 0.15 m"), ("H2Road", "warp 0.15 m")}
+# The calibrated data (issue 25: 0.3 m x 25 mm lines, 1.5 L accumulators, 74.3 kN/m front
+# springs) put three more cases there, each discarded with "step size ... below the minimum" a
+# few ms after a front cylinder passes full compression (measured 2026-12-22): the poster's
+# 0.2 m bump at 30 m/s (stroke < 0 from t = 0.056 s, -40.5 mm at the discard at 0.064 s; the
+# former data also went 44 mm past the end there and got through), and on the road rig the
+# 0.12 m bump and dip with 5 mm slopes and 0.1 mm corners at 10 m/s (-18.7 mm at 0.096 s and
+# -26.1 mm at the far edge, 0.384 s; the former data stayed within 12.2 mm of the end, above
+# the compression chamber's volume floor at -14.6 mm). The road cases are inside the declared
+# bump height range, which issue 27 wants completed or refused: a limit of the model past the
+# cylinder's end, reported to the lead, not a tolerance of this test.
+EITHER_OUTCOME: set = {("H2Poster", "warp 0.15 m"), ("H2Road", "warp 0.15 m"),
+                       ("H2Poster", "posts follow the bump"),
+                       ("H2Road", "bump 0.12 m, 5 mm slopes, 0.1 mm corners, 10 m/s, 0.3 A"),
+                       ("H2Road", "dip 0.12 m, 5 mm slopes, 0.1 mm corners, 10 m/s, 0.3 A")}
 KNOWN_DISCARDS: set = set()
 
 
+def _last_strokes(record):
+    """``{"stroke_min", "stroke_max"}`` [m] over the corners at the last communication point a
+    run reached (``record`` of :func:`violent_inputs.run_fmu_case`: a discarded step is rolled
+    back to it), or ``{}``."""
+    if len(record) < 2:
+        return {}
+    idx = [record[0].index(f"stroke_{c}") for c in vi.CORNERS if f"stroke_{c}" in record[0]]
+    if not idx:
+        return {}
+    z = np.asarray(record[-1])[idx]
+    return {"stroke_min": float(z.min()), "stroke_max": float(z.max())}
+
+
 def _cylinder_past_its_end(detail, fig):
-    """The discard of the EITHER_OUTCOME cases as diagnosed: not before 0.1 s (the cylinder
-    reaches its end at about 0.1 s), for the step size or the pressure floor, not the stall
-    guard or anything else."""
-    return fig.get("t", 0.0) >= 0.1 and (
-        "below the minimum" in detail or "below its physical bound" in detail
-    )
+    """The discard of the EITHER_OUTCOME cases as diagnosed: a cylinder outside its stroke
+    (below full compression, 0 m, or above cylinder.stroke = 0.16 m) where the run stopped, and
+    the discard for the step size or the pressure floor, not the stall guard or anything
+    else."""
+    outside = fig.get("stroke_min", 0.0) < 0.0 or fig.get("stroke_max", 0.0) > 0.16
+    return outside and ("below the minimum" in detail or "below its physical bound" in detail)
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +94,11 @@ def matrix(built_fmus, tmp_path_factory):
         md = read_model_description(str(path))
         unzip = extract(str(path))
         for case in vi.fmu_cases(variant, md.modelVariables, brief=True):
-            outcome, detail, fig = vi.run_fmu_case(path, unzip, case, wall_limit=1.0)
+            record = []
+            outcome, detail, fig = vi.run_fmu_case(path, unzip, case, wall_limit=1.0,
+                                                   record=record)
+            if outcome != "completed":
+                fig = {**fig, **_last_strokes(record)}
             results.append((variant, case, outcome, detail, fig, 0.0))
     out = tmp_path_factory.mktemp("violent") / "violent_inputs.md"
     with open(out, "w") as f:
@@ -143,13 +173,33 @@ def test_oil_mass_is_held_in_every_completed_case(matrix):
     assert not bad, bad
 
 
+#: The former data (``--params assumed_2026_12``), start values of the cavitation runs below.
+#: On the calibrated data no poster case of the matrix that completes cavitates (lowest
+#: pressures 12-26 kPa: the 25 mm lines feed the growing chambers), and the bump that does,
+#: 0.2 m at 30 m/s, is discarded past the cylinder's end (EITHER_OUTCOME); a 0.12 m bump
+#: cavitates (1.9 kPa) only where the stroke reaches the chamber's volume floor (-14.9 mm), at
+#: 0.1-0.115 m the lowest pressure is 113-237 kPa (measured 2026-12-22). The former data (1.5 m
+#: x 16 mm lines) take the 0.2 m bump through to its end with cavities (1.5 kPa).
+FORMER_SET = "assumed_2026_12"
+
+
+def _former_data():
+    from h2plant.paramfile import load_params, resolve
+
+    return load_params(resolve(FORMER_SET))
+
+
 def test_projection_holds_the_oil_mass_through_a_cavity(built_fmus):
-    """The poster bump (0.2 m at 30 m/s, pressures down to about 1.5 kPa: vapour cavities)
-    with project_invariants = 0, 1 and 2. Without the projection the oil mass ends off by the
-    solver's error (a cavity's volume changes by about 0.6 L per Pa of its pressure state, so
-    pressure errors within atol are litres of oil: 9.6 relative under ROS34PW2 at rtol 1e-4,
-    2.7e-4 under the AUTO default at 1e-6, measured 2026-12-21); with it, at the end of every
-    doStep (1) or after every internal step (2), it is held to round-off, 1e6 times closer."""
+    """The poster bump (0.2 m at 30 m/s, pressures down to about 1.5 kPa: vapour cavities) on
+    the former data (:data:`FORMER_SET`) with project_invariants = 0, 1 and 2. Without the
+    projection the oil mass ends off by the solver's error (a cavity's volume changes by about
+    0.6 L per Pa of its pressure state, so pressure errors within atol are litres of oil: 9.6
+    relative under ROS34PW2 at rtol 1e-4, 2.7e-4 under the AUTO default at 1e-6, measured
+    2026-12-21); with it, at the end of every doStep (1) or after every internal step (2), it is
+    held to round-off, 1e6 times closer. The oil mass is the circuit's own ``oil_mass`` at the
+    former parameters (run_fmu_case's ``mass_change`` assumes the defaults), from the first
+    communication point (t = 1 ms, before the bump at 0.02 s) to the last: 2.3e-4, 2.0e-14 and
+    8.4e-15 for modes 0, 1, 2, lowest pressure 1.54 kPa (measured 2026-12-22)."""
     from fmpy import extract, read_model_description
 
     path = built_fmus["H2Poster"]
@@ -157,13 +207,22 @@ def test_projection_holds_the_oil_mass_through_a_cavity(built_fmus):
     unzip = extract(str(path))
     case = next(c for c in vi.fmu_cases("H2Poster", md.modelVariables, brief=True)
                 if "posts follow the bump" in c.name)
+    former = _former_data()
     change = {}
     for mode in (0, 1, 2):
+        record = []
         outcome, detail, fig = vi.run_fmu_case(path, unzip, case, wall_limit=5.0,
-                                               settings={"project_invariants": mode})
+                                               settings={**former, "project_invariants": mode},
+                                               record=record)
         assert outcome == "completed", (mode, detail)
         assert fig["p_min"] < 5e3  # the case does cavitate (p_vap = 1 kPa)
-        change[mode] = fig["mass_change"]
+        mass = vi._oil_mass_of(record[0])
+        c = vi._CIRCUIT[0]
+        P = c.params_with(**{k.replace(".", "__"): v for k, v in former.items()
+                             if k in {q.name for q in c.params}})
+        assert P[c.param_index("accumulator.V0")] == 0.85e-3
+        m0, m1 = mass(np.asarray(record[1]), P), mass(np.asarray(record[-1]), P)
+        change[mode] = float(np.abs(m1 / m0 - 1.0).max())
     assert change[0] > 1e-5, change
     assert change[1] < 1e-11 and change[2] < 1e-11, change
 
@@ -192,8 +251,17 @@ def test_pressures_stay_above_the_cavity_floor_at_a_loose_tolerance(built_fmus, 
     p_vap = next(float(v.start) for v in md.modelVariables if v.name == "oil.vapour_pressure")
     case = next(c for c in vi.fmu_cases(variant, md.modelVariables, brief=True)
                 if name in c.name)
+    # The poster bump on the former data, where it completes with cavities (FORMER_SET; the
+    # negative pressures were measured there); on the calibrated data it is discarded past
+    # the cylinder's end at rtol 1e-4 too (t = 0.155 s, rear strokes -46 mm; measured
+    # 2026-12-22).
+    former = _former_data() if name == "posts follow the bump" else {}
+    record = []
     outcome, detail, fig = vi.run_fmu_case(path, extract(str(path)), case, wall_limit=5.0,
-                                           settings={"rtol": 1e-4, "atol": 1e-4})
+                                           settings={**former, "rtol": 1e-4, "atol": 1e-4},
+                                           record=record)
+    if outcome != "completed":
+        fig = {**fig, **_last_strokes(record)}
     # the warp drives a cylinder past its end: a discard with a message is allowed there
     assert outcome == "completed" or (
         (variant, name) in EITHER_OUTCOME and outcome == "discarded"
