@@ -362,11 +362,12 @@ def test_claims_that_needed_a_failed_run_say_it_failed():
     wrap = [RunFailure("wrap_1Hz", c, "refused") for c in ("Ref_ARB", "H2_1.0A")]
     m = analysis.measures([], wrap)
     assert m["failed"] == {"wrap_1Hz": ["H2_1.0A", "Ref_ARB"]} and analysis.wrap_table(m) == {}
-    row, *figs = analysis.judge(m)  # the wrap claim, then every figure's bands, not judged
+    row, *figs = analysis.judge(m)  # the wrap claim, then Fig. 10's bands (the other
+    # figures' experiments were not run at all: no rows)
     assert (row.ok, row.measured) == (None, "not judged: needs Ref_ARB and an H2 case; the runs "
                                             "of H2_1.0A, Ref_ARB failed")
-    assert len(figs) == 10 and all(r.ok is None for r in figs)
-    assert all("Ref_ARB" in r.measured for r in figs if r.claim.startswith("Fig. 10"))
+    assert [r.claim[:7] for r in figs] == ["Fig. 10"] * 2 and all(r.ok is None for r in figs)
+    assert all("the runs of H2_1.0A, Ref_ARB failed" in r.measured for r in figs)
     rows = analysis.all_checks([], [RunFailure("bump", "H2_1.0A", "x"),
                                     RunFailure("curving_5deg", "Ref_noARB", "x")])
     assert all(r.ok is None and r.measured.startswith("not judged: needs ") for r in rows)

@@ -164,8 +164,9 @@ def test_every_run_failed(fmu_dir, short_bump, tmp_path):
     assert "the others" not in r.stderr
     summary = (out / "summary_short_bump.md").read_text()
     assert "\n\n\n" not in summary and "| claim" not in summary
-    assert "- bump: largest vertical acceleration peak in 5-10 m/s² (paper Fig. 14): needs a " \
-        "completed run; the runs of H2_1.0A, Ref_ARB failed" in summary
+    assert "- Fig. 14 (bump, az_body, axis -10 to 10, tick 5): largest value in (5, 10]: needs " \
+        "H2_0.3A and H2_0.6A and H2_1.0A and H2_1.6A and Ref_ARB; the runs of H2_1.0A, Ref_ARB " \
+        "failed" in summary
     assert "did not run" not in summary
     assert sorted(p.name for p in (out / "bump").iterdir()) == ["H2_1.0A.failed.txt",
                                                                "Ref_ARB.failed.txt"]
@@ -190,15 +191,22 @@ def test_values_the_fmu_refuses_to_initialise_with_are_a_usage_error(fmu_dir, sh
 
 
 def test_scenario_claims_are_results_unless_check(fmu_dir, short_bump, tmp_path):
-    """Ref_ARB over 0.3 s: the body has barely moved, so the paper's peak bands do not hold:
-    "no" rows and exit 0; with --check, exit 1."""
+    """Ref_ARB over 0.3 s, the figures plotting Ref_ARB alone: the body has barely moved, so
+    the bands of Figs. 13-14 do not hold: "no" rows and exit 0; with --check, exit 1."""
+    text = short_bump.read_text()
+    for out_name in ("z_body", "az_body"):
+        old = f'output = "{out_name}"\ncases = ["H2_1.0A", "Ref_ARB"]'
+        assert old in text
+        text = text.replace(old, f'output = "{out_name}"\ncases = ["Ref_ARB"]')
+    short_bump.write_text(text)
     out = tmp_path / "out"
     r = h2plant("scenario", short_bump, "--case", "Ref_ARB", "--out", out, "--fmu-dir", fmu_dir,
                 "-j", "1")
     assert r.returncode == 0, r.stderr
     assert "| **no** |" in r.stdout
     listed = [line for line in r.stderr.splitlines() if "claim does not hold: " in line]
-    assert len(listed) == 2 and "largest vertical displacement peak" in listed[1]
+    assert len(listed) == 4 and all("(bump, " in line for line in listed), listed
+    assert "Fig. 13 (bump, z_body" in listed[0] and "largest value in (0.1, 0.15]" in listed[0]
     r = h2plant("scenario", short_bump, "--case", "Ref_ARB", "--out", out, "--fmu-dir", fmu_dir,
                 "-j", "1", "--check")
     assert r.returncode == 1 and not _errors(r.stderr), r.stderr
@@ -367,7 +375,8 @@ def test_paper_exit_status_and_reuse(fmu_dir, paper_model, tmp_path):
         in r.stderr and "building" not in r.stderr
     assert _mtimes(fmu_dir) == before
     summary = (out / "summary.md").read_text()
-    assert "| **no** |" in summary and "h2plant paper: claim does not hold: bump: " in r.stderr
+    assert "| **no** |" in summary
+    assert "h2plant paper: claim does not hold: Fig. 13 (bump, z_body" in r.stderr
     assert "`accumulator.p0` = 1.2e6; `accumulator.p0` is set only in H2Poster, H2Road (the " \
         "other variants in use lack it)." in summary
     assert sorted(p.name for p in (out / "bump").glob("*.csv")) == ["H2_1.0A.csv", "Ref_ARB.csv"]

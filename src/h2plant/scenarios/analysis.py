@@ -406,8 +406,10 @@ BAND_RESOLUTION = 1e-3
 WHY_BAND_DEFAULT = "see the calibration report (docs/calibration/report.md)"
 
 
-def paper_figures() -> dict:
-    """``{experiment name: (PaperFigure, ...)}`` of every scenario in ``model/scenarios``."""
+def paper_figures(scenario=None) -> dict:
+    """``{experiment name: (PaperFigure, ...)}`` of every scenario in ``model/scenarios``; with
+    ``scenario`` (a :class:`~.spec.Scenario`, e.g. a scenario file being run), its experiments'
+    figures replace the shipped ones of the same experiment."""
     from .spec import load_scenario, scenario_names
 
     out = {}
@@ -415,13 +417,18 @@ def paper_figures() -> dict:
         for e in load_scenario(name).experiments:
             if e.paper_figures:
                 out[e.name] = e.paper_figures
+    if scenario is not None:
+        for e in scenario.experiments:
+            if e.paper_figures:
+                out[e.name] = e.paper_figures
     return out
 
 
-def _figure_measures(results) -> dict:
-    """``{figure: {"experiment", "output", "axis", "tick", "cases": {case: [min, max]}}}``: the
-    extremes of each plotted curve over the figure's time axis."""
-    figs = paper_figures()
+def _figure_measures(results, scenario=None) -> dict:
+    """``{figure: {"experiment", "output", "axis", "tick", "plotted", "cases": {case: [min,
+    max]}}}``: the extremes of each plotted curve over the figure's time axis (``plotted``: the
+    curves the figure shows, every one needed to judge it)."""
+    figs = paper_figures(scenario)
     out = {}
     for exp, specs in figs.items():
         R = _by(results, exp)
@@ -434,7 +441,8 @@ def _figure_measures(results) -> dict:
                     cases[c] = [float(y.min()), float(y.max())]
             if cases:
                 out[f.figure] = {"experiment": exp, "output": f.output,
-                                 "axis": [f.lower, f.upper], "tick": f.tick, "cases": cases}
+                                 "axis": [f.lower, f.upper], "tick": f.tick,
+                                 "plotted": list(f.cases), "cases": cases}
     return out
 
 
@@ -442,11 +450,20 @@ def _judge_figures(m: dict, why: dict | None = None) -> list[Check]:
     """Two claims per figure: its largest value in ``(upper - tick, upper]`` and its smallest in
     ``[lower, lower + tick)`` (MATLAB's automatic limits; :class:`~.spec.PaperFigure`), each
     with the resolution :data:`BAND_RESOLUTION`; ``why``: figure -> why the model misses it."""
+    import dataclasses
+
     rows = []
     figs = paper_figures()
     need = {f.figure: (exp, f) for exp, specs in figs.items() for f in specs}
+    for fig, fm in m.get("figures", {}).items():  # as measured (a scenario file's own figures)
+        if fig in need and "plotted" in fm:
+            need[fig] = (fm["experiment"], dataclasses.replace(
+                need[fig][1], output=fm["output"], lower=fm["axis"][0], upper=fm["axis"][1],
+                tick=fm["tick"], cases=tuple(fm["plotted"])))
     for fig, (exp, f) in need.items():
         fm = m.get("figures", {}).get(fig)
+        if not fm and exp not in (m.get("failed") or {}):
+            continue  # its experiment was not run here (a scenario of other experiments)
         lo, hi = f.lower, f.upper
         res = BAND_RESOLUTION * f.tick
         label = f"{fig} ({exp}, {f.output}, axis {lo:g} to {hi:g}, tick {f.tick:g})"
@@ -471,7 +488,7 @@ def _judge_figures(m: dict, why: dict | None = None) -> list[Check]:
     return rows
 
 
-def measures(results, failures=()) -> dict:
+def measures(results, failures=(), scenario=None) -> dict:
     """The numbers the claims are judged on (JSON-able): wrap roll amplitudes [rad] by
     frequency [Hz] and case, curving steady values and the H2 transient difference, bump peaks,
     residual oscillations and settling times.
@@ -481,7 +498,7 @@ def measures(results, failures=()) -> dict:
     experiment whose every run failed has its (empty) entry, and its claims their "not
     judged" rows."""
     m = {"wrap": _wrap_measures(results), **_curving_measures(results),
-         **_bump_measures(results), "figures": _figure_measures(results)}
+         **_bump_measures(results), "figures": _figure_measures(results, scenario)}
     failed: dict[str, list[str]] = {}
     for f in failures:
         failed.setdefault(f.experiment, []).append(f.case)
@@ -517,9 +534,10 @@ def why_bands() -> dict:
     return {**doc.data.get("missed", {}), **doc.data.get("out_of_reach", {})}
 
 
-def all_checks(results, failures=()) -> list[Check]:
-    """:func:`judge` of :func:`measures` (``failures``: the runs that failed)."""
-    return judge(measures(results, failures))
+def all_checks(results, failures=(), scenario=None) -> list[Check]:
+    """:func:`judge` of :func:`measures` (``failures``: the runs that failed; ``scenario``: the
+    scenario run, whose own figure axes are judged)."""
+    return judge(measures(results, failures, scenario))
 
 
 def wrap_table(m: dict) -> dict[float, dict[str, float]]:

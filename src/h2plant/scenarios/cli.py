@@ -340,7 +340,7 @@ def run(args) -> int:
                                params=params, failures=failures)
     status("drawing the figures ...")
     figs = _figures(sc, results, out)
-    checks = all_checks(results, failures)
+    checks = all_checks(results, failures, sc)
     judged = [c for c in checks if c.ok is not None]
     amps = wrap_amplitudes(results)
     body = summary_markdown(judged, amps).rstrip("\n").split("\n") if judged or amps else []

@@ -262,9 +262,9 @@ def _paper_figure(sec: Section, duration: float) -> PaperFigure:
             or not 0 < tick <= axis[1] - axis[0]):
         raise sec.error("tick", tick, f"a positive tick spacing at most the axis span "
                         f"{axis[1] - axis[0]:g}")
-    t_end = sec.quantity("t_end", "time", positive=True)
-    if t_end > duration * (1 + 1e-9):
-        raise sec.error("t_end", t_end, f"at most the experiment's duration {duration:g} s")
+    # the figure's time axis; a shortened experiment (a scenario file with a shorter duration)
+    # is read over what it runs
+    t_end = min(sec.quantity("t_end", "time", positive=True), duration)
     if not sec.source:
         raise sec.error("source", None, "where the axis is read (e.g. \"Delannoy et al. 2005, "
                         "Fig. 10\")")
