@@ -335,15 +335,17 @@ def test_the_solver_description_names_each_variants_own_default(built_fmus, name
 
 # -- issue 27, item 3 --------------------------------------------------------------------------
 
-@pytest.mark.parametrize("method, solver, limit, first_failing", [
-    ("RK4", 6, 0.4e-3, 0.51e-3), ("DOPRI5", 4, 0.3e-3, 0.44e-3)])
+@pytest.mark.parametrize("method, solver, limit, first_failing, fails_between", [
+    ("RK4", 6, 0.4e-3, 0.55e-3, (0.55, 0.65)), ("DOPRI5", 4, 0.3e-3, 0.45e-3, (0.93, 1.03))])
 def test_the_stated_fixed_step_limit_holds_on_the_run_that_binds_it(built_fmus, method, solver,
-                                                                    limit, first_failing):
+                                                                    limit, first_failing,
+                                                                    fails_between):
     """docs/fmu.md's fixed-step limits (``benchmarks/spectrum.py --fixed-step-limits`` over the 68
-    shipped runs, RESULTS_spectrum.md) are bound by the bump at 0.3 A: there the limit
-    completes, and the first failing step of the bisection (0.01 ms grid) fails where the rear
-    wheels come down the bump's far slope (0.97-0.99 s on the calibrated data), with
-    fmi2Terminated (a fixed step diverges again at any communication step)."""
+    shipped runs, RESULTS_spectrum.md, on the calibrated data) are bound by the bump at 0.3 A:
+    there the limit completes, and the first failing step of the bisection fails where it
+    failed there (RK4 0.55 ms at 0.609 s, the rear wheels climbing the bump; DOPRI5 0.45 ms at
+    0.979 s, the rear wheels coming down), with fmi2Terminated (a fixed step diverges again at
+    any communication step)."""
     import sys
     from pathlib import Path
 
@@ -354,6 +356,6 @@ def test_the_stated_fixed_step_limit_holds_on_the_run_that_binds_it(built_fmus, 
     folder = Path(built_fmus["H2Road"]).parent
     assert spectrum.run_fixed(folder, run, solver, limit) is None
     t, msg = spectrum.run_fixed(folder, run, solver, first_failing)
-    assert 0.9 < t < 1.06, (t, msg)
+    assert fails_between[0] < t < fails_between[1], (t, msg)
     assert "Not retryable (fixed_step, not the communication step" in msg, msg
     assert f"{method} (solver = {solver})" in msg
