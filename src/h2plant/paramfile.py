@@ -178,8 +178,10 @@ def load_params(path: str | os.PathLike) -> dict[str, float]:
         raise FileNotFoundError(f"--params {path}: is a folder; expected a TOML file of "
                                 "FMU parameter values")
     if not path.is_file():
+        sets = ", ".join(named_sets())
         raise FileNotFoundError(f"--params {path}: no such file; expected a TOML file of "
-                                "FMU parameter values")
+                                "FMU parameter values" + (f" or a shipped set ({sets})"
+                                                          if sets else ""))
     try:
         doc = load_toml(path)  # a syntax error names the file and the line
     except UnicodeDecodeError as exc:

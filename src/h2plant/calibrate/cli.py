@@ -17,9 +17,11 @@ from pathlib import Path
 EPILOG = """\
 The study (model/calibration/<STUDY>.toml) names the assumed data the search may move, each
 with its plausible range and why, and the targets, split into calibration targets (searched
-on) and validation targets (only reported). The search runs stage by stage (the car, then the
-Kinetic H2 circuit), each from the assumed values, and stops at the first candidate that meets
-every target of its stage; a stage that cannot meet them ends with its least shortfall, and the
+on) and validation targets (only reported), and the margins an earlier run found out of reach
+([out_of_reach], with the reason: not searched on, still judged). The search runs stage by
+stage (the car, then the Kinetic H2 circuit), each from the study's start values (the assumed
+ones where it gives none), and stops at the first candidate that meets every target of its
+stage within reach; a stage that cannot meet them ends with its least shortfall, and the
 report says which targets miss and which data sit at the ends of their ranges.
 
 Example:
