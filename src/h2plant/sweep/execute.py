@@ -24,6 +24,7 @@ sweep of a million runs does not build a million futures.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 
 MAX_RESTARTS = 3
@@ -51,6 +52,9 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+_SPAWN = multiprocessing.get_context("spawn")
+
+
 def run_local(tasks, blobs, experiments, kpis, on_result, *, workers: int,
               window: int | None = None) -> None:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -61,7 +65,10 @@ def run_local(tasks, blobs, experiments, kpis, on_result, *, workers: int,
     restarts = 0
     while todo:
         done_hashes = set()
-        pool = ProcessPoolExecutor(max_workers=workers, initializer=_init,
+        # spawned, not forked: a fork of a process with threads (a dask client, a caller's
+        # thread pool, the FMU's) can copy a held lock into the child, which then waits on it
+        # forever (seen: the worker-kill test hung with the child in futex_wait)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=_SPAWN, initializer=_init,
                                    initargs=(blobs, experiments, kpis))
         try:
             it = iter(todo)
