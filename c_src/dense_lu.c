@@ -39,11 +39,9 @@ int lu_factor(int n, double *A, int *piv)
     return 0;
 }
 
-void lu_solve(int n, const double *LU, const int *piv, double *b)
+static void apply_pivots(int n, const int *piv, double *b)
 {
-    int i, k;
-    /* lu_factor swapped whole rows (including the L columns already computed), so the
-       interchanges are applied to b all first, as LAPACK's getrs does, then L and U */
+    int k;
     for (k = 0; k < n; ++k) {
         if (piv[k] != k) {
             double tmp = b[k];
@@ -51,6 +49,14 @@ void lu_solve(int n, const double *LU, const int *piv, double *b)
             b[piv[k]] = tmp;
         }
     }
+}
+
+void lu_solve(int n, const double *LU, const int *piv, double *b)
+{
+    int i, k;
+    /* lu_factor swapped whole rows (including the L columns already computed), so the
+       interchanges are applied to b all first, as LAPACK's getrs does, then L and U */
+    apply_pivots(n, piv, b);
     for (k = 0; k < n; ++k) { /* forward substitution with L (unit diagonal) */
         const double *colk = LU + (long)k * n;
         const double bk = b[k];
@@ -89,13 +95,7 @@ void lu_solve_pattern(int n, const double *LU, const int *piv, const int *ptr, c
 {
     const int *up = ptr + n + 1;
     int k, q;
-    for (k = 0; k < n; ++k) { /* the interchanges first, as in lu_solve */
-        if (piv[k] != k) {
-            double tmp = b[k];
-            b[k] = b[piv[k]];
-            b[piv[k]] = tmp;
-        }
-    }
+    apply_pivots(n, piv, b); /* the interchanges first, as in lu_solve */
     for (k = 0; k < n; ++k) { /* forward substitution with L (unit diagonal) */
         const double *colk = LU + (long)k * n;
         const double bk = b[k];
