@@ -194,6 +194,7 @@ def _lagrangian_accelerations(m):
             + 0.5 * P(f"{ax}.spring_rate") * dL**2
             + P(f"{ax}.bump_stiffness") * pos(-dL - P(f"{ax}.bump_clearance")) ** 3 / 3
             + P(f"{ax}.rebound_stiffness") * pos(dL - P(f"{ax}.rebound_clearance")) ** 3 / 3
+            + P(f"{ax}.end_stop_stiffness") * pos(-dL - P(f"{ax}.stroke_design")) ** 3 / 3
         )
         a = R_w[:, 1]
         nz = ca.DM([0, 0, 1])
@@ -208,14 +209,23 @@ def _lagrangian_accelerations(m):
 
 
 def _conservative_params(m):
-    """Parameters without dissipation or tyre slip forces (a conservative system)."""
+    """Parameters without dissipation or tyre slip forces (a conservative system), with the
+    cylinders' end stops on: full compression 20 mm below design (:data:`END_STOP_TEST`), inside
+    the bump stop's clearance, so that the free motion and the random states touch them."""
     p = m.p0.copy()
     zero = ["tyre.vertical_damping"]
     if m.rig == "road":
         zero += ["tyre.PKY1", "tyre.rolling_resistance", "aero.drag_area", "v0"]
     for k in zero:
         p[m.p_names.index(k)] = 0.0
+    for axle in ("front", "rear"):
+        for k, value in END_STOP_TEST.items():
+            p[m.p_names.index(f"{axle}.{k}")] = value
     return p
+
+
+#: The end stop of the tests above: a car alone has no cylinder (stroke_design 0, end stop off).
+END_STOP_TEST = {"stroke_design": 0.02, "end_stop_stiffness": 1e9}
 
 
 #: Agreement of the model's equations (Kane's projection on the tabulated kinematics) with
@@ -272,6 +282,8 @@ def test_energy_conserved_without_damping(poster):
     )
     X = np.array(F(x0=x0)["xf"])
     assert np.abs(X[n : n + 4]).max() > 0.5  # it really moved (m/s, rad/s)
+    Z = np.array([np.array(m.strokes(X[:, k], p)).ravel() for k in range(X.shape[1])])
+    assert Z.min() < -1e-3, Z.min()  # ... and a cylinder went past its end: the end stop acts
     E = np.array([float(sum(m.energy(X[:, k], m.u0, p))) for k in range(X.shape[1])])
     E0 = float(sum(m.energy(x0, m.u0, p)))
     E_eq = float(sum(m.energy(xe, m.u0, p)))

@@ -35,30 +35,18 @@ H2_VARIANTS = ("H2Poster", "H2Road")
 # defaults (issue 9: AUTO at 1e-6 on these variants) no case does, so no negative-pressure case
 # is expected here.
 KNOWN_SOLVER_DEFECTS: set = set()
-# Cases expected to end discarded (with a message) instead of completed. Posts at 2 m/s into
-# the stops with 0.15 m of warp drive the rr cylinder 17 mm past full compression (stroke
-# -0.017 m at t = 0.105 s): outside the cylinder's stroke, where the issue asks for nothing but a
-# discard with a message. There the chamber volume is at its floor, a cavity opens in it at the
-# edge of the cavity band, and dp/dt of that node has no useful bound. Before the chamber floor
-# (V_FLOOR_MIN, src/h2plant/hydraulics/volumes.py) the volume underflowed to exactly 0 and the
-# discard said "right-hand side or Jacobian not finite" (diagnosed 2026-12-21); now the steps
-# shrink below the minimum. Whether a run gets through depends on where its steps fall: with the
-# old loop closure it completed, with the unrolled one (the same coordinates to 4e-14 m) the
-# poster run does not, the road run does. So the test accepts either outcome for this case.
-# The calibrated data (issue 25: 0.3 m x 25 mm lines, 1.5 L accumulators, 74.3 kN/m front
-# springs) put three more cases there, each discarded with "step size ... below the minimum" a
-# few ms after a front cylinder passes full compression (measured 2026-12-22): the poster's
-# 0.2 m bump at 30 m/s (stroke < 0 from t = 0.056 s, -40.5 mm at the discard at 0.064 s; the
-# former data also went 44 mm past the end there and got through), and on the road rig the
-# 0.12 m bump and dip with 5 mm slopes and 0.1 mm corners at 10 m/s (-18.7 mm at 0.096 s and
-# -26.1 mm at the far edge, 0.384 s; the former data stayed within 12.2 mm of the end, above
-# the compression chamber's volume floor at -14.6 mm). The road cases are inside the declared
-# bump height range, which issue 27 wants completed or refused: a limit of the model past the
-# cylinder's end, reported to the lead, not a tolerance of this test.
-EITHER_OUTCOME: set = {("H2Poster", "warp 0.15 m"), ("H2Road", "warp 0.15 m"),
-                       ("H2Poster", "posts follow the bump"),
-                       ("H2Road", "bump 0.12 m, 5 mm slopes, 0.1 mm corners, 10 m/s, 0.3 A"),
-                       ("H2Road", "dip 0.12 m, 5 mm slopes, 0.1 mm corners, 10 m/s, 0.3 A")}
+# Cases expected to end discarded (with a message) instead of completed: none. Before the
+# cylinders had an end stop (<axle>.end_stop_stiffness, src/h2plant/vehicle/forces.py), a
+# piston driven past full compression met only the compression chamber's volume floor
+# (V_FLOOR_MIN, src/h2plant/hydraulics/volumes.py, at -14.6 mm), a cavity opened there and the
+# step collapsed ("step size ... below the minimum"); whether a run got through depended on
+# where its steps fell. Five cases ended so: the 0.15 m warp at 2 m/s (poster and road), the
+# poster's 0.2 m bump at 30 m/s (-40.5 mm at the discard), and the road's 0.12 m bump and dip
+# with 5 mm slopes and 0.1 mm corners at 10 m/s (-18.7 and -26.1 mm; two cases inside the
+# declared bump height range, issue 27). With the end stop they complete, the pistons held
+# within 6.2 mm of their ends (measured 2026-12-22: -6.12, -2.55, -3.31, -4.67 and -2.50 mm),
+# checked by test_end_stops_hold_every_piston_off_the_chamber_floor.
+EITHER_OUTCOME: set = set()
 KNOWN_DISCARDS: set = set()
 
 
@@ -73,6 +61,17 @@ def _last_strokes(record):
         return {}
     z = np.asarray(record[-1])[idx]
     return {"stroke_min": float(z.min()), "stroke_max": float(z.max())}
+
+
+def _lowest_stroke(record):
+    """``{"stroke_low": m}``, the lowest stroke of any corner at any communication point of
+    ``record`` (full compression is 0 m), or ``{}``."""
+    if len(record) < 2:
+        return {}
+    idx = [record[0].index(f"stroke_{c}") for c in vi.CORNERS if f"stroke_{c}" in record[0]]
+    if not idx:
+        return {}
+    return {"stroke_low": float(np.asarray(record[1:], float)[:, idx].min())}
 
 
 def _cylinder_past_its_end(detail, fig):
@@ -99,6 +98,7 @@ def matrix(built_fmus, tmp_path_factory):
                                                    record=record)
             if outcome != "completed":
                 fig = {**fig, **_last_strokes(record)}
+            fig = {**fig, **_lowest_stroke(record)}
             results.append((variant, case, outcome, detail, fig, 0.0))
     out = tmp_path_factory.mktemp("violent") / "violent_inputs.md"
     with open(out, "w") as f:
@@ -161,6 +161,32 @@ def test_violent_motion_cases_complete_with_pressures_above_zero(matrix, variant
             assert f["p_min"] >= 0.0
 
 
+def _chamber_empty_stroke(md_vars):
+    """The stroke [m] at which the compression chamber's volume is 0: its end clearance
+    (cylinder.l_comp0 - cylinder.stroke) and its port volume over the bore's area, past full
+    compression (-14.5 mm at the defaults; its volume floor V_FLOOR_MIN lies just above)."""
+    v = {m.name: float(m.start) for m in md_vars if m.name.startswith("cylinder.")}
+    area = math.pi * v["cylinder.bore"] ** 2 / 4
+    return -(v["cylinder.l_comp0"] - v["cylinder.stroke"]) - v["cylinder.dead_volume_comp"] / area
+
+
+def test_end_stops_hold_every_piston_off_the_chamber_floor(matrix, built_fmus):
+    """The cylinders' end stops (quadratic, 1e10 N/m2 past full compression) act in the most
+    violent cases of the matrix, and hold every piston, in every case, well above the stroke
+    where the compression chamber's volume reaches its floor: at most 10 mm past full
+    compression (6.2 mm measured, the poster's 0.2 m bump at 30 m/s). An end stop that did not
+    act would let those cases reach the floor (-18.7 to -40.5 mm before it existed)."""
+    lows = {(v, c.name): f["stroke_low"] for v, c, o, d, f, _ in matrix if "stroke_low" in f}
+    assert len(lows) >= 60
+    assert min(lows.values()) < -1e-3, min(lows.values())  # some piston passed its end ...
+    deep = {k: z for k, z in lows.items() if not z > -0.010}
+    assert not deep, deep  # ... and none went far: the stop held it
+    from fmpy import read_model_description
+
+    empty = _chamber_empty_stroke(read_model_description(str(built_fmus["H2Poster"])).modelVariables)
+    assert -0.016 < empty < -0.012, empty  # 10 mm leaves a third of the chamber's end volume
+
+
 def test_oil_mass_is_held_in_every_completed_case(matrix):
     """The FMU's solver restores each sub-circuit's oil mass at the end of every doStep
     (project_invariants = 1, the default): every default-parameter case that completes ends
@@ -176,7 +202,8 @@ def test_oil_mass_is_held_in_every_completed_case(matrix):
 #: The former data (``--params assumed_2026_12``), start values of the cavitation runs below.
 #: On the calibrated data no poster case of the matrix that completes cavitates (lowest
 #: pressures 12-26 kPa: the 25 mm lines feed the growing chambers), and the bump that does,
-#: 0.2 m at 30 m/s, is discarded past the cylinder's end (EITHER_OUTCOME); a 0.12 m bump
+#: 0.2 m at 30 m/s, drives a piston to its end stop (1.6 kPa with the stop; discarded past the
+#: cylinder's end before the stop existed); a 0.12 m bump
 #: cavitates (1.9 kPa) only where the stroke reaches the chamber's volume floor (-14.9 mm), at
 #: 0.1-0.115 m the lowest pressure is 113-237 kPa (measured 2026-12-22). The former data (1.5 m
 #: x 16 mm lines) take the 0.2 m bump through to its end with cavities (1.5 kPa).

@@ -315,7 +315,11 @@ class CarAssembly:
         values = {"chassis.mass": d.sprung_mass}
         for axle in ("front", "rear"):
             values[f"{axle}.spring_preload"] = 0.0
-            values[f"{axle}.stroke_design"] = stroke_design[axle]
+            if stroke_design[axle] is None:  # no cylinder given: no end of its stroke either
+                values[f"{axle}.stroke_design"] = 0.0
+                values[f"{axle}.end_stop_stiffness"] = 0.0
+            else:
+                values[f"{axle}.stroke_design"] = stroke_design[axle]
             if not self.arb:
                 values[f"{axle}.arb_rate"] = 0.0
         r = d.road

@@ -162,7 +162,9 @@ def car(
         the default spring preloads are computed so that the design ride height is the static
         equilibrium with that force. Default 0.
     stroke_design : ``{"front": m, "rear": m}`` cylinder/damper extension Z at the design
-        ride height (the ``stroke_*`` outputs are Z). Default 0 (stroke = travel of the mounts).
+        ride height (the ``stroke_*`` outputs are Z), where the cylinder's end stop
+        (``<axle>.end_stop_stiffness``) acts past Z = 0. Default: no cylinder on that axle,
+        stroke_design 0 (stroke = travel of the mounts) and no end stop (its stiffness 0).
     kinematics : ``"table"`` (default, the model: the five-link kinematics tabulated at build
         time with their exact derivatives, :mod:`.kinematics_table`) or ``"closure"`` (the
         reference: the loop-closure Newton and the velocity maps in every evaluation).
@@ -173,7 +175,7 @@ def car(
         raise ValueError(f"arb = {arb!r}: expected True or False")
     data = data or load_car_data()
     static_susp_force = {"front": 0.0, "rear": 0.0, **(static_susp_force or {})}
-    stroke_design = {"front": 0.0, "rear": 0.0, **(stroke_design or {})}
+    stroke_design = {"front": None, "rear": None, **(stroke_design or {})}
     a = CarAssembly(rig, arb, data, stroke_design, kinematics)
     preloads = _eq.spring_preloads(a, static_susp_force)
     a.params = [v.with_start(preloads[v.name]) if v.name in preloads else v for v in a.params]

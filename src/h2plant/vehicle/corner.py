@@ -45,6 +45,7 @@ CORNER_PRM = (
     "bump_stiffness",
     "rebound_clearance",
     "rebound_stiffness",
+    "end_stop_stiffness",
     "stroke_design",
     "gravity",
     "unloaded_radius",
@@ -315,7 +316,7 @@ def build_corner_functions(
     L_d = ca.norm_2(G["wc"] + G["coil_w"] - G["coil_c"])  # design length
     Ld = K.rate(L)
     dL = L - L_d
-    F_coil, pen_bump, pen_reb = coilover_force(P, dL)
+    F_coil, pen_bump, pen_reb, pen_end = coilover_force(P, dL)
     K.add_distance_force(L, F_coil + inp[0])
     stroke = P["stroke_design"] + dL
 
@@ -380,7 +381,7 @@ def build_corner_functions(
 
     # --- energy (tests): kinetic, and potential of gravity, springs, stops, vertical tyre -----
     T = 0.5 * m_w * ca.dot(v_w, v_w) + 0.5 * ca.dot(omega_w, I_w @ omega_w)
-    V = add_coilover_potential(m_w * g * r_w[2], P, dL, pen_bump, pen_reb)
+    V = add_coilover_potential(m_w * g * r_w[2], P, dL, pen_bump, pen_reb, pen_end)
     V = add_tyre_potential(V, P, pen)
     energy = ca.Function(f"corner_energy_{rig}", ins, ca.cse([T, V]), in_names, ["T", "V"])
     stroke_fn = ca.Function(f"corner_stroke_{rig}", [t, v, geom, prm], [stroke],

@@ -244,7 +244,7 @@ def build_tabulated_corner_functions(rig: str, kin_sparsity: ca.Sparsity | None 
     f_g = -m_w * g * rel.g_c
     Q = V.T @ (f_g - m_w * rel.a0) - W.T @ (J @ rel.al0 + ca.cross(rel.Om, J @ rel.Om))
 
-    F_coil, pen_bump, pen_reb = coilover_force(P, rel.dL)
+    F_coil, pen_bump, pen_reb, pen_end = coilover_force(P, rel.dL)
     Q[6] += rel.L_t * (F_coil + inp[0])
     stroke = P["stroke_design"] + rel.dL
 
@@ -291,7 +291,7 @@ def build_tabulated_corner_functions(rig: str, kin_sparsity: ca.Sparsity | None 
 
     T = 0.5 * m_w * ca.dot(rel.u, rel.u) + 0.5 * ca.dot(rel.Om, J @ rel.Om)
     Vpot = add_coilover_potential(m_w * g * (r_c[2] + ca.dot(rel.g_c, rel.rho)), P, rel.dL,
-                                  pen_bump, pen_reb)
+                                  pen_bump, pen_reb, pen_end)
     Vpot = add_tyre_potential(Vpot, P, pen)
     energy = ca.Function(f"corner_energy_{rig}{suffix}", ins, ca.cse([T, Vpot]), in_names,
                          ["T", "V"])

@@ -90,6 +90,7 @@ class AxleData:
     bump_stiffness: float  # [N/m^2] quadratic law
     rebound_clearance: float  # [m]
     rebound_stiffness: float  # [N/m^2]
+    end_stop_stiffness: float  # [N/m^2] quadratic law past the cylinder's full compression
     arb_rate: float  # [N/m] per unit of left-right travel difference
 
 
@@ -184,6 +185,7 @@ def _axle(doc: Document, axle: str, cat: Catalogue) -> AxleData:
         bump_stiffness=v("bump_stiffness", "quadratic_stiffness"),
         rebound_clearance=v("rebound_clearance", "length"),
         rebound_stiffness=v("rebound_stiffness", "quadratic_stiffness"),
+        end_stop_stiffness=v("end_stop_stiffness", "quadratic_stiffness"),
         arb_rate=v("arb_rate", "stiffness"),
     )
     for key, dimension in (("spring_preload", "force"), ("stroke_design", "length")):

@@ -18,20 +18,27 @@ def _pos(x):
     return ca.fmax(x, 0)
 
 
-# -- coilover: coil spring with preload and quadratic bump/rebound stops ----------------------
+# -- coilover: coil spring with preload, quadratic bump/rebound stops, cylinder end stop ------
 def coilover_force(P, dL):
     """Axial force of spring and stops [N] (positive pushes the mounts apart) at the length
-    change ``dL`` from design; returns ``(force, pen_bump, pen_reb)``."""
+    change ``dL`` from design; returns ``(force, pen_bump, pen_reb, pen_end)``.
+
+    ``pen_end`` is how far the cylinder (damper) is past full compression, ``-(stroke_design +
+    dL)`` = minus its stroke Z: its end stop (``end_stop_stiffness``, quadratic like the other
+    stops) pushes only there, outside the stroke, so inside it the force is exactly that of
+    spring and bump/rebound stops."""
     F_spring = P["spring_preload"] - P["spring_rate"] * dL
     pen_bump = -dL - P["bump_clearance"]
     pen_reb = dL - P["rebound_clearance"]
+    pen_end = -(P["stroke_design"] + dL)
     F_stops = (
         P["bump_stiffness"] * _pos(pen_bump) ** 2 - P["rebound_stiffness"] * _pos(pen_reb) ** 2
+        + P["end_stop_stiffness"] * _pos(pen_end) ** 2
     )
-    return F_spring + F_stops, pen_bump, pen_reb
+    return F_spring + F_stops, pen_bump, pen_reb, pen_end
 
 
-def add_coilover_potential(V, P, dL, pen_bump, pen_reb):
+def add_coilover_potential(V, P, dL, pen_bump, pen_reb, pen_end):
     """``V`` plus the potential energy of spring (with preload) and stops [J]."""
     return (
         V
@@ -39,6 +46,7 @@ def add_coilover_potential(V, P, dL, pen_bump, pen_reb):
         + 0.5 * P["spring_rate"] * dL**2
         + P["bump_stiffness"] * _pos(pen_bump) ** 3 / 3
         + P["rebound_stiffness"] * _pos(pen_reb) ** 3 / 3
+        + P["end_stop_stiffness"] * _pos(pen_end) ** 3 / 3
     )
 
 
