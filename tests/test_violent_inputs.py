@@ -183,7 +183,8 @@ def test_end_stops_hold_every_piston_off_the_chamber_floor(matrix, built_fmus):
     assert not deep, deep  # ... and none went far: the stop held it
     from fmpy import read_model_description
 
-    empty = _chamber_empty_stroke(read_model_description(str(built_fmus["H2Poster"])).modelVariables)
+    md = read_model_description(str(built_fmus["H2Poster"]))
+    empty = _chamber_empty_stroke(md.modelVariables)
     assert -0.016 < empty < -0.012, empty  # 10 mm leaves a third of the chamber's end volume
 
 
