@@ -13,6 +13,7 @@ output time, SI units.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -445,7 +446,10 @@ def run_scenario(
                 else:
                     failed(task, r)
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            # spawned, not forked (as the sweep's pools, h2plant.sweep.execute): a fork of a
+            # process with threads can copy a held lock into the worker, which then waits forever
+            with ProcessPoolExecutor(max_workers=jobs,
+                                     mp_context=multiprocessing.get_context("spawn")) as pool:
                 futures = {pool.submit(_job, task): task for task in tasks}
                 try:
                     for fut in as_completed(futures):
