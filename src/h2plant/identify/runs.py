@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..cli import RunError
-from ..sweep.runs import RunFailed, _fail  # the sweep's: the FMU refused a run (its messages)
+from ..sweep.runs import RunFailed, raise_run_failed  # the sweep's: an FMU call refused
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ def _step_loop(inst, test: TestRun, names) -> np.ndarray:
     is_sample[test.index] = True
     row = 0
     if get_real(c, vr_out, nout, buf_out) > 1:
-        _fail(inst, "fmi2GetReal after initialisation", 3)
+        raise_run_failed(inst, "fmi2GetReal after initialisation", 3)
     Y[row] = y_np
     row += 1
     t = test.t
@@ -123,15 +123,15 @@ def _step_loop(inst, test: TestRun, names) -> np.ndarray:
             u_np[:] = test.u[j]
             st = set_real(c, vr_in, nin, buf_in)
             if st > 1:
-                _fail(inst, f"fmi2SetReal at t = {t[j]:.6g} s", st)
+                raise_run_failed(inst, f"fmi2SetReal at t = {t[j]:.6g} s", st)
             if test.slopes is not None:
                 d_np[:] = test.slopes[j]
                 st = set_der(c, vr_in, nin, order, buf_der)
                 if st > 1:
-                    _fail(inst, f"fmi2SetRealInputDerivatives at t = {t[j]:.6g} s", st)
+                    raise_run_failed(inst, f"fmi2SetRealInputDerivatives at t = {t[j]:.6g} s", st)
         st = do_step(c, t[j], t[j + 1] - t[j], 1)
         if st > 1:
-            _fail(inst, f"fmi2DoStep at t = {t[j]:.6g} s", st)
+            raise_run_failed(inst, f"fmi2DoStep at t = {t[j]:.6g} s", st)
         if is_sample[j + 1]:
             get_real(c, vr_out, nout, buf_out)
             Y[row] = y_np

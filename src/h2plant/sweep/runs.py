@@ -207,10 +207,12 @@ class _Raw:
 
 
 class RunFailed(RuntimeError):
-    pass
+    """An FMU call of a run returned fmi2Discard, fmi2Error or fmi2Fatal (the FMU's messages)."""
 
 
-def _fail(inst, what: str, status: int):
+def raise_run_failed(inst, what: str, status: int):
+    """Raise :class:`RunFailed` for the call ``what`` of the instance ``inst`` (fmpy's FMU2Slave
+    with its ``log``), which returned ``status``, with the FMU's error messages."""
     msgs = "; ".join(dict.fromkeys(inst.log.messages(2))) or "no message logged"
     kind = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}.get(status, f"status {status}")
     raise RunFailed(f"{what} returned {kind}: {msgs}")
@@ -307,10 +309,10 @@ def _simulate(inst, exp: Experiment, params: dict):
             integral += err * exp.dt
         st = raw.set()
         if st > 1:
-            _fail(inst, f"fmi2SetReal at t = {t[k]:.4f} s", st)
+            raise_run_failed(inst, f"fmi2SetReal at t = {t[k]:.4f} s", st)
         st = raw.step(t[k], t[k + 1] - t[k])
         if st > 1:
-            _fail(inst, f"fmi2DoStep at t = {t[k]:.4f} s", st)
+            raise_run_failed(inst, f"fmi2DoStep at t = {t[k]:.4f} s", st)
         raw.get()
         Y[k + 1] = raw.y
     return t, {nm: Y[:, i] for i, nm in enumerate(names)}
