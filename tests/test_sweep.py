@@ -383,3 +383,47 @@ def test_indices_that_cannot_be_estimated_say_why(tmp_path):
     out = sensitivity.analyse(grid, pa.Table.from_pylist(
         [{**ok[0], "sample": j, "a": 0.1 * j, "b": 0.3 * j % 0.7, "k": 3.0} for j in range(6)]))
     assert out[0].note == "the KPI does not vary over the 6 successful runs"
+
+
+SAMPLE = """
+variant = "H2"
+scenario = ["wrap/wrap_5Hz", "control/iso_C_20"]
+method = "grid"
+samples = 2
+duration = 1.0
+kpis = ["roll_amplitude", "tyre_load_amplitude_rel", "pressure_peak", "wk_rms_az",
+        "tyre_load_rms_rel", "travel_peak"]
+[parameters]
+"accumulator.V0" = [1.2e-3, 1.5e-3]
+"""
+
+
+def test_sweep_runs_at_the_task_preset_within_half_a_percent_of_trace(tmp_path, built_fmus):
+    """`h2plant sweep` runs the Kinetic H2 variants at the task preset (--solver-preset task,
+    the default): a sample of its runs (the 5 Hz wrap on the poster, 1 s of ISO class C at
+    20 m/s on the road) gives every indicator within 0.5 % of the trace defaults, the bound
+    of the preset (issue 26; benchmarks/RESULTS_preset.md measured 0.27 % at most); the
+    reference cars are left at their defaults."""
+    from dataclasses import replace
+
+    from h2plant.sweep.cli import TASK_PRESET, _with_preset
+    from h2plant.sweep.runs import FmuBlob, run_one
+
+    spec = load_spec(_spec(tmp_path, SAMPLE))
+    task, line = _with_preset(spec, "task")
+    assert "solver_preset" in line and "0.27 %" in line
+    trace, _ = _with_preset(spec, "trace")
+    assert trace is spec
+    for e_task, e in zip(task.experiments, spec.experiments):
+        assert e_task.start == {**TASK_PRESET, **e.start}
+        blob = FmuBlob.read(e.variant, built_fmus[e.variant])
+        kp = spec.kpis_of(e)
+        a = run_one(blob, e, {}, kp)
+        b = run_one(blob, e_task, {}, kp)
+        assert a["status"] == b["status"] == "ok", (a, b)
+        for k in kp:
+            scale = max(abs(a[k]), 1e-3 if k != "pressure_peak" else 1e3)
+            assert abs(b[k] - a[k]) <= 5e-3 * scale, (e.key, k, a[k], b[k])
+    ref = replace(spec.experiments[0], variant="RefPoster")
+    assert _with_preset(replace(spec, experiments=(ref,)), "task")[0].experiments[0].start \
+        == ref.start

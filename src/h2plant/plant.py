@@ -66,23 +66,22 @@ SOLVER_DEFAULTS = {"h2": {"solver": 5, "tol": 1e-6}, "ref": {"solver": 1, "tol":
 # Solver presets per suspension beside the trace defaults above (preset 0): the settings that
 # preset 1 (task) gives every solver parameter the master does not set, and what they
 # guarantee, measured by `python benchmarks/preset_study.py` (benchmarks/RESULTS_preset.md:
-# 17 experiments of the paper and the control campaign, closed loops included, at 1, 2, 5 and
-# 10 ms, against trace). No candidate meets the issue's bounds (indicators 0.5 %, traces 1 % of
-# the swing) on every run: the sample peak az_peak moves by 2-80 % for every candidate cheaper
-# than trace, and the closed loops with switching controllers (skyhook, groundhook) at 5-10 ms
-# diverge from trace by 4-30 % of the swing. AUTO at 1e-5 is the fastest candidate that meets
-# both bounds on everything else at 1-2 ms (1.4x less CPU than trace over the study). The
-# reference cars have no task preset: not measured.
+# 17 experiments of the paper and the control campaign, two closed loops included, at 1, 2, 5
+# and 10 ms, against trace, on the calibrated data). Candidates: AUTO at 1e-4, 3e-5 and 1e-5,
+# and ROS34PW2 at a fixed 1 ms reusing its Jacobian; the fastest that meets the issue's bounds
+# (indicators 0.5 %, traces 1 % of the swing) on every run is AUTO at 3e-5 (1.49x less CPU
+# than trace over the study); AUTO at 1e-4 misses them (rr tyre load 1.9 % of its swing at
+# 5-10 ms), the fixed step misses them far (az peak, roll, vdv). On the data before the
+# calibration (--params assumed_2026_12) no candidate met them everywhere. The reference cars
+# have no task preset: not measured.
 SOLVER_PRESETS = {
     "h2": {"task": {
-        "values": {"solver": 5, "rtol": 1e-5, "atol": 1e-5},
-        "guarantee": "measured against trace by benchmarks/preset_study.py at 1-2 ms "
-                     "communication steps: ride, handling and control indicators within 0.5 % "
-                     "except the single-sample peak az_peak (2.8 %), body, stroke and tyre-load "
-                     "traces within 0.51 % of their swing; at 5-10 ms open-loop runs stay within "
-                     "these bounds except az_peak, vdv_az and wk_rms_az of runs with little "
-                     "vertical motion, closed loops with switching controllers do not (up to 16 % "
-                     "of the swing)"}},
+        "values": {"solver": 5, "rtol": 3e-5, "atol": 3e-5},
+        "guarantee": "measured against trace by benchmarks/preset_study.py at 1-10 ms "
+                     "communication steps on the paper's experiments and the control campaign's "
+                     "roads and manoeuvres (closed loops included): ride, handling and control "
+                     "indicators within 0.27 %, body, stroke and tyre-load traces within 0.24 % "
+                     "of their swing"}},
     "ref": {},
 }
 SOLVER_TOL = SOLVER_DEFAULTS["h2"]["tol"]  # the Kinetic H2 variants' rtol = atol

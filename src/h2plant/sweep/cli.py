@@ -51,6 +51,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rebuild", action="store_true",
                         help="build the FMUs even if they are up to date (default: reuse them)")
     paramfile.add_argument(parser)
+    parser.add_argument("--solver-preset", choices=("task", "trace"), default="task",
+                        help="solver accuracy of the Kinetic H2 runs: task (default; the FMU's "
+                             "solver_preset = 1, indicators within 0.27 %% of trace, measured "
+                             "by benchmarks/preset_study.py, benchmarks/RESULTS_preset.md) or "
+                             "trace (the FMU's defaults); a spec's own solver_preset or solver "
+                             "parameters win; the reference cars always run at their defaults")
     parser.add_argument("--retry-failed", action="store_true",
                         help="run again the runs stored as failed (default: skip them too)")
     parser.add_argument("--no-analysis", action="store_true",
@@ -134,6 +140,26 @@ def _with_params(spec, params):
     return replace(spec, experiments=exps), notes
 
 
+#: What ``--solver-preset task`` sets on the Kinetic H2 variants' runs (the reference cars have
+#: no task preset: h2plant.plant.SOLVER_PRESETS).
+TASK_PRESET = {"solver_preset": 1}
+
+
+def _with_preset(spec, preset: str):
+    """The spec with ``solver_preset`` = 1 under the start values of every Kinetic H2 experiment
+    (``preset`` "task"; an experiment's own value wins), and the line that says so."""
+    from dataclasses import replace
+
+    if preset != "task":
+        return spec, ("Solver: the FMUs' trace defaults (--solver-preset trace).")
+    exps = tuple(replace(e, start={**TASK_PRESET, **e.start}) if e.variant.startswith("H2")
+                 else e for e in spec.experiments)
+    line = ("Solver: the task preset (`solver_preset` = 1) on the Kinetic H2 runs, whose ride, "
+            "handling and control indicators stay within 0.27 % of the trace defaults "
+            "(benchmarks/RESULTS_preset.md); --solver-preset trace for the defaults.")
+    return replace(spec, experiments=exps), line
+
+
 def _summary(rep, out: Path) -> list[str]:
     """The lines that say what this call did and what the folder holds for the spec."""
     failed = rep.failed_rows()
@@ -182,6 +208,7 @@ def run(args) -> int:
     check_build(spec.variants, folder, rebuild=args.rebuild)
     params = paramfile.from_args(args, spec.variants, folder)
     spec, notes = _with_params(spec, params)
+    spec, preset_line = _with_preset(spec, args.solver_preset)
     workers = args.workers or default_workers()
     with new_output_dir(args.out) as out:
         fmus = ensure_fmus(spec.variants, folder, rebuild=args.rebuild, jobs=workers)
@@ -194,8 +221,10 @@ def run(args) -> int:
                         retry_failed=args.retry_failed)
         for line in _summary(rep, out):
             status(line)
+        status(preset_line)
         if not args.no_analysis:
-            for p in analyse(spec, out, rep.hashes, params.header(notes)):
+            header = " ".join(h for h in (params.header(notes), preset_line) if h)
+            for p in analyse(spec, out, rep.hashes, header):
                 print(p)
     failed = rep.failed_rows()
     for r, now in failed[:10]:
