@@ -109,12 +109,11 @@ class SolverOptions:
             out["atol"] = self.atol
         if self.method is not None:
             out["solver"] = self.method
-        # -- where the solver preset goes ---------------------------------------------------
-        # The lead is adding the FMU parameter `solver_preset` (0 = trace accuracy, the
-        # default; 1 = task accuracy). Once it exists, switch it on for the fit here, e.g.
-        #     out.setdefault("solver_preset", self.preset)
-        # with `preset` a new [solver] key; the bias check of every fit (report.md, "Solver
-        # settings") then shows whether the faster preset moves the estimates.
+        # No task preset here (solver_preset stays 0, trace): the preset's bound (indicators
+        # within 0.5 % of trace, benchmarks/RESULTS_preset.md) is far above the standard
+        # errors of a fit (0.01-0.1 % in RESULTS_identify.md), and a solver error of rtol 1e-4
+        # already moved the bore by 13 standard errors there; the trace tolerance 1e-6 moves
+        # the estimates by at most 0.18 of them (the bias check of every fit, report.md).
         return out
 
 
