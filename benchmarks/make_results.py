@@ -52,6 +52,10 @@ import work_precision as W  # noqa: E402
 
 VARIANT_NAMES = ("H2Poster", "RefPoster", "H2Road", "RefRoad")
 FIXED_SOLVERS = {4: "DOPRI5", 6: "RK4"}  # solvers of section 4 besides the default
+#: the explicit methods' fixed steps of section 4 [s]: the limits docs/fmu.md states, at which
+#: every shipped run completes on the calibrated data (`python benchmarks/spectrum.py
+#: --fixed-step-limits`, RESULTS_spectrum.md; 1 ms, used before, is beyond both now)
+FIXED_STEP_LIMITS = {4: 3e-4, 6: 4e-4}
 # speed targets of issue 9 (x real time inside doStep, at the defaults)
 TARGETS = {"wrap_1Hz": 100, "curving_5deg": 100, "bump": 30, "wrap_5Hz": 30, "iso_C": 20}
 SPEED_CASES = {"Poster": ("wrap_1Hz", "wrap_5Hz", "iso_C_poster"),
@@ -98,7 +102,8 @@ def config(quick: bool) -> Config:
                   1e-2, (1e-2, 1e-3),
                   VARIANT_NAMES, (("bump", 1.5, 1e-2), ("wrap_1Hz", 2.0, 1e-2)),
                   ("RefPoster", "RefRoad"),
-                  ((None, 1e-3), (None, 5e-4), (4, 1e-3), (6, 1e-3)),
+                  ((None, 1e-3), (None, 5e-4), (4, FIXED_STEP_LIMITS[4]),
+                   (6, FIXED_STEP_LIMITS[6])),
                   (("wrap_5Hz", 0.5), ("bump", 0.5), ("iso_C_road", 0.5)),
                   (1e-4, 1e-6))
 
@@ -320,11 +325,12 @@ def section_fixed_step(cfg: Config, fmus, refs: dict) -> list[str]:
         "communication steps; wall time of every single doStep (target: worst case <= 100 us), "
         "and the error against the reference of section 1 (same metrics). Solver: the "
         "FMU's default (fixed steps take ROS34PW2 with a Jacobian every step), `solver` = 4 "
-        "(DOPRI5, explicit, 6 RHS per 1 ms doStep: its stability region reaches about 3.3 on "
+        "(DOPRI5, explicit, 6 RHS per fixed step: its stability region reaches about 3.3 on "
         "the negative real axis but only about 1.0 along the imaginary axis, where the lightly "
-        "damped line/chamber modes sit), or `solver` = 6 (RK4, explicit, 4 RHS per doStep: "
+        "damped line/chamber modes sit), or `solver` = 6 (RK4, explicit, 4 RHS per fixed step: "
         "about 2.8 on both axes; section 6 gives the largest stable steps along the "
-        "references).",
+        "references; the explicit methods run at the fixed steps docs/fmu.md states, which "
+        "every shipped run completes, `benchmarks/spectrum.py --fixed-step-limits`).",
         "",
         "| scenario | variant | solver | fixed_step [ms] | doStep median [us] | 99.9 % [us] | "
         "worst [us] | <= 100 us | body error | pressures/az error | FMU work |",
@@ -383,8 +389,11 @@ def summary(acc_rows, speed_rows, curves, worst, ceiling=()) -> list[str]:
                  "medians at their target" + (f"; short: {', '.join(slow)}" if slow else ""))
     for c in curves:
         ratios = []
+        # the CS points whose error lies between the default's and 1e-4 (either may be the
+        # larger: the default's error is below 1e-4 on the calibrated data, above it before)
+        lo, hi = sorted((c.cs[0].error, 1e-4))
         for pt in c.cs:
-            if pt.error >= 1e-4 and (pt.rtol is None or pt.error <= c.cs[0].error * 1.0001):
+            if lo * 0.9999 <= pt.error <= hi * 1.0001:
                 v = c.cvode_cost_at(pt.error)
                 ratios.append(v / pt.seconds if np.isfinite(v) else float("nan"))
         fin = [r for r in ratios if np.isfinite(r)]
