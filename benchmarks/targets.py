@@ -6,11 +6,12 @@
    the four tyre loads and the four strokes. Real-time factor (simulated / wall seconds, best of
    ``--repeat``) at the trace preset and at the task preset; target >= 30x with the task preset
    (goal 50x).
-2. **Fixed-step real time**: the same loop with RK4 (``solver`` = 6) at ``fixed_step`` = 1 ms and
-   1 ms communication steps: median and 99.9th percentile of the wall time of one
-   ``fmi2DoStep``; targets 50 us and 100 us (on a quiet machine). RK4 at 1 ms is stable on this
-   road and current (1.0 A); its stability limit over every shipped run is 0.65-0.70 ms (the
-   bump at 0.3 A, ``benchmarks/RESULTS_spectrum.md``).
+2. **Fixed-step real time**: the same loop with RK4 (``solver`` = 6) at 1 ms communication
+   steps: median and 99.9th percentile of the wall time of one ``fmi2DoStep``; targets 50 us and
+   100 us (on a quiet machine). The issue asked for ``fixed_step`` = 1 ms; on the calibrated
+   data RK4 is stable on every shipped run only to 0.4 ms (``make_results.FIXED_STEP_LIMITS``,
+   ``benchmarks/spectrum.py --fixed-step-limits``) and at 1 ms this road's run is discarded, so
+   it runs at 0.4 ms (three steps of 1/3 ms per doStep, 12 right-hand sides).
 3. **Trace A/B** (with ``--baseline DIR``, the FMUs of the issue's "today", commit 53eda9e): the
    FMUs' defaults on every scenario of ``benchmarks/solver_profile.py`` that RESULTS.md reports
    (wrap 1 and 5 Hz, bump, curving, ISO C), alternated A/B (``benchmarks/ab_speed.py``'s
@@ -165,9 +166,13 @@ def main(argv=None) -> int:
                      f"{rtf:.1f}x real time ({wall / (a.duration / 0.002) * 1e6:.0f} us per "
                      f"step, doStep median {np.median(each) * 1e6:.0f} us; steps / f / J / LU "
                      f"{st.get('steps')}/{st.get('f')}/{st.get('J')}/{st.get('LU')})", target))
-    _, each, st = best_of(fmu, {"solver": 6, "fixed_step": 1e-3}, 0.001, a.duration, 1)
+    from make_results import FIXED_STEP_LIMITS
+
+    h_rk4 = FIXED_STEP_LIMITS[6]
+    _, each, st = best_of(fmu, {"solver": 6, "fixed_step": h_rk4}, 0.001, a.duration, 1)
     med, p999 = np.median(each) * 1e6, np.percentile(each, 99.9) * 1e6
-    rows.append(("fixed-step RK4 1 ms, H2Poster ISO C 20 m/s: doStep wall time",
+    rows.append((f"fixed-step RK4 at {h_rk4 * 1e3:g} ms (its stable step; 1 ms is not on the "
+                 "calibrated data), 1 ms doStep, H2Poster ISO C 20 m/s: doStep wall time",
                  f"median {med:.1f} us, 99.9th percentile {p999:.1f} us ({st.get('f')} f)",
                  f"<= {RK4_MEDIAN_US:g} / {RK4_P999_US:g} us: "
                  f"{'met' if med <= RK4_MEDIAN_US and p999 <= RK4_P999_US else 'not met'}"))
