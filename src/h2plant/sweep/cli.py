@@ -223,7 +223,7 @@ def run(args) -> int:
             status(line)
         status(preset_line)
         if not args.no_analysis:
-            header = " ".join(h for h in (params.header(notes), preset_line) if h)
+            header = "\n\n".join(h for h in (params.header(notes), preset_line) if h)
             for p in analyse(spec, out, rep.hashes, header):
                 print(p)
     failed = rep.failed_rows()
