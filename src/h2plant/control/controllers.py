@@ -24,6 +24,19 @@ writes the eight CES currents ``I_valve_1..8`` (:attr:`Controller.outputs`), alw
     ``-c_min Zdot + F_act`` mapped to currents by the exact inverse of the valve map at the
     measured stroke rate. A demand the valves cannot make (active power) gives the softest
     setting, never a force with the motion.
+``lqr_wk``
+    the frequency-shaped LQR: the same clipped-optimal design whose cost adds ``w_wk`` times
+    the ISO 2631-1 Wk-weighted vertical body acceleration, the campaign's comfort metric,
+    through the Wk filter's states appended to the design model (:class:`WkFilter`, the
+    project's own :func:`~h2plant.ride.iso2631.weighting_ss`). Why: the raw accelerations at
+    the mounts weigh the 1-1.5 Hz body modes twice as much as Wk does (0.48 at 1 Hz) and the
+    4-16 Hz band, where Wk is near 1 and the wheels and oil columns move, no more; the plain
+    LQR therefore hardens the valves in the band that the comfort metric counts most. The
+    clairvoyant bound's schedule (2026-12-22, on the bound's 5 s of the class C road at
+    20 m/s) cuts the Wk-weighted power in 4-8 Hz to a third of the LQR's and in 8-16 Hz to
+    0.6 of it. With the Wk term the controller softens there and keeps the tyre-load weight
+    for road holding: on that stretch (reduced plant) 18.4 % more comfortable than the best
+    constant current at no worse road holding, where the plain LQR is 5.9 %.
 
 On a road variant every design adds a **handling assist**: with the steering rate or the lateral
 acceleration beyond a threshold, the currents rise towards the hardest setting (production CES
@@ -71,6 +84,8 @@ DEFAULTS = {
                "c_ground": 10000.0, "highpass": 0.3},
     "lqr": {"w_acc": 1.0, "w_tyre": 16.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005},
+    "lqr_wk": {"w_wk": 128.0, "w_acc": 0.25, "w_tyre": 1.0, "w_travel": 1.0, "r_force": 5.0,
+               "accel_noise": 0.05, "vel_noise": 0.005},
     "mpc": {"w_acc": 1.0, "w_tyre": 16.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.1, "step": 0.01,
             "preview": False, "solver": "daqp", "lag_compensation": True},
@@ -286,16 +301,18 @@ class KalmanEstimator:
 
 
 class ClippedLQR(_ForceController):
-    """Clipped-optimal LQR with a Kalman estimator (see the module docstring)."""
+    """Clipped-optimal LQR with a Kalman estimator (see the module docstring); with
+    ``w_wk > 0`` the frequency-shaped design :class:`WkLQR`."""
 
     name = "lqr"
 
     def __init__(self, dt, model, vmap, *, w_acc, w_tyre, w_travel, r_force, accel_noise,
-                 vel_noise, road_class="C", speed=20.0, **kw):
+                 vel_noise, w_wk=0.0, road_class="C", speed=20.0, **kw):
         import control
 
-        w_acc, w_tyre, w_travel = (_check_positive(n, v) for n, v in
-                                   (("w_acc", w_acc), ("w_tyre", w_tyre), ("w_travel", w_travel)))
+        w_acc, w_tyre, w_travel, w_wk = (_check_positive(n, v) for n, v in
+                                         (("w_acc", w_acc), ("w_tyre", w_tyre),
+                                          ("w_travel", w_travel), ("w_wk", w_wk)))
         r_force = _check_positive("r_force", r_force, allow_zero=False)
         accel_noise = _check_positive("accel_noise", accel_noise, allow_zero=False)
         vel_noise = _check_positive("vel_noise", vel_noise, allow_zero=False)
@@ -305,7 +322,20 @@ class ClippedLQR(_ForceController):
         self.est = KalmanEstimator(model, dt, road_class=road_class, speed=speed,
                                    accel_noise=accel_noise, vel_noise=vel_noise)
         Ad, Bd = self.est.Ad, self.est.Bd
-        K, _, _ = control.dlqr(Ad, Bd, Cz.T @ Cz, Dz.T @ Dz + Ru, Cz.T @ Dz)
+        self.w_wk = w_wk
+        if w_wk > 0:
+            # the design model with the ISO 2631-1 Wk filter of the body's vertical
+            # acceleration appended (WkFilter); the cost gains the weighted acceleration
+            self.wk = WkFilter(model, dt)
+            A, B = self.wk.augment(Ad, Bd)
+            nw = self.wk.n
+            Cz = np.vstack([np.hstack([Cz, np.zeros((Cz.shape[0], nw))]),
+                            np.hstack([np.zeros((1, Ad.shape[0])),
+                                       math.sqrt(w_wk) * self.wk.Cw])])
+            Dz = np.vstack([Dz, np.zeros((1, Dz.shape[1]))])
+        else:
+            self.wk, A, B = None, Ad, Bd
+        K, _, _ = control.dlqr(A, B, Cz.T @ Cz, Dz.T @ Dz + Ru, Cz.T @ Dz)
         self.K, self.L, self.Ad, self.Bd = K, self.est.L, Ad, Bd
         self.Cm, self.Dm = self.est.Cm, self.est.Dm
         self.c_min = model.c_min
@@ -314,16 +344,88 @@ class ClippedLQR(_ForceController):
     def reset(self):
         super().reset()
         self.est.reset()
+        if self.wk is not None:
+            self.wk.reset()
 
     def _currents(self, t, y):
         vel = y[4:8]
         x = self.est.update(y[:8])  # a-priori x_k|k-1 corrected with y_k
-        F_dem = -self.c_min * vel - self.K @ x
+        xa = x if self.wk is None else np.concatenate([x, self.wk.w])
+        F_dem = -self.c_min * vel - self.K @ xa
         I = self._realise(F_dem, vel)
-        # what the valves actually make, for the estimator's input
-        F_real = np.array(self.vmap.forces(vel, [I[i] for i, _ in self._valve_of]))
-        self.est.predict(x, F_real + self.c_min * vel)
+        # what the valves actually make, for the estimator's input (the valve lag left out:
+        # modelling it here and pre-compensating the command, as the MPC does, moved the Wk
+        # RMS of the bound's stretch by 0.15 %, 2026-12-22)
+        F_act = np.array(self.vmap.forces(vel, [I[i] for i, _ in self._valve_of])) \
+            + self.c_min * vel
+        if self.wk is not None:
+            self.wk.update(x, F_act)
+        self.est.predict(x, F_act)
         return I
+
+
+class WkFilter:
+    """The ISO 2631-1 Wk weighting of the design model's body acceleration ``az_body`` as
+    filter states, for a cost on the weighted acceleration (the campaign's comfort metric).
+
+    The filter :func:`h2plant.ride.iso2631.weighting_ss` (``"Wk"``, continuous, strictly
+    proper: ``aw = Cw w``) discretised at ``dt`` with the acceleration held over the step
+    (zero-order hold, as the estimator's force): ``w_{k+1} = Phi w_k + Gw az_k`` with
+    ``az_k = Caz x_k + Daz F_act,k`` of the design model. :meth:`augment` appends it to the
+    discretised design model; :meth:`update` runs it on the estimated state, so that the
+    controller knows its states exactly (they are a function of the past estimates).
+    """
+
+    def __init__(self, model, dt):
+        import scipy.linalg
+
+        from ..ride.iso2631 import weighting_ss
+
+        Aw, Bw, Cw, Dw = weighting_ss("Wk")
+        if np.abs(Dw).max() > 0:
+            raise RuntimeError("the Wk filter is expected strictly proper")
+        n = Aw.shape[0]
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n], M[:n, n:] = Aw * dt, Bw * dt
+        E = scipy.linalg.expm(M)
+        self.n, self.dt = n, float(dt)
+        self.Phi, self.Gw, self.Cw = E[:n, :n], E[:n, n:], np.asarray(Cw, float)
+        i_az = model.outputs.index("az_body")
+        self.Caz, self.Daz = model.C[i_az], model.D[i_az]
+        self.reset()
+
+    def reset(self) -> None:
+        self.w = np.zeros(self.n)
+
+    def augment(self, Ad, Bd):
+        """``(A, B)`` of the discretised design model ``(Ad, Bd)`` with the filter appended:
+        state ``[x; w]``."""
+        nx = Ad.shape[0]
+        A = np.block([[Ad, np.zeros((nx, self.n))],
+                      [self.Gw @ self.Caz[None, :], self.Phi]])
+        B = np.vstack([Bd, self.Gw @ self.Daz[None, :]])
+        return A, B
+
+    def update(self, x, F_act) -> None:
+        """Step the filter with the acceleration of state ``x`` and force ``F_act`` [N]."""
+        az = float(self.Caz @ x + self.Daz @ F_act)
+        self.w = self.Phi @ self.w + self.Gw[:, 0] * az
+
+    def response(self, f):
+        """Frequency response of the discretised filter at ``f`` [Hz] (from ``az`` to ``aw``,
+        ``z = exp(j 2 pi f dt)``)."""
+        z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f, float)) * self.dt)
+        eye = np.eye(self.n)
+        return np.array([(self.Cw @ np.linalg.solve(zk * eye - self.Phi, self.Gw))[0, 0]
+                         for zk in z])
+
+
+class WkLQR(ClippedLQR):
+    """The frequency-shaped LQR (``lqr_wk``): :class:`ClippedLQR` whose cost adds the
+    Wk-weighted body acceleration through the Wk filter states (:class:`WkFilter`); see the
+    module docstring."""
+
+    name = "lqr_wk"
 
 
 def cost_outputs(model, w_acc, w_tyre, w_travel):
@@ -342,7 +444,10 @@ def cost_outputs(model, w_acc, w_tyre, w_travel):
     return Cz, Dz
 
 
-NAMES = ("constant", "skyhook", "groundhook", "hybrid", "lqr", "mpc")
+NAMES = ("constant", "skyhook", "groundhook", "hybrid", "lqr", "lqr_wk", "mpc")
+#: Designs built on the design model with its Kalman estimator (they take ``road_class`` and
+#: ``speed``).
+MODEL_BASED = ("lqr", "lqr_wk", "mpc")
 
 
 def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -> Controller:
@@ -374,7 +479,7 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
             kw[k] = options.pop(k)
     plant_params = options.pop("plant_params", None)
     extra = {k: options.pop(k) for k in ("road_class", "speed", "time_constant")
-             if k in options and name in ("lqr", "mpc") and (k != "time_constant" or
+             if k in options and name in MODEL_BASED and (k != "time_constant" or
                                                            name == "mpc")}
     allowed = DEFAULTS[name]
     unknown = [k for k in options if k not in allowed]
@@ -392,7 +497,7 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     from .mpc import MPC
 
     cls = {"skyhook": Skyhook, "groundhook": Groundhook, "hybrid": Hybrid,
-           "lqr": ClippedLQR, "mpc": MPC}[name]
+           "lqr": ClippedLQR, "lqr_wk": WkLQR, "mpc": MPC}[name]
     return cls(dt, model, vmap, **gains, **extra, **kw)
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..vehicle import CORNERS
-from .controllers import NAMES
+from .controllers import MODEL_BASED, NAMES
 
 #: The campaign's controllers: every design, and the MPC with road preview (not causal).
 CONTROLLERS = tuple(n for n in NAMES if n != "constant") + ("mpc_preview",)
@@ -118,7 +118,7 @@ def controller_case(name, label, fmu, ex, variant, campaign, *, seed, noise=None
 
     design_name, opts = RECIPES.get(label, (label, {}))
     opts = dict(opts)
-    if design_name in ("lqr", "mpc") and hasattr(ex, "road_class"):
+    if design_name in MODEL_BASED and hasattr(ex, "road_class"):
         opts.update(road_class=ex.road_class, speed=ex.speed)
     if plant_params:
         opts["plant_params"] = dict(plant_params)

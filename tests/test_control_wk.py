@@ -1,0 +1,97 @@
+"""The frequency-shaped LQR ``lqr_wk``: its Wk filter states against the project's own ISO 2631-1
+Wk weighting and the standard's table, its augmented design model against a run of the
+filter, its gain's closed loop, and its comfort on the clairvoyant bound's stretch of the
+campaign's class C road (reduced plant), against the constant currents and the plain LQR."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from h2plant.control.controllers import WkFilter, _design_model_cached, design
+from h2plant.ride.iso2631 import weighting_response
+
+
+@pytest.fixture(scope="module")
+def wk():
+    return WkFilter(_design_model_cached("H2Poster"), 0.002)
+
+
+def test_wk_filter_states_are_the_projects_weighting(wk):
+    """The discretised filter (2 ms, acceleration held over the step) against the exact
+    continuous Wk of h2plant.ride.iso2631: magnitude within 0.5 % up to 16 Hz (zero-order
+    hold: an error of order (2 pi f dt)^2 / 24), and against ISO 2631-1's table (SPEC 8) within
+    1 %; the phase lags by the hold's half step."""
+    f = np.array([0.5, 1.0, 2.0, 4.0, 8.0, 16.0])
+    Hd, Hc = wk.response(f), weighting_response("Wk", f)
+    np.testing.assert_allclose(np.abs(Hd), np.abs(Hc), rtol=5e-3)
+    table = {1.0: 0.482, 2.0: 0.531, 4.0: 0.967, 8.0: 1.036, 16.0: 0.768}
+    for fk, g in table.items():
+        assert abs(np.abs(wk.response(fk)[0]) / g - 1) < 0.01, fk
+    lag = np.angle(Hc) - np.angle(Hd)
+    lag = (lag + np.pi) % (2 * np.pi) - np.pi
+    np.testing.assert_allclose(lag, 2 * np.pi * f * 0.001, atol=2e-3)
+
+
+def test_augmented_model_carries_the_filter(wk):
+    """A random input through the augmented ``(A, B)`` gives the same filter states as
+    :meth:`WkFilter.update` on the same car states and forces."""
+    c = design("lqr_wk")
+    A, B = wk.augment(c.Ad, c.Bd)
+    rng = np.random.default_rng(3)
+    nx = c.Ad.shape[0]
+    xa = np.zeros(nx + wk.n)
+    wk.reset()
+    for _ in range(200):
+        F = 300.0 * rng.standard_normal(4)
+        x = xa[:nx] + 1e-3 * rng.standard_normal(nx)  # any state: the filter reads it
+        xa[:nx] = x
+        wk.update(x, F)
+        xa = A @ xa + B @ F
+        np.testing.assert_allclose(xa[nx:], wk.w, rtol=1e-10, atol=1e-12)
+
+
+def test_wk_lqr_gain_stabilises_and_plain_lqr_is_unchanged():
+    c = design("lqr_wk")
+    A, B = c.wk.augment(c.Ad, c.Bd)
+    assert np.max(np.abs(np.linalg.eigvals(A - B @ c.K))) < 1.0
+    assert c.K.shape == (4, c.Ad.shape[0] + c.wk.n)
+    plain = design("lqr")
+    assert plain.wk is None and plain.K.shape == (4, plain.Ad.shape[0])
+    with pytest.raises(ValueError, match="w_wk = -1"):
+        design("lqr_wk", w_wk=-1.0)
+    with pytest.raises(ValueError, match="unknown option 'w_wk'"):
+        design("lqr", w_wk=1.0)
+
+
+def test_wk_lqr_comfort_on_the_bound_stretch():
+    """The campaign's class C road at 20 m/s, its first 5 s (the clairvoyant bound's stretch),
+    sensor noise and delay and seed as the campaign, on the reduced plant: lqr_wk is
+    Wk 0.6428 m/s^2 at tyre load 0.2458 (measured 2026-12-22), no worse road holding than the
+    most comfortable constant current (0.6 A: 0.7877 at 0.2468), 18.4 % more comfortable
+    than it, where the plain LQR is 5.9 %."""
+    from h2plant.control.clairvoyant import constant_runs
+    from h2plant.control.manoeuvres import load_campaign
+    from h2plant.control.reduced_plant import reduced_plant
+    from h2plant.control.report import _campaign_noise, _shorten, kpi_skip, kpis_of
+
+    camp = load_campaign()
+    ex0 = camp["excitations"]["iso_C_20"]
+    ex = _shorten(ex0, 5.0 / ex0.duration, camp["dt"])
+    plant = reduced_plant("H2Poster", dt=camp["dt"])
+    skip = kpi_skip(ex)
+    consts = {I: k for I, (_, k) in constant_runs(plant, ex, camp["currents"], skip).items()}
+    best = min(consts, key=lambda I: consts[I]["wk_rms_az"])
+    out = {}
+    for name in ("lqr", "lqr_wk"):
+        run = plant.closed_loop(design(name, road_class="C", speed=20.0), ex,
+                                noise=_campaign_noise(camp), delay=camp["delay"], seed=104)
+        out[name] = kpis_of(run, None, ex, skip)
+    k = out["lqr_wk"]
+    assert best == 0.6
+    assert k["wk_rms_az"] == pytest.approx(0.6428, rel=0.01)
+    assert k["tyre_load_rms_rel"] == pytest.approx(0.2458, rel=0.01)
+    assert k["tyre_load_rms_rel"] <= consts[best]["tyre_load_rms_rel"]
+    gain = 1 - k["wk_rms_az"] / consts[best]["wk_rms_az"]
+    gain_lqr = 1 - out["lqr"]["wk_rms_az"] / consts[best]["wk_rms_az"]
+    assert gain > 0.17 and gain - gain_lqr > 0.1
