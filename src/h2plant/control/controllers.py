@@ -47,6 +47,9 @@ systems do the same from the steering-angle sensor), so a step steer rolls no mo
     model-predictive (:mod:`h2plant.control.mpc`): a condensed box-constrained QP over the
     valve forces on the design model every sample, inside the valve envelope and the lag, with
     the LQR's cost and estimator; ``preview=True`` adds the road ahead (not causal).
+``mpc_wk``
+    the frequency-shaped MPC: the MPC with ``lqr_wk``'s cost (the Wk filter's states in the
+    prediction) and the infinite-horizon cost-to-go of the car and filter as terminal cost.
 
 The default gains of each design were tuned on the H2Poster FMU, class C road at 20 m/s, by
 ``benchmarks/tune_controllers.py`` (a grid over the gains scored by the target metric: the least
@@ -88,7 +91,10 @@ DEFAULTS = {
                "accel_noise": 0.05, "vel_noise": 0.005},
     "mpc": {"w_acc": 1.0, "w_tyre": 16.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.1, "step": 0.01,
-            "preview": False, "solver": "daqp", "lag_compensation": True},
+            "preview": False, "solver": "daqp", "lag_compensation": True, "w_wk": 0.0},
+    "mpc_wk": {"w_wk": 512.0, "w_acc": 0.25, "w_tyre": 1.0, "w_travel": 1.0, "r_force": 10.0,
+               "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.1, "step": 0.01,
+               "preview": False, "solver": "daqp", "lag_compensation": True},
 }
 HANDLING_DEFAULTS = {"steer_rate_full": 0.05, "ay_full": 3.0}
 
@@ -444,10 +450,10 @@ def cost_outputs(model, w_acc, w_tyre, w_travel):
     return Cz, Dz
 
 
-NAMES = ("constant", "skyhook", "groundhook", "hybrid", "lqr", "lqr_wk", "mpc")
+NAMES = ("constant", "skyhook", "groundhook", "hybrid", "lqr", "lqr_wk", "mpc", "mpc_wk")
 #: Designs built on the design model with its Kalman estimator (they take ``road_class`` and
 #: ``speed``).
-MODEL_BASED = ("lqr", "lqr_wk", "mpc")
+MODEL_BASED = ("lqr", "lqr_wk", "mpc", "mpc_wk")
 
 
 def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -> Controller:
@@ -455,7 +461,8 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
 
     Parameters
     ----------
-    name : one of ``constant``, ``skyhook``, ``groundhook``, ``hybrid``, ``lqr``.
+    name : one of :data:`NAMES` (``constant``, ``skyhook``, ``groundhook``, ``hybrid``,
+        ``lqr``, ``lqr_wk``, ``mpc``, ``mpc_wk``).
     variant : ``"H2Poster"`` or ``"H2Road"`` (the road variant adds the handling assist).
     dt : sample time [s] (> 0).
     options : the design's gains (defaults in :data:`DEFAULTS`), plus ``handling`` (bool),
@@ -480,7 +487,7 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     plant_params = options.pop("plant_params", None)
     extra = {k: options.pop(k) for k in ("road_class", "speed", "time_constant")
              if k in options and name in MODEL_BASED and (k != "time_constant" or
-                                                           name == "mpc")}
+                                                           name in ("mpc", "mpc_wk"))}
     allowed = DEFAULTS[name]
     unknown = [k for k in options if k not in allowed]
     if unknown:
@@ -490,14 +497,15 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     if name == "constant":
         return ConstantCurrent(dt, gains["current"], **kw)
     model = _design_model_cached(POSTER_OF[variant], plant_params)
-    if name == "mpc" and "time_constant" not in extra and plant_params \
+    if name in ("mpc", "mpc_wk") and "time_constant" not in extra and plant_params \
             and "ces.time_constant" in plant_params:
         extra["time_constant"] = float(plant_params["ces.time_constant"])
     vmap = _valve_map_cached()
-    from .mpc import MPC
+    from .mpc import MPC, WkMPC
 
     cls = {"skyhook": Skyhook, "groundhook": Groundhook, "hybrid": Hybrid,
-           "lqr": ClippedLQR, "lqr_wk": WkLQR, "mpc": MPC}[name]
+           "lqr": ClippedLQR, "lqr_wk": WkLQR, "mpc": MPC,
+           "mpc_wk": WkMPC}[name]
     return cls(dt, model, vmap, **gains, **extra, **kw)
 
 

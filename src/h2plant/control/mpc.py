@@ -12,7 +12,11 @@ Every control step (``dt``, 2 ms in the campaign) the controller
    with its slow leak; with ``preview=True`` the road ahead as it is, as from a preview
    sensor: that variant is not causal, and the campaign reports it apart);
 3. minimises the ride cost of the LQR (body accelerations at the mounts, dynamic tyre loads,
-   strokes, and the force the valves add to the softest setting, with the same weights) over
+   strokes, and the force the valves add to the softest setting, with the same weights; with
+   ``w_wk > 0`` also the ISO 2631-1 Wk-weighted body acceleration through the Wk filter's
+   states, appended to the prediction model, and the infinite-horizon LQR cost-to-go of the
+   car and filter, ``x_N' P x_N``, as terminal cost, so that the 0.1 s horizon does not cut off
+   the weighted body motion below 1.5 Hz; that is ``mpc_wk``) over
    the ``4 N`` valve forces, each inside what the valves can make over its step: the valve
    envelope ``[F(v, I_lo), F(v, I_hi)]`` at the stroke rate ``v`` (the measured one for the
    first step, the last prediction's for later steps) and the currents the lag lets the valves
@@ -37,7 +41,14 @@ import numpy as np
 import scipy.linalg
 
 from ..vehicle import CORNERS
-from .controllers import VEL, KalmanEstimator, _check_positive, _ForceController, cost_outputs
+from .controllers import (
+    VEL,
+    KalmanEstimator,
+    WkFilter,
+    _check_positive,
+    _ForceController,
+    cost_outputs,
+)
 from .valve_map import I_MAX, I_MIN
 
 #: QP solvers of CasADi's ``conic`` that take this dense box-constrained QP.
@@ -67,14 +78,15 @@ class MPC(_ForceController):
     solver : one of :data:`SOLVERS` (CasADi ``conic`` plugins).
     time_constant : valve lag [s] (default the plant's ``ces.time_constant``).
     lag_compensation : command the current that reaches the wanted one by mid-step.
+    w_wk : weight of the Wk-weighted body acceleration [1/(m/s2)^2 as ``w_acc``] (0: none).
     """
 
     name = "mpc"
 
     def __init__(self, dt, model, vmap, *, w_acc, w_tyre, w_travel, r_force, accel_noise,
                  vel_noise, horizon, step, preview=False, solver="daqp",
-                 time_constant=None, lag_compensation=True, road_class="C", speed=20.0,
-                 **kw):
+                 time_constant=None, lag_compensation=True, w_wk=0.0, road_class="C",
+                 speed=20.0, **kw):
         w_acc, w_tyre, w_travel = (_check_positive(n, v) for n, v in
                                    (("w_acc", w_acc), ("w_tyre", w_tyre), ("w_travel", w_travel)))
         r_force = _check_positive("r_force", r_force, allow_zero=False)
@@ -103,6 +115,8 @@ class MPC(_ForceController):
                                    speed=_check_positive("speed", speed, allow_zero=False),
                                    accel_noise=_check_positive("accel_noise", accel_noise, False),
                                    vel_noise=_check_positive("vel_noise", vel_noise, False))
+        self.w_wk = _check_positive("w_wk", w_wk)
+        self.wk = WkFilter(model, dt) if self.w_wk > 0 else None
         self._condense(model, w_acc, w_tyre, w_travel, r_force)
         n = 4 * self.N
         self._conic = ca.conic("mpc_qp", solver, {"h": ca.Sparsity.dense(n, n),
@@ -125,7 +139,35 @@ class MPC(_ForceController):
         Ad, Bd, R0, R1 = _discretise(Abar, model.B[:nx], model.A[:nx, nx:], h)
         Cz, Dz = cost_outputs(model, w_acc, w_tyre, w_travel)
         Czx, Czr = Cz[:, :nx] + Dz @ np.diag(model.c_min) @ Cv, Cz[:, nx:]
-        nz = Cz.shape[0]
+        nx_car = nx
+        P_term = None
+        if self.wk is not None:
+            # the Wk filter's states appended (the body acceleration of the design model, held
+            # over the prediction step), the weighted acceleration in the cost, and the
+            # infinite-horizon cost-to-go of the car and filter as terminal cost
+            import control
+
+            from ..ride.iso2631 import weighting_ss
+
+            Aw, Bw, Cw, _ = weighting_ss("Wk")
+            nw = Aw.shape[0]
+            Phw, Gw = _discretise(Aw, Bw, np.zeros((nw, 1)), h)[:2]
+            i_az = out.index("az_body")
+            cx = model.C[i_az, :nx] + model.D[i_az] @ np.diag(model.c_min) @ Cv
+            cr, cf = model.C[i_az, nx:], model.D[i_az]
+            Ad = np.block([[Ad, np.zeros((nx, nw))], [Gw @ cx[None, :], Phw]])
+            Bd = np.vstack([Bd, Gw @ cf[None, :]])
+            R0 = np.vstack([R0, Gw @ cr[None, :]])
+            R1 = np.vstack([R1, np.zeros((nw, R1.shape[1]))])
+            Czx = np.vstack([np.hstack([Czx, np.zeros((Czx.shape[0], nw))]),
+                             np.hstack([np.zeros((1, nx)), math.sqrt(self.w_wk) * Cw])])
+            Czr = np.vstack([Czr, np.zeros((1, Czr.shape[1]))])
+            Dz = np.vstack([Dz, np.zeros((1, 4))])
+            Cv = np.hstack([Cv, np.zeros((4, nw))])
+            nx = nx + nw
+            ru_ = (r_force / 1000.0) ** 2 * np.eye(4)
+            _, P_term, _ = control.dlqr(Ad, Bd, Czx.T @ Czx, Dz.T @ Dz + ru_, Czx.T @ Dz)
+        nz = Cz.shape[0] if self.wk is None else Czx.shape[0]
         # X = [x_1..x_N] = Phi x_0 + Gam F + Psi r, F = [F_0..F_{N-1}], r = [r_0..r_N]
         Phi = np.zeros((nx * N, nx))
         Gam = np.zeros((nx * N, 4 * N))
@@ -155,13 +197,18 @@ class MPC(_ForceController):
         Ga = np.eye(4 * N) + cm[:, None] * Gv
         ru = (r_force / 1000.0) ** 2
         self.H = Gy.T @ Gy + ru * Ga.T @ Ga
-        self.H = 0.5 * (self.H + self.H.T)
         self.Gx = Gy.T @ Phy + ru * Ga.T @ (cm[:, None] * V_x)
         self.Gr = Gy.T @ Psy + ru * Ga.T @ (cm[:, None] * Pv)
+        if P_term is not None:  # x_N' P x_N with x_N = Phi_N x_0 + Gam_N F + Psi_N r
+            GN, PhN, PsN = Gam[-nx:], Phi[-nx:], Psi[-nx:]
+            self.H = self.H + GN.T @ P_term @ GN
+            self.Gx = self.Gx + GN.T @ P_term @ PhN
+            self.Gr = self.Gr + GN.T @ P_term @ PsN
+        self.H = 0.5 * (self.H + self.H.T)
         self.Vx, self.Vr, self.VF = V_x, Pv, Gv  # stroke rates at the steps' starts
         self._cho = scipy.linalg.cho_factor(self.H)
-        self.nx, self.Cv = nx, Cv
-        self.road_leak = -model.A[nx, nx]  # the design model's road-state leak [1/s]
+        self.nx, self.nxa, self.Cv = nx_car, nx, Cv
+        self.road_leak = -model.A[nx_car, nx_car]  # the design model's road-state leak [1/s]
         s_mid = (np.arange(N) + 0.5) * h  # mid-step times [s]
         tau = self.time_constant
         self._a_mid = np.exp(-s_mid / tau) if tau > 0 else np.zeros(N)  # lag factors there
@@ -182,6 +229,8 @@ class MPC(_ForceController):
     def reset(self):
         super().reset()
         self.est.reset()
+        if self.wk is not None:
+            self.wk.reset()
         self._e = np.full(4, I_MIN)  # effective currents of the corners [A]
         self._v_pred = None  # (t0, V (N, 4)) the last prediction of the stroke rates
         self._F = np.zeros(4 * self.N)
@@ -204,7 +253,8 @@ class MPC(_ForceController):
         vel = y[4:8]
         x = self.est.update(y[:8])
         r = self._road_ahead(t, x)
-        g = self.Gx @ x[:self.nx] + self.Gr @ r
+        x0 = x[:self.nx] if self.wk is None else np.concatenate([x[:self.nx], self.wk.w])
+        g = self.Gx @ x0 + self.Gr @ r
         # nominal stroke rates of the steps: measured now, the last prediction later
         vbar = np.empty((N, 4))
         vbar[0] = vel
@@ -223,7 +273,7 @@ class MPC(_ForceController):
         ub = np.maximum(f_lo, f_hi).ravel()
         F = self._solve(g, lb, ub)
         self._F = F
-        V = (self.Vx @ x[:self.nx] + self.VF @ F + self.Vr @ r).reshape(N, 4)
+        V = (self.Vx @ x0 + self.VF @ F + self.Vr @ r).reshape(N, 4)
         self._v_pred = (t, V)
         # the first step's force: the effective current that makes it, then the command
         e_want = np.array(vm.currents_for_forces(vel, F[:4]))
@@ -239,7 +289,10 @@ class MPC(_ForceController):
         # the estimator's input: what the valves make over this sample (mean lagged current)
         e_mean = 0.5 * (self._e + e_next)
         F_real = np.array(vm.forces(vel, e_mean))
-        self.est.predict(x, F_real + self.model.c_min * vel)
+        F_act = F_real + self.model.c_min * vel
+        if self.wk is not None:
+            self.wk.update(x, F_act)
+        self.est.predict(x, F_act)
         self._e = e_next
         I = [0.0] * 8
         for k, (ir, ic) in enumerate(self._valve_of):
@@ -252,3 +305,11 @@ class MPC(_ForceController):
         if not np.all(np.isfinite(F)):
             raise RuntimeError(f"mpc: the QP solver {self.solver!r} failed")
         return np.clip(F, lb, ub)
+
+
+class WkMPC(MPC):
+    """The frequency-shaped MPC (``mpc_wk``): :class:`MPC` whose cost adds ``w_wk`` times the
+    Wk-weighted body acceleration through the Wk filter's states (as ``lqr_wk``), with the
+    infinite-horizon cost-to-go of the car and the filter as terminal cost."""
+
+    name = "mpc_wk"
