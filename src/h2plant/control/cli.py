@@ -1,7 +1,8 @@
 """``h2plant control --out DIR``: design every controller and run the closed-loop campaign.
 
 It builds (or reuses, when up to date) the four FMUs, designs the skyhook, groundhook, hybrid,
-clipped-optimal LQR and model-predictive controllers (the MPC also with road preview), and runs
+clipped-optimal LQR and model-predictive controllers (the MPC also with road preview; the LQR
+and the MPC also with the Wk-weighted comfort in their cost, ``lqr_wk``, ``mpc_wk``), and runs
 them, the constant currents and the reference car on the ISO 8608 roads (class B and C at 15 and
 25 m/s, class C at 20 m/s, 20 s each, fixed seeds) on the 4-poster, and on the road rig over the
 sleeping policeman, into entry curving at 5 deg and through a step steer
@@ -27,7 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.description = (
         "Design the semi-active controllers (skyhook, groundhook, hybrid, clipped-optimal LQR, "
-        "model-predictive, the MPC also with road preview) and run them, the constant currents "
+        "model-predictive, the MPC also with road preview, and the LQR and MPC with the "
+        "Wk-weighted comfort in their cost) and run them, the constant currents "
         "and the reference car in closed loop on the FMUs: ISO 8608 roads on the 4-poster, the "
         "bump, entry curving and a step steer on the road rig (model/control/campaign.toml). "
         "On class C at 20 m/s also the clairvoyant bound (the best comfort any semi-active "
@@ -50,9 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", action="extend", nargs="+", default=None,
                         metavar="NAME",
                         help="run only these controllers (several values, or repeat the "
-                             "option): skyhook, groundhook, hybrid, lqr, mpc, mpc_preview, or "
-                             "constant for the constant currents alone (they and the reference "
-                             "car always run)")
+                             "option): skyhook, groundhook, hybrid, lqr, lqr_wk, mpc, mpc_wk, "
+                             "mpc_preview, or constant for the constant currents alone (they "
+                             "and the reference car always run)")
     parser.add_argument("--excitation", action="extend", nargs="+", default=None,
                         metavar="NAME",
                         help="run only these roads or manoeuvres (several values, or repeat "
