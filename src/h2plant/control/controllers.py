@@ -58,8 +58,9 @@ output is in ``benchmarks/RESULTS_tuning.md``. On the calibrated plant (2026-12-
 scored 0.005 at its 0.1 s horizon and 0.084 at 0.2 s, which misses the 2 ms control period in
 its 99th percentile (benchmarks/RESULTS_closed_loop.md), so the default stays 0.1 s; the LQR
 -0.017, skyhook -0.046, groundhook and hybrid below -0.29: on the calibrated plant the softest
-constant current is the most comfortable, and the designs that add damping lose to it. Rerun it
-when the model data change.
+constant current is the most comfortable, and the designs that add damping lose to it. With the
+Wk-weighted acceleration in the cost, lqr_wk scored 0.133 and mpc_wk 0.151 (20 s on the FMU,
+2026-12-22). Rerun it when the model data change.
 """
 
 from __future__ import annotations
