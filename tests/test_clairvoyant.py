@@ -173,7 +173,7 @@ def test_bound_beats_every_constant_and_controller_on_its_road(plant, bound):
             for I, k in b.constants.items()]
     g_bound = bound_gain(Row("b", "r", "clairvoyant", "b", b.kpis, "ok", "", 0, 0), rows)[0]
     assert g_bound > 0.05
-    for name in ("skyhook", "groundhook", "hybrid", "lqr", "mpc"):
+    for name in ("skyhook", "groundhook", "hybrid", "lqr", "lqr_wk", "mpc", "mpc_wk"):
         run = plant.closed_loop(design(name), ex, noise=NOISE, delay=0.002, seed=1)
         k = kpis_of(run, None, ex, b.skip)
         g = bound_gain(Row(name, "r", "controller", name, k, "ok", "", 0, 0), rows)[0]
