@@ -11,6 +11,7 @@ buffers, so the loop costs little besides the FMU's own solver. :func:`run_cases
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import shutil
 import time
@@ -300,9 +301,11 @@ class _Passive:
         return np.zeros(0)
 
 
-#: FMU start values every closed-loop run of the campaign sets first. Issue 26 (speed) adds
-#: ``solver_preset`` to the FMUs; the campaign sets it here, once that preset's indicators are
-#: shown to stay within 0.5 % of trace: ``{"solver_preset": 1}``. Empty today (trace defaults).
+#: FMU start values every closed-loop run of the campaign sets first. Empty: the campaign runs
+#: at the trace defaults, not at the task preset (``{"solver_preset": 1}``), although the preset
+#: keeps every indicator of its roads within 0.27 % of trace (benchmarks/RESULTS_preset.md):
+#: the targets are judged on gains with margins finer than that (the comfort target held by
+#: 0.08 points of 15 on the calibrated plant), which the preset's error could move either way.
 CAMPAIGN_START_VALUES: dict = {}
 
 
@@ -391,7 +394,10 @@ def run_cases(cases, jobs: int | None = None, progress: bool = True) -> list[Clo
                     bar.step(f"{cases[i].name} {results[i].cpu:.1f} s",
                              ok=results[i].status == "ok")
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            # spawned, not forked (as the sweep's and the scenario runner's pools): a fork of a
+            # process with threads can copy a held lock into the worker, which then hangs
+            with ProcessPoolExecutor(max_workers=jobs,
+                                     mp_context=multiprocessing.get_context("spawn")) as pool:
                 futs = {pool.submit(_worker, task): i for i, task in enumerate(tasks)}
                 for fut in as_completed(futs):
                     i = futs[fut]

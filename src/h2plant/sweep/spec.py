@@ -138,7 +138,7 @@ def campaign_names() -> list[str]:
 
 
 def _closed_loop(name, variant, current, controller, file, field) -> Experiment:
-    from ..control.controllers import NAMES
+    from ..control.controllers import MODEL_BASED, NAMES
     from ..control.manoeuvres import IsoRoad, SteerRamp, load_campaign
     from ..vehicle import CORNERS
 
@@ -160,7 +160,7 @@ def _closed_loop(name, variant, current, controller, file, field) -> Experiment:
         if ctrl not in NAMES:
             raise ModelDataError(file, "controller", ctrl, "one of " + ", ".join(NAMES))
         opts = {"current": current} if ctrl == "constant" else {}
-        if ctrl == "lqr" and isinstance(ex, IsoRoad):
+        if ctrl in MODEL_BASED and isinstance(ex, IsoRoad):  # their Kalman filter's road
             opts = {"road_class": ex.road_class, "speed": ex.speed}
     closed = ctrl not in ("constant", "passive")
     noise = ({**{f"az_corner_{c}": campaign["noise"]["accel"] for c in CORNERS},
