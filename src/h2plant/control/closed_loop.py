@@ -305,7 +305,7 @@ class _Passive:
 #: at the trace defaults, not at the task preset (``{"solver_preset": 1}``), although the preset
 #: keeps every indicator of its roads within 0.27 % of trace (benchmarks/RESULTS_preset.md):
 #: the targets are judged on gains with margins finer than that (the comfort target held by
-#: 0.08 points of 15 on the calibrated plant), which the preset's error could move either way.
+#: 0.03 points of 15 % on the calibrated plant), which the preset's error could move either way.
 CAMPAIGN_START_VALUES: dict = {}
 
 
