@@ -119,7 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fmu", default="build/fmu/H2Poster.fmu")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--controllers", nargs="+", default=["constant", "skyhook", "lqr", "mpc"])
+    ap.add_argument("--controllers", nargs="+",
+                    default=["constant", "skyhook", "lqr", "lqr_wk", "mpc", "mpc_wk"])
     ap.add_argument("--mpc-duration", type=float, default=4.0,
                     help="seconds of sensor samples replayed through the MPC per solver")
     ap.add_argument("--out", default=None, help="also write the table to this markdown file")
