@@ -114,14 +114,8 @@ def test_wk_mpc_terminal_cost_and_plain_mpc_unchanged():
 def test_wk_mpc_cpu_per_step_is_real_time():
     """mpc_wk at the campaign's 2 ms control step: median CPU per step below the step (the
     Wk filter adds six states to a prediction of ten steps; the QP keeps its 40 forces)."""
-    import time
+    from control_timing import median_step_cpu
 
     c = design("mpc_wk")
-    rng = np.random.default_rng(3)
-    ys = rng.standard_normal((300, 8)) * np.r_[np.full(4, 1.0), np.full(4, 0.05)]
-    times = []
-    for k, y in enumerate(ys):
-        tic = time.process_time()
-        c.step(0.002 * k, y)
-        times.append(time.process_time() - tic)
-    assert np.median(times[50:]) < c.dt
+    assert c.dt == 0.002
+    assert median_step_cpu(c, 300) < c.dt

@@ -4,8 +4,6 @@ lag it respects, road preview, the CPU per step, and refusals of bad input."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import scipy.linalg
@@ -127,15 +125,11 @@ def test_preview_needs_the_road_and_uses_it():
 def test_cpu_per_step_is_real_time(mpc):
     """The campaign's MPC at its 2 ms control step: median CPU per step below the step (stated
     in benchmarks/RESULTS_closed_loop.md; this machine is shared, hence the median)."""
-    rng = np.random.default_rng(3)
+    from control_timing import median_step_cpu
+
     mpc.reset()
-    ys = rng.standard_normal((400, 8)) * np.r_[np.full(4, 1.0), np.full(4, 0.05)]
-    times = []
-    for k, y in enumerate(ys):
-        tic = time.process_time()
-        mpc.step(0.002 * k, y)
-        times.append(time.process_time() - tic)
-    assert np.median(times[50:]) < mpc.dt
+    assert mpc.dt == 0.002
+    assert median_step_cpu(mpc, 400) < mpc.dt
 
 
 @pytest.mark.parametrize("opts, text", [
