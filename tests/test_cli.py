@@ -67,6 +67,16 @@ def test_every_command_has_its_help():
         assert r.returncode == 0 and f"usage: h2plant {name}" in r.stdout, r.stderr
 
 
+def test_python_dash_m_h2plant_is_the_same_command_line():
+    ok = subprocess.run([sys.executable, "-m", "h2plant", "paper", "--help"],
+                        capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0 and "usage: h2plant paper" in ok.stdout, ok.stderr
+    bad = subprocess.run([sys.executable, "-m", "h2plant", "paper", "--no-such-flag"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--no-such-flag" in bad.stderr, bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
 def test_a_command_is_one_registry_entry(monkeypatch):
     import types
 
