@@ -16,7 +16,7 @@ scale +6 % and the front spring rate -5 % off their defaults):
    chi2/dof, the chi2 rise of a 5 % error in each parameter (issue: 2400-47000);
 2. the residual Jacobian at the optimum, by finite differences on the FMU (central and forward,
    at the fit's rtol 1e-6) and by CasADi forward sensitivities of the plant ODE (the FMU's own
-   right-hand side, equilibrium and output functions, fixed-step RK4 with 2, 4 and 8 substeps
+   right-hand side, equilibrium and output functions, fixed-step RK4 with 8, 16 and 32 substeps
    per millisecond, compiled), each against a tight reference (central differences at rtol
    1e-9): cost and column errors, and what each does to the standard errors;
 3. the solver settings: the linearised bias of the fit's rtol 1e-6 against 1e-8 (what every
@@ -52,18 +52,20 @@ sys.path.insert(0, str(ROOT / "src"))
 CORNERS = ("fl", "fr", "rl", "rr")
 NOISE = {**{f"az_corner_{c}": 0.1 for c in CORNERS}, **{f"stroke_{c}": 5e-4 for c in CORNERS},
          "p_acc_a": 1e4, "p_acc_b": 1e4}
-DEFAULTS = {"accumulator.V0": 8.5e-4, "chamber_line.bore": 0.016, "ces.area_scale": 1.0,
-            "front.spring_rate": 5.0e4}
-TRUTH = {"accumulator.V0": 8.5e-4 * 1.05, "chamber_line.bore": 0.016 * 0.97,
-         "ces.area_scale": 1.06, "front.spring_rate": 5.0e4 * 0.95}
+# the truth: each fitted parameter off the FMU's default (its start value, read from the FMU in
+# main() so that the benchmark follows the model data) by these factors
+OFFSETS = {"accumulator.V0": 1.05, "chamber_line.bore": 0.97, "ces.area_scale": 1.06,
+           "front.spring_rate": 0.95}
+# bounds of the fit, as factors of the default (log scale where the parameter is a size)
+BOUNDS = {"accumulator.V0": (0.5, 2.0, "log"), "chamber_line.bore": (0.6, 1.6, "log"),
+          "ces.area_scale": (0.5, 2.0, "log"), "front.spring_rate": (0.6, 1.6, None)}
+DEFAULTS: dict[str, float] = {}  # filled by fmu_defaults() from the FMU
+TRUTH: dict[str, float] = {}
 SPEC = """title = "benchmark: 4 parameters from a 16 s random 4-poster run"
 variant = "H2Poster"
 measurements = {files}
 [parameters]
-"accumulator.V0" = {{ bounds = [4.0e-4, 1.6e-3], scale = "log" }}
-"chamber_line.bore" = {{ bounds = [0.010, 0.025], scale = "log" }}
-"ces.area_scale" = {{ bounds = [0.5, 2.0], scale = "log" }}
-"front.spring_rate" = [3.0e4, 8.0e4]
+{parameters}
 [outputs]
 {outputs}
 [fit]
@@ -105,10 +107,27 @@ def _say(msg):
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
+def fmu_defaults(fmu: Path) -> None:
+    """DEFAULTS from the FMU's start values and TRUTH = DEFAULTS x OFFSETS."""
+    from fmpy import read_model_description
+
+    start = {v.name: v.start for v in read_model_description(str(fmu)).modelVariables}
+    missing = [n for n in OFFSETS if n not in start]
+    if missing:
+        raise SystemExit(f"identify_benchmark: {fmu} has no parameter {missing}")
+    DEFAULTS.update({n: float(start[n]) for n in OFFSETS})
+    TRUTH.update({n: DEFAULTS[n] * f for n, f in OFFSETS.items()})
+
+
 def _write_spec(folder: Path, files, name="spec.toml", extra="") -> Path:
     outs = "\n".join(f'"{k}" = {v!r}' for k, v in NOISE.items())
+    pars = []
+    for n, (lo, hi, scale) in BOUNDS.items():
+        b = f"[{DEFAULTS[n] * lo:.6g}, {DEFAULTS[n] * hi:.6g}]"
+        pars.append(f'"{n}" = ' + (f'{{ bounds = {b}, scale = "{scale}" }}' if scale else b))
     p = folder / name
-    p.write_text(SPEC.format(files=json.dumps(list(files)), outputs=outs) + extra)
+    p.write_text(SPEC.format(files=json.dumps(list(files)), outputs=outs,
+                             parameters="\n".join(pars)) + extra)
     return p
 
 
@@ -231,6 +250,11 @@ def main(argv=None) -> int:
     ap.add_argument("--coverage-seeds", type=int, default=16)
     ap.add_argument("--coverage-duration", type=float, default=4.0)
     ap.add_argument("--skip-casadi", action="store_true")
+    ap.add_argument("--casadi-substeps", type=int, nargs="+", default=[8, 16, 32],
+                    help="RK4 substeps per 1 ms sample for the CasADi sensitivities (default "
+                    "8 16 32: on the calibrated plant 4 per ms diverges, a fast real mode near "
+                    "-23000 1/s puts RK4's stability limit at 0.12 ms, benchmarks/"
+                    "RESULTS_spectrum.md)")
     ap.add_argument("--skip-dask", action="store_true")
     ap.add_argument("--skip-refit", action="store_true", help="skip the chi2 line scans")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "RESULTS_identify.md")
@@ -251,6 +275,7 @@ def main(argv=None) -> int:
     started = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     folder = fmu_dir(args.fmu_dir)
     fmu = ensure_fmus(["H2Poster"], folder)["H2Poster"]
+    fmu_defaults(fmu)
     work = args.work
     work.mkdir(parents=True, exist_ok=True)
     R: dict = {"command": "python benchmarks/identify_benchmark.py " + " ".join(
@@ -376,6 +401,11 @@ def main(argv=None) -> int:
     R["jacobians"] = {}
 
     def judge(label, J, wall, nruns, cpu):
+        # an explicit integration that went unstable: non-finite or grown far past the reference
+        if not np.all(np.isfinite(J)) or np.abs(J).max() > 1e6 * np.abs(Jref).max():
+            R["jacobians"][label] = {"wall": wall, "runs": nruns, "cpu": cpu,
+                                     "diverged": True}
+            return
         u = unc_mod.analyse(J, base.r, theta, prep.scaling)
         col = [float(np.linalg.norm(J[:, k] - Jref[:, k]) / np.linalg.norm(Jref[:, k]))
                for k in range(len(names))]
@@ -405,7 +435,7 @@ def main(argv=None) -> int:
         simulate_reference(spec_v, test.t[:n1 + 1], u_all[:n1 + 1], vals, method="cvodes",
                            rtol=1e-6, atol=1e-6, restart="every")
         R["cvodes_states_per_s"] = time.perf_counter() - tic
-        for m in (2, 4, 8):
+        for m in args.casadi_substeps:
             _say(f"CasADi forward sensitivities, RK4 with {m} substeps per step")
             J, secs = casadi_jacobian(prep, theta, m)
             judge(f"CasADi sensitivities, RK4 {m} substeps per ms (1 core)", J, secs, 0, secs)
@@ -497,7 +527,7 @@ def _pct(x):
 
 def tables(R) -> list[str]:
     """The numbers docs/identify.md quotes (the same as in the RESULTS file)."""
-    names = list(TRUTH)
+    names = list(R["estimates"])
     L = []
     e = R["estimates"]
     L += ["| parameter | truth | start | estimate | std error | relative | (est. - truth) "
@@ -522,6 +552,10 @@ def tables(R) -> list[str]:
           "| method | wall [s] | FMU runs | CPU [s] | column error (V0, bore, CES, spring) | "
           "std errors / reference |", "|---|---|---|---|---|---|"]
     for label, x in R["jacobians"].items():
+        if x.get("diverged"):
+            L.append(f"| {label} | {x['wall']:.1f} | {x['runs']} | {x['cpu']:.1f} | "
+                     "diverged (non-finite sensitivities) | - |")
+            continue
         L.append(f"| {label} | {x['wall']:.1f} | {x['runs']} | {x['cpu']:.1f} | "
                  + ", ".join(_pct(c) for c in x["col_err"]) + " | "
                  + ", ".join(f"{s:.3f}" for s in x["se_ratio"]) + " |")
@@ -545,7 +579,7 @@ def tables(R) -> list[str]:
               f"{a['min']:+.3f} standard errors at rtol 1e-6 and {b['min']:+.3f} at 1e-8: the "
               f"fit's tolerance moves the estimate by {b['min'] - a['min']:+.3f} standard "
               "errors (the linearised estimate above: "
-              f"{R['bias_linear']['rtol 1e-8'][list(TRUTH).index(sc['parameter'])]:+.3f}). "
+              f"{R['bias_linear']['rtol 1e-8'][names.index(sc['parameter'])]:+.3f}). "
               "The cost's integration jitter about the parabola (RMS, chi2 units): "
               f"{a['jitter']:.3f} at 1e-6, {b['jitter']:.3f} at 1e-8 (curvature "
               f"{a['curv']:.3f} and {b['curv']:.3f} per squared standard error)."]
