@@ -111,9 +111,10 @@ class SolverOptions:
             out["solver"] = self.method
         # No task preset here (solver_preset stays 0, trace): the preset's bound (indicators
         # within 0.5 % of trace, benchmarks/RESULTS_preset.md) is far above the standard
-        # errors of a fit (0.01-0.1 % in RESULTS_identify.md), and a solver error of rtol 1e-4
-        # already moved the bore by 13 standard errors there; the trace tolerance 1e-6 moves
-        # the estimates by at most 0.18 of them (the bias check of every fit, report.md).
+        # errors of a fit (0.06-0.12 % in RESULTS_identify.md), and rtol 1e-4 moves the bore
+        # by 0.57 standard errors there (13 on the former data, assumed_2026_12); the trace
+        # tolerance 1e-6 moves the estimates by at most 0.012 of them (the bias check of
+        # every fit, report.md).
         return out
 
 
