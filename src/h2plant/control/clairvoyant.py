@@ -32,8 +32,8 @@ whole 20 s road (10000 intervals, 460k variables) 7.8 s of CPU per IPOPT iterati
 in MUMPS; so the campaign bounds a shorter stretch (``[clairvoyant] duration``).
 
 The problem is not convex (the valve force is a product of current-set resistance and flow):
-IPOPT returns a local optimum, started from the most comfortable feasible schedule among the
-best constant current and any schedules given (``warm_starts``, e.g. the controllers' own);
+IPOPT returns a local optimum; it is started from the best constant current and from the most
+comfortable feasible schedule among any given (``warm_starts``, e.g. the controllers' own);
 the result is the best feasible schedule found, a start included should IPOPT stop (its
 iteration limit) above it. Its gain is
 a gain that a clairvoyant schedule *reaches* on this plant, a lower estimate of the true bound:
@@ -422,8 +422,8 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
     tyre_limit : the tyre-load constraint (default the best constant's indicator).
     stops : keep the strokes off the stops (True: the plant's clearances; a dict
         ``corner -> (low, high)`` of stroke deviations [m]; False: no stroke constraint).
-    warm_starts : further schedules (n, 8) [A] to start from: IPOPT starts from the most
-        comfortable feasible one of these and the best constant (from every one with
+    warm_starts : further schedules (n, 8) [A] to start from: IPOPT starts from the best
+        constant and from the most comfortable feasible one of these (from every one with
         ``multistart``); the result is the best feasible schedule found.
     max_iter, tol, verbose : IPOPT's iteration limit, tolerance, and its log on stdout.
     hessian : ``"gauss-newton"`` (the objective's own Hessian, positive semi-definite and
@@ -466,8 +466,10 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
         if ws.shape != (n, 8):
             raise ValueError(f"warm_starts[{k}]: shape {ws.shape}: expected ({n}, 8)")
         starts.append((f"warm start {k}", np.clip(ws, I_MIN, I_MAX)))
-    # every start's own run; IPOPT starts from the most comfortable feasible one (all of them
-    # with multistart)
+    # every start's own run; IPOPT starts from the best constant and from the most comfortable
+    # feasible start if that is another (all of them with multistart): from a controller's
+    # schedule alone it can stall far above what it reaches from the constant (iso_C_20, 5 s,
+    # 100 iterations: Wk 0.520 from mpc_wk's schedule, 0.434 from 0.6 A)
     evaluated = []
     for label, U0 in starts:
         run0 = plant.run_schedule(excitation, U0, case=f"{excitation.name}/{label}")
@@ -475,7 +477,8 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
         ok0 = k0["tyre_load_rms_rel"] <= limit * (1 + TYRE_RTOL)
         evaluated.append((label, U0, run0, k0, ok0))
     feasible0 = sorted((e for e in evaluated if e[4]), key=lambda e: e[3]["wk_rms_az"])
-    chosen = evaluated if multistart else (feasible0[:1] or evaluated[:1])
+    chosen = evaluated if multistart else \
+        [evaluated[0]] + [e for e in feasible0[:1] if e is not evaluated[0]]
     best_run = None
     tried = []
     for label, U0, run0, k0, _ in chosen:

@@ -67,6 +67,7 @@ Wk-weighted acceleration in the cost, lqr_wk scored 0.133 and mpc_wk 0.151 (20 s
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -275,7 +276,8 @@ class KalmanEstimator:
     and :meth:`predict` the time update with the force the valves made.
     """
 
-    def __init__(self, model, dt, *, road_class="C", speed=20.0, accel_noise, vel_noise):
+    def __init__(self, model, dt, *, road_class="C", speed=20.0, accel_noise, vel_noise,
+                 sensor_delay=0.0):
         import control
 
         from ..ride.iso8608 import road_psd
@@ -289,23 +291,60 @@ class KalmanEstimator:
         n0 = 0.1
         q = speed * (2 * math.pi * n0) ** 2 * float(road_psd(n0, road_class)) / 2.0
         QN = q / dt * np.eye(4)
+        self.QN = QN  # the road-velocity noise covariance per step [(m/s)^2]
         self.RN = np.diag([accel_noise**2] * 4 + [vel_noise**2] * 4)
         _, P, _ = control.dlqe(self.Ad, self.Gd, self.Cm, QN, self.RN)  # a-priori covariance
         self.L = P @ self.Cm.T @ np.linalg.inv(self.Cm @ P @ self.Cm.T + self.RN)
+        sensor_delay = _check_positive("sensor_delay", sensor_delay)
+        n = sensor_delay / dt
+        if abs(n - round(n)) > 1e-6:
+            raise ValueError(f"sensor_delay = {sensor_delay!r}: expected a whole number of "
+                             f"control steps dt = {dt} s (0 for none)")
+        self.delay_steps = int(round(n))
         self.reset()
 
     def reset(self) -> None:
         self.x = np.zeros(self.Ad.shape[0])  # a-priori estimate x_k|k-1
         self.u = np.zeros(4)  # the force input of the last step [N]
+        # with a sensor delay of n steps: x is the estimate at the measured instant k - n, and
+        # the forces applied since then wait here to carry it to the present
+        self._since = deque([np.zeros(4)] * self.delay_steps)
+        self._x_post = self.x
 
     def update(self, ym) -> np.ndarray:
-        """The a-posteriori estimate from the sensor sample ``ym`` (8: accelerations, rates)."""
-        return self.x + self.L @ (ym - self.Cm @ self.x - self.Dm @ self.u)
+        """The a-posteriori estimate from the sensor sample ``ym`` (8: accelerations, rates).
+
+        With ``sensor_delay`` (n steps), ``ym`` was measured n steps ago: the measurement
+        update is made at that instant and the estimate carried to the present through the
+        model with the forces applied since (the standard treatment of a known delay)."""
+        x = self.x + self.L @ (ym - self.Cm @ self.x - self.Dm @ self.u)
+        if not self.delay_steps:
+            return x
+        self._x_post = x
+        for u in self._since:
+            x = self.Ad @ x + self.Bd @ u
+        return x
+
+    def stroke_rates(self, x, y) -> np.ndarray:
+        """The stroke rates [m/s] a controller acts on: the measured ``y[4:8]``, or with a
+        sensor delay the estimate ``x`` carried to the present (the measured ones are a delay
+        old; on the bound's stretch of class C at 20 m/s with the campaign's 2 ms this moves
+        ``mpc_wk`` as far as removing the delay does, ``benchmarks/RESULTS_mpc_gap.md``)."""
+        if not self.delay_steps:
+            return y[4:8]
+        return self.Cm[4:8] @ x + self.Dm[4:8] @ self._since[-1]
 
     def predict(self, x_post, F_act) -> None:
-        """Time update with the design-model force ``F_act`` [N] held over the step."""
-        self.u = np.asarray(F_act, float)
-        self.x = self.Ad @ x_post + self.Bd @ self.u
+        """Time update with the design-model force ``F_act`` [N] held over the step (with a
+        sensor delay: ``F_act`` joins the forces to carry, the delayed estimate advances)."""
+        F_act = np.asarray(F_act, float)
+        if not self.delay_steps:
+            self.u = F_act
+            self.x = self.Ad @ x_post + self.Bd @ self.u
+            return
+        self.u = self._since.popleft()
+        self.x = self.Ad @ self._x_post + self.Bd @ self.u
+        self._since.append(F_act)
 
 
 class ClippedLQR(_ForceController):
@@ -315,7 +354,7 @@ class ClippedLQR(_ForceController):
     name = "lqr"
 
     def __init__(self, dt, model, vmap, *, w_acc, w_tyre, w_travel, r_force, accel_noise,
-                 vel_noise, w_wk=0.0, road_class="C", speed=20.0, **kw):
+                 vel_noise, w_wk=0.0, road_class="C", speed=20.0, sensor_delay=0.0, **kw):
         import control
 
         w_acc, w_tyre, w_travel, w_wk = (_check_positive(n, v) for n, v in
@@ -328,7 +367,8 @@ class ClippedLQR(_ForceController):
         Cz, Dz = cost_outputs(model, w_acc, w_tyre, w_travel)
         Ru = (r_force / 1000.0) ** 2 * np.eye(4)  # 1 kN of force weighs as 1 m/s2 (r = 1)
         self.est = KalmanEstimator(model, dt, road_class=road_class, speed=speed,
-                                   accel_noise=accel_noise, vel_noise=vel_noise)
+                                   accel_noise=accel_noise, vel_noise=vel_noise,
+                                   sensor_delay=sensor_delay)
         Ad, Bd = self.est.Ad, self.est.Bd
         self.w_wk = w_wk
         if w_wk > 0:
@@ -356,8 +396,8 @@ class ClippedLQR(_ForceController):
             self.wk.reset()
 
     def _currents(self, t, y):
-        vel = y[4:8]
         x = self.est.update(y[:8])  # a-priori x_k|k-1 corrected with y_k
+        vel = self.est.stroke_rates(x, y)
         xa = x if self.wk is None else np.concatenate([x, self.wk.w])
         F_dem = -self.c_min * vel - self.K @ xa
         I = self._realise(F_dem, vel)
@@ -469,7 +509,8 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     dt : sample time [s] (> 0).
     options : the design's gains (defaults in :data:`DEFAULTS`), plus ``handling`` (bool),
         ``steer_rate_full`` [rad/s] and ``ay_full`` [m/s2] for the handling assist, for
-        ``lqr`` and ``mpc`` the ``road_class`` and ``speed`` [m/s] their Kalman filter assumes,
+        ``lqr`` and ``mpc`` the ``road_class`` and ``speed`` [m/s] their Kalman filter assumes
+        and the ``sensor_delay`` [s, whole control steps; default 0] it compensates,
         for ``mpc`` the valve lag ``time_constant`` [s] (default the plant's), and
         ``plant_params`` ``{parameter: value}`` of the plant the model-based designs are built
         on (default the nominal one).
@@ -487,7 +528,8 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
         if k in options:
             kw[k] = options.pop(k)
     plant_params = options.pop("plant_params", None)
-    extra = {k: options.pop(k) for k in ("road_class", "speed", "time_constant")
+    extra = {k: options.pop(k) for k in ("road_class", "speed", "time_constant",
+                                         "sensor_delay")
              if k in options and name in MODEL_BASED and (k != "time_constant" or
                                                            name in ("mpc", "mpc_wk"))}
     allowed = DEFAULTS[name]

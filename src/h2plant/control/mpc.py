@@ -86,7 +86,7 @@ class MPC(_ForceController):
     def __init__(self, dt, model, vmap, *, w_acc, w_tyre, w_travel, r_force, accel_noise,
                  vel_noise, horizon, step, preview=False, solver="daqp",
                  time_constant=None, lag_compensation=True, w_wk=0.0, road_class="C",
-                 speed=20.0, **kw):
+                 speed=20.0, sensor_delay=0.0, **kw):
         w_acc, w_tyre, w_travel = (_check_positive(n, v) for n, v in
                                    (("w_acc", w_acc), ("w_tyre", w_tyre), ("w_travel", w_travel)))
         r_force = _check_positive("r_force", r_force, allow_zero=False)
@@ -114,7 +114,8 @@ class MPC(_ForceController):
         self.est = KalmanEstimator(model, dt, road_class=road_class,
                                    speed=_check_positive("speed", speed, allow_zero=False),
                                    accel_noise=_check_positive("accel_noise", accel_noise, False),
-                                   vel_noise=_check_positive("vel_noise", vel_noise, False))
+                                   vel_noise=_check_positive("vel_noise", vel_noise, False),
+                                   sensor_delay=sensor_delay)
         self.w_wk = _check_positive("w_wk", w_wk)
         self.wk = WkFilter(model, dt) if self.w_wk > 0 else None
         self._condense(model, w_acc, w_tyre, w_travel, r_force)
@@ -250,8 +251,8 @@ class MPC(_ForceController):
 
     def _currents(self, t, y):
         vm, N = self.vmap, self.N
-        vel = y[4:8]
         x = self.est.update(y[:8])
+        vel = self.est.stroke_rates(x, y)
         r = self._road_ahead(t, x)
         x0 = x[:self.nx] if self.wk is None else np.concatenate([x[:self.nx], self.wk.w])
         g = self.Gx @ x0 + self.Gr @ r

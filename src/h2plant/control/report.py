@@ -120,6 +120,11 @@ def controller_case(name, label, fmu, ex, variant, campaign, *, seed, noise=None
     opts = dict(opts)
     if design_name in MODEL_BASED and hasattr(ex, "road_class"):
         opts.update(road_class=ex.road_class, speed=ex.speed)
+    if design_name in MODEL_BASED:
+        # the estimator compensates the campaign's nominal sensor delay (whole control steps);
+        # a robustness case's longer delay is not told to the design, which stays nominal
+        dt = campaign["dt"]
+        opts.setdefault("sensor_delay", round(campaign["delay"] / dt) * dt)
     if plant_params:
         opts["plant_params"] = dict(plant_params)
     return Case(name, str(fmu), ex, design_name, variant, opts,

@@ -162,6 +162,9 @@ def _closed_loop(name, variant, current, controller, file, field) -> Experiment:
         opts = {"current": current} if ctrl == "constant" else {}
         if ctrl in MODEL_BASED and isinstance(ex, IsoRoad):  # their Kalman filter's road
             opts = {"road_class": ex.road_class, "speed": ex.speed}
+        if ctrl in MODEL_BASED:  # and the sensor delay it compensates, as h2plant control
+            step = campaign["dt"]
+            opts["sensor_delay"] = round(campaign["delay"] / step) * step
     closed = ctrl not in ("constant", "passive")
     noise = ({**{f"az_corner_{c}": campaign["noise"]["accel"] for c in CORNERS},
               **{f"stroke_vel_{c}": campaign["noise"]["vel"] for c in CORNERS}}
