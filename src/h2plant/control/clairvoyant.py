@@ -469,7 +469,10 @@ def clairvoyant_bound(excitation, *, plant=None, currents=None, skip=None, tyre_
     # every start's own run; IPOPT starts from the best constant and from the most comfortable
     # feasible start if that is another (all of them with multistart): from a controller's
     # schedule alone it can stall far above what it reaches from the constant (iso_C_20, 5 s,
-    # 100 iterations: Wk 0.520 from mpc_wk's schedule, 0.434 from 0.6 A)
+    # 100 iterations: Wk 0.520 and 0.464 from mpc_wk's schedules without and with its delay
+    # compensation, 0.434 from 0.6 A, benchmarks/RESULTS_mpc_gap.md; after 200 both starts
+    # reached 0.433-0.434 in h2plant control): a bound must not get worse because a controller
+    # got better
     evaluated = []
     for label, U0 in starts:
         run0 = plant.run_schedule(excitation, U0, case=f"{excitation.name}/{label}")
