@@ -54,14 +54,16 @@ systems do the same from the steering-angle sensor), so a step steer rolls no mo
 The default gains of each design were tuned on the H2Poster FMU, class C road at 20 m/s, by
 ``benchmarks/tune_controllers.py`` (a grid over the gains scored by the target metric: the least
 Wk-weighted comfort gain over the constant currents with a comparable dynamic tyre load); its
-output is in ``benchmarks/RESULTS_tuning.md``. On the calibrated plant (2026-12-22) the MPC
-scored 0.005 at its 0.1 s horizon and 0.084 at 0.2 s, which misses the 2 ms control period by
-its median (benchmarks/RESULTS_closed_loop.md), so the default stays 0.1 s (real time by its
-median, 629 us, not by its 99th percentile, 4.6 ms, in the run of 2026-12-22); the LQR
--0.017, skyhook -0.046, groundhook and hybrid below -0.29: on the calibrated plant the softest
-constant current is the most comfortable, and the designs that add damping lose to it. With the
-Wk-weighted acceleration in the cost, lqr_wk scored 0.133 and mpc_wk 0.151 (20 s on the FMU,
-2026-12-22). Rerun it when the model data change.
+output is in ``benchmarks/RESULTS_tuning.md``. On the calibrated plant, with the model-based
+designs compensating the campaign's 2 ms sensor delay (2026-12-22), the MPC scored -0.006 at
+its 0.1 s horizon and 0.075 at 0.2 s, which misses the 2 ms control period by its median
+(benchmarks/RESULTS_closed_loop.md), so the default stays 0.1 s (real time by its median,
+629 us, not by its 99th percentile, 4.6 ms, in the run of 2026-12-22); the LQR 0.030, skyhook
+-0.046, groundhook and hybrid below -0.29: on the calibrated plant the softest constant current
+is the most comfortable, and the designs that add damping lose to it. With the Wk-weighted
+acceleration in the cost, lqr_wk scored 0.144 and mpc_wk 0.164 at its defaults (0.165 at
+w_wk 2048, r_force 20; the defaults kept for a difference of 0.001; 20 s on the FMU). Rerun
+it when the model data change.
 """
 
 from __future__ import annotations
