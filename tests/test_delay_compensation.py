@@ -121,6 +121,11 @@ def test_a_delay_of_no_whole_step_is_refused():
         design("mpc_wk", "H2Poster", DT, sensor_delay=0.003)
     with pytest.raises(ValueError, match="sensor_delay"):
         design("lqr", "H2Poster", DT, sensor_delay=-0.002)
+    for bad in ("2 ms", None, [0.002], True):
+        with pytest.raises(ValueError, match=r"sensor_delay = .*: expected a finite number"):
+            design("mpc_wk", "H2Poster", DT, sensor_delay=bad)
+    with pytest.raises(ValueError, match=r"w_tyre = 'x': expected a finite number"):
+        design("lqr", "H2Poster", DT, w_tyre="x")
     with pytest.raises(ValueError, match="unknown option 'sensor_delay'"):
         design("skyhook", "H2Poster", DT, sensor_delay=0.002)
 

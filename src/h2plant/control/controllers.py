@@ -105,7 +105,11 @@ HANDLING_DEFAULTS = {"steer_rate_full": 0.05, "ay_full": 3.0}
 
 
 def _check_positive(name, value, allow_zero=True):
-    ok = np.isfinite(value) and (value >= 0 if allow_zero else value > 0)
+    try:
+        ok = (not isinstance(value, (bool, str)) and np.isfinite(float(value))
+              and (value >= 0 if allow_zero else value > 0))
+    except (TypeError, ValueError):  # None, a list, an object: not a number
+        ok = False
     if not ok:
         raise ValueError(f"{name} = {value!r}: expected a finite number "
                          f"{'>= 0' if allow_zero else '> 0'}")
