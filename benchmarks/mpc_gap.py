@@ -9,7 +9,9 @@ its noise seed and its 2 ms delay), ``mpc_wk`` is run with what a causal control
 given back one piece at a time: sensors without noise, then without delay, then the road ahead
 over the horizon (a preview sensor), then all of it, and with longer horizons and a finer
 prediction step at full information; and without the compensation of the known sensor delay
-(``sensor_delay``) that the campaign gives the model-based designs. Each row: Wk RMS, tyre-load RMS, the comfort gain over the
+(``sensor_delay``) that the campaign gives the model-based designs. Two diagnostics of the
+horizon: the plain ``mpc`` (no Wk filter, no terminal cost) and a plant whose valves lag by
+0.5 ms instead of 10 ms, each at 0.1 and 0.3 s. Each row: Wk RMS, tyre-load RMS, the comfort gain over the
 best constant current and its share of the bound's gain, as ``docs/control/summary.md`` states
 them (the bound and the best constant are read from ``--kpis``, the campaign's ``kpis.csv``).
 
@@ -61,6 +63,10 @@ def _bound_rows(path: Path):
     return bound, best, consts[best]
 
 
+#: the valve lag [s] of the rows that ask what a faster valve would give (the plant's
+#: ``ces.time_constant`` set to it as well as the design's)
+FAST_VALVE = 0.0005
+
 VARIANTS = [
     # label, design, options, sensor noise, delay; the designs compensate the campaign's
     # delay (sensor_delay, as h2plant control sets it) unless a row says otherwise
@@ -80,6 +86,16 @@ VARIANTS = [
      {"preview": True, "horizon": 0.2, "sensor_delay": 0.0}, False, False),
     ("full information, horizon 0.3 s", "mpc_wk",
      {"preview": True, "horizon": 0.3, "sensor_delay": 0.0}, False, False),
+    ("the plain mpc (no Wk filter, no terminal cost), full information", "mpc",
+     {"preview": True, "sensor_delay": 0.0}, False, False),
+    ("the plain mpc, full information, horizon 0.3 s", "mpc",
+     {"preview": True, "horizon": 0.3, "sensor_delay": 0.0}, False, False),
+    ("full information, valves of 0.5 ms lag instead of 10 ms (plant and design; a plant with "
+     "its own, higher bound: the share is of the 10 ms plant's)", "mpc_wk",
+     {"preview": True, "sensor_delay": 0.0, "time_constant": FAST_VALVE}, False, False),
+    ("full information, valves of 0.5 ms lag, horizon 0.3 s", "mpc_wk",
+     {"preview": True, "horizon": 0.3, "sensor_delay": 0.0, "time_constant": FAST_VALVE},
+     False, False),
     ("lqr_wk without the delay compensation", "lqr_wk", {"sensor_delay": 0.0}, True, True),
     ("lqr_wk (the campaign's)", "lqr_wk", {}, True, True),
 ]
@@ -132,7 +148,9 @@ def main(argv=None) -> int:
         c = design(name, "H2Poster", dt, road_class=ex.road_class, speed=ex.speed,
                    **{"sensor_delay": nominal_delay, **opts})
         tic = time.process_time()
-        run = plant.closed_loop(c, ex, noise=noise if noisy else None,
+        p = plant if "time_constant" not in opts else reduced_plant(
+            "H2Poster", dt=dt, params={"ces.time_constant": opts["time_constant"]})
+        run = p.closed_loop(c, ex, noise=noise if noisy else None,
                                 delay=campaign["delay"] if delayed else 0.0, seed=seed,
                                 case=label)
         runs[label] = row(label, run, time.process_time() - tic)
