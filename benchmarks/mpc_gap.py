@@ -46,8 +46,10 @@ TARGET = "iso_C_20"
 
 def _bound_rows(path: Path):
     """(bound Wk, best constant's label and Wk) on the bound window, from the campaign's CSV."""
-    bound = consts = None
-    consts = {}
+    if not path.is_file():
+        raise SystemExit(f"mpc_gap: --kpis {path}: no such file (the kpis.csv that h2plant "
+                         "control writes, with its clairvoyant bound)")
+    bound, consts = None, {}
     with open(path) as fh:
         for r in csv.DictReader(fh):
             if r["excitation"] != TARGET or r["condition"] != "reduced plant" or r["status"] != "ok":
@@ -114,7 +116,7 @@ def main(argv=None) -> int:
         ap.error(f"--bound-iterations {args.bound_iterations}: expected N >= 0")
 
     from h2plant.control.controllers import design
-    from h2plant.control.manoeuvres import load_campaign
+    from h2plant.control.manoeuvres import design_delay, load_campaign
     from h2plant.control.reduced_plant import reduced_plant
     from h2plant.control.report import _campaign_noise, _shorten, kpi_skip, kpis_of
 
@@ -143,7 +145,7 @@ def main(argv=None) -> int:
 
     runs = {}
     extra: list[str] = []
-    nominal_delay = round(campaign["delay"] / dt) * dt
+    nominal_delay = design_delay(campaign)
     for label, name, opts, noisy, delayed in VARIANTS:
         c = design(name, "H2Poster", dt, road_class=ex.road_class, speed=ex.speed,
                    **{"sensor_delay": nominal_delay, **opts})
@@ -172,9 +174,12 @@ def main(argv=None) -> int:
             extra.append(f"- IPOPT from {st['start']} ({st.get('iterations')} iterations, "
                          f"{st.get('cpu', 0):.0f} s CPU): Wk {st['wk_rms_az']:.4f}, tyre load "
                          f"{st['tyre_load_rms_rel']:.4f}.")
-        layout = design("mpc_wk", "H2Poster", dt)._valve_of
+        from h2plant.control.controllers import VALVES
+        from h2plant.control.valve_map import ValveForceMap
+
         P = U.copy()
-        for ir, ic in layout:
+        for reb, comp in ValveForceMap().layout.values():  # each corner's two valve inputs
+            ir, ic = VALVES.index(reb), VALVES.index(comp)
             P[:, ir] = P[:, ic] = 0.5 * (U[:, ir] + U[:, ic])
         row("its schedule with each corner's two valves at their mean current",
             plant.run_schedule(ex, P), 0.0)

@@ -26,7 +26,7 @@ from dataclasses import replace
 
 from h2plant.control.closed_loop import Case, run_cases
 from h2plant.control.controllers import DEFAULTS, MODEL_BASED
-from h2plant.control.manoeuvres import load_campaign
+from h2plant.control.manoeuvres import design_delay, load_campaign
 from h2plant.control.report import evaluate, stop_limits
 from h2plant.vehicle import CORNERS
 
@@ -72,7 +72,7 @@ def main(argv=None) -> int:
         for vals in itertools.product(*GRIDS[name].values()):
             opts = dict(zip(keys, vals))
             if name in MODEL_BASED:  # the sensor delay they compensate, as h2plant control
-                opts["sensor_delay"] = round(camp["delay"] / camp["dt"]) * camp["dt"]
+                opts["sensor_delay"] = design_delay(camp)
             cases.append(Case(f"{name} {opts}", args.fmu, ex, name, "H2Poster", opts,
                               noise=noise, delay=camp["delay"], dt=camp["dt"], seed=7))
     tic = time.perf_counter()

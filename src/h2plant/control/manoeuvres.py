@@ -112,6 +112,13 @@ class SteerRamp(Excitation):
         return {"steer": self.angle * w * w * (3 - 2 * w)}
 
 
+def design_delay(campaign: dict) -> float:
+    """The sensor delay [s] the model-based designs compensate (their ``sensor_delay``): the
+    campaign's ``delay`` in whole control steps ``dt``, the nearest."""
+    dt = campaign["dt"]
+    return round(campaign["delay"] / dt) * dt
+
+
 def load_campaign(path=None) -> dict:
     """``{"dt", "noise", "delay", "currents", "speed_control", "excitations"}`` from the TOML."""
     from ..modeldata import load_toml, model_dir

@@ -115,6 +115,7 @@ def controller_case(name, label, fmu, ex, variant, campaign, *, seed, noise=None
                     start_values=None, condition="nominal", plant_params=None):
     """The :class:`~h2plant.control.closed_loop.Case` of a campaign controller name."""
     from .closed_loop import Case
+    from .manoeuvres import design_delay
 
     design_name, opts = RECIPES.get(label, (label, {}))
     opts = dict(opts)
@@ -123,8 +124,7 @@ def controller_case(name, label, fmu, ex, variant, campaign, *, seed, noise=None
     if design_name in MODEL_BASED:
         # the estimator compensates the campaign's nominal sensor delay (whole control steps);
         # a robustness case's longer delay is not told to the design, which stays nominal
-        dt = campaign["dt"]
-        opts.setdefault("sensor_delay", round(campaign["delay"] / dt) * dt)
+        opts.setdefault("sensor_delay", design_delay(campaign))
     if plant_params:
         opts["plant_params"] = dict(plant_params)
     return Case(name, str(fmu), ex, design_name, variant, opts,

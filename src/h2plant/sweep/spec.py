@@ -139,7 +139,7 @@ def campaign_names() -> list[str]:
 
 def _closed_loop(name, variant, current, controller, file, field) -> Experiment:
     from ..control.controllers import MODEL_BASED, NAMES
-    from ..control.manoeuvres import IsoRoad, SteerRamp, load_campaign
+    from ..control.manoeuvres import IsoRoad, SteerRamp, design_delay, load_campaign
     from ..vehicle import CORNERS
 
     if name not in campaign_names():
@@ -163,8 +163,7 @@ def _closed_loop(name, variant, current, controller, file, field) -> Experiment:
         if ctrl in MODEL_BASED and isinstance(ex, IsoRoad):  # their Kalman filter's road
             opts = {"road_class": ex.road_class, "speed": ex.speed}
         if ctrl in MODEL_BASED:  # and the sensor delay it compensates, as h2plant control
-            step = campaign["dt"]
-            opts["sensor_delay"] = round(campaign["delay"] / step) * step
+            opts["sensor_delay"] = design_delay(campaign)
     closed = ctrl not in ("constant", "passive")
     noise = ({**{f"az_corner_{c}": campaign["noise"]["accel"] for c in CORNERS},
               **{f"stroke_vel_{c}": campaign["noise"]["vel"] for c in CORNERS}}
