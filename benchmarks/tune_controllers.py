@@ -37,8 +37,10 @@ GRIDS = {
                "c_roll": [60000.0], "c_ground": [10000.0, 14000.0]},
     "lqr": {"w_tyre": [16.0, 64.0], "r_force": [1.0, 3.0]},
     "lqr_wk": {"w_wk": [128.0, 512.0], "w_tyre": [1.0, 2.0], "r_force": [5.0, 10.0]},
-    "mpc": {"w_tyre": [16.0, 64.0], "r_force": [1.0, 3.0], "horizon": [0.1, 0.2]},
-    "mpc_wk": {"w_wk": [512.0, 2048.0], "w_tyre": [1.0], "r_force": [10.0, 20.0]},
+    "mpc": {"w_tyre": [16.0, 64.0], "r_force": [3.0], "horizon": [0.1, 0.2],
+            "c_nominal": [0.0, 3500.0], "wheelbase_preview": [False, True]},
+    "mpc_wk": {"w_wk": [512.0, 1024.0, 2048.0], "r_force": [10.0], "c_nominal": [0.0, 3500.0, 4000.0],
+               "wheelbase_preview": [False, True]},
 }
 
 

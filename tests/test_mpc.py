@@ -13,9 +13,11 @@ from h2plant.control.mpc import SOLVERS, _discretise
 from h2plant.control.valve_map import I_MAX, I_MIN
 
 
-@pytest.fixture(scope="module")
-def mpc():
-    return design("mpc", "H2Poster", 0.002)
+@pytest.fixture(scope="module", params=[0.0, 3500.0], ids=["force", "about_damper"])
+def mpc(request):
+    """The plain mpc with its force as the decision (its default) and about a nominal
+    damper (``c_nominal``, as mpc_wk)."""
+    return design("mpc", "H2Poster", 0.002, c_nominal=request.param)
 
 
 def test_discretisation_is_exact_for_a_ramp():
@@ -45,7 +47,7 @@ def test_condensed_prediction_equals_the_simulation(mpc):
     dm = _design_model_cached("H2Poster")
     nx, N = mpc.nx, mpc.N
     Cv = mpc.Cv
-    Abar = dm.A[:nx, :nx] + dm.B[:nx] @ np.diag(dm.c_min) @ Cv
+    Abar = dm.A[:nx, :nx] + dm.B[:nx] @ np.diag(dm.c_min - mpc.c_nominal) @ Cv
     Ad, Bd, R0, R1 = _discretise(Abar, dm.B[:nx], dm.A[:nx, nx:], mpc.step_p)
     rng = np.random.default_rng(1)
     x0 = 1e-3 * rng.standard_normal(nx)
@@ -60,6 +62,40 @@ def test_condensed_prediction_equals_the_simulation(mpc):
                                rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("c_nominal", [0.0, 3500.0])
+def test_prediction_about_a_nominal_damper_is_the_car_with_that_damper(c_nominal):
+    """The decision ``u = F + c_nominal v`` held over each prediction step: the condensed
+    stroke rates against the design model integrated finely (midpoint rule, 400 substeps per
+    step) with the valve force ``F(t) = u_k - c_nominal v(t)`` acting within the step and the
+    road linear between the steps (the car's own matrices, not the condensation's)."""
+    from h2plant.control.controllers import _design_model_cached
+
+    c = design("mpc", "H2Poster", 0.002, c_nominal=c_nominal, horizon=0.05, step=0.01)
+    dm = _design_model_cached("H2Poster")
+    nx, N, h = c.nx, c.N, c.step_p
+    A, B, Ar, Cv = dm.A[:nx, :nx], dm.B[:nx], dm.A[:nx, nx:], c.Cv
+    rng = np.random.default_rng(3)
+    x0 = 1e-3 * rng.standard_normal(nx)
+    U = 300.0 * rng.standard_normal(4 * N)
+    r = 1e-2 * rng.standard_normal(4 * (N + 1))
+
+    def f(x, j, s):
+        F = U[4 * j:4 * j + 4] - c_nominal * (Cv @ x)  # the valve force
+        z = r[4 * j:4 * j + 4] + (r[4 * j + 4:4 * j + 8] - r[4 * j:4 * j + 4]) * s / h
+        return A @ x + B @ (F + dm.c_min * (Cv @ x)) + Ar @ z  # F_act = F + c_min v
+
+    x, V, n = x0.copy(), [], 400
+    for j in range(N):
+        V.append(Cv @ x)
+        d = h / n
+        for k in range(n):
+            xm = x + 0.5 * d * f(x, j, k * d)
+            x = x + d * f(xm, j, (k + 0.5) * d)
+    V = np.concatenate(V)
+    np.testing.assert_allclose(c.Vx @ x0 + c.VF @ U + c.Vr @ r, V, rtol=0,
+                               atol=2e-4 * np.abs(V).max())
+
+
 def test_qp_solvers_agree_and_match_the_unconstrained_optimum(mpc):
     rng = np.random.default_rng(2)
     n = mpc.H.shape[0]
@@ -71,7 +107,7 @@ def test_qp_solvers_agree_and_match_the_unconstrained_optimum(mpc):
     lb, ub = -np.abs(F_free) * 0.3, np.abs(F_free) * 0.3  # many active bounds
     sols = {}
     for s in ("daqp", "qpoases"):
-        c = design("mpc", solver=s)
+        c = design("mpc", solver=s, c_nominal=mpc.c_nominal)
         c._F = np.zeros(n)
         sols[s] = c._solve(g, lb, ub)
     np.testing.assert_allclose(sols["daqp"], sols["qpoases"], rtol=0,
@@ -96,7 +132,7 @@ def test_first_force_inside_the_envelope_and_lag(mpc):
         I = mpc.step(0.002 * k, y)
         assert I.shape == (8,) and np.all((I >= I_MIN) & (I <= I_MAX))
         cmd = I[[i for i, _ in mpc._valve_of]]
-        F0 = mpc._F[:4]
+        F0 = mpc.F_first
         f_lo, f_hi = vm.force(y[4:], np.full(4, I_MIN)), vm.force(y[4:], np.full(4, I_MAX))
         assert np.all(F0 >= np.minimum(f_lo, f_hi) - 1e-6)
         assert np.all(F0 <= np.maximum(f_lo, f_hi) + 1e-6)

@@ -96,10 +96,12 @@ DEFAULTS = {
                "accel_noise": 0.05, "vel_noise": 0.005},
     "mpc": {"w_acc": 1.0, "w_tyre": 16.0, "w_travel": 1.0, "r_force": 3.0,
             "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.1, "step": 0.01,
-            "preview": False, "solver": "daqp", "lag_compensation": True, "w_wk": 0.0},
-    "mpc_wk": {"w_wk": 512.0, "w_acc": 0.25, "w_tyre": 1.0, "w_travel": 1.0, "r_force": 10.0,
+            "preview": False, "solver": "daqp", "lag_compensation": True, "w_wk": 0.0,
+            "c_nominal": 0.0, "wheelbase_preview": False, "rear_road_noise": 1.0},
+    "mpc_wk": {"w_wk": 1024.0, "w_acc": 0.25, "w_tyre": 1.0, "w_travel": 1.0, "r_force": 10.0,
                "accel_noise": 0.05, "vel_noise": 0.005, "horizon": 0.1, "step": 0.01,
-               "preview": False, "solver": "daqp", "lag_compensation": True},
+               "preview": False, "solver": "daqp", "lag_compensation": True,
+               "c_nominal": 4000.0, "wheelbase_preview": True, "rear_road_noise": 1.0},
 }
 HANDLING_DEFAULTS = {"steer_rate_full": 0.05, "ay_full": 3.0}
 
@@ -280,10 +282,22 @@ class KalmanEstimator:
     of the given standard deviations. python-control's ``dlqe`` gives the a-priori covariance;
     :meth:`update` is the measurement update ``x_k|k = x_k|k-1 + L (y_k - C x_k|k-1 - D u)``
     and :meth:`predict` the time update with the force the valves made.
+
+    With ``wheelbase_delay`` [s] (the wheelbase over the speed, rounded to whole steps ``n``)
+    the road model knows that the rear wheels run in the front wheels' tracks: each side's
+    front road height enters a delay line of ``n`` samples whose end is that side's rear road
+    height (the road-velocity noise drives the front heights only; the rear keeps
+    ``rear_road_noise`` of it, for tracks that differ). The filter then estimates the road the
+    front wheels have run over from the front and, later, the rear sensors (a fixed-lag
+    smoother of the front road over the delay), and :meth:`road_ahead` gives the rear
+    wheels' road that far ahead: a preview that is causal.
     """
 
+    #: the longest delay line [steps] (2 ms steps: 2.76 m of wheelbase at 5.5 m/s and above)
+    MAX_WHEELBASE_STEPS = 250
+
     def __init__(self, model, dt, *, road_class="C", speed=20.0, accel_noise, vel_noise,
-                 sensor_delay=0.0):
+                 sensor_delay=0.0, wheelbase_delay=0.0, rear_road_noise=0.0):
         import control
 
         from ..ride.iso8608 import road_psd
@@ -299,8 +313,25 @@ class KalmanEstimator:
         QN = q / dt * np.eye(4)
         self.QN = QN  # the road-velocity noise covariance per step [(m/s)^2]
         self.RN = np.diag([accel_noise**2] * 4 + [vel_noise**2] * 4)
-        _, P, _ = control.dlqe(self.Ad, self.Gd, self.Cm, QN, self.RN)  # a-priori covariance
-        self.L = P @ self.Cm.T @ np.linalg.inv(self.Cm @ P @ self.Cm.T + self.RN)
+        self.dt = float(dt)
+        self.n = n = self.Ad.shape[0]  # the design model's states (car, then 4 road heights)
+        self.n_car = n - 4
+        self.road_leak = -float(model.A[self.n_car, self.n_car])  # [1/s]
+        wheelbase_delay = _check_positive("wheelbase_delay", wheelbase_delay)
+        rear_road_noise = _check_positive("rear_road_noise", rear_road_noise)
+        self.wheelbase_steps = nd = int(round(wheelbase_delay / dt))
+        if nd > self.MAX_WHEELBASE_STEPS:
+            raise ValueError(f"wheelbase_delay = {wheelbase_delay!r}: expected at most "
+                             f"{self.MAX_WHEELBASE_STEPS} control steps of {dt} s (a delay "
+                             "line that long is not worth its states; a higher speed or 0)")
+        self._A, self._B, G, self._C = self.Ad, self.Bd, self.Gd, self.Cm
+        Q = QN
+        if nd:
+            self._A, self._B, G, self._C, Q = self._wheelbase_augment(nd, QN, rear_road_noise)
+        _, P, _ = control.dlqe(self._A, G, self._C, Q, self.RN)  # a-priori covariance
+        self._L = P @ self._C.T @ np.linalg.inv(self._C @ P @ self._C.T + self.RN)
+        self.L = self._L[:n]  # the gain of the design model's states
+        self.P_prior = P
         sensor_delay = _check_positive("sensor_delay", sensor_delay)
         n = sensor_delay / dt
         if abs(n - round(n)) > 1e-6:
@@ -309,13 +340,49 @@ class KalmanEstimator:
         self.delay_steps = int(round(n))
         self.reset()
 
+    def _wheelbase_augment(self, nd, QN, rear_share):
+        """The discretised model with each side's delay line from front to rear road height:
+        states ``[x; c_l1..c_l(nd-1); c_r1..c_r(nd-1)]``, ``c_j`` the front height ``j``
+        steps ago, and the rear height the front's ``nd`` steps ago."""
+        n, nc = self.n, self.n_car
+        m = nd - 1  # delay-line states per side
+        na = n + 2 * m
+        A = np.zeros((na, na))
+        A[:n, :n] = self.Ad
+        G = np.zeros((na, 4))
+        G[:n] = self.Gd
+        for side in (0, 1):  # fl -> rl, fr -> rr
+            f, r = nc + side, nc + 2 + side
+            first = n + side * m
+            A[r, :] = 0.0
+            if m:
+                A[first, f] = 1.0
+                for j in range(1, m):
+                    A[first + j, first + j - 1] = 1.0
+                A[r, first + m - 1] = 1.0
+            else:
+                A[r, f] = 1.0
+            G[r] = 0.0
+            G[r, 2 + side] = 1.0  # the rear's own share of noise, for tracks that differ
+        Q = QN.copy()
+        Q[2:, 2:] *= rear_share
+        B = np.vstack([self.Bd, np.zeros((2 * m, self.Bd.shape[1]))])
+        C = np.hstack([self.Cm, np.zeros((self.Cm.shape[0], 2 * m))])
+        return A, B, G, C, Q
+
     def reset(self) -> None:
-        self.x = np.zeros(self.Ad.shape[0])  # a-priori estimate x_k|k-1
+        self._xa = np.zeros(self._A.shape[0])  # a-priori estimate x_k|k-1 (with delay lines)
         self.u = np.zeros(4)  # the force input of the last step [N]
         # with a sensor delay of n steps: x is the estimate at the measured instant k - n, and
         # the forces applied since then wait here to carry it to the present
         self._since = deque([np.zeros(4)] * self.delay_steps)
-        self._x_post = self.x
+        self._xa_post = self._xa  # a-posteriori at the measured instant
+        self._xa_now = self._xa  # a-posteriori carried to the present
+
+    @property
+    def x(self) -> np.ndarray:
+        """The a-priori estimate of the design model's state."""
+        return self._xa[:self.n]
 
     def update(self, ym) -> np.ndarray:
         """The a-posteriori estimate from the sensor sample ``ym`` (8: accelerations, rates).
@@ -323,13 +390,35 @@ class KalmanEstimator:
         With ``sensor_delay`` (n steps), ``ym`` was measured n steps ago: the measurement
         update is made at that instant and the estimate carried to the present through the
         model with the forces applied since (the standard treatment of a known delay)."""
-        x = self.x + self.L @ (ym - self.Cm @ self.x - self.Dm @ self.u)
-        if not self.delay_steps:
-            return x
-        self._x_post = x
+        xa = self._xa + self._L @ (ym - self._C @ self._xa - self.Dm @ self.u)
+        self._xa_post = xa
         for u in self._since:
-            x = self.Ad @ x + self.Bd @ u
-        return x
+            xa = self._A @ xa + self._B @ u
+        self._xa_now = xa
+        return xa[:self.n].copy()
+
+    def road_ahead(self, s) -> np.ndarray:
+        """The corners' road heights ``s`` [s] ahead (array), ``(len(s), 4)`` [m], as the last
+        :meth:`update` knows them: each height's estimate faded with the design model's leak
+        (the best guess of a road whose velocity is white noise); with the wheelbase delay
+        ``T`` the rear heights up to ``T`` ahead are the front's that the delay line holds
+        (linear between its samples), and later the front's present estimate faded."""
+        s = np.atleast_1d(np.asarray(s, float))
+        nc, xa = self.n_car, self._xa_now
+        z0 = xa[nc:nc + 4]
+        Z = np.exp(-self.road_leak * s)[:, None] * z0[None, :]
+        nd = self.wheelbase_steps
+        if nd:
+            m = nd - 1
+            lag = nd - s / self.dt  # how many steps ago the front wheel was there
+            for side in (0, 1):
+                f, r = nc + side, nc + 2 + side
+                line = np.concatenate([[xa[f]], xa[self.n + side * m:self.n + (side + 1) * m],
+                                       [xa[r]]])  # the front height 0..nd steps ago
+                past = lag >= 0
+                Z[past, 2 + side] = np.interp(lag[past], np.arange(nd + 1), line)
+                Z[~past, 2 + side] = xa[f] * np.exp(self.road_leak * lag[~past] * self.dt)
+        return Z
 
     def stroke_rates(self, x, y) -> np.ndarray:
         """The stroke rates [m/s] a controller acts on: the measured ``y[4:8]``, or with a
@@ -338,18 +427,22 @@ class KalmanEstimator:
         ``mpc_wk`` as far as removing the delay does, ``benchmarks/RESULTS_mpc_gap.md``)."""
         if not self.delay_steps:
             return y[4:8]
-        return self.Cm[4:8] @ x + self.Dm[4:8] @ self._since[-1]
+        return self.Cm[4:8] @ x[:self.n] + self.Dm[4:8] @ self._since[-1]
 
     def predict(self, x_post, F_act) -> None:
         """Time update with the design-model force ``F_act`` [N] held over the step (with a
-        sensor delay: ``F_act`` joins the forces to carry, the delayed estimate advances)."""
+        sensor delay: ``F_act`` joins the forces to carry, the delayed estimate advances).
+        ``x_post`` is the design-model state :meth:`update` returned (the delay lines are
+        kept here)."""
         F_act = np.asarray(F_act, float)
         if not self.delay_steps:
             self.u = F_act
-            self.x = self.Ad @ x_post + self.Bd @ self.u
+            xa = self._xa_post.copy()
+            xa[:self.n] = x_post
+            self._xa = self._A @ xa + self._B @ self.u
             return
         self.u = self._since.popleft()
-        self.x = self.Ad @ self._x_post + self.Bd @ self.u
+        self._xa = self._A @ self._xa_post + self._B @ self.u
         self._since.append(F_act)
 
 

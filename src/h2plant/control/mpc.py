@@ -7,24 +7,39 @@ Every control step (``dt``, 2 ms in the campaign) the controller
    the force the valves made, and keeps the valves' effective currents (their first-order lag
    ``ces.time_constant`` of the commands, a known filter);
 2. predicts the car over ``horizon`` [s] in ``N = horizon / step`` steps of ``step`` [s]
-   (exact zero-order-hold discretisation; the valve force held over each step, the road linear
+   (exact zero-order-hold discretisation; the decision held over each step, the road linear
    between steps: without preview the estimated road heights, which the design model lets fade
-   with its slow leak; with ``preview=True`` the road ahead as it is, as from a preview
-   sensor: that variant is not causal, and the campaign reports it apart);
+   with its slow leak, and with ``wheelbase_preview`` the rear wheels' road up to the
+   wheelbase over the speed ahead, which the front wheels have run over and the estimator
+   has kept (causal: the rear wheels run in the front wheels' tracks); with ``preview=True``
+   the road ahead as it is, as from a preview sensor: that variant is not causal, and the
+   campaign reports it apart);
 3. minimises the ride cost of the LQR (body accelerations at the mounts, dynamic tyre loads,
    strokes, and the force the valves add to the softest setting, with the same weights; with
    ``w_wk > 0`` also the ISO 2631-1 Wk-weighted body acceleration through the Wk filter's
    states, appended to the prediction model, and the infinite-horizon LQR cost-to-go of the
    car and filter, ``x_N' P x_N``, as terminal cost, so that the 0.1 s horizon does not cut off
    the weighted body motion below 1.5 Hz; that is ``mpc_wk``) over
-   the ``4 N`` valve forces, each inside what the valves can make over its step: the valve
-   envelope ``[F(v, I_lo), F(v, I_hi)]`` at the stroke rate ``v`` (the measured one for the
-   first step, the last prediction's for later steps) and the currents the lag lets the valves
-   reach by the middle of the step from their present state. A box-constrained QP with a
-   constant Hessian (condensed once at design), solved by ``solver``;
+   ``4 N`` decisions ``u = F + c_nominal v``, the valve force ``F`` about a nominal damper of
+   ``c_nominal`` [N s/m] (the prediction model carries that damper, so the part ``-c_nominal
+   v`` of each force follows the predicted rate within the step), each inside what the valves
+   can make over its step: the valve envelope ``[F(v, I_lo), F(v, I_hi)] + c_nominal v`` at
+   the stroke rate ``v`` (the measured one for the first step, the last prediction's for later
+   steps) and the currents the lag lets the valves reach by the middle of the step from their
+   present state. A box-constrained QP with a constant Hessian (condensed once at design),
+   solved by ``solver``;
 4. applies the first step's force: the effective current that makes it at the measured rate
    (the inverse valve map), and the command that brings the lagged current there by the middle
    of the step (``lag_compensation``), clipped to [0.3, 1.6] A.
+
+Why the nominal damper (``c_nominal``): with the force itself as the decision
+(``c_nominal = 0``) the envelopes of the later steps sit at the last prediction's rates, and
+where the motion's sign turns out otherwise the plan counts on forces that push with it: at a
+0.3 s horizon 53 % of the planned later forces did, and mpc_wk at full information fell from
+25.6 % comfort gain (0.2 s) to -0.7 %. About a damper only the deviation ``u`` depends on the
+stale rate; the plan's share of such forces fell to a few per cent, and the gain at 0.3 s
+became 31 % (``benchmarks/RESULTS_mpc_gap.md`` states both, tests/test_wheelbase_preview.py
+holds the second).
 
 Solver choice by measurement (``benchmarks/closed_loop_speed.py`` states the CPU per step):
 CasADi's ``daqp`` (dual active set; the default, the fastest here), ``qpoases``, ``osqp``,
@@ -79,6 +94,14 @@ class MPC(_ForceController):
     time_constant : valve lag [s] (default the plant's ``ces.time_constant``).
     lag_compensation : command the current that reaches the wanted one by mid-step.
     w_wk : weight of the Wk-weighted body acceleration [1/(m/s2)^2 as ``w_acc``] (0: none).
+    c_nominal : the nominal damper [N s/m] about which the valve force is decided (0: the force
+        itself).
+    wheelbase_preview : the rear wheels' road ahead from the front wheels' (causal; the
+        estimator's delay line of ``wheelbase / speed``, whole control steps, at most
+        :attr:`KalmanEstimator.MAX_WHEELBASE_STEPS`).
+    wheelbase : [m] (default the car's, ``model/vehicle``).
+    rear_road_noise : the rear road's own share of the road-velocity noise in the estimator's
+        model with the delay line (0: the rear exactly in the front's tracks).
     """
 
     name = "mpc"
@@ -86,7 +109,8 @@ class MPC(_ForceController):
     def __init__(self, dt, model, vmap, *, w_acc, w_tyre, w_travel, r_force, accel_noise,
                  vel_noise, horizon, step, preview=False, solver="daqp",
                  time_constant=None, lag_compensation=True, w_wk=0.0, road_class="C",
-                 speed=20.0, sensor_delay=0.0, **kw):
+                 speed=20.0, sensor_delay=0.0, c_nominal=0.0, wheelbase_preview=False,
+                 wheelbase=None, rear_road_noise=1.0, **kw):
         w_acc, w_tyre, w_travel = (_check_positive(n, v) for n, v in
                                    (("w_acc", w_acc), ("w_tyre", w_tyre), ("w_travel", w_travel)))
         r_force = _check_positive("r_force", r_force, allow_zero=False)
@@ -111,11 +135,24 @@ class MPC(_ForceController):
         self.horizon, self.step_p, self.N = float(horizon), float(step), int(round(n_pred))
         self.preview, self.solver = bool(preview), solver
         self.time_constant, self.lag_compensation = time_constant, bool(lag_compensation)
-        self.est = KalmanEstimator(model, dt, road_class=road_class,
-                                   speed=_check_positive("speed", speed, allow_zero=False),
+        speed = _check_positive("speed", speed, allow_zero=False)
+        self.c_nominal = _check_positive("c_nominal", c_nominal)
+        if not isinstance(wheelbase_preview, (bool, np.bool_)):
+            raise ValueError(f"wheelbase_preview = {wheelbase_preview!r}: expected True or "
+                             "False")
+        self.wheelbase_preview = bool(wheelbase_preview)
+        delay_wb = 0.0
+        if self.wheelbase_preview:
+            if wheelbase is None:
+                from ..vehicle.data import load_car_data
+
+                wheelbase = load_car_data().wheelbase
+            delay_wb = _check_positive("wheelbase", wheelbase, allow_zero=False) / speed
+        self.est = KalmanEstimator(model, dt, road_class=road_class, speed=speed,
                                    accel_noise=_check_positive("accel_noise", accel_noise, False),
                                    vel_noise=_check_positive("vel_noise", vel_noise, False),
-                                   sensor_delay=sensor_delay)
+                                   sensor_delay=sensor_delay, wheelbase_delay=delay_wb,
+                                   rear_road_noise=rear_road_noise)
         self.w_wk = _check_positive("w_wk", w_wk)
         self.wk = WkFilter(model, dt) if self.w_wk > 0 else None
         self._condense(model, w_acc, w_tyre, w_travel, r_force)
@@ -136,10 +173,13 @@ class MPC(_ForceController):
         N, h = self.N, self.step_p
         out = model.outputs
         Cv = model.C[[out.index(n) for n in VEL], :nx]
-        Abar = model.A[:nx, :nx] + model.B[:nx] @ np.diag(model.c_min) @ Cv  # c_min taken out
+        # the decision u = F + c_nominal v: the valve force F (the design model's F_act less
+        # its passive c_min v) about a nominal damper, so F_act = u + (c_min - c_nominal) v
+        cd = model.c_min - self.c_nominal
+        Abar = model.A[:nx, :nx] + model.B[:nx] @ np.diag(cd) @ Cv
         Ad, Bd, R0, R1 = _discretise(Abar, model.B[:nx], model.A[:nx, nx:], h)
         Cz, Dz = cost_outputs(model, w_acc, w_tyre, w_travel)
-        Czx, Czr = Cz[:, :nx] + Dz @ np.diag(model.c_min) @ Cv, Cz[:, nx:]
+        Czx, Czr = Cz[:, :nx] + Dz @ np.diag(cd) @ Cv, Cz[:, nx:]
         nx_car = nx
         P_term = None
         if self.wk is not None:
@@ -154,7 +194,7 @@ class MPC(_ForceController):
             nw = Aw.shape[0]
             Phw, Gw = _discretise(Aw, Bw, np.zeros((nw, 1)), h)[:2]
             i_az = out.index("az_body")
-            cx = model.C[i_az, :nx] + model.D[i_az] @ np.diag(model.c_min) @ Cv
+            cx = model.C[i_az, :nx] + model.D[i_az] @ np.diag(cd) @ Cv
             cr, cf = model.C[i_az, nx:], model.D[i_az]
             Ad = np.block([[Ad, np.zeros((nx, nw))], [Gw @ cx[None, :], Phw]])
             Bd = np.vstack([Bd, Gw @ cf[None, :]])
@@ -190,17 +230,24 @@ class MPC(_ForceController):
         Y_F = np.kron(np.eye(N), Dz)
         Y_r = np.hstack([np.zeros((nz * N, 4)), np.kron(np.eye(N), Czr)])
         Gy, Phy, Psy = Y_x @ Gam + Y_F, Y_x @ Phi, Y_x @ Psi + Y_r
-        # the force the valves add to the softest setting, F + c_min v, at the steps' starts
+        # the force the valves add to the softest setting, F + c_min v = u + cd v, at the
+        # steps' starts
         V_x = np.vstack([Cv, np.kron(np.eye(N - 1), Cv) @ Phi[:-nx]])
         Gv = np.vstack([np.zeros((4, 4 * N)), np.kron(np.eye(N - 1), Cv) @ Gam[:-nx]])
         Pv = np.vstack([np.zeros((4, 4 * (N + 1))), np.kron(np.eye(N - 1), Cv) @ Psi[:-nx]])
-        cm = np.tile(model.c_min, N)
+        cm = np.tile(cd, N)
         Ga = np.eye(4 * N) + cm[:, None] * Gv
         ru = (r_force / 1000.0) ** 2
         self.H = Gy.T @ Gy + ru * Ga.T @ Ga
         self.Gx = Gy.T @ Phy + ru * Ga.T @ (cm[:, None] * V_x)
         self.Gr = Gy.T @ Psy + ru * Ga.T @ (cm[:, None] * Pv)
-        if P_term is not None:  # x_N' P x_N with x_N = Phi_N x_0 + Gam_N F + Psi_N r
+        if P_term is not None:
+            # x_N' P x_N with x_N = Phi_N x_0 + Gam_N u + Psi_N r: the car's motion about its
+            # rest on the level road. About its rest on the estimated road heights of the
+            # horizon's end instead (the cost-to-go a level road's P means there), the causal
+            # mpc_wk lost 5 points of the bound's share (2026-12-22, the bound's 5 s, 3 noise
+            # seeds: 54 against 59.6 %; 57 % with only the heights' change over the horizon);
+            # the estimated heights carry the road's unobservable drift
             GN, PhN, PsN = Gam[-nx:], Phi[-nx:], Psi[-nx:]
             self.H = self.H + GN.T @ P_term @ GN
             self.Gx = self.Gx + GN.T @ P_term @ PhN
@@ -235,6 +282,9 @@ class MPC(_ForceController):
         self._e = np.full(4, I_MIN)  # effective currents of the corners [A]
         self._v_pred = None  # (t0, V (N, 4)) the last prediction of the stroke rates
         self._F = np.zeros(4 * self.N)
+        #: [count, of] the plan's later forces (steps 2..N) that push with the plan's own
+        #: predicted stroke rate, which no valve can make (a measure of the plan's consistency)
+        self.plan_pushing = [0, 0]
 
     def _road_ahead(self, t, x_est):
         N, h = self.N, self.step_p
@@ -244,10 +294,9 @@ class MPC(_ForceController):
                 raise RuntimeError("mpc with preview=True: call attach_preview(excitation) "
                                    "first (closed_loop does)")
             tg, Z = self._road
-            return np.concatenate([np.interp(times, tg, Z[k]) for k in range(4)]).reshape(
-                4, N + 1).T.ravel()
-        z0 = x_est[self.nx:]
-        return (np.exp(-self.road_leak * (times - t))[:, None] * z0[None, :]).ravel()
+            ahead = np.array([np.interp(times, tg, Z[k]) for k in range(4)]).T  # (N+1, 4)
+            return ahead.ravel()
+        return self.est.road_ahead(times - t).ravel()
 
     def _currents(self, t, y):
         vm, N = self.vmap, self.N
@@ -266,18 +315,25 @@ class MPC(_ForceController):
                 vbar[1:, c] = np.interp(tj, t0 + np.arange(N) * self.step_p, V[:, c])
         else:
             vbar[1:] = vel
-        # the currents the lag lets each corner reach by mid-step, and the envelope there
+        # the currents the lag lets each corner reach by mid-step, and the envelope there,
+        # for u = F + c_nominal v
         e_lo = self._a_mid[:, None] * self._e + (1 - self._a_mid[:, None]) * I_MIN
         e_hi = self._a_mid[:, None] * self._e + (1 - self._a_mid[:, None]) * I_MAX
         f_lo, f_hi = vm.force(vbar, e_lo), vm.force(vbar, e_hi)
-        lb = np.minimum(f_lo, f_hi).ravel()
-        ub = np.maximum(f_lo, f_hi).ravel()
-        F = self._solve(g, lb, ub)
-        self._F = F
-        V = (self.Vx @ x0 + self.VF @ F + self.Vr @ r).reshape(N, 4)
+        cv = self.c_nominal * vbar
+        lb = (np.minimum(f_lo, f_hi) + cv).ravel()
+        ub = (np.maximum(f_lo, f_hi) + cv).ravel()
+        U = self._solve(g, lb, ub)
+        self._F = U
+        V = (self.Vx @ x0 + self.VF @ U + self.Vr @ r).reshape(N, 4)
         self._v_pred = (t, V)
+        # diagnostics: how many of the plan's later forces push with its own predicted motion
+        F_plan = U.reshape(N, 4)[1:] - self.c_nominal * V[1:]
+        self.plan_pushing[0] += int(np.count_nonzero(F_plan * V[1:] > 0))
+        self.plan_pushing[1] += F_plan.size
         # the first step's force: the effective current that makes it, then the command
-        e_want = np.array(vm.currents_for_forces(vel, F[:4]))
+        self.F_first = U[:4] - self.c_nominal * vel  # the first step's valve force [N]
+        e_want = np.array(vm.currents_for_forces(vel, self.F_first))
         if self.lag_compensation:
             a = self._a_mid[0]
             cmd = (e_want - a * self._e) / (1 - a)

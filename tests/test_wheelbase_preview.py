@@ -1,0 +1,173 @@
+"""The MPC's causal wheelbase preview and its force about a nominal damper (issue 28).
+
+* The Kalman estimator with ``wheelbase_delay`` knows that the rear wheels run in the front
+  wheels' tracks: checked against a simulated truth built another way (the design model whose
+  rear road heights are copied from a buffer of the front's), it predicts the rear road's change
+  over the next half wheelbase to a small part of that change, where the plain estimator
+  (which predicts none) misses all of it, and a truth with the delay one step off is told apart.
+* ``c_nominal`` re-parametrises the MPC's decision (``u = F + c_nominal v``, its prediction is
+  checked in tests/test_mpc.py): in closed loop it removes the collapse of a 0.3 s horizon.
+* In closed loop on the bound's stretch of the campaign's road, the preview buys mpc_wk comfort
+  and road holding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from h2plant.control.controllers import KalmanEstimator, _design_model_cached, design
+
+DT = 0.002
+ND = 69  # 2.76 m at 20 m/s in 2 ms steps
+
+
+def _truth(est, nd, n=12000, seed=3):
+    """The discretised design model (the plain estimator's own matrices) driven by the road's
+    velocity noise at the front and a random force, the rear road heights set every step to
+    the front's ``nd`` steps before (a buffer, not the estimator's delay line); samples as the
+    estimator defines them, with the sensor noise it assumes."""
+    rng = np.random.default_rng(seed)
+    n_x, nc = est.n, est.n_car
+    x = np.zeros(n_x)
+    front = [np.zeros(2)] * (nd + 1)
+    sd, q = np.sqrt(np.diag(est.RN)), np.sqrt(np.diag(est.QN))
+    X, Y, U = [], [], []
+    u_prev = np.zeros(4)
+    for _ in range(n):
+        x[nc + 2:nc + 4] = front[-nd - 1]
+        u = 300.0 * rng.standard_normal(4)
+        Y.append(est.Cm @ x + est.Dm @ u_prev + sd * rng.standard_normal(8))
+        X.append(x.copy())
+        U.append(u)
+        w = q * rng.standard_normal(4)
+        w[2:] = 0.0
+        x = est.Ad @ x + est.Bd @ u + est.Gd @ w
+        front.append(x[nc:nc + 2].copy())
+        u_prev = u
+    return np.array(X), np.array(Y), np.array(U)
+
+
+def _ahead(est, Y, U, s):
+    """Run the estimator on the samples; the road heights ``s`` ahead it gives each step."""
+    est.reset()
+    out = []
+    for k in range(len(Y)):
+        x = est.update(Y[k])
+        out.append(est.road_ahead(s))
+        est.predict(x, U[k])
+    return np.array(out)
+
+
+def _rear_change_error(est, X, Y, U, nd, burn=2000):
+    """RMS error of the predicted change of the rear-left road height over the next half
+    delay, and the RMS of that change (truth: the front-left height half a delay ago)."""
+    nc, K = est.n_car, len(Y)
+    A = _ahead(est, Y, U, [0.0, 0.5 * ND * DT])
+    t = np.arange(burn, K) - 0.5 * nd
+    true = np.interp(t, np.arange(K), X[:, nc]) - X[burn:, nc + 2]
+    pred = A[burn:, 1, 2] - A[burn:, 0, 2]
+    return float(np.sqrt(np.mean((pred - true) ** 2))), float(np.sqrt(np.mean(true ** 2)))
+
+
+@pytest.fixture(scope="module")
+def estimators():
+    model = _design_model_cached("H2Poster")
+    kw = dict(road_class="C", speed=20.0, accel_noise=0.05, vel_noise=0.005)
+    return (KalmanEstimator(model, DT, **kw),
+            KalmanEstimator(model, DT, wheelbase_delay=ND * DT, **kw))
+
+
+def test_the_rear_road_ahead_is_the_front_road_behind(estimators):
+    """Measured: 0.61 mm of error on a change of 8.6 mm RMS (7 %); the plain estimator 100 %."""
+    plain, chain = estimators
+    X, Y, U = _truth(plain, ND)
+    e_chain, rms = _rear_change_error(chain, X, Y, U, ND)
+    e_plain, _ = _rear_change_error(plain, X, Y, U, ND)
+    assert rms > 5e-3  # the road does change over 1.4 m of travel
+    assert e_chain < 0.12 * rms, (e_chain, rms)
+    assert e_plain > 0.9 * rms, (e_plain, rms)
+
+
+def test_a_delay_one_step_off_is_told_apart(estimators):
+    """The same check on a truth whose rear runs one or two steps later than the estimator
+    assumes: the error grows past what the right delay gives (the check can fail)."""
+    plain, chain = estimators
+    X, Y, U = _truth(plain, ND)
+    e_right, _ = _rear_change_error(chain, X, Y, U, ND)
+    X2, Y2, U2 = _truth(plain, ND + 2)
+    e_off, _ = _rear_change_error(chain, X2, Y2, U2, ND + 2)
+    assert e_off > 1.5 * e_right, (e_off, e_right)
+
+
+def test_no_delay_line_without_the_wheelbase(estimators):
+    """``wheelbase_delay`` 0 is the plain estimator, and its road ahead is each corner's
+    present estimate faded with the design model's leak."""
+    plain, _ = estimators
+    model = _design_model_cached("H2Poster")
+    same = KalmanEstimator(model, DT, road_class="C", speed=20.0, accel_noise=0.05,
+                           vel_noise=0.005, wheelbase_delay=0.0)
+    assert same.wheelbase_steps == 0 and same._A.shape == plain.Ad.shape
+    X, Y, U = _truth(plain, ND, n=300)
+    s = np.array([0.0, 0.05, 0.1])
+    a, b = _ahead(plain, Y, U, s), _ahead(same, Y, U, s)
+    np.testing.assert_array_equal(a, b)
+    z0 = a[:, 0, :]
+    np.testing.assert_allclose(a[:, 2, :], z0 * np.exp(-plain.road_leak * 0.1), rtol=1e-12)
+
+
+def test_bad_options_are_refused():
+    with pytest.raises(ValueError, match=r"c_nominal = -1\.0: expected a finite number"):
+        design("mpc_wk", "H2Poster", DT, c_nominal=-1.0)
+    with pytest.raises(ValueError, match=r"wheelbase_preview = 'yes': expected True or False"):
+        design("mpc_wk", "H2Poster", DT, wheelbase_preview="yes")
+    with pytest.raises(ValueError, match=r"rear_road_noise = 'x': expected a finite number"):
+        design("mpc", "H2Poster", DT, rear_road_noise="x")
+    with pytest.raises(ValueError, match=r"wheelbase_delay = .*: expected at most 250 control"):
+        design("mpc_wk", "H2Poster", DT, speed=1.0)  # 2.76 s of delay line
+    with pytest.raises(ValueError, match="unknown option 'c_nominal'"):
+        design("lqr_wk", "H2Poster", DT, c_nominal=3500.0)
+    model = _design_model_cached("H2Poster")
+    with pytest.raises(ValueError, match="wheelbase_delay"):
+        KalmanEstimator(model, DT, accel_noise=0.05, vel_noise=0.005, wheelbase_delay=-0.1)
+
+
+@pytest.fixture(scope="module")
+def stretch():
+    from h2plant.control.manoeuvres import load_campaign
+    from h2plant.control.reduced_plant import reduced_plant
+    from h2plant.control.report import _campaign_noise, _shorten, kpi_skip, kpis_of
+
+    campaign = load_campaign()
+    ex0 = campaign["excitations"]["iso_C_20"]
+    ex = _shorten(ex0, campaign["clairvoyant"]["duration"] / ex0.duration, DT)
+    plant = reduced_plant("H2Poster", dt=DT)
+    seed = 100 + list(campaign["excitations"]).index("iso_C_20")
+
+    def run(causal=True, **opts):
+        c = design("mpc_wk", "H2Poster", DT, road_class="C", speed=20.0,
+                   sensor_delay=campaign["delay"] if causal else 0.0, **opts)
+        r = plant.closed_loop(c, ex, noise=_campaign_noise(campaign) if causal else None,
+                              delay=campaign["delay"] if causal else 0.0, seed=seed)
+        return kpis_of(r, None, ex, kpi_skip(ex))
+
+    return run
+
+
+def test_a_long_horizon_no_longer_collapses(stretch):
+    """Full information (preview, no noise, no delay), a 0.3 s horizon: measured Wk 0.540
+    m/s2 about the nominal damper against 0.779 with the force itself as the decision (whose
+    envelope at stale predicted rates let the plan push with the motion: 53 % of its later
+    forces did), where the best constant current makes 0.788."""
+    new = stretch(False, preview=True, horizon=0.3, wheelbase_preview=False)
+    old = stretch(False, preview=True, horizon=0.3, wheelbase_preview=False, c_nominal=0.0)
+    assert new["wk_rms_az"] < 0.8 * old["wk_rms_az"], (new["wk_rms_az"], old["wk_rms_az"])
+    assert new["tyre_load_rms_rel"] <= old["tyre_load_rms_rel"]
+
+
+def test_the_wheelbase_preview_buys_comfort_and_road_holding(stretch):
+    """The campaign's conditions (noise, 2 ms delay, seed): measured Wk 0.5743 against 0.6109
+    m/s2 (6.0 %) and tyre load 0.234 against 0.245; held to 3 % and no worse road holding."""
+    on, off = stretch(), stretch(wheelbase_preview=False)
+    assert on["wk_rms_az"] < 0.97 * off["wk_rms_az"], (on["wk_rms_az"], off["wk_rms_az"])
+    assert on["tyre_load_rms_rel"] <= off["tyre_load_rms_rel"]
