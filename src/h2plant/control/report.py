@@ -469,7 +469,9 @@ def bound_section(b: BoundRows, fmu_rows) -> list[str]:
              f"{st.get('variables')} variables; from "
              + ", ".join(f"{d['start']} (Wk {d['start_wk_rms_az']:.4f} to {d['wk_rms_az']:.4f})"
                          for d in st.get("starts", []))
-             + " (the most comfortable feasible start of: "
+             + "; IPOPT runs from the best constant current and from the most comfortable "
+             "of the warm starts (the controllers' schedules) whose road holding is within "
+             "the limit, and the better result is the bound (each start's own Wk RMS: "
              + ", ".join(f"{d['start']} {d['wk_rms_az']:.4f}"
                          + ("" if d["feasible"] else " (tyre load above the limit)")
                          for d in st.get("candidates", [])) + ")"
