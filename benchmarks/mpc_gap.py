@@ -9,11 +9,15 @@ its noise seed and its 2 ms delay), ``mpc_wk`` is run with what a causal control
 given back one piece at a time: sensors without noise, then without delay, then the road ahead
 over the horizon (a preview sensor), then all of it, and with longer horizons and a finer
 prediction step at full information; and without the compensation of the known sensor delay
-(``sensor_delay``) that the campaign gives the model-based designs. Two diagnostics of the
-horizon: the plain ``mpc`` (no Wk filter, no terminal cost) and a plant whose valves lag by
-0.5 ms instead of 10 ms, each at 0.1 and 0.3 s. Each row: Wk RMS, tyre-load RMS, the comfort gain over the
-best constant current and its share of the bound's gain, as ``docs/control/summary.md`` states
-them (the bound and the best constant are read from ``--kpis``, the campaign's ``kpis.csv``).
+(``sensor_delay``) that the campaign gives the model-based designs, without its causal
+wheelbase preview, with its force as the decision instead of about a nominal damper
+(``c_nominal`` 0), and as it was before both (the former defaults). Diagnostics of the
+horizon: the force as the decision at 0.3 s, the plain ``mpc`` (no Wk filter, no terminal
+cost) and a plant whose valves lag by 0.5 ms instead of 10 ms, each at 0.1 and 0.3 s. Each
+row: Wk RMS, tyre-load RMS, the comfort gain over the best constant current and its share of
+the bound's gain, as ``docs/control/summary.md`` states them (the bound and the best constant
+are read from ``--kpis``, the campaign's ``kpis.csv``), and for the MPCs the share of their
+planned later forces that push with the plan's own predicted motion (which no valve makes).
 
 If a controller given everything it lacks (full information) still stays far below the bound,
 the gap is the design's (its convexified force box on a linear model, its horizon), not the
@@ -69,9 +73,19 @@ def _bound_rows(path: Path):
 #: ``ces.time_constant`` set to it as well as the design's)
 FAST_VALVE = 0.0005
 
+#: mpc_wk as it was before its force was decided about a nominal damper and before the
+#: wheelbase preview (its defaults until 2026-12-22)
+FORMER = {"c_nominal": 0.0, "wheelbase_preview": False, "w_wk": 512.0}
+
 VARIANTS = [
     # label, design, options, sensor noise, delay; the designs compensate the campaign's
     # delay (sensor_delay, as h2plant control sets it) unless a row says otherwise
+    ("the former mpc_wk (the force itself as decision, no wheelbase preview, w_wk 512)",
+     "mpc_wk", FORMER, True, True),
+    ("mpc_wk without the wheelbase preview", "mpc_wk", {"wheelbase_preview": False}, True,
+     True),
+    ("mpc_wk with the force itself as decision (c_nominal 0)", "mpc_wk", {"c_nominal": 0.0},
+     True, True),
     ("mpc_wk without the delay compensation (sensor_delay 0)", "mpc_wk",
      {"sensor_delay": 0.0}, True, True),
     ("mpc_wk (the campaign's: causal, noisy sensors, 2 ms delay compensated)", "mpc_wk", {},
@@ -88,6 +102,8 @@ VARIANTS = [
      {"preview": True, "horizon": 0.2, "sensor_delay": 0.0}, False, False),
     ("full information, horizon 0.3 s", "mpc_wk",
      {"preview": True, "horizon": 0.3, "sensor_delay": 0.0}, False, False),
+    ("full information, horizon 0.3 s, the force itself as decision (c_nominal 0)", "mpc_wk",
+     {"preview": True, "horizon": 0.3, "sensor_delay": 0.0, "c_nominal": 0.0}, False, False),
     ("the plain mpc (no Wk filter, no terminal cost), full information", "mpc",
      {"preview": True, "sensor_delay": 0.0}, False, False),
     ("the plain mpc, full information, horizon 0.3 s", "mpc",
@@ -101,6 +117,9 @@ VARIANTS = [
     ("lqr_wk without the delay compensation", "lqr_wk", {"sensor_delay": 0.0}, True, True),
     ("lqr_wk (the campaign's)", "lqr_wk", {}, True, True),
 ]
+
+
+CAMPAIGN_ROW = next(v[0] for v in VARIANTS if v[0].startswith("mpc_wk (the campaign's"))
 
 
 def main(argv=None) -> int:
@@ -135,10 +154,12 @@ def main(argv=None) -> int:
     load0 = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     rows = []
 
-    def row(label, run, cpu):
+    def row(label, run, cpu, ctrl=None):
         k = kpis_of(run, None, ex, skip)
         g = 1 - k["wk_rms_az"] / c_wk
-        rows.append((label, k["wk_rms_az"], k["tyre_load_rms_rel"], g, g / g_bound, cpu))
+        push = getattr(ctrl, "plan_pushing", None)
+        push = 100.0 * push[0] / push[1] if push and push[1] else float("nan")
+        rows.append((label, k["wk_rms_az"], k["tyre_load_rms_rel"], g, g / g_bound, push, cpu))
         print(f"{label}: Wk {k['wk_rms_az']:.4f}, tyre {k['tyre_load_rms_rel']:.4f}, gain "
               f"{100 * g:.2f} %, share {100 * g / g_bound:.1f} %", flush=True)
         return run
@@ -155,11 +176,11 @@ def main(argv=None) -> int:
         run = p.closed_loop(c, ex, noise=noise if noisy else None,
                                 delay=campaign["delay"] if delayed else 0.0, seed=seed,
                                 case=label)
-        runs[label] = row(label, run, time.process_time() - tic)
+        runs[label] = row(label, run, time.process_time() - tic, c)
     if args.bound_iterations:
         from h2plant.control.clairvoyant import clairvoyant_bound
 
-        start = runs[VARIANTS[1][0]].u[:-1]
+        start = runs[CAMPAIGN_ROW].u[:-1]
         tic = time.process_time()
         b = clairvoyant_bound(ex, plant=plant, currents=campaign["currents"], skip=skip,
                               warm_starts=[start], max_iter=args.bound_iterations)
@@ -197,11 +218,16 @@ def main(argv=None) -> int:
          f"{best_label.split('/')[-1].replace(' (reduced plant)', '')}: Wk {c_wk:.4f}, tyre load "
          f"{c_tyre:.4f}; the bound's gain {100 * g_bound:.2f} %. A row's road holding is as the "
          f"bound's when its tyre load is at most {c_tyre:.4f}.", "",
+         "Plan pushing: the share of the MPC's planned later forces (steps 2..N of each "
+         "solve) that push with the plan's own predicted stroke rate, which no valve can make.",
+         "",
          "| case | Wk RMS [m/s²] | tyre load RMS / static | road holding as the bound's | "
-         "gain [%] | share of the bound [%] | CPU [s] |", "|---|---|---|---|---|---|---|"]
-    for label, wk, ty, g, s, cpu in rows:
+         "gain [%] | share of the bound [%] | plan pushing [%] | CPU [s] |",
+         "|---|---|---|---|---|---|---|---|"]
+    for label, wk, ty, g, s, push, cpu in rows:
         L.append(f"| {label} | {wk:.4f} | {ty:.4f} | {'yes' if ty <= c_tyre else 'no'} | "
-                 f"{100 * g:.2f} | {100 * s:.1f} | {cpu:.1f} |")
+                 f"{100 * g:.2f} | {100 * s:.1f} | "
+                 f"{'' if push != push else f'{push:.1f}'} | {cpu:.1f} |")
     if extra:
         L += ["", "The bound's starts:", ""] + extra
     text = "\n".join(L) + "\n"

@@ -68,9 +68,10 @@ def test_wk_designs_comfort_on_the_bound_stretch():
     """The campaign's class C road at 20 m/s, its first 5 s (the clairvoyant bound's stretch),
     sensor noise, delay and seed as the campaign, on the reduced plant (measured 2026-12-22):
     lqr_wk Wk 0.6428 m/s^2 at tyre load 0.2458, no worse road holding than the most
-    comfortable constant current (0.6 A: 0.7877 at 0.2468), and mpc_wk 0.6235 at 0.2477
-    (0.4 % more tyre load: its default gains were chosen on the 20 s target), 18.4 % and 20.8 %
-    more comfortable than it, where the plain LQR is 5.9 %."""
+    comfortable constant current (0.6 A: 0.7877 at 0.2468), and mpc_wk 0.5934 at 0.2389 (with
+    its wheelbase preview and its force about a nominal damper; 0.6235 at 0.2477 before),
+    18.4 % and 24.7 % more comfortable than it, where the plain LQR is 5.9 %. Both designs here
+    without their compensation of the 2 ms delay (tests/test_delay_compensation.py)."""
     from h2plant.control.clairvoyant import constant_runs
     from h2plant.control.manoeuvres import load_campaign
     from h2plant.control.reduced_plant import reduced_plant
@@ -91,7 +92,7 @@ def test_wk_designs_comfort_on_the_bound_stretch():
         k = kpis_of(run, None, ex, skip)
         out[name] = (1 - k["wk_rms_az"] / consts[best]["wk_rms_az"], k)
     for name, wk, tyre, slack in (("lqr_wk", 0.6428, 0.2458, 1.001),
-                                  ("mpc_wk", 0.6235, 0.2477, 1.006)):
+                                  ("mpc_wk", 0.5934, 0.2389, 1.0)):
         gain, k = out[name]
         assert k["wk_rms_az"] == pytest.approx(wk, rel=0.01), name
         assert k["tyre_load_rms_rel"] == pytest.approx(tyre, rel=0.01), name

@@ -132,7 +132,7 @@ def test_a_delay_of_no_whole_step_is_refused():
 
 def test_mpc_wk_gains_comfort_from_the_compensation():
     """On the bound's 5 s of iso_C_20 (reduced plant, the campaign's noise, seed and 2 ms
-    delay): Wk 0.6235 -> 0.6132 m/s2 when measured (benchmarks/RESULTS_mpc_gap.md), tyre load
+    delay): Wk 0.5934 -> 0.5743 m/s2 when measured (benchmarks/RESULTS_mpc_gap.md), tyre load
     no worse; held to a 1 % gain at least."""
     from h2plant.control.manoeuvres import load_campaign
     from h2plant.control.reduced_plant import reduced_plant

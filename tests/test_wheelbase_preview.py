@@ -171,3 +171,24 @@ def test_the_wheelbase_preview_buys_comfort_and_road_holding(stretch):
     on, off = stretch(), stretch(wheelbase_preview=False)
     assert on["wk_rms_az"] < 0.97 * off["wk_rms_az"], (on["wk_rms_az"], off["wk_rms_az"])
     assert on["tyre_load_rms_rel"] <= off["tyre_load_rms_rel"]
+
+
+def test_the_campaign_tells_the_designs_each_excitations_speed():
+    """The bump at 10 m/s and the steering manoeuvres carry their own speed to the model-based
+    designs (their wheelbase preview: the rear wheels reach the bump 2.76 m / 10 m/s later),
+    in h2plant control and in h2plant sweep."""
+    from h2plant.control.closed_loop import make_controller
+    from h2plant.control.manoeuvres import load_campaign
+    from h2plant.control.report import build_cases
+    from h2plant.sweep.spec import _closed_loop
+
+    campaign = load_campaign()
+    fmus = {v: f"/nonexistent/{v}.fmu" for v in ("H2Poster", "H2Road", "RefPoster", "RefRoad")}
+    cases = [c for c in build_cases(fmus, campaign, excitations=["bump", "step_steer"])
+             if c.controller == "mpc_wk"]
+    assert {c.excitation.name: c.options["speed"] for c in cases} == {
+        "bump": pytest.approx(10.0), "step_steer": pytest.approx(22.2)}
+    bump = make_controller(next(c for c in cases if c.excitation.name == "bump"))
+    assert bump.est.wheelbase_steps == round(2.76 / 10.0 / DT)
+    exp = _closed_loop("bump", "H2", 1.0, "mpc_wk", "spec.toml", "experiment")
+    assert exp.controller_options["speed"] == pytest.approx(10.0)

@@ -49,7 +49,10 @@ systems do the same from the steering-angle sensor), so a step steer rolls no mo
     the LQR's cost and estimator; ``preview=True`` adds the road ahead (not causal).
 ``mpc_wk``
     the frequency-shaped MPC: the MPC with ``lqr_wk``'s cost (the Wk filter's states in the
-    prediction) and the infinite-horizon cost-to-go of the car and filter as terminal cost.
+    prediction) and the infinite-horizon cost-to-go of the car and filter as terminal cost; its
+    valve force decided about a nominal damper (``c_nominal``) and, causal, the rear wheels'
+    road ahead from what the front wheels have run over (``wheelbase_preview``: the Kalman
+    filter's delay line of the front road heights over the wheelbase at the speed).
 
 The default gains of each design were tuned on the H2Poster FMU, class C road at 20 m/s, by
 ``benchmarks/tune_controllers.py`` (a grid over the gains scored by the target metric: the least
@@ -609,7 +612,8 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
     options : the design's gains (defaults in :data:`DEFAULTS`), plus ``handling`` (bool),
         ``steer_rate_full`` [rad/s] and ``ay_full`` [m/s2] for the handling assist, for
         ``lqr`` and ``mpc`` the ``road_class`` and ``speed`` [m/s] their Kalman filter assumes
-        and the ``sensor_delay`` [s, whole control steps; default 0] it compensates,
+        (the speed also sets the MPC's wheelbase preview) and the ``sensor_delay`` [s, whole
+        control steps; default 0] it compensates,
         for ``mpc`` the valve lag ``time_constant`` [s] (default the plant's), and
         ``plant_params`` ``{parameter: value}`` of the plant the model-based designs are built
         on (default the nominal one).

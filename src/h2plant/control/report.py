@@ -121,6 +121,10 @@ def controller_case(name, label, fmu, ex, variant, campaign, *, seed, noise=None
     opts = dict(opts)
     if design_name in MODEL_BASED and hasattr(ex, "road_class"):
         opts.update(road_class=ex.road_class, speed=ex.speed)
+    elif design_name in MODEL_BASED and ex.speed is not None:
+        # the manoeuvres' speed too: the Kalman filter's road noise and the MPC's wheelbase
+        # preview (the rear wheels reach the bump the wheelbase over the speed later)
+        opts["speed"] = ex.speed
     if design_name in MODEL_BASED:
         # the estimator compensates the campaign's nominal sensor delay (whole control steps);
         # a robustness case's longer delay is not told to the design, which stays nominal

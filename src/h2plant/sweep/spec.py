@@ -162,6 +162,8 @@ def _closed_loop(name, variant, current, controller, file, field) -> Experiment:
         opts = {"current": current} if ctrl == "constant" else {}
         if ctrl in MODEL_BASED and isinstance(ex, IsoRoad):  # their Kalman filter's road
             opts = {"road_class": ex.road_class, "speed": ex.speed}
+        elif ctrl in MODEL_BASED and ex.speed is not None:  # and the MPC's wheelbase preview
+            opts = {"speed": ex.speed}
         if ctrl in MODEL_BASED:  # and the sensor delay it compensates, as h2plant control
             opts["sensor_delay"] = design_delay(campaign)
     closed = ctrl not in ("constant", "passive")
