@@ -123,13 +123,18 @@ def test_bad_options_are_refused():
         design("mpc_wk", "H2Poster", DT, wheelbase_preview="yes")
     with pytest.raises(ValueError, match=r"rear_road_noise = 'x': expected a finite number"):
         design("mpc", "H2Poster", DT, rear_road_noise="x")
-    with pytest.raises(ValueError, match=r"wheelbase_delay = .*: expected at most 250 control"):
-        design("mpc_wk", "H2Poster", DT, speed=1.0)  # 2.76 s of delay line
+    with pytest.warns(UserWarning, match=r"no wheelbase preview at 1 m/s"):
+        slow = design("mpc_wk", "H2Poster", DT, speed=1.0)  # 2.76 s of delay line
+    assert slow.est.wheelbase_steps == 0
     with pytest.raises(ValueError, match="unknown option 'c_nominal'"):
         design("lqr_wk", "H2Poster", DT, c_nominal=3500.0)
     model = _design_model_cached("H2Poster")
     with pytest.raises(ValueError, match="wheelbase_delay"):
         KalmanEstimator(model, DT, accel_noise=0.05, vel_noise=0.005, wheelbase_delay=-0.1)
+    with pytest.raises(ValueError, match=r"wheelbase_delay = 1\.0: expected at most 250"):
+        KalmanEstimator(model, DT, accel_noise=0.05, vel_noise=0.005, wheelbase_delay=1.0)
+    with pytest.raises(ValueError, match=r"wheelbase = -2\.0: expected a finite number"):
+        design("mpc_wk", "H2Poster", DT, wheelbase=-2.0)
 
 
 @pytest.fixture(scope="module")

@@ -614,7 +614,8 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
         ``lqr`` and ``mpc`` the ``road_class`` and ``speed`` [m/s] their Kalman filter assumes
         (the speed also sets the MPC's wheelbase preview) and the ``sensor_delay`` [s, whole
         control steps; default 0] it compensates,
-        for ``mpc`` the valve lag ``time_constant`` [s] (default the plant's), and
+        for ``mpc`` the valve lag ``time_constant`` [s] (default the plant's) and the
+        ``wheelbase`` [m] of its wheelbase preview (default the car's), and
         ``plant_params`` ``{parameter: value}`` of the plant the model-based designs are built
         on (default the nominal one).
     """
@@ -632,9 +633,9 @@ def design(name: str, variant: str = "H2Poster", dt: float = 0.002, **options) -
             kw[k] = options.pop(k)
     plant_params = options.pop("plant_params", None)
     extra = {k: options.pop(k) for k in ("road_class", "speed", "time_constant",
-                                         "sensor_delay")
-             if k in options and name in MODEL_BASED and (k != "time_constant" or
-                                                           name in ("mpc", "mpc_wk"))}
+                                         "sensor_delay", "wheelbase")
+             if k in options and name in MODEL_BASED and (
+                 k not in ("time_constant", "wheelbase") or name in ("mpc", "mpc_wk"))}
     allowed = DEFAULTS[name]
     unknown = [k for k in options if k not in allowed]
     if unknown:

@@ -148,6 +148,14 @@ class MPC(_ForceController):
 
                 wheelbase = load_car_data().wheelbase
             delay_wb = _check_positive("wheelbase", wheelbase, allow_zero=False) / speed
+            if round(delay_wb / dt) > KalmanEstimator.MAX_WHEELBASE_STEPS:
+                import warnings
+
+                warnings.warn(f"mpc: no wheelbase preview at {speed:g} m/s (the rear wheels "
+                              f"{delay_wb:.3g} s behind the front need a delay line of more "
+                              f"than {KalmanEstimator.MAX_WHEELBASE_STEPS} steps of {dt:g} "
+                              "s)", stacklevel=2)
+                delay_wb = 0.0
         self.est = KalmanEstimator(model, dt, road_class=road_class, speed=speed,
                                    accel_noise=_check_positive("accel_noise", accel_noise, False),
                                    vel_noise=_check_positive("vel_noise", vel_noise, False),
