@@ -90,6 +90,8 @@ VARIANTS = [
      {"sensor_delay": 0.0}, True, True),
     ("mpc_wk (the campaign's: causal, noisy sensors, 2 ms delay compensated)", "mpc_wk", {},
      True, True),
+    ("mpc_wk, causal as the campaign's, horizon 0.2 s", "mpc_wk", {"horizon": 0.2}, True,
+     True),
     ("mpc_wk, sensors without noise", "mpc_wk", {}, False, True),
     ("mpc_wk, sensors without noise or delay", "mpc_wk", {"sensor_delay": 0.0}, False, False),
     ("mpc_wk with the road ahead (preview), noisy sensors, delay", "mpc_wk",

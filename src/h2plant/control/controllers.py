@@ -63,10 +63,13 @@ its 0.1 s horizon and 0.075 at 0.2 s, which misses the 2 ms control period by it
 (benchmarks/RESULTS_closed_loop.md), so the default stays 0.1 s (real time by its median,
 629 us, not by its 99th percentile, 4.6 ms, in the run of 2026-12-22); the LQR 0.030, skyhook
 -0.046, groundhook and hybrid below -0.29: on the calibrated plant the softest constant current
-is the most comfortable, and the designs that add damping lose to it. With the Wk-weighted
-acceleration in the cost, lqr_wk scored 0.144 and mpc_wk 0.164 at its defaults (0.165 at
-w_wk 2048, r_force 20; the defaults kept for a difference of 0.001; 20 s on the FMU). Rerun
-it when the model data change.
+is the most comfortable, and the designs that add damping lose to it; the MPC's nominal damper
+and wheelbase preview cost it comfort (-0.018 and -0.043 at 0.1 s; the preview buys it road
+holding, tyre load 0.203 against 0.226), so it keeps neither. With the Wk-weighted
+acceleration in the cost, lqr_wk scored 0.144 and mpc_wk 0.217 at its defaults (w_wk 1024,
+c_nominal 4000 N s/m, the wheelbase preview; 0.164 as it was before, w_wk 512 with the force
+as decision and no preview; 20 s on the FMU, run of 2026-12-22 after the campaign). Rerun it
+when the model data change.
 """
 
 from __future__ import annotations
