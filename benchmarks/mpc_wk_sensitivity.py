@@ -7,8 +7,9 @@ comes from (issue 28), on the reduced plant.
 1. **Noise seeds.** On the bound's stretch of iso_C_20 (as ``h2plant control`` and
    ``benchmarks/mpc_gap.py``: its first ``[clairvoyant] duration`` seconds, the campaign's
    noise and 2 ms delay), ``mpc_wk`` with its defaults, as it was before its nominal damper
-   and wheelbase preview (``c_nominal`` 0, no preview, ``w_wk`` 512), and designed for a
-   15 ms valve lag (the robustness remedy of part 2), each with the sensor
+   and wheelbase preview (``c_nominal`` 0, no preview, ``w_wk`` 512), designed for a 15 ms
+   valve lag (the robustness remedy of part 2), and with its estimator's rear road exactly in
+   the front's tracks (``rear_road_noise`` 0), each with the sensor
    noise drawn from several seeds (the campaign's is 104): the share of the bound's gain (the
    bound and the best constant from ``--kpis``).
 2. **The robustness corner that costs most.** The campaign's corner plant ``lhlh`` (narrow
@@ -45,7 +46,9 @@ DESIGNS = [
     ("designed for a 15 ms valve lag", {"time_constant": 0.015}),
 ]
 
-SEED_DESIGNS = [DESIGNS[0], DESIGNS[3], DESIGNS[4]]
+SEED_DESIGNS = [DESIGNS[0], DESIGNS[3], DESIGNS[4],
+                ("the rear exactly in the front's tracks (rear_road_noise 0)",
+                 {"rear_road_noise": 0.0})]
 
 
 def main(argv=None) -> int:

@@ -3,8 +3,9 @@
 * The Kalman estimator with ``wheelbase_delay`` knows that the rear wheels run in the front
   wheels' tracks: checked against a simulated truth built another way (the design model whose
   rear road heights are copied from a buffer of the front's), it predicts the rear road's change
-  over the next half wheelbase to a small part of that change, where the plain estimator
-  (which predicts none) misses all of it, and a truth with the delay one step off is told apart.
+  over the middle half of the delay ahead to a small part of that change, with the rear exactly
+  in the front's tracks and with the MPC's default rear noise, where the plain estimator (which
+  predicts none) misses all of it; a truth with the delay one or two steps off is told apart.
 * ``c_nominal`` re-parametrises the MPC's decision (``u = F + c_nominal v``, its prediction is
   checked in tests/test_mpc.py): in closed loop it removes the collapse of a 0.3 s horizon.
 * In closed loop on the bound's stretch of the campaign's road, the preview buys mpc_wk comfort
@@ -60,12 +61,15 @@ def _ahead(est, Y, U, s):
 
 
 def _rear_change_error(est, X, Y, U, nd, burn=2000):
-    """RMS error of the predicted change of the rear-left road height over the next half
-    delay, and the RMS of that change (truth: the front-left height half a delay ago)."""
+    """RMS error of the predicted change of the rear-left road height between a quarter and
+    three quarters of the assumed delay ahead, and the RMS of that change (truth: the
+    front-left height that much less than the truth's delay ``nd`` ago)."""
     nc, K = est.n_car, len(Y)
-    A = _ahead(est, Y, U, [0.0, 0.5 * ND * DT])
-    t = np.arange(burn, K) - 0.5 * nd
-    true = np.interp(t, np.arange(K), X[:, nc]) - X[burn:, nc + 2]
+    s = np.array([0.25, 0.75]) * ND * DT
+    A = _ahead(est, Y, U, s)
+    k = np.arange(burn, K)
+    front = [np.interp(k - (nd - sj / DT), np.arange(K), X[:, nc]) for sj in s]
+    true = front[1] - front[0]
     pred = A[burn:, 1, 2] - A[burn:, 0, 2]
     return float(np.sqrt(np.mean((pred - true) ** 2))), float(np.sqrt(np.mean(true ** 2)))
 
@@ -75,34 +79,45 @@ def estimators():
     model = _design_model_cached("H2Poster")
     kw = dict(road_class="C", speed=20.0, accel_noise=0.05, vel_noise=0.005)
     return (KalmanEstimator(model, DT, **kw),
-            KalmanEstimator(model, DT, wheelbase_delay=ND * DT, **kw))
+            {share: KalmanEstimator(model, DT, wheelbase_delay=ND * DT,
+                                    rear_road_noise=share, **kw) for share in (0.0, 1.0)})
 
 
-def test_the_rear_road_ahead_is_the_front_road_behind(estimators):
-    """Measured: 0.61 mm of error on a change of 8.6 mm RMS (7 %); the plain estimator 100 %."""
+@pytest.fixture(scope="module")
+def truths(estimators):
+    plain, _ = estimators
+    return {nd: _truth(plain, nd) for nd in (ND, ND + 1, ND + 2)}
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0], ids=["exact_tracks", "mpc_default"])
+def test_the_rear_road_ahead_is_the_front_road_behind(estimators, truths, share):
+    """The rear road's change over the middle half of the delay ahead, which the delay line
+    holds: measured 0.62 mm of error on a change of 8.5 mm RMS (7.3 %) with the rear exactly
+    in the front's tracks, 0.65 mm (7.6 %) with the MPC's default rear noise (which leaves the
+    present rear height to the rear sensors); the plain estimator (no change) misses it all."""
     plain, chain = estimators
-    X, Y, U = _truth(plain, ND)
-    e_chain, rms = _rear_change_error(chain, X, Y, U, ND)
+    X, Y, U = truths[ND]
+    e_chain, rms = _rear_change_error(chain[share], X, Y, U, ND)
     e_plain, _ = _rear_change_error(plain, X, Y, U, ND)
     assert rms > 5e-3  # the road does change over 1.4 m of travel
     assert e_chain < 0.12 * rms, (e_chain, rms)
     assert e_plain > 0.9 * rms, (e_plain, rms)
 
 
-def test_a_delay_one_step_off_is_told_apart(estimators):
+@pytest.mark.parametrize("off", [1, 2])
+def test_a_delay_one_step_off_is_told_apart(estimators, truths, off):
     """The same check on a truth whose rear runs one or two steps later than the estimator
     assumes: the error grows past what the right delay gives (the check can fail)."""
-    plain, chain = estimators
-    X, Y, U = _truth(plain, ND)
-    e_right, _ = _rear_change_error(chain, X, Y, U, ND)
-    X2, Y2, U2 = _truth(plain, ND + 2)
-    e_off, _ = _rear_change_error(chain, X2, Y2, U2, ND + 2)
+    _, chain = estimators
+    e_right, _ = _rear_change_error(chain[0.0], *truths[ND], ND)
+    e_off, _ = _rear_change_error(chain[0.0], *truths[ND + off], ND + off)
     assert e_off > 1.5 * e_right, (e_off, e_right)
 
 
 def test_no_delay_line_without_the_wheelbase(estimators):
     """``wheelbase_delay`` 0 is the plain estimator, and its road ahead is each corner's
-    present estimate faded with the design model's leak."""
+    present estimate (the design model's road states) faded with the design model's leak, as
+    the MPC predicted before the wheelbase preview."""
     plain, _ = estimators
     model = _design_model_cached("H2Poster")
     same = KalmanEstimator(model, DT, road_class="C", speed=20.0, accel_noise=0.05,
@@ -112,7 +127,14 @@ def test_no_delay_line_without_the_wheelbase(estimators):
     s = np.array([0.0, 0.05, 0.1])
     a, b = _ahead(plain, Y, U, s), _ahead(same, Y, U, s)
     np.testing.assert_array_equal(a, b)
-    z0 = a[:, 0, :]
+    plain.reset()  # the present estimate's road states, the former prediction's start
+    z0 = []
+    for k in range(len(Y)):
+        x = plain.update(Y[k])
+        z0.append(x[plain.n_car:plain.n_car + 4])
+        plain.predict(x, U[k])
+    z0 = np.array(z0)
+    np.testing.assert_array_equal(a[:, 0, :], z0)
     np.testing.assert_allclose(a[:, 2, :], z0 * np.exp(-plain.road_leak * 0.1), rtol=1e-12)
 
 
@@ -135,6 +157,8 @@ def test_bad_options_are_refused():
         KalmanEstimator(model, DT, accel_noise=0.05, vel_noise=0.005, wheelbase_delay=1.0)
     with pytest.raises(ValueError, match=r"wheelbase = -2\.0: expected a finite number"):
         design("mpc_wk", "H2Poster", DT, wheelbase=-2.0)
+    with pytest.raises(ValueError, match=r"wheelbase = -2\.0: expected a finite number"):
+        design("mpc", "H2Poster", DT, wheelbase=-2.0)  # refused with the preview off too
 
 
 @pytest.fixture(scope="module")

@@ -292,14 +292,20 @@ class KalmanEstimator:
     With ``wheelbase_delay`` [s] (the wheelbase over the speed, rounded to whole steps ``n``)
     the road model knows that the rear wheels run in the front wheels' tracks: each side's
     front road height enters a delay line of ``n`` samples whose end is that side's rear road
-    height (the road-velocity noise drives the front heights only; the rear keeps
-    ``rear_road_noise`` of it, for tracks that differ). The filter then estimates the road the
-    front wheels have run over from the front and, later, the rear sensors (a fixed-lag
-    smoother of the front road over the delay), and :meth:`road_ahead` gives the rear
-    wheels' road that far ahead: a preview that is causal.
+    height, and :meth:`road_ahead` gives the rear wheels' road up to that delay ahead from the
+    line: a preview that is causal. The road-velocity noise drives the front heights; the rear
+    heights get a noise of their own, each step of variance ``rear_road_noise`` times ``q /
+    dt`` (the road-velocity noise's per-step variance, read as m^2):
+
+    * ``rear_road_noise = 0``: the rear exactly in the front's tracks; the filter is then a
+      fixed-lag smoother of the front road from the front and, later, the rear sensors;
+    * large (the MPC's default 1: a step's standard deviation of 0.71 m on class C at 20 m/s):
+      the rear heights are left to the rear sensors as if free, and the delay line holds the
+      front road's estimates for the preview ahead. In closed loop that did better than the
+      exact line (``benchmarks/RESULTS_mpc_wk_sensitivity.md``).
     """
 
-    #: the longest delay line [steps] (2 ms steps: 2.76 m of wheelbase at 5.5 m/s and above)
+    #: the longest delay line [steps] (2 ms steps: 2.76 m of wheelbase above 5.52 m/s)
     MAX_WHEELBASE_STEPS = 250
 
     def __init__(self, model, dt, *, road_class="C", speed=20.0, accel_noise, vel_noise,
@@ -369,7 +375,7 @@ class KalmanEstimator:
             else:
                 A[r, f] = 1.0
             G[r] = 0.0
-            G[r, 2 + side] = 1.0  # the rear's own share of noise, for tracks that differ
+            G[r, 2 + side] = 1.0  # the rear's own noise, variance rear_share q / dt a step
         Q = QN.copy()
         Q[2:, 2:] *= rear_share
         B = np.vstack([self.Bd, np.zeros((2 * m, self.Bd.shape[1]))])

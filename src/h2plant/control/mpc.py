@@ -34,12 +34,11 @@ Every control step (``dt``, 2 ms in the campaign) the controller
 
 Why the nominal damper (``c_nominal``): with the force itself as the decision
 (``c_nominal = 0``) the envelopes of the later steps sit at the last prediction's rates, and
-where the motion's sign turns out otherwise the plan counts on forces that push with it: at a
-0.3 s horizon 53 % of the planned later forces did, and mpc_wk at full information fell from
-25.6 % comfort gain (0.2 s) to -0.7 %. About a damper only the deviation ``u`` depends on the
-stale rate; the plan's share of such forces fell to a few per cent, and the gain at 0.3 s
-became 31 % (``benchmarks/RESULTS_mpc_gap.md`` states both, tests/test_wheelbase_preview.py
-holds the second).
+where the motion's sign turns out otherwise the plan counts on forces that push with it: for
+mpc_wk at full information and a 0.3 s horizon 51.7 % of the planned later forces did, and
+its comfort gain was 2.4 %. About a damper only the deviation ``u`` depends on the stale rate;
+2.5 % of the planned forces push, and the gain at 0.3 s is 32.5 %
+(``benchmarks/RESULTS_mpc_gap.md``; tests/test_wheelbase_preview.py holds the gain).
 
 Solver choice by measurement (``benchmarks/closed_loop_speed.py`` states the CPU per step):
 CasADi's ``daqp`` (dual active set; the default, the fastest here), ``qpoases``, ``osqp``,
@@ -100,8 +99,10 @@ class MPC(_ForceController):
         estimator's delay line of ``wheelbase / speed``, whole control steps, at most
         :attr:`KalmanEstimator.MAX_WHEELBASE_STEPS`).
     wheelbase : [m] (default the car's, ``model/vehicle``).
-    rear_road_noise : the rear road's own share of the road-velocity noise in the estimator's
-        model with the delay line (0: the rear exactly in the front's tracks).
+    rear_road_noise : the rear road heights' own noise in the estimator's model with the
+        delay line, each step's variance this times the road-velocity noise's ``q / dt`` read
+        as m^2 (0: the rear exactly in the front's tracks; the default 1 leaves the rear
+        heights to the rear sensors: :class:`KalmanEstimator`).
     """
 
     name = "mpc"
@@ -142,12 +143,14 @@ class MPC(_ForceController):
                              "False")
         self.wheelbase_preview = bool(wheelbase_preview)
         delay_wb = 0.0
-        if self.wheelbase_preview:
-            if wheelbase is None:
-                from ..vehicle.data import load_car_data
+        if wheelbase is None:
+            from ..vehicle.data import load_car_data
 
-                wheelbase = load_car_data().wheelbase
-            delay_wb = _check_positive("wheelbase", wheelbase, allow_zero=False) / speed
+            wheelbase = load_car_data().wheelbase
+        wheelbase = _check_positive("wheelbase", wheelbase, allow_zero=False)
+        rear_road_noise = _check_positive("rear_road_noise", rear_road_noise)
+        if self.wheelbase_preview:
+            delay_wb = wheelbase / speed
             if round(delay_wb / dt) > KalmanEstimator.MAX_WHEELBASE_STEPS:
                 import warnings
 
@@ -290,11 +293,15 @@ class MPC(_ForceController):
         self._e = np.full(4, I_MIN)  # effective currents of the corners [A]
         self._v_pred = None  # (t0, V (N, 4)) the last prediction of the stroke rates
         self._F = np.zeros(4 * self.N)
+        self.F_first = np.zeros(4)  # the first step's valve force of the last solve [N]
         #: [count, of] the plan's later forces (steps 2..N) that push with the plan's own
         #: predicted stroke rate, which no valve can make (a measure of the plan's consistency)
         self.plan_pushing = [0, 0]
 
     def _road_ahead(self, t, x_est):
+        """The road heights at the horizon's nodes (``4 (N + 1)``): the previewed road, or the
+        estimator's (:meth:`KalmanEstimator.road_ahead`, from its last update; ``x_est`` is
+        not read)."""
         N, h = self.N, self.step_p
         times = t + np.arange(N + 1) * h
         if self.preview:
