@@ -256,9 +256,10 @@ class MPC(_ForceController):
             # x_N' P x_N with x_N = Phi_N x_0 + Gam_N u + Psi_N r: the car's motion about its
             # rest on the level road. About its rest on the estimated road heights of the
             # horizon's end instead (the cost-to-go a level road's P means there), the causal
-            # mpc_wk lost 5 points of the bound's share (2026-12-22, the bound's 5 s, 3 noise
-            # seeds: 54 against 59.6 %; 57 % with only the heights' change over the horizon);
-            # the estimated heights carry the road's unobservable drift
+            # mpc_wk lost about 5 points of the bound's share in exploratory runs (2026-12-22,
+            # c_nominal 3500, the bound's 5 s, 3 noise seeds; not a committed benchmark: 54
+            # against 59.6 %, 57 % with only the heights' change over the horizon); the
+            # estimated heights carry the road's unobservable drift
             GN, PhN, PsN = Gam[-nx:], Phi[-nx:], Psi[-nx:]
             self.H = self.H + GN.T @ P_term @ GN
             self.Gx = self.Gx + GN.T @ P_term @ PhN
