@@ -152,7 +152,7 @@ def test_preview_needs_the_road_and_uses_it():
                    taper=0.2)
     c.attach_preview(road)
     c.reset()
-    r = c._road_ahead(0.5, np.zeros(c.est.Ad.shape[0]))
+    r = c._road_ahead(0.5)
     times = 0.5 + np.arange(c.N + 1) * c.step_p
     z = road.inputs(times)
     np.testing.assert_allclose(r.reshape(c.N + 1, 4)[:, 0], z["z_road_fl"], atol=2e-5)

@@ -343,7 +343,6 @@ class KalmanEstimator:
         _, P, _ = control.dlqe(self._A, G, self._C, Q, self.RN)  # a-priori covariance
         self._L = P @ self._C.T @ np.linalg.inv(self._C @ P @ self._C.T + self.RN)
         self.L = self._L[:n]  # the gain of the design model's states
-        self.P_prior = P
         sensor_delay = _check_positive("sensor_delay", sensor_delay)
         n = sensor_delay / dt
         if abs(n - round(n)) > 1e-6:

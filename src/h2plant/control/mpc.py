@@ -268,7 +268,6 @@ class MPC(_ForceController):
         self.Vx, self.Vr, self.VF = V_x, Pv, Gv  # stroke rates at the steps' starts
         self._cho = scipy.linalg.cho_factor(self.H)
         self.nx, self.nxa, self.Cv = nx_car, nx, Cv
-        self.road_leak = -model.A[nx_car, nx_car]  # the design model's road-state leak [1/s]
         s_mid = (np.arange(N) + 0.5) * h  # mid-step times [s]
         tau = self.time_constant
         self._a_mid = np.exp(-s_mid / tau) if tau > 0 else np.zeros(N)  # lag factors there
@@ -299,10 +298,9 @@ class MPC(_ForceController):
         #: predicted stroke rate, which no valve can make (a measure of the plan's consistency)
         self.plan_pushing = [0, 0]
 
-    def _road_ahead(self, t, x_est):
+    def _road_ahead(self, t):
         """The road heights at the horizon's nodes (``4 (N + 1)``): the previewed road, or the
-        estimator's (:meth:`KalmanEstimator.road_ahead`, from its last update; ``x_est`` is
-        not read)."""
+        estimator's (:meth:`KalmanEstimator.road_ahead`, from its last update)."""
         N, h = self.N, self.step_p
         times = t + np.arange(N + 1) * h
         if self.preview:
@@ -318,7 +316,7 @@ class MPC(_ForceController):
         vm, N = self.vmap, self.N
         x = self.est.update(y[:8])
         vel = self.est.stroke_rates(x, y)
-        r = self._road_ahead(t, x)
+        r = self._road_ahead(t)
         x0 = x[:self.nx] if self.wk is None else np.concatenate([x[:self.nx], self.wk.w])
         g = self.Gx @ x0 + self.Gr @ r
         # nominal stroke rates of the steps: measured now, the last prediction later
